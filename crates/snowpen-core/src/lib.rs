@@ -1,0 +1,27 @@
+//! Shared vocabulary of the snowpen pipeline.
+//!
+//! Every stage crate depends on this one and on nothing later in the pipeline. It holds:
+//! - [`Volume`]: a 3-D voxel grid with its physical geometry (the unit of exchange between the
+//!   image stages);
+//! - the artifact types the stages hand to each other ([`artifacts`]);
+//! - voxel geometry used by several stages ([`voxel`]): exact Euclidean distance transform,
+//!   connected-component labelling, unbiased (Cauchy–Crofton) surface area.
+//!
+//! # Conventions (all crates follow them)
+//! - Arrays are indexed `(z, y, x)` (C order, x fastest), like numpy and most µCT stacks.
+//! - Physical vectors are `[x, y, z]` in metres. The centre of voxel `(k, j, i)` is at
+//!   `origin_m + [(i + 0.5)·δx, (j + 0.5)·δy, (k + 0.5)·δz]`.
+//! - `+z` is up: slice 0 is the bottom of the sample, gravity points to `-z`, and the probe
+//!   enters from the top (largest z) moving towards `-z`.
+//! - SI units internally; every public quantity carries its unit in its name or its doc.
+#![warn(missing_docs)]
+
+pub mod artifacts;
+pub mod volume;
+pub mod voxel;
+
+pub use artifacts::{Bond, Clump, GrainProps, Packing, PackingBond, Sphere};
+pub use volume::{Phase, Volume, VolumeError};
+
+/// Density of ice [kg m⁻³] used throughout (same constant as snowmicropyn).
+pub const ICE_DENSITY_KG_M3: f64 = 917.0;
