@@ -1,4 +1,59 @@
-//! Developer automation (`cargo xtask …`); work in progress.
-fn main() {
-    eprintln!("xtask: no task yet");
+//! Developer automation for snowpen: `cargo xtask <task>`.
+//!
+//! xtask is a thin dispatcher so that it builds even when a stage crate is mid-change:
+//! each benchmark is an example of the crate it measures, run in release mode.
+//!
+//! - `cargo xtask bench <topic> [args…]`: run `examples/bench_<topic>.rs` of the owning crate.
+//! - `cargo xtask fixtures`: regenerate the committed fixtures in `fixtures/`.
+use std::process::{Command, ExitCode};
+
+/// Benchmark topics and the crate whose `examples/bench_<topic>.rs` implements each.
+const BENCHES: &[(&str, &str)] = &[
+    ("volume", "snowpen-volume"),
+    ("synth", "snowpen-synth"),
+    ("segment", "snowpen-segment"),
+    ("grains", "snowpen-grains"),
+    ("packing", "snowpen-packing"),
+    ("dem", "snowpen-dem"),
+    ("post", "snowpen-post"),
+];
+
+fn cargo_run(package: &str, example: &str, args: &[String]) -> ExitCode {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let status = Command::new(cargo)
+        .args(["run", "--release", "-p", package, "--example", example, "--"])
+        .args(args)
+        .status();
+    match status {
+        Ok(s) if s.success() => ExitCode::SUCCESS,
+        Ok(s) => {
+            eprintln!("xtask: `{example}` of {package} failed ({s})");
+            ExitCode::FAILURE
+        }
+        Err(e) => {
+            eprintln!("xtask: could not start cargo: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn usage() -> ExitCode {
+    eprintln!("usage: cargo xtask bench <topic> [args…] | cargo xtask fixtures");
+    eprintln!("bench topics: {}", BENCHES.iter().map(|b| b.0).collect::<Vec<_>>().join(", "));
+    ExitCode::FAILURE
+}
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    match args.first().map(String::as_str) {
+        Some("bench") => {
+            let Some(topic) = args.get(1) else { return usage() };
+            match BENCHES.iter().find(|(t, _)| t == topic) {
+                Some((t, krate)) => cargo_run(krate, &format!("bench_{t}"), &args[2..]),
+                None => usage(),
+            }
+        }
+        Some("fixtures") => cargo_run("snowpen-synth", "make_fixtures", &args[1..]),
+        _ => usage(),
+    }
 }

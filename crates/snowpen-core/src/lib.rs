@@ -17,10 +17,12 @@
 #![warn(missing_docs)]
 
 pub mod artifacts;
+pub mod progress;
 pub mod volume;
 pub mod voxel;
 
 pub use artifacts::{Bond, Clump, GrainProps, Packing, PackingBond, Sphere};
+pub use progress::{NoProgress, Progress};
 pub use volume::{Phase, Volume, VolumeError};
 
 /// Density of ice [kg m⁻³] used throughout (same constant as snowmicropyn).
