@@ -196,7 +196,10 @@ mod tests {
     #[test]
     fn isotropy() {
         let d = Array3::<u8>::zeros((1, 1, 1));
-        assert_eq!(Volume::new(d.clone(), 1e-5).unwrap().isotropic_voxel_m(), Some(1e-5));
+        assert_eq!(
+            Volume::new(d.clone(), 1e-5).unwrap().isotropic_voxel_m(),
+            Some(1e-5)
+        );
         let a = Volume::with_geometry(d, [1e-5, 1e-5, 2e-5], [0.0; 3]).unwrap();
         assert_eq!(a.isotropic_voxel_m(), None);
     }
