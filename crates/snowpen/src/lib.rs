@@ -1,4 +1,14 @@
-//! The snowpen driver: configuration, stage cache and the CLI's commands (work in progress).
+//! The snowpen driver: configuration, stage cache, stage adapters and the CLI's commands.
+//!
+//! The stage crates (`snowpen-volume`, `-segment`, `-grains`, `-packing`, `-dem`, `-post`) are
+//! pure functions on in-memory artifacts; this crate is the only one that knows about files:
+//! - [`config`]: the TOML configuration and `--set` overrides;
+//! - [`cache`]: the stage cache (keys, manifests, digests, atomic commits);
+//! - [`interrupt`]: Ctrl-C handling that never cuts a commit;
+//! - [`scene`]: assembly of the cone-penetration DEM scene from a packing (owned by `post`).
 #![warn(missing_docs)]
 
+pub mod cache;
+pub mod config;
+pub mod interrupt;
 pub mod scene;

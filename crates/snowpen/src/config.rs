@@ -1,0 +1,425 @@
+//! Run configuration: a TOML file with one section per stage, `--set section.key=value`
+//! overrides, and the canonical serialisation of parameters used for cache keys.
+//!
+//! The driver does not define the stage parameters: each stage crate exports its `XxxParams`
+//! (serde, `Default` documented there). [`Config`] keeps the user's raw TOML sections and turns one
+//! into a stage's params struct on demand with [`Config::section`], which fills defaults and
+//! rejects unknown keys with the file and the field named.
+
+use anyhow::{anyhow, bail, Context, Result};
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// The user's configuration: raw TOML sections (after overrides) and where they came from.
+#[derive(Debug, Clone, Default)]
+pub struct Config {
+    table: toml::Table,
+    /// The TOML file it was read from, if any (named in error messages).
+    pub source: Option<PathBuf>,
+}
+
+impl Config {
+    /// An empty configuration: every stage uses its defaults.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Reads a TOML configuration file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read configuration file {}", path.display()))?;
+        let table: toml::Table = toml::from_str(&text)
+            .with_context(|| format!("configuration file {} is not valid TOML", path.display()))?;
+        for (name, v) in &table {
+            if !v.is_table() {
+                bail!(
+                    "configuration file {}: top-level key `{name}` must be a section `[{name}]`, found a {}",
+                    path.display(),
+                    v.type_str()
+                );
+            }
+        }
+        Ok(Self {
+            table,
+            source: Some(path.to_path_buf()),
+        })
+    }
+
+    /// Parses a configuration from TOML text (used for the configuration stored in a run dir).
+    pub fn from_toml_str(text: &str) -> Result<Self> {
+        let table: toml::Table =
+            toml::from_str(text).context("stored configuration is not valid TOML")?;
+        Ok(Self {
+            table,
+            source: None,
+        })
+    }
+
+    /// The configuration as TOML text (only what the user set; defaults stay implicit).
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string(&self.table).unwrap_or_default()
+    }
+
+    /// Applies one `section.key=value` override (`value` is parsed as a TOML value: `0.7`,
+    /// `1e6`, `true`, `"text"`; anything else is taken as a string).
+    pub fn set(&mut self, assignment: &str) -> Result<()> {
+        let (path, value) = parse_assignment(assignment)?;
+        self.set_value(&path, value)
+    }
+
+    /// Sets the value at a dotted path `section.key[.sub…]`.
+    pub fn set_value(&mut self, dotted: &str, value: toml::Value) -> Result<()> {
+        let parts: Vec<&str> = dotted.split('.').collect();
+        if parts.len() < 2 || parts.iter().any(|p| p.is_empty()) {
+            bail!("`{dotted}` is not of the form section.key (e.g. packing.d)");
+        }
+        let mut table = &mut self.table;
+        for p in &parts[..parts.len() - 1] {
+            let entry = table
+                .entry(p.to_string())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            table = entry
+                .as_table_mut()
+                .ok_or_else(|| anyhow!("`{dotted}`: `{p}` is a value, not a section"))?;
+        }
+        table.insert(parts[parts.len() - 1].to_string(), value);
+        Ok(())
+    }
+
+    /// The raw value at a dotted path, if the user set it.
+    pub fn get(&self, dotted: &str) -> Option<&toml::Value> {
+        let mut parts = dotted.split('.');
+        let mut v = self.table.get(parts.next()?)?;
+        for p in parts {
+            v = v.as_table()?.get(p)?;
+        }
+        Some(v)
+    }
+
+    /// Names of the sections present in the configuration.
+    pub fn section_names(&self) -> Vec<String> {
+        self.table.keys().cloned().collect()
+    }
+
+    /// The stage parameters of section `name`: defaults filled in, unknown keys rejected.
+    pub fn section<P: Serialize + DeserializeOwned + Default>(&self, name: &str) -> Result<P> {
+        let where_ = || match &self.source {
+            Some(p) => format!("{} (section [{name}] or --set {name}.…)", p.display()),
+            None => format!("section [{name}] (--set {name}.…)"),
+        };
+        let Some(raw) = self.table.get(name) else {
+            return Ok(P::default());
+        };
+        let raw_table = raw
+            .as_table()
+            .ok_or_else(|| anyhow!("{}: `{name}` must be a section", where_()))?;
+        let params: P = raw
+            .clone()
+            .try_into()
+            .map_err(|e: toml::de::Error| anyhow!("{}: {}", where_(), e.message().trim()))?;
+        // Reject keys the params struct does not know (serde would silently drop them).
+        let known = toml::Value::try_from(&params)
+            .map_err(|e| anyhow!("section [{name}]: cannot serialise parameters: {e}"))?;
+        let mut unknown = Vec::new();
+        unknown_keys(raw_table, known.as_table(), name, &mut unknown);
+        if !unknown.is_empty() {
+            let known_list = known
+                .as_table()
+                .map(|t| t.keys().cloned().collect::<Vec<_>>().join(", "))
+                .unwrap_or_default();
+            bail!(
+                "{}: unknown parameter {} (known in [{name}]: {known_list})",
+                where_(),
+                unknown.join(", ")
+            );
+        }
+        Ok(params)
+    }
+
+    /// Rejects sections that no stage reads (typos such as `[packnig]`).
+    pub fn check_sections(&self, known: &[&str]) -> Result<()> {
+        for name in self.table.keys() {
+            if !known.contains(&name.as_str()) {
+                let file = self
+                    .source
+                    .as_ref()
+                    .map(|p| format!("{}: ", p.display()))
+                    .unwrap_or_default();
+                bail!(
+                    "{file}unknown section [{name}] (known sections: {})",
+                    known.join(", ")
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
+fn unknown_keys(
+    raw: &toml::Table,
+    known: Option<&toml::Table>,
+    prefix: &str,
+    out: &mut Vec<String>,
+) {
+    for (k, v) in raw {
+        let path = format!("{prefix}.{k}");
+        match known.and_then(|t| t.get(k)) {
+            None => out.push(format!("`{path}`")),
+            Some(kv) => {
+                if let (Some(rt), Some(kt)) = (v.as_table(), kv.as_table()) {
+                    unknown_keys(rt, Some(kt), &path, out);
+                }
+            }
+        }
+    }
+}
+
+/// Splits `section.key=value` and parses the value as TOML (bare words become strings).
+pub fn parse_assignment(assignment: &str) -> Result<(String, toml::Value)> {
+    let (path, value) = assignment.split_once('=').ok_or_else(|| {
+        anyhow!("--set `{assignment}`: expected section.key=value (e.g. packing.d=0.7)")
+    })?;
+    Ok((path.trim().to_string(), parse_value(value.trim())))
+}
+
+/// Parses one value as TOML (`0.7`, `1e6`, `true`, `[1, 2]`, `"s"`); a bare word is a string.
+pub fn parse_value(text: &str) -> toml::Value {
+    let doc = format!("v = {text}");
+    match toml::from_str::<toml::Table>(&doc) {
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or_else(|| toml::Value::String(text.into())),
+        Err(_) => toml::Value::String(text.to_string()),
+    }
+}
+
+/// Splits a sweep assignment `section.key=v1,v2,v3` into one value per variant.
+pub fn parse_sweep(assignment: &str) -> Result<(String, Vec<toml::Value>)> {
+    let (path, values) = assignment.split_once('=').ok_or_else(|| {
+        anyhow!("--set `{assignment}`: expected section.key=v1,v2,… (e.g. dem.cohesion_pa=1e5,1e6)")
+    })?;
+    let vals: Vec<toml::Value> = values
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(parse_value)
+        .collect();
+    if vals.is_empty() {
+        bail!("--set `{assignment}`: no values after `=`");
+    }
+    Ok((path.trim().to_string(), vals))
+}
+
+/// Serialises parameters to JSON with object keys sorted recursively (the cache-key form).
+pub fn canonical_value<P: Serialize>(params: &P) -> Result<Value> {
+    let v = serde_json::to_value(params).context("cannot serialise parameters")?;
+    Ok(sort_keys(v))
+}
+
+fn sort_keys(v: Value) -> Value {
+    match v {
+        Value::Object(m) => {
+            let sorted: BTreeMap<String, Value> =
+                m.into_iter().map(|(k, v)| (k, sort_keys(v))).collect();
+            Value::Object(sorted.into_iter().collect())
+        }
+        Value::Array(a) => Value::Array(a.into_iter().map(sort_keys).collect()),
+        other => other,
+    }
+}
+
+/// Canonical text of a JSON value: keys sorted at every level, no whitespace, shortest
+/// round-trip float form. Equal parameter sets give equal bytes.
+pub fn canonical_string(v: &Value) -> String {
+    let mut s = String::new();
+    write_canonical(v, &mut s);
+    s
+}
+
+fn write_canonical(v: &Value, out: &mut String) {
+    match v {
+        Value::Object(m) => {
+            let mut keys: Vec<&String> = m.keys().collect();
+            keys.sort();
+            out.push('{');
+            for (i, k) in keys.iter().enumerate() {
+                if i > 0 {
+                    out.push(',');
+                }
+                out.push_str(&Value::String((*k).clone()).to_string());
+                out.push(':');
+                write_canonical(&m[*k], out);
+            }
+            out.push('}');
+        }
+        Value::Array(a) => {
+            out.push('[');
+            for (i, x) in a.iter().enumerate() {
+                if i > 0 {
+                    out.push(',');
+                }
+                write_canonical(x, out);
+            }
+            out.push(']');
+        }
+        other => {
+            let _ = write!(out, "{other}");
+        }
+    }
+}
+
+/// Flattens a JSON value to `prefix.a.b = value` leaves (for human-readable parameter diffs).
+pub fn flatten(prefix: &str, v: &Value, out: &mut BTreeMap<String, Value>) {
+    match v {
+        Value::Object(m) if !m.is_empty() => {
+            for (k, x) in m {
+                let p = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                flatten(&p, x, out);
+            }
+        }
+        other => {
+            out.insert(prefix.to_string(), other.clone());
+        }
+    }
+}
+
+/// Human-readable differences between two parameter sets of stage `stage`:
+/// `parameter packing.d changed 0.8 → 0.7`.
+pub fn diff_params(stage: &str, old: &Value, new: &Value) -> Vec<String> {
+    let (mut a, mut b) = (BTreeMap::new(), BTreeMap::new());
+    flatten(stage, old, &mut a);
+    flatten(stage, new, &mut b);
+    let mut out = Vec::new();
+    for (k, nv) in &b {
+        match a.get(k) {
+            Some(ov) if ov == nv => {}
+            Some(ov) => out.push(format!("parameter {k} changed {} → {}", show(ov), show(nv))),
+            None => out.push(format!("parameter {k} added ({})", show(nv))),
+        }
+    }
+    for k in a.keys() {
+        if !b.contains_key(k) {
+            out.push(format!("parameter {k} removed"));
+        }
+    }
+    out
+}
+
+fn show(v: &Value) -> String {
+    match v {
+        Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde::Deserialize;
+
+    #[derive(Debug, Serialize, Deserialize, PartialEq)]
+    #[serde(default)]
+    struct P {
+        d: f64,
+        r_min_vox: f64,
+        seed: u64,
+    }
+    impl Default for P {
+        fn default() -> Self {
+            Self {
+                d: 0.8,
+                r_min_vox: 8.0,
+                seed: 1,
+            }
+        }
+    }
+
+    #[test]
+    fn defaults_overrides_and_unknown_keys() {
+        let mut c = Config::new();
+        assert_eq!(c.section::<P>("packing").unwrap(), P::default());
+        c.set("packing.d=0.7").unwrap();
+        c.set("packing.r_min_vox=6").unwrap(); // integer literal into an f64 field
+        let p: P = c.section("packing").unwrap();
+        assert_eq!((p.d, p.r_min_vox, p.seed), (0.7, 6.0, 1));
+        c.set("packing.dd=1").unwrap();
+        let e = c.section::<P>("packing").unwrap_err().to_string();
+        assert!(e.contains("packing.dd") && e.contains("r_min_vox"), "{e}");
+    }
+
+    #[test]
+    fn wrong_type_names_the_field() {
+        let mut c = Config::new();
+        c.set("packing.d=abc").unwrap();
+        let e = format!("{:#}", c.section::<P>("packing").unwrap_err());
+        assert!(e.contains("packing") && e.contains("d"), "{e}");
+        assert!(c.set("nodot=1").is_err());
+        assert!(c.set("packing.d").is_err());
+    }
+
+    #[test]
+    fn unknown_section_is_rejected() {
+        let mut c = Config::new();
+        c.set("packnig.d=1").unwrap();
+        let e = c.check_sections(&["packing"]).unwrap_err().to_string();
+        assert!(e.contains("[packnig]"), "{e}");
+    }
+
+    #[test]
+    fn canonical_form_is_order_independent() {
+        let a: Value = serde_json::from_str(r#"{"b":1,"a":{"y":2.5,"x":[1,2]}}"#).unwrap();
+        let b: Value = serde_json::from_str(r#"{"a":{"x":[1,2],"y":2.5},"b":1}"#).unwrap();
+        assert_eq!(canonical_string(&a), canonical_string(&b));
+        assert_eq!(canonical_string(&a), r#"{"a":{"x":[1,2],"y":2.5},"b":1}"#);
+    }
+
+    #[test]
+    fn diff_reports_changed_values() {
+        let a = canonical_value(&P::default()).unwrap();
+        let b = canonical_value(&P {
+            d: 0.7,
+            ..P::default()
+        })
+        .unwrap();
+        assert_eq!(
+            diff_params("packing", &a, &b),
+            vec!["parameter packing.d changed 0.8 → 0.7"]
+        );
+        assert!(diff_params("packing", &a, &a).is_empty());
+    }
+
+    #[test]
+    fn sweep_values_split() {
+        let (k, v) = parse_sweep("dem.cohesion_pa=1e5, 1e6,1e7").unwrap();
+        assert_eq!(k, "dem.cohesion_pa");
+        assert_eq!(
+            v,
+            vec![
+                toml::Value::Float(1e5),
+                toml::Value::Float(1e6),
+                toml::Value::Float(1e7)
+            ]
+        );
+        assert!(parse_sweep("dem.cohesion_pa=").is_err());
+    }
+
+    #[test]
+    fn config_file_errors_name_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("bad.toml");
+        std::fs::write(&f, "[packing\nd = 1").unwrap();
+        let e = format!("{:#}", Config::load(&f).unwrap_err());
+        assert!(e.contains("bad.toml"), "{e}");
+        std::fs::write(&f, "d = 1").unwrap();
+        let e = format!("{:#}", Config::load(&f).unwrap_err());
+        assert!(e.contains("bad.toml") && e.contains("section"), "{e}");
+    }
+}
