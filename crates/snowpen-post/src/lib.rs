@@ -1,2 +1,37 @@
-//! Post-processing: SMP .pnt reader, shot-noise statistics, density/SSA parameterisations, plots, VTK output. (work in progress).
+//! Post-processing of measured and simulated SMP force–distance signals.
+//!
+//! - [`pnt`]: reader for SnowMicroPen `.pnt` files; [`profile`]: a force–distance profile and
+//!   its `distance_mm,force_N` CSV form;
+//! - [`shotnoise`]: windowed Poisson shot-noise estimates (λ, f₀, δ, L; Löwe & van Herwijnen
+//!   2012, detrended as in Proksch 2015); [`parameterization`]: P2015 and CR2020 density/SSA;
+//!   these reproduce snowmicropyn's golden outputs to 1e-6;
+//! - [`signal`]: moving average, binning of simulated forces to the SMP spacing, summary stats;
+//! - [`plot`]: PNG + SVG plots with an embedded font (no system fonts needed);
+//! - [`vtk`]: VTU (UnstructuredGrid) snapshots and `.pvd` series, with a parser;
+//! - [`sim`]: analysis of simulated runs (grain displacement vs radial distance, broken bonds
+//!   vs depth, slice views);
+//! - [`analyse`]: the batch entry point [`analyse_profiles`] behind `snowpen smp`.
 #![warn(missing_docs)]
+
+pub mod analyse;
+pub mod error;
+pub mod output;
+pub mod parameterization;
+pub mod plot;
+pub mod pnt;
+pub mod profile;
+pub mod shotnoise;
+pub mod signal;
+pub mod sim;
+pub mod vtk;
+
+pub use analyse::{
+    analyse_profile, analyse_profiles, AnalysisParams, ProfileReport, ValidAnalysisParams,
+};
+pub use error::{PostError, Result};
+pub use parameterization::{DensitySsa, Parameterization};
+pub use profile::Profile;
+pub use shotnoise::{ShotNoiseParams, ShotNoiseWindow};
+
+/// Version of this stage's outputs; bump when any written file changes.
+pub const STAGE_VERSION: u32 = 1;

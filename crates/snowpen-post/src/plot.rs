@@ -1,0 +1,347 @@
+//! PNG and SVG plots (plotters) with an embedded font, so no system font is needed.
+//!
+//! A [`Figure`] is a grid of [`Chart`] panels; each chart holds line, point or disc series in data
+//! coordinates. [`Figure::render`] writes `<stem>.png` and `<stem>.svg`. The font is DejaVu Sans
+//! Mono (Bitstream Vera / DejaVu licence, `assets/DejaVu-LICENSE.txt`), compiled in with
+//! `include_bytes!`.
+
+use crate::error::{PostError, Result};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSansMono.ttf");
+static REGISTER: Once = Once::new();
+
+fn ensure_font() {
+    REGISTER.call_once(|| {
+        // The embedded file is a valid TrueType font; a failure here would be a build defect
+        // that every plot test catches (text would be missing and drawing would error).
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+/// How a series is drawn.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SeriesKind {
+    /// Connected line.
+    Line,
+    /// Small filled markers (size in pixels).
+    Points(u32),
+    /// Filled discs of the given radii in data units (x and y scaled alike only if the chart's
+    /// ranges have the same aspect as the panel; used for slice views).
+    Discs(Vec<f64>),
+}
+
+/// One data series.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Series {
+    /// Legend label (empty: no legend entry).
+    pub label: String,
+    /// Data points `(x, y)`.
+    pub points: Vec<(f64, f64)>,
+    /// Drawing style.
+    pub kind: SeriesKind,
+    /// RGB colour of the whole series.
+    pub color: (u8, u8, u8),
+    /// Optional per-point colours (overrides `color`; same length as `points`).
+    pub point_colors: Option<Vec<(u8, u8, u8)>>,
+}
+
+impl Series {
+    /// A line series.
+    pub fn line(label: &str, points: Vec<(f64, f64)>, color: (u8, u8, u8)) -> Series {
+        Series {
+            label: label.into(),
+            points,
+            kind: SeriesKind::Line,
+            color,
+            point_colors: None,
+        }
+    }
+
+    /// A scatter series with markers of `size_px` pixels.
+    pub fn points(
+        label: &str,
+        points: Vec<(f64, f64)>,
+        color: (u8, u8, u8),
+        size_px: u32,
+    ) -> Series {
+        Series {
+            label: label.into(),
+            points,
+            kind: SeriesKind::Points(size_px),
+            color,
+            point_colors: None,
+        }
+    }
+}
+
+/// One panel: axes, labels and series.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Chart {
+    /// Panel title.
+    pub title: String,
+    /// x-axis label (with unit).
+    pub x_label: String,
+    /// y-axis label (with unit).
+    pub y_label: String,
+    /// Series drawn in order.
+    pub series: Vec<Series>,
+    /// Fixed x range; `None` = from the data.
+    pub x_range: Option<(f64, f64)>,
+    /// Fixed y range; `None` = from the data.
+    pub y_range: Option<(f64, f64)>,
+}
+
+/// A figure: `rows × cols` panels, row-major, in a `width × height` pixel canvas.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Figure {
+    /// Panels, row-major.
+    pub panels: Vec<Chart>,
+    /// Grid rows.
+    pub rows: usize,
+    /// Grid columns.
+    pub cols: usize,
+    /// Canvas width [px].
+    pub width: u32,
+    /// Canvas height [px].
+    pub height: u32,
+}
+
+/// A colour palette for distinct series.
+pub const PALETTE: [(u8, u8, u8); 6] = [
+    (31, 119, 180),
+    (214, 39, 40),
+    (44, 160, 44),
+    (255, 127, 14),
+    (148, 103, 189),
+    (127, 127, 127),
+];
+
+/// Maps `t ∈ [0, 1]` to a blue → yellow → red colour (clamped).
+pub fn colormap(t: f64) -> (u8, u8, u8) {
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let lerp = |a: f64, b: f64, s: f64| (a + (b - a) * s).round() as u8;
+    if t < 0.5 {
+        let s = t / 0.5;
+        (
+            lerp(40.0, 250.0, s),
+            lerp(60.0, 220.0, s),
+            lerp(200.0, 40.0, s),
+        )
+    } else {
+        let s = (t - 0.5) / 0.5;
+        (
+            lerp(250.0, 200.0, s),
+            lerp(220.0, 20.0, s),
+            lerp(40.0, 20.0, s),
+        )
+    }
+}
+
+fn range_of(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    if hi - lo <= f64::EPSILON * hi.abs().max(1.0) {
+        let pad = if lo == 0.0 { 1.0 } else { lo.abs() * 0.1 };
+        return (lo - pad, hi + pad);
+    }
+    let pad = 0.03 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+impl Chart {
+    fn ranges(&self) -> ((f64, f64), (f64, f64)) {
+        let xs = self.series.iter().flat_map(|s| {
+            let r = match &s.kind {
+                SeriesKind::Discs(r) => r.clone(),
+                _ => vec![0.0; s.points.len()],
+            };
+            s.points
+                .iter()
+                .zip(r)
+                .flat_map(|(p, r)| [p.0 - r, p.0 + r])
+                .collect::<Vec<_>>()
+        });
+        let ys = self.series.iter().flat_map(|s| {
+            let r = match &s.kind {
+                SeriesKind::Discs(r) => r.clone(),
+                _ => vec![0.0; s.points.len()],
+            };
+            s.points
+                .iter()
+                .zip(r)
+                .flat_map(|(p, r)| [p.1 - r, p.1 + r])
+                .collect::<Vec<_>>()
+        });
+        (
+            self.x_range.unwrap_or_else(|| range_of(xs)),
+            self.y_range.unwrap_or_else(|| range_of(ys)),
+        )
+    }
+
+    fn draw<DB: DrawingBackend>(
+        &self,
+        area: &DrawingArea<DB, Shift>,
+    ) -> std::result::Result<(), String> {
+        let ((x0, x1), (y0, y1)) = self.ranges();
+        let mut chart = ChartBuilder::on(area)
+            .caption(&self.title, ("sans-serif", 18))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(62)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc(self.x_label.as_str())
+            .y_desc(self.y_label.as_str())
+            .label_style(("sans-serif", 13))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(|e| e.to_string())?;
+        let mut any_label = false;
+        for s in &self.series {
+            let c = RGBColor(s.color.0, s.color.1, s.color.2);
+            let colour_at = |i: usize| {
+                s.point_colors
+                    .as_ref()
+                    .and_then(|v| v.get(i))
+                    .map(|&(r, g, b)| RGBColor(r, g, b))
+                    .unwrap_or(c)
+            };
+            let anno = match &s.kind {
+                SeriesKind::Line => chart
+                    .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(1)))
+                    .map_err(|e| e.to_string())?,
+                SeriesKind::Points(size) => chart
+                    .draw_series(
+                        s.points
+                            .iter()
+                            .enumerate()
+                            .map(|(i, &p)| Circle::new(p, *size, colour_at(i).filled())),
+                    )
+                    .map_err(|e| e.to_string())?,
+                SeriesKind::Discs(radii) => chart
+                    .draw_series(s.points.iter().zip(radii).enumerate().map(
+                        |(i, (&(x, y), &r))| {
+                            let poly: Vec<(f64, f64)> = (0..20)
+                                .map(|k| {
+                                    let a = k as f64 * std::f64::consts::TAU / 20.0;
+                                    (x + r * a.cos(), y + r * a.sin())
+                                })
+                                .collect();
+                            Polygon::new(poly, colour_at(i).filled())
+                        },
+                    ))
+                    .map_err(|e| e.to_string())?,
+            };
+            if !s.label.is_empty() {
+                any_label = true;
+                anno.label(s.label.as_str()).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                });
+            }
+        }
+        if any_label {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 13))
+                .draw()
+                .map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    }
+}
+
+impl Figure {
+    /// A one-panel figure of 900 × 560 px.
+    pub fn single(chart: Chart) -> Figure {
+        Figure {
+            panels: vec![chart],
+            rows: 1,
+            cols: 1,
+            width: 900,
+            height: 560,
+        }
+    }
+
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: DrawingArea<DB, Shift>,
+    ) -> std::result::Result<(), String> {
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let areas = root.split_evenly((self.rows.max(1), self.cols.max(1)));
+        for (chart, area) in self.panels.iter().zip(areas.iter()) {
+            chart.draw(area)?;
+        }
+        root.present().map_err(|e| e.to_string())
+    }
+
+    /// Writes `<stem>.png` and `<stem>.svg`; returns both paths.
+    pub fn render(&self, stem: &Path) -> Result<Vec<PathBuf>> {
+        ensure_font();
+        let png = stem.with_extension("png");
+        let svg = stem.with_extension("svg");
+        if let Some(dir) = stem.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| PostError::io(dir, e))?;
+        }
+        self.draw(BitMapBackend::new(&png, (self.width, self.height)).into_drawing_area())
+            .map_err(|message| PostError::Plot {
+                path: png.clone(),
+                message,
+            })?;
+        self.draw(SVGBackend::new(&svg, (self.width, self.height)).into_drawing_area())
+            .map_err(|message| PostError::Plot {
+                path: svg.clone(),
+                message,
+            })?;
+        Ok(vec![png, svg])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn renders_png_and_svg_with_text() {
+        let dir = tempfile::tempdir().unwrap();
+        let stem = dir.path().join("t");
+        let mut chart = Chart {
+            title: "test plot".into(),
+            x_label: "depth [mm]".into(),
+            y_label: "force [N]".into(),
+            ..Default::default()
+        };
+        chart
+            .series
+            .push(Series::line("a", vec![(0.0, 0.0), (1.0, 2.0)], PALETTE[0]));
+        chart.series.push(Series {
+            label: String::new(),
+            points: vec![(0.5, 1.0)],
+            kind: SeriesKind::Discs(vec![0.1]),
+            color: PALETTE[1],
+            point_colors: Some(vec![colormap(0.7)]),
+        });
+        let files = Figure::single(chart).render(&stem).unwrap();
+        let png = std::fs::read(&files[0]).unwrap();
+        assert_eq!(&png[1..4], b"PNG");
+        let svg = std::fs::read_to_string(&files[1]).unwrap();
+        assert!(svg.contains("<svg") && svg.contains("test plot") && svg.contains("depth [mm]"));
+    }
+}

@@ -1,0 +1,304 @@
+//! Reader for SnowMicroPen `.pnt` files (firmware ≥ 4xx binary format).
+//!
+//! Layout (as documented by snowmicropyn's `pnt.py`; facts only): a 512-byte **big-endian**
+//! header at fixed offsets, then `force_sample_count` big-endian `i16` raw force samples from
+//! byte 512. Force [N] = raw × `force_conversion_n_per_count`; distance [mm] = index ×
+//! `spatial_resolution_mm`. The header field `samples_count` (byte 2) is **not** the number of
+//! force samples, and files may be longer than `512 + 2 n`, so `n` is never inferred from the
+//! file size.
+//!
+//! Latitude and longitude are stored as positive magnitudes with the hemisphere in two flag
+//! bytes (`N`/`S` at byte 280, `E`/`W` at byte 281); [`PntHeader::latitude_deg`] and
+//! [`PntHeader::longitude_deg`] apply them. Out-of-range coordinates and impossible timestamps
+//! are reported as `None` rather than trusted.
+
+use crate::error::{PostError, Result};
+use byteorder::{BigEndian, ByteOrder};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Size of the `.pnt` header in bytes; force samples start here.
+pub const PNT_HEADER_BYTES: usize = 512;
+
+/// A calendar timestamp as stored in the header (device clock, no time zone; snowmicropyn
+/// treats it as UTC).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PntTimestamp {
+    /// Year (e.g. 2017).
+    pub year: i16,
+    /// Month 1–12.
+    pub month: i16,
+    /// Day of month 1–31.
+    pub day: i16,
+    /// Hour 0–23.
+    pub hour: i16,
+    /// Minute 0–59.
+    pub minute: i16,
+    /// Second 0–59.
+    pub second: i16,
+}
+
+impl std::fmt::Display for PntTimestamp {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{:04}-{:02}-{:02}T{:02}:{:02}:{:02}",
+            self.year, self.month, self.day, self.hour, self.minute, self.second
+        )
+    }
+}
+
+/// The decoded header fields of a `.pnt` file that matter for analysis.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PntHeader {
+    /// Firmware version (byte 0, i16).
+    pub firmware: i16,
+    /// The `samples.count` field (byte 2, i32); not the number of force samples.
+    pub samples_count_field: i32,
+    /// Distance between force samples [mm] (byte 6, f32).
+    pub spatial_resolution_mm: f32,
+    /// Force per raw count [N] (byte 10, f32).
+    pub force_conversion_n_per_count: f32,
+    /// Timestamp (bytes 20–31), `None` if the fields do not form a valid date and time.
+    pub timestamp: Option<PntTimestamp>,
+    /// Penetration speed [mm/s] (byte 64, f32).
+    pub speed_mm_per_s: f32,
+    /// File name stored in the header (byte 256, 8 chars, non-printable dropped).
+    pub filename: String,
+    /// Latitude magnitude as stored [deg] (byte 264, f32).
+    pub latitude_raw_deg: f32,
+    /// Longitude magnitude as stored [deg] (byte 268, f32).
+    pub longitude_raw_deg: f32,
+    /// Hemisphere flag byte for latitude (`'N'` or `'S'`; byte 280).
+    pub north_flag: char,
+    /// Hemisphere flag byte for longitude (`'E'` or `'W'`; byte 281).
+    pub east_flag: char,
+    /// Signed WGS84 latitude [deg] (south negative), `None` if outside ±90°.
+    pub latitude_deg: Option<f64>,
+    /// Signed WGS84 longitude [deg] (west negative), `None` if outside ±180°.
+    pub longitude_deg: Option<f64>,
+    /// Number of force samples (byte 358, i32).
+    pub force_sample_count: i32,
+    /// Sensor range [pC] (byte 366, i16).
+    pub sensor_range_pc: i16,
+    /// Sensor sensitivity [pC/N] (byte 370, i16).
+    pub sensor_sensitivity_pc_per_n: i16,
+    /// Tip diameter [µm] (byte 376, i32).
+    pub tip_diameter_um: i32,
+    /// Overload force [N] (byte 380, i16).
+    pub overload_n: i16,
+    /// SMP serial number (byte 384, i16).
+    pub smp_serial: i16,
+    /// SMP maximum length [mm] (byte 386, i16).
+    pub smp_length_mm: i16,
+}
+
+/// Applies a hemisphere flag to a stored magnitude: `negative_unless` is the flag that keeps the
+/// sign (`'N'` or `'E'`), compared case-insensitively, as snowmicropyn does.
+fn signed_coordinate(raw: f32, flag: char, keep: char, limit: f64) -> Option<f64> {
+    let mut v = raw as f64;
+    if !flag.eq_ignore_ascii_case(&keep) {
+        v = -v;
+    }
+    (v.is_finite() && v.abs() <= limit).then_some(v)
+}
+
+fn printable(bytes: &[u8]) -> String {
+    bytes
+        .iter()
+        .filter(|b| (0x20..0x7f).contains(*b) || matches!(b, b'\t' | b'\n' | b'\r'))
+        .map(|&b| b as char)
+        .collect()
+}
+
+fn flag(b: u8) -> char {
+    if (0x20..0x7f).contains(&b) {
+        b as char
+    } else {
+        '\0'
+    }
+}
+
+fn valid_timestamp(t: PntTimestamp) -> Option<PntTimestamp> {
+    let leap = (t.year % 4 == 0 && t.year % 100 != 0) || t.year % 400 == 0;
+    let days = match t.month {
+        1 | 3 | 5 | 7 | 8 | 10 | 12 => 31,
+        4 | 6 | 9 | 11 => 30,
+        2 if leap => 29,
+        2 => 28,
+        _ => return None,
+    };
+    let ok = (1..=9999).contains(&t.year)
+        && (1..=days).contains(&t.day)
+        && (0..24).contains(&t.hour)
+        && (0..60).contains(&t.minute)
+        && (0..60).contains(&t.second);
+    ok.then_some(t)
+}
+
+/// Parses a whole `.pnt` file held in memory; `path` only names it in errors.
+///
+/// Returns the header and the raw `i16` force samples.
+pub fn parse_pnt(bytes: &[u8], path: &Path) -> Result<(PntHeader, Vec<i16>)> {
+    let bad = |field: &'static str, expected: String, found: String| PostError::BadPnt {
+        path: path.to_path_buf(),
+        field,
+        expected,
+        found,
+    };
+    if bytes.len() < PNT_HEADER_BYTES {
+        return Err(bad(
+            "header",
+            format!("at least {PNT_HEADER_BYTES} bytes"),
+            format!("{} bytes", bytes.len()),
+        ));
+    }
+    let h = &bytes[..PNT_HEADER_BYTES];
+    let i16_at = |o: usize| BigEndian::read_i16(&h[o..o + 2]);
+    let i32_at = |o: usize| BigEndian::read_i32(&h[o..o + 4]);
+    let f32_at = |o: usize| BigEndian::read_f32(&h[o..o + 4]);
+
+    let spatial_resolution_mm = f32_at(6);
+    if !(spatial_resolution_mm.is_finite() && spatial_resolution_mm > 0.0) {
+        return Err(bad(
+            "samples.spatialres (byte 6, f32 mm)",
+            "a finite positive sample spacing".into(),
+            format!("{spatial_resolution_mm}"),
+        ));
+    }
+    let force_conversion_n_per_count = f32_at(10);
+    if !(force_conversion_n_per_count.is_finite() && force_conversion_n_per_count > 0.0) {
+        return Err(bad(
+            "samples.conv.force (byte 10, f32 N/count)",
+            "a finite positive conversion factor".into(),
+            format!("{force_conversion_n_per_count}"),
+        ));
+    }
+    let force_sample_count = i32_at(358);
+    if force_sample_count < 0 {
+        return Err(bad(
+            "samples.force.count (byte 358, i32)",
+            "a non-negative sample count".into(),
+            format!("{force_sample_count}"),
+        ));
+    }
+    let n = force_sample_count as usize;
+    let needed = PNT_HEADER_BYTES + 2 * n;
+    if bytes.len() < needed {
+        return Err(bad(
+            "force samples",
+            format!("{n} samples (byte 358) = file of at least {needed} bytes"),
+            format!("{} bytes (truncated file?)", bytes.len()),
+        ));
+    }
+    let raw: Vec<i16> = bytes[PNT_HEADER_BYTES..needed]
+        .chunks_exact(2)
+        .map(BigEndian::read_i16)
+        .collect();
+
+    let timestamp = valid_timestamp(PntTimestamp {
+        year: i16_at(20),
+        month: i16_at(22),
+        day: i16_at(24),
+        hour: i16_at(26),
+        minute: i16_at(28),
+        second: i16_at(30),
+    });
+    let north_flag = flag(h[280]);
+    let east_flag = flag(h[281]);
+    let latitude_raw_deg = f32_at(264);
+    let longitude_raw_deg = f32_at(268);
+    let header = PntHeader {
+        firmware: i16_at(0),
+        samples_count_field: i32_at(2),
+        spatial_resolution_mm,
+        force_conversion_n_per_count,
+        timestamp,
+        speed_mm_per_s: f32_at(64),
+        filename: printable(&h[256..264]),
+        latitude_raw_deg,
+        longitude_raw_deg,
+        north_flag,
+        east_flag,
+        latitude_deg: signed_coordinate(latitude_raw_deg, north_flag, 'N', 90.0),
+        longitude_deg: signed_coordinate(longitude_raw_deg, east_flag, 'E', 180.0),
+        force_sample_count,
+        sensor_range_pc: i16_at(366),
+        sensor_sensitivity_pc_per_n: i16_at(370),
+        tip_diameter_um: i32_at(376),
+        overload_n: i16_at(380),
+        smp_serial: i16_at(384),
+        smp_length_mm: i16_at(386),
+    };
+    Ok((header, raw))
+}
+
+/// Reads a `.pnt` file from disk (header and raw samples).
+pub fn read_pnt(path: &Path) -> Result<(PntHeader, Vec<i16>)> {
+    let bytes = std::fs::read(path).map_err(|e| PostError::io(path, e))?;
+    parse_pnt(&bytes, path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn synthetic(n: i32, spacing: f32, conv: f32) -> Vec<u8> {
+        let mut b = vec![0u8; PNT_HEADER_BYTES + 2 * n.max(0) as usize];
+        BigEndian::write_f32(&mut b[6..10], spacing);
+        BigEndian::write_f32(&mut b[10..14], conv);
+        BigEndian::write_i32(&mut b[358..362], n);
+        for (k, v) in [2017i16, 1, 12, 7, 39, 26].iter().enumerate() {
+            BigEndian::write_i16(&mut b[20 + 2 * k..22 + 2 * k], *v);
+        }
+        BigEndian::write_f32(&mut b[264..268], 46.5);
+        BigEndian::write_f32(&mut b[268..272], 108.2);
+        b[280] = b'S';
+        b[281] = b'W';
+        for i in 0..n.max(0) as usize {
+            BigEndian::write_i16(&mut b[512 + 2 * i..514 + 2 * i], i as i16 - 3);
+        }
+        b
+    }
+
+    #[test]
+    fn decodes_a_synthetic_header_with_hemisphere_flags() {
+        let b = synthetic(5, 0.004, 0.5);
+        let (h, raw) = parse_pnt(&b, Path::new("x.pnt")).unwrap();
+        assert_eq!(raw, vec![-3, -2, -1, 0, 1]);
+        assert_eq!(h.latitude_deg, Some(-46.5));
+        assert_eq!(h.longitude_deg, Some(-108.19999694824219));
+        assert_eq!(h.timestamp.unwrap().to_string(), "2017-01-12T07:39:26");
+    }
+
+    #[test]
+    fn truncated_and_invalid_files_give_specific_errors() {
+        let p = Path::new("bad.pnt");
+        let short = parse_pnt(&[0u8; 100], p).unwrap_err().to_string();
+        assert!(
+            short.contains("bad.pnt") && short.contains("100 bytes"),
+            "{short}"
+        );
+        let mut b = synthetic(10, 0.004, 0.5);
+        b.truncate(512 + 8);
+        let e = parse_pnt(&b, p).unwrap_err().to_string();
+        assert!(e.contains("10 samples") && e.contains("truncated"), "{e}");
+        let b = synthetic(3, 0.0, 0.5);
+        let e = parse_pnt(&b, p).unwrap_err().to_string();
+        assert!(e.contains("spatialres"), "{e}");
+        let b = synthetic(3, 0.004, f32::NAN);
+        let e = parse_pnt(&b, p).unwrap_err().to_string();
+        assert!(e.contains("conv.force"), "{e}");
+        let b = synthetic(-1, 0.004, 0.5);
+        let e = parse_pnt(&b, p).unwrap_err().to_string();
+        assert!(e.contains("byte 358"), "{e}");
+    }
+
+    #[test]
+    fn impossible_timestamp_is_none() {
+        let mut b = synthetic(1, 0.004, 0.5);
+        BigEndian::write_i16(&mut b[22..24], 13);
+        let (h, _) = parse_pnt(&b, Path::new("x.pnt")).unwrap();
+        assert!(h.timestamp.is_none());
+    }
+}

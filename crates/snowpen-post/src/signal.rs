@@ -1,0 +1,214 @@
+//! Signal utilities for force–depth curves: moving average, binning to the SMP spacing,
+//! summary statistics and plot decimation.
+
+use crate::error::{PostError, Result};
+use serde::{Deserialize, Serialize};
+
+/// Sample spacing of the SMP [mm] (0.004134 mm in the real files).
+pub const SMP_SPACING_MM: f64 = 0.004134;
+
+/// Centred moving average over `window` samples (odd or even; the window around sample i spans
+/// `i − ⌊(w−1)/2⌋ ..= i + ⌊w/2⌋`), truncated at the ends (fewer samples averaged there).
+/// Prefix sums in f64 make it O(n). `window = 0` or `1` returns a copy.
+pub fn moving_average(values: &[f64], window: usize) -> Vec<f64> {
+    let n = values.len();
+    if window <= 1 || n == 0 {
+        return values.to_vec();
+    }
+    let mut prefix = Vec::with_capacity(n + 1);
+    prefix.push(0.0);
+    let mut acc = 0.0;
+    for v in values {
+        acc += v;
+        prefix.push(acc);
+    }
+    let before = (window - 1) / 2;
+    let after = window / 2;
+    (0..n)
+        .map(|i| {
+            let a = i.saturating_sub(before);
+            let b = (i + after + 1).min(n);
+            (prefix[b] - prefix[a]) / (b - a) as f64
+        })
+        .collect()
+}
+
+/// A force curve binned to a regular spacing.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BinnedCurve {
+    /// Bin start [mm]: bin k covers `[k·s, (k+1)·s)` and is reported at `k·s`, like an SMP
+    /// sample index × spacing.
+    pub distance_mm: Vec<f64>,
+    /// Mean force of the raw samples in the bin [N].
+    pub force_n: Vec<f64>,
+    /// Number of raw samples averaged in each bin.
+    pub count: Vec<u32>,
+    /// Bins between the first and last sample that held no raw sample (left out of the curve).
+    pub empty_bins: usize,
+}
+
+/// Bins `(depth_mm, force_n)` samples (depth ≥ 0, any order) into bins of `spacing_mm`, averaging
+/// the force in each bin. Samples at negative depth (before contact) are ignored.
+pub fn bin_to_spacing(depth_mm: &[f64], force_n: &[f64], spacing_mm: f64) -> Result<BinnedCurve> {
+    if !(spacing_mm.is_finite() && spacing_mm > 0.0) {
+        return Err(PostError::BadParam {
+            field: "spacing_mm",
+            message: format!("must be finite and > 0, got {spacing_mm}"),
+        });
+    }
+    if depth_mm.len() != force_n.len() {
+        return Err(PostError::BadSignal {
+            what: "binning".into(),
+            message: format!("{} depths but {} forces", depth_mm.len(), force_n.len()),
+        });
+    }
+    let mut sums: Vec<f64> = Vec::new();
+    let mut counts: Vec<u32> = Vec::new();
+    for (&d, &f) in depth_mm.iter().zip(force_n) {
+        if !(d.is_finite() && f.is_finite()) {
+            return Err(PostError::BadSignal {
+                what: "binning".into(),
+                message: format!("non-finite sample (depth {d} mm, force {f} N)"),
+            });
+        }
+        if d < 0.0 {
+            continue;
+        }
+        let k = (d / spacing_mm).floor() as usize;
+        if k >= sums.len() {
+            sums.resize(k + 1, 0.0);
+            counts.resize(k + 1, 0);
+        }
+        sums[k] += f;
+        counts[k] += 1;
+    }
+    let mut out = BinnedCurve {
+        distance_mm: Vec::new(),
+        force_n: Vec::new(),
+        count: Vec::new(),
+        empty_bins: 0,
+    };
+    let first = counts.iter().position(|&c| c > 0).unwrap_or(counts.len());
+    for (k, (&s, &c)) in sums.iter().zip(&counts).enumerate().skip(first) {
+        if c == 0 {
+            out.empty_bins += 1;
+            continue;
+        }
+        out.distance_mm.push(k as f64 * spacing_mm);
+        out.force_n.push(s / c as f64);
+        out.count.push(c);
+    }
+    Ok(out)
+}
+
+/// Summary statistics of a force series.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ForceStats {
+    /// Number of samples.
+    pub count: usize,
+    /// Mean force [N].
+    pub mean_n: f64,
+    /// Population standard deviation [N].
+    pub std_n: f64,
+    /// Largest force [N].
+    pub peak_n: f64,
+}
+
+/// Mean, standard deviation and peak (two-pass, fixed order); `None` for an empty series.
+pub fn force_stats(force_n: &[f64]) -> Option<ForceStats> {
+    if force_n.is_empty() {
+        return None;
+    }
+    let n = force_n.len() as f64;
+    let mean = force_n.iter().sum::<f64>() / n;
+    let var = force_n.iter().map(|f| (f - mean) * (f - mean)).sum::<f64>() / n;
+    Some(ForceStats {
+        count: force_n.len(),
+        mean_n: mean,
+        std_n: var.sqrt(),
+        peak_n: force_n.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+    })
+}
+
+/// Reduces a long series for plotting to at most `2·buckets` points, keeping each bucket's
+/// minimum and maximum (in their original order) so spikes stay visible.
+pub fn decimate_min_max(x: &[f64], y: &[f64], buckets: usize) -> Vec<(f64, f64)> {
+    let n = x.len().min(y.len());
+    if buckets == 0 || n <= 2 * buckets {
+        return x.iter().copied().zip(y.iter().copied()).take(n).collect();
+    }
+    let mut out = Vec::with_capacity(2 * buckets);
+    for b in 0..buckets {
+        let i0 = b * n / buckets;
+        let i1 = ((b + 1) * n / buckets).max(i0 + 1);
+        let (mut imin, mut imax) = (i0, i0);
+        for i in i0..i1 {
+            if y[i] < y[imin] {
+                imin = i;
+            }
+            if y[i] > y[imax] {
+                imax = i;
+            }
+        }
+        let (a, c) = if imin <= imax {
+            (imin, imax)
+        } else {
+            (imax, imin)
+        };
+        out.push((x[a], y[a]));
+        if c != a {
+            out.push((x[c], y[c]));
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn moving_average_matches_brute_force() {
+        let v: Vec<f64> = (0..37).map(|i| ((i * 7919) % 23) as f64).collect();
+        for w in [1usize, 2, 3, 4, 9, 50] {
+            let m = moving_average(&v, w);
+            for (i, mi) in m.iter().enumerate() {
+                let (a, b) = if w <= 1 {
+                    (i, i + 1)
+                } else {
+                    (i.saturating_sub((w - 1) / 2), (i + w / 2 + 1).min(v.len()))
+                };
+                let expect: f64 = v[a..b].iter().sum::<f64>() / (b - a) as f64;
+                assert!((mi - expect).abs() < 1e-12, "w {w} i {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn binning_averages_per_bin_and_counts_gaps() {
+        let d = [-0.1, 0.0, 0.5, 1.2, 1.9, 3.5];
+        let f = [9.0, 1.0, 3.0, 10.0, 20.0, 7.0];
+        let b = bin_to_spacing(&d, &f, 1.0).unwrap();
+        assert_eq!(b.distance_mm, vec![0.0, 1.0, 3.0]);
+        assert_eq!(b.force_n, vec![2.0, 15.0, 7.0]);
+        assert_eq!(b.count, vec![2, 2, 1]);
+        assert_eq!(b.empty_bins, 1);
+        assert!(bin_to_spacing(&d, &f, 0.0).is_err());
+        assert!(bin_to_spacing(&[f64::NAN], &[1.0], 1.0).is_err());
+    }
+
+    #[test]
+    fn stats_and_decimation() {
+        let s = force_stats(&[1.0, 2.0, 3.0, 6.0]).unwrap();
+        assert_eq!(s.mean_n, 3.0);
+        assert!((s.std_n - 3.5f64.sqrt()).abs() < 1e-15);
+        assert_eq!(s.peak_n, 6.0);
+        assert!(force_stats(&[]).is_none());
+        let x: Vec<f64> = (0..10_000).map(|i| i as f64).collect();
+        let mut y = vec![0.0; 10_000];
+        y[5_123] = 42.0;
+        let d = decimate_min_max(&x, &y, 100);
+        assert!(d.len() <= 200);
+        assert!(d.contains(&(5123.0, 42.0)));
+    }
+}
