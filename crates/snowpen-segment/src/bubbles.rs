@@ -1,0 +1,157 @@
+//! Air bubbles in impregnated samples: bubble cores, the partial-volume rule and the bubble phase.
+//!
+//! Rules (documented in `docs/segmentation.md`):
+//! 1. **Cores.** After a Gaussian pre-smoothing (σ = `bubble_smoothing_sigma_vox`), a voxel is a
+//!    *bubble core* voxel if its most probable class is the bubble class, a *liquid core* voxel
+//!    if it is the liquid class. Bubble cores are 26-connected components of at least
+//!    `bubble_min_voxels` voxels (smaller ones are noise).
+//! 2. **Partial volume.** On a bubble/liquid interface the blurred grey level passes through the
+//!    ice level. A voxel that is neither core, with the nearest bubble core voxel `b` at distance
+//!    `d_b`, and some liquid core voxel `l` at distance `d_l` with `d_b + d_l ≤ gap` and the
+//!    angle b–p–l above 135° (p lies between them), is a mixture voxel: its data term is set to
+//!    `+ΔD` (favouring pore). A voxel at a bubble–ice–liquid contact line has `b` and `l` at
+//!    about 90° and keeps its data term.
+//! 3. **Bubble phase.** After the ice/pore minimisation, pore voxels within
+//!    `bubble_dilation_vox` of a bubble core are bubble (phase 2); other pore voxels are liquid.
+
+use ndarray::{Array3, ArrayView3, Axis, Zip};
+use rayon::prelude::*;
+use snowpen_core::voxel::{edt, label_components, Connectivity, Outside};
+
+use crate::mixture::{ClassRole, GreyModel};
+
+/// Bubble and liquid cores of an impregnated sample.
+pub(crate) struct Cores {
+    /// Kept bubble core voxels.
+    pub bubble: Array3<bool>,
+    /// Liquid core voxels.
+    pub liquid: Array3<bool>,
+    /// Number of kept bubble components.
+    pub n_bubbles: u32,
+}
+
+/// Rule 1 on a pre-smoothed volume.
+pub(crate) fn find_cores(smoothed: ArrayView3<f32>, model: &GreyModel, min_voxels: u32) -> Cores {
+    let mut bubble = Array3::from_elem(smoothed.dim(), false);
+    let mut liquid = Array3::from_elem(smoothed.dim(), false);
+    Zip::from(&mut bubble)
+        .and(&mut liquid)
+        .and(smoothed)
+        .par_for_each(|b, l, &s| match model.most_probable(s as f64) {
+            ClassRole::AirBubble => *b = true,
+            ClassRole::PoreLiquid => *l = true,
+            _ => {}
+        });
+    let (labels, n) = label_components(bubble.view(), Connectivity::TwentySix);
+    let mut sizes = vec![0u64; n as usize + 1];
+    for &l in labels.iter() {
+        sizes[l as usize] += 1;
+    }
+    let keep: Vec<bool> = sizes
+        .iter()
+        .enumerate()
+        .map(|(i, &s)| i > 0 && s >= min_voxels as u64)
+        .collect();
+    let n_bubbles = keep.iter().filter(|&&k| k).count() as u32;
+    Zip::from(&mut bubble)
+        .and(&labels)
+        .par_for_each(|b, &l| *b = keep[l as usize]);
+    Cores {
+        bubble,
+        liquid,
+        n_bubbles,
+    }
+}
+
+/// Distance [voxels] from each voxel to the nearest kept bubble core voxel (0 on cores;
+/// +inf when there is no bubble).
+pub(crate) fn bubble_distance(cores: &Cores) -> Array3<f32> {
+    let not_core = cores.bubble.mapv(|b| !b);
+    edt(not_core.view(), [1.0; 3], Outside::Foreground)
+}
+
+/// Rule 2: sets `cost = pore_cost` on partial-volume voxels; returns how many.
+pub(crate) fn mark_partial_volume(
+    cost: &mut Array3<f32>,
+    cores: &Cores,
+    dist_b: &Array3<f32>,
+    gap: f64,
+    pore_cost: f32,
+) -> u64 {
+    if gap <= 0.0 || cores.n_bubbles == 0 {
+        return 0;
+    }
+    let (nz, ny, nx) = cost.dim();
+    let r = gap.ceil() as isize;
+    let bubble = &cores.bubble;
+    let liquid = &cores.liquid;
+    let inside = |k: isize, j: isize, i: isize| {
+        k >= 0 && j >= 0 && i >= 0 && (k as usize) < nz && (j as usize) < ny && (i as usize) < nx
+    };
+    let counts: Vec<u64> = cost
+        .axis_iter_mut(Axis(0))
+        .into_par_iter()
+        .enumerate()
+        .map(|(k, mut plane)| {
+            let mut n = 0u64;
+            for j in 0..ny {
+                for i in 0..nx {
+                    let db = dist_b[[k, j, i]] as f64;
+                    if bubble[[k, j, i]] || liquid[[k, j, i]] || db + 1.0 > gap {
+                        continue;
+                    }
+                    let (pk, pj, pi) = (k as isize, j as isize, i as isize);
+                    // Nearest bubble core voxel (first in raster order at the minimum distance).
+                    let rb = db.ceil() as isize;
+                    let mut best_b: Option<[isize; 3]> = None;
+                    let mut best_d2 = f64::INFINITY;
+                    for dk in -rb..=rb {
+                        for dj in -rb..=rb {
+                            for di in -rb..=rb {
+                                let (a, b, c) = (pk + dk, pj + dj, pi + di);
+                                if inside(a, b, c) && bubble[[a as usize, b as usize, c as usize]] {
+                                    let d2 = (dk * dk + dj * dj + di * di) as f64;
+                                    if d2 < best_d2 {
+                                        best_d2 = d2;
+                                        best_b = Some([dk, dj, di]);
+                                    }
+                                }
+                            }
+                        }
+                    }
+                    let Some(vb) = best_b else { continue };
+                    let db = best_d2.sqrt();
+                    let budget = gap - db;
+                    let mut found = false;
+                    'search: for dk in -r..=r {
+                        for dj in -r..=r {
+                            for di in -r..=r {
+                                let d2 = (dk * dk + dj * dj + di * di) as f64;
+                                if d2 > budget * budget {
+                                    continue;
+                                }
+                                let (a, b, c) = (pk + dk, pj + dj, pi + di);
+                                if !inside(a, b, c) || !liquid[[a as usize, b as usize, c as usize]]
+                                {
+                                    continue;
+                                }
+                                let dot = (vb[0] * dk + vb[1] * dj + vb[2] * di) as f64;
+                                // cos(angle) < −0.7071 ⇔ angle > 135°.
+                                if dot < -std::f64::consts::FRAC_1_SQRT_2 * db * d2.sqrt() {
+                                    found = true;
+                                    break 'search;
+                                }
+                            }
+                        }
+                    }
+                    if found {
+                        plane[[j, i]] = pore_cost;
+                        n += 1;
+                    }
+                }
+            }
+            n
+        })
+        .collect();
+    counts.iter().sum()
+}

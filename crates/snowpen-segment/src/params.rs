@@ -1,0 +1,151 @@
+//! Parameters of the `segment` stage (linfa style: `SegmentParams` → `check()` → valid params).
+
+use serde::{Deserialize, Serialize};
+
+use crate::mixture::ClassDecision;
+use crate::tv::TvOptions;
+use crate::SegmentError;
+
+/// Effective resolution used when `min_feature_radius_um` is not set [voxels].
+pub const DEFAULT_MIN_FEATURE_RADIUS_VOX: f64 = 1.0;
+
+/// How many grey-level classes the sample has.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum SampleKind {
+    /// Decide from the histogram fit (rule in [`crate::mixture`]).
+    #[default]
+    Auto,
+    /// Three classes: air bubbles, ice, impregnation liquid.
+    Impregnated,
+    /// Two classes: air (pore) and ice.
+    Dry,
+}
+
+/// Which grey-level class is ice (class order is not assumed; see [`crate::mixture`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum IceGreyLevel {
+    /// Middle class with three classes, brightest with two.
+    #[default]
+    Auto,
+    /// The class with the middle mean (three classes only).
+    Middle,
+    /// The brightest class.
+    Brightest,
+    /// The darkest class.
+    Darkest,
+}
+
+/// Parameters of [`crate::run`]. Every field has a documented default (`SegmentParams::default()`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SegmentParams {
+    /// Effective resolution [µm]: radius of the thinnest ice cylinder (neck, branch) — and of
+    /// the thinnest pore channel — the segmentation keeps; smaller ones are removed by the area
+    /// prior. Sets β = r_min·ΔD/2 (science.md §1.2; `docs/segmentation.md`). Default `None` =
+    /// [`DEFAULT_MIN_FEATURE_RADIUS_VOX`] (1.0) voxel.
+    pub min_feature_radius_um: Option<f64>,
+    /// Two or three classes. Default `Auto`.
+    pub sample_kind: SampleKind,
+    /// Which class is ice. Default `Auto`.
+    pub ice_grey_level: IceGreyLevel,
+    /// Class-count decision thresholds and EM cap (defaults in [`ClassDecision`]).
+    pub class_decision: ClassDecision,
+    /// Histogram bins for the fit (integer types: whole grey values per bin). Default 4096.
+    pub histogram_bins: usize,
+    /// Gaussian pre-smoothing [voxels] used only to find bubble and liquid cores. Default 1.0.
+    pub bubble_smoothing_sigma_vox: f64,
+    /// Bubble cores (26-connected) smaller than this many voxels are noise, not bubbles. Default 27.
+    pub bubble_min_voxels: u32,
+    /// Pore voxels within this distance [voxels] of a bubble core are bubble (phase 2). Default 1.5.
+    pub bubble_dilation_vox: f64,
+    /// Partial-volume rule: a voxel with a bubble core at distance `d_b`, a liquid core at
+    /// `d_l` on the opposite side (angle > 135°) and `d_b + d_l ≤` this [voxels] is a
+    /// bubble/liquid mixture, not ice: its data term is set to favour pore. 0 disables. Default 3.5.
+    pub partial_volume_gap_vox: f64,
+    /// Primal–dual solver options (defaults in [`TvOptions`]).
+    pub solver: TvOptions,
+}
+
+impl Default for SegmentParams {
+    fn default() -> Self {
+        Self {
+            min_feature_radius_um: None,
+            sample_kind: SampleKind::Auto,
+            ice_grey_level: IceGreyLevel::Auto,
+            class_decision: ClassDecision::default(),
+            histogram_bins: 4096,
+            bubble_smoothing_sigma_vox: 1.0,
+            bubble_min_voxels: 27,
+            bubble_dilation_vox: 1.5,
+            partial_volume_gap_vox: 3.5,
+            solver: TvOptions::default(),
+        }
+    }
+}
+
+/// Parameters that passed [`SegmentParams::check`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidSegmentParams(pub(crate) SegmentParams);
+
+impl ValidSegmentParams {
+    /// The checked parameters.
+    pub fn get(&self) -> &SegmentParams {
+        &self.0
+    }
+}
+
+fn bad(name: &'static str, problem: String) -> SegmentError {
+    SegmentError::BadParameter { name, problem }
+}
+
+impl SegmentParams {
+    /// Checks every range; the error names the field, the expected range and the value found.
+    pub fn check(&self) -> Result<ValidSegmentParams, SegmentError> {
+        if let Some(r) = self.min_feature_radius_um {
+            if !(r.is_finite() && r >= 0.0) {
+                return Err(bad("min_feature_radius_um", format!("expected a finite value ≥ 0 µm, got {r}")));
+            }
+        }
+        let d = &self.class_decision;
+        if !(d.min_class_weight.is_finite() && (0.0..0.5).contains(&d.min_class_weight)) {
+            return Err(bad("class_decision.min_class_weight", format!("expected 0 ≤ w < 0.5, got {}", d.min_class_weight)));
+        }
+        if !(d.min_separation_std.is_finite() && d.min_separation_std >= 0.0) {
+            return Err(bad("class_decision.min_separation_std", format!("expected ≥ 0, got {}", d.min_separation_std)));
+        }
+        if !d.min_gain_nats.is_finite() {
+            return Err(bad("class_decision.min_gain_nats", format!("expected a finite value, got {}", d.min_gain_nats)));
+        }
+        if d.em_max_iterations == 0 {
+            return Err(bad("class_decision.em_max_iterations", "expected ≥ 1, got 0".into()));
+        }
+        if !(16..=65536).contains(&self.histogram_bins) {
+            return Err(bad("histogram_bins", format!("expected 16..=65536, got {}", self.histogram_bins)));
+        }
+        if !(self.bubble_smoothing_sigma_vox.is_finite() && (0.0..=10.0).contains(&self.bubble_smoothing_sigma_vox)) {
+            return Err(bad("bubble_smoothing_sigma_vox", format!("expected 0..=10 voxels, got {}", self.bubble_smoothing_sigma_vox)));
+        }
+        if !(self.bubble_dilation_vox.is_finite() && (0.0..=10.0).contains(&self.bubble_dilation_vox)) {
+            return Err(bad("bubble_dilation_vox", format!("expected 0..=10 voxels, got {}", self.bubble_dilation_vox)));
+        }
+        if !(self.partial_volume_gap_vox.is_finite() && (0.0..=10.0).contains(&self.partial_volume_gap_vox)) {
+            return Err(bad("partial_volume_gap_vox", format!("expected 0..=10 voxels, got {}", self.partial_volume_gap_vox)));
+        }
+        let s = &self.solver;
+        if s.max_iterations == 0 {
+            return Err(bad("solver.max_iterations", "expected ≥ 1, got 0".into()));
+        }
+        if s.check_every == 0 {
+            return Err(bad("solver.check_every", "expected ≥ 1, got 0".into()));
+        }
+        if !(s.gap_tolerance.is_finite() && s.gap_tolerance >= 0.0) {
+            return Err(bad("solver.gap_tolerance", format!("expected a finite value ≥ 0, got {}", s.gap_tolerance)));
+        }
+        if s.block_core_vox < 8 {
+            return Err(bad("solver.block_core_vox", format!("expected ≥ 8 voxels, got {}", s.block_core_vox)));
+        }
+        Ok(ValidSegmentParams(self.clone()))
+    }
+}
