@@ -1,2 +1,59 @@
-//! Medial-axis sphere packing of grains with the (D, R_min) filter; bonds re-expressed on sphere pairs. (work in progress).
+//! Medial-axis sphere packing of grains with the (D, R_min) filter; bonds re-expressed on
+//! sphere pairs (the `packing` stage, science.md §3).
+//!
+//! # Method (per grain, in parallel; output in grain-id order)
+//! 1. **Distance map.** The grain is cut out of the label grid on its bounding box with a
+//!    one-voxel margin; d(p) = exact Euclidean distance from voxel centre p to the nearest voxel
+//!    centre *not in the grain* (pore, other grain or outside the volume). The ball B(p, d(p))
+//!    contains no voxel centre outside the grain, so on the label grid the union of spheres never
+//!    leaves the grain; as a continuous body it protrudes at most half a voxel past the voxel faces.
+//! 2. **Medial balls.** p is a centre if no 26-neighbour q has d(q) ≥ d(p) + |q − p| − margin
+//!    (otherwise the ball of q contains that of p). Radius r = d(p) − `radius_shrink_vox`.
+//!    Balls are sorted by decreasing radius, ties in raster order (z, y, x).
+//! 3. **Deletion rate D** ([`DeletionRule::Nested`], default). ρ(j, S) = min over selected
+//!    balls i with r_i ≥ r_j of |c_j − c_i| / r_i. Starting from S = {largest ball}, the ball of
+//!    largest ρ (ties: larger radius, lower index) is selected next; its ρ at that moment is its
+//!    level λ (non-increasing along the order). The balls kept at rate D are those with λ > D:
+//!    - D = 0 keeps every medial ball; D = 1 keeps only balls whose centre lies outside every
+//!      larger kept ball;
+//!    - every deleted ball j has its centre within D·r_i of a kept ball i with r_i ≥ r_j
+//!      (the guarantee of the sweep of science.md §3.2), and
+//!    - the order does not depend on D, so **kept(D₂) ⊆ kept(D₁) for D₂ ≥ D₁** (monotone).
+//!    The literal sweep of §3.2 (by decreasing radius, keep i, delete not-yet-kept j with
+//!    |c_j − c_i| < D·r_i) is available as [`DeletionRule::RadiusSweep`]; it is *not* monotone:
+//!    a unit test shows four balls where it keeps 2 at D = 0.5 and 3 at D = 0.7.
+//! 4. **R_min.** Balls with r < R_min (voxels) are dropped, except the largest ball. Because a
+//!    ball is only ever deleted by a larger one, the D-guarantee survives the R_min filter, and
+//!    the kept set is nested in R_min too.
+//! 5. **Connectivity.** If the union of the kept balls is not connected (overlap graph), the
+//!    shortest chain of deleted balls (first from balls ≥ R_min, then from any medial ball)
+//!    joining the largest ball's component to another is re-inserted, until connected. The
+//!    report counts these bridging balls and those below R_min.
+//!
+//! Clumps take mass, centre of mass and principal inertia from the grain table (voxels), not
+//! from the spheres. Bonds: see [`bonds`]. Metrics: see [`metrics`].
+//!
+//! # Units
+//! Lengths in the artifact are metres; parameters ending in `_vox` are in voxels of the label
+//! grid (isotropic grids only). The report gives radii in voxels and µm.
 #![warn(missing_docs)]
+
+pub mod bonds;
+mod error;
+pub mod geom;
+pub mod index;
+pub mod io;
+pub mod medial;
+pub mod metrics;
+mod params;
+pub mod rigid;
+pub mod select;
+mod stage;
+
+pub use error::PackingError;
+pub use io::{read_external_csv, read_packing, write_external_csv, write_packing};
+pub use params::{DeletionRule, PackingParams, ValidPackingParams};
+pub use stage::{run, GrainReport, PackingInput, PackingOutput, PackingReport};
+
+/// Version of the packing stage's output; bump when outputs change (cache keys include it).
+pub const STAGE_VERSION: u32 = 1;

@@ -1,0 +1,363 @@
+//! Thinning of a grain's medial balls: R_min filter, deletion rate D, connectivity repair.
+//!
+//! Input balls are sorted by decreasing radius (ties: raster order), index 0 is the largest.
+
+use crate::index::PointIndex;
+use crate::medial::Ball;
+use crate::params::DeletionRule;
+use std::cmp::Ordering;
+use std::collections::{BinaryHeap, VecDeque};
+
+/// Heap entry of the nested thinning: larger ρ first, then larger radius, then smaller index.
+#[derive(Debug, Clone, Copy)]
+struct Entry {
+    rho: f64,
+    radius: f64,
+    index: usize,
+}
+
+impl PartialEq for Entry {
+    fn eq(&self, other: &Self) -> bool {
+        self.cmp(other) == Ordering::Equal
+    }
+}
+impl Eq for Entry {}
+impl PartialOrd for Entry {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for Entry {
+    fn cmp(&self, other: &Self) -> Ordering {
+        self.rho
+            .total_cmp(&other.rho)
+            .then(self.radius.total_cmp(&other.radius))
+            .then(other.index.cmp(&self.index))
+    }
+}
+
+fn dist(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// Nested farthest-first thinning. Returns the balls kept at rate `d`, as ascending indices.
+///
+/// ρ(j, S) = min over selected i with r_i ≥ r_j of |c_j − c_i| / r_i ("distance in units of the
+/// larger, kept ball"). Starting from S = {ball 0}, repeatedly select the ball of largest ρ
+/// (ties: larger radius, then lower index); its insertion level λ is that ρ. λ is non-increasing
+/// along the order, and the order does not depend on `d`, so the balls with λ > d form a nested
+/// family: kept(d₂) ⊆ kept(d₁) for d₂ ≥ d₁. Every deleted ball j has its centre within d·r_i of a
+/// kept ball i with r_i ≥ r_j.
+pub fn nested_keep(balls: &[Ball], index: &PointIndex<3>, d: f64) -> Vec<usize> {
+    let n = balls.len();
+    if n == 0 {
+        return Vec::new();
+    }
+    if d <= 0.0 {
+        return (0..n).collect();
+    }
+    let mut rho = vec![f64::INFINITY; n];
+    let mut selected = vec![false; n];
+    let mut heap = BinaryHeap::with_capacity(n);
+    let c0 = balls[0].center;
+    let r0 = balls[0].radius;
+    selected[0] = true;
+    for j in 1..n {
+        rho[j] = dist(&balls[j].center, &c0) / r0;
+        heap.push(Entry {
+            rho: rho[j],
+            radius: balls[j].radius,
+            index: j,
+        });
+    }
+    while let Some(e) = heap.pop() {
+        let j = e.index;
+        if selected[j] || e.rho.to_bits() != rho[j].to_bits() {
+            continue; // stale entry
+        }
+        if e.rho <= d {
+            break; // every remaining ball has ρ ≤ d: deleted
+        }
+        selected[j] = true;
+        let cj = balls[j].center;
+        let rj = balls[j].radius;
+        // Only balls with ρ_k > |c_k − c_j| / r_j change; all ρ_k ≤ λ = e.rho.
+        for k in index.within(&cj, e.rho * rj) {
+            let k = k as usize;
+            if selected[k] || balls[k].radius > rj {
+                continue;
+            }
+            let new = dist(&balls[k].center, &cj) / rj;
+            if new < rho[k] {
+                rho[k] = new;
+                heap.push(Entry {
+                    rho: new,
+                    radius: balls[k].radius,
+                    index: k,
+                });
+            }
+        }
+    }
+    (0..n).filter(|&i| selected[i]).collect()
+}
+
+/// The literal sweep of science.md §3.2 at rate `d`: by decreasing radius, keep ball i and delete
+/// every not-yet-kept j with |c_j − c_i| < d·r_i. Returns ascending kept indices.
+pub fn sweep_keep(balls: &[Ball], index: &PointIndex<3>, d: f64) -> Vec<usize> {
+    let n = balls.len();
+    let mut deleted = vec![false; n];
+    let mut kept = Vec::new();
+    for i in 0..n {
+        if deleted[i] {
+            continue;
+        }
+        kept.push(i);
+        if d <= 0.0 {
+            continue;
+        }
+        let ri = balls[i].radius;
+        for j in index.within(&balls[i].center, d * ri) {
+            let j = j as usize;
+            if j > i && dist(&balls[j].center, &balls[i].center) < d * ri {
+                deleted[j] = true;
+            }
+        }
+    }
+    kept
+}
+
+/// Result of [`thin`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Thinned {
+    /// Kept ball indices, ascending (i.e. by decreasing radius).
+    pub kept: Vec<usize>,
+    /// Balls added by the connectivity repair (subset of `kept`).
+    pub bridging: usize,
+    /// Bridging balls below R_min.
+    pub bridging_below_r_min: usize,
+    /// True if the union of the kept balls is connected (overlap graph).
+    pub connected: bool,
+}
+
+/// Applies the rule at rate `d`, the R_min filter (`r_min` voxels; ball 0 always kept), then
+/// re-inserts deleted balls until the union is connected (bridges from balls ≥ R_min first,
+/// then from any medial ball).
+pub fn thin(balls: &[Ball], rule: DeletionRule, d: f64, r_min: f64) -> Thinned {
+    if balls.is_empty() {
+        return Thinned {
+            kept: Vec::new(),
+            bridging: 0,
+            bridging_below_r_min: 0,
+            connected: true,
+        };
+    }
+    let centers: Vec<[f64; 3]> = balls.iter().map(|b| b.center).collect();
+    let index = PointIndex::new(&centers);
+    let by_rule = match rule {
+        DeletionRule::Nested => nested_keep(balls, &index, d),
+        DeletionRule::RadiusSweep => sweep_keep(balls, &index, d),
+    };
+    let mut keep = vec![false; balls.len()];
+    for i in by_rule {
+        if i == 0 || balls[i].radius >= r_min {
+            keep[i] = true;
+        }
+    }
+    keep[0] = true;
+    let mut bridging = 0;
+    let mut bridging_below = 0;
+    let r_max = balls[0].radius;
+    let mut connected = false;
+    for tier in 0..2 {
+        loop {
+            let comp = components(balls, &keep, &index, r_max);
+            let main = comp[0];
+            if (0..balls.len()).all(|i| !keep[i] || comp[i] == main) {
+                connected = true;
+                break;
+            }
+            let allowed = |i: usize| keep[i] || tier == 1 || balls[i].radius >= r_min;
+            match bridge_path(balls, &keep, &comp, main, &index, r_max, allowed) {
+                Some(path) => {
+                    for i in path {
+                        keep[i] = true;
+                        bridging += 1;
+                        if balls[i].radius < r_min {
+                            bridging_below += 1;
+                        }
+                    }
+                }
+                None => break,
+            }
+        }
+        if connected {
+            break;
+        }
+    }
+    Thinned {
+        kept: (0..balls.len()).filter(|&i| keep[i]).collect(),
+        bridging,
+        bridging_below_r_min: bridging_below,
+        connected,
+    }
+}
+
+fn overlap(a: &Ball, b: &Ball) -> bool {
+    dist(&a.center, &b.center) < a.radius + b.radius
+}
+
+/// Component id of every kept ball (overlap graph); non-kept balls get `usize::MAX`.
+fn components(balls: &[Ball], keep: &[bool], index: &PointIndex<3>, r_max: f64) -> Vec<usize> {
+    let n = balls.len();
+    let mut comp = vec![usize::MAX; n];
+    let mut queue = VecDeque::new();
+    for s in 0..n {
+        if !keep[s] || comp[s] != usize::MAX {
+            continue;
+        }
+        comp[s] = s;
+        queue.push_back(s);
+        while let Some(i) = queue.pop_front() {
+            for j in index.within(&balls[i].center, balls[i].radius + r_max) {
+                let j = j as usize;
+                if keep[j] && comp[j] == usize::MAX && overlap(&balls[i], &balls[j]) {
+                    comp[j] = s;
+                    queue.push_back(j);
+                }
+            }
+        }
+    }
+    comp
+}
+
+/// Shortest chain (fewest added balls) of allowed, not-kept balls joining the main component to
+/// another component; returns the balls to add.
+fn bridge_path(
+    balls: &[Ball],
+    keep: &[bool],
+    comp: &[usize],
+    main: usize,
+    index: &PointIndex<3>,
+    r_max: f64,
+    allowed: impl Fn(usize) -> bool,
+) -> Option<Vec<usize>> {
+    let n = balls.len();
+    let mut parent = vec![usize::MAX; n];
+    let mut seen = vec![false; n];
+    let mut queue = VecDeque::new();
+    for i in 0..n {
+        if keep[i] && comp[i] == main {
+            seen[i] = true;
+            queue.push_back(i);
+        }
+    }
+    while let Some(i) = queue.pop_front() {
+        for j in index.within(&balls[i].center, balls[i].radius + r_max) {
+            let j = j as usize;
+            if seen[j] || !allowed(j) || !overlap(&balls[i], &balls[j]) {
+                continue;
+            }
+            seen[j] = true;
+            parent[j] = i;
+            if keep[j] {
+                // Reached another component (main members were all seen at the start).
+                let mut path = Vec::new();
+                let mut p = i;
+                while !keep[p] {
+                    path.push(p);
+                    p = parent[p];
+                }
+                return Some(path);
+            }
+            queue.push_back(j);
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ball(x: f64, y: f64, z: f64, r: f64) -> Ball {
+        Ball {
+            center: [x, y, z],
+            radius: r,
+        }
+    }
+
+    /// Five balls where the literal sweep keeps more balls at D = 0.7 than at D = 0.5
+    /// (A deletes B only at 0.7; B would have deleted C and E).
+    fn counterexample() -> Vec<Ball> {
+        vec![
+            ball(0.0, 0.0, 0.0, 10.0),  // A
+            ball(6.0, 0.0, 0.0, 9.9),   // B: 6 from A
+            ball(6.0, 4.9, 0.0, 9.5),   // C: 4.9 from B, 7.75 from A
+            ball(6.0, -4.9, 0.0, 9.4),  // E: 4.9 from B, 9.8 from C
+        ]
+    }
+
+    #[test]
+    fn literal_sweep_is_not_monotone_but_nested_rule_is() {
+        let b = counterexample();
+        let idx = PointIndex::new(&b.iter().map(|b| b.center).collect::<Vec<_>>());
+        assert_eq!(sweep_keep(&b, &idx, 0.5), vec![0, 1]);
+        assert_eq!(sweep_keep(&b, &idx, 0.7), vec![0, 2, 3]);
+        let mut prev: Option<Vec<usize>> = None;
+        for step in 0..=20 {
+            let d = step as f64 / 20.0;
+            let k = nested_keep(&b, &idx, d);
+            if let Some(p) = &prev {
+                assert!(k.iter().all(|i| p.contains(i)), "not nested at d = {d}");
+            }
+            prev = Some(k);
+        }
+    }
+
+    #[test]
+    fn nested_rule_is_nested_and_covers_on_random_balls() {
+        let mut s = 7u64;
+        let mut rnd = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut balls: Vec<Ball> = (0..400)
+            .map(|_| ball(rnd() * 30.0, rnd() * 20.0, rnd() * 10.0, 1.0 + rnd() * 5.0))
+            .collect();
+        balls.sort_by(|a, b| b.radius.total_cmp(&a.radius));
+        let idx = PointIndex::new(&balls.iter().map(|b| b.center).collect::<Vec<_>>());
+        let mut prev = nested_keep(&balls, &idx, 0.0);
+        assert_eq!(prev.len(), balls.len());
+        for d in [0.1, 0.3, 0.5, 0.7, 0.8, 0.9, 1.0] {
+            let k = nested_keep(&balls, &idx, d);
+            assert!(k.iter().all(|i| prev.binary_search(i).is_ok()), "d = {d}");
+            // Coverage: every deleted ball lies within d·r_i of a kept ball i with r_i ≥ r_j.
+            for j in 0..balls.len() {
+                if k.binary_search(&j).is_ok() {
+                    continue;
+                }
+                assert!(k.iter().any(|&i| balls[i].radius >= balls[j].radius
+                    && dist(&balls[i].center, &balls[j].center) <= d * balls[i].radius + 1e-12));
+            }
+            prev = k;
+        }
+    }
+
+    #[test]
+    fn repair_reconnects_through_small_balls() {
+        // A chain of 11 balls of radius 3, 1 apart, but the middle ones are small (1.2).
+        let mut balls: Vec<Ball> = (0..11)
+            .map(|i| {
+                let r = if (4..=6).contains(&i) { 1.2 } else { 3.0 };
+                ball(i as f64 * 1.5, 0.0, 0.0, r)
+            })
+            .collect();
+        balls.sort_by(|a, b| b.radius.total_cmp(&a.radius));
+        // R_min = 2 removes the small ones; the two ends then do not overlap (gap ≥ 6 - 6).
+        let t = thin(&balls, DeletionRule::Nested, 0.0, 2.0);
+        assert!(t.connected);
+        assert!(t.bridging_below_r_min >= 1);
+        let no_bridge: Vec<usize> = (0..balls.len()).filter(|&i| balls[i].radius >= 2.0).collect();
+        assert!(t.kept.len() > no_bridge.len());
+    }
+}

@@ -1,0 +1,389 @@
+//! The `packing` stage: grain labels + grain table + bond table → [`Packing`] + [`PackingReport`].
+
+use crate::bonds::{bond_pairs, interface_voxels};
+use crate::index::PointIndex;
+use crate::medial::{label_boxes, Ball, GrainPatch};
+use crate::metrics::{shape_counts, ShapeCounts};
+use crate::params::{PackingParams, ValidPackingParams};
+use crate::rigid::clump_from_grain;
+use crate::select::thin;
+use crate::PackingError;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use snowpen_core::{Bond, GrainProps, Packing, PackingBond, Progress, Sphere, Volume};
+use std::collections::{BTreeMap, BTreeSet};
+use std::time::Instant;
+
+/// Inputs of the packing stage (the `grains` artifact).
+#[derive(Debug, Clone, Copy)]
+pub struct PackingInput<'a> {
+    /// Grain labels (0 = not ice), isotropic voxels.
+    pub labels: &'a Volume<u32>,
+    /// One entry per label present in `labels` (rigid-body properties from the voxels).
+    pub grains: &'a [GrainProps],
+    /// Bonds between grains (`a < b`).
+    pub bonds: &'a [Bond],
+}
+
+/// Output of [`run`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct PackingOutput {
+    /// The packing artifact.
+    pub packing: Packing,
+    /// What was done and how accurate it is.
+    pub report: PackingReport,
+}
+
+/// Per-grain figures of a packing.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GrainReport {
+    /// Grain id.
+    pub id: u32,
+    /// Grain voxels.
+    pub voxel_count: u64,
+    /// Medial balls found (before R_min and D).
+    pub medial_spheres: usize,
+    /// Spheres kept.
+    pub spheres: usize,
+    /// Smallest kept radius [voxels].
+    pub smallest_radius_vox: f64,
+    /// Largest kept radius [voxels].
+    pub largest_radius_vox: f64,
+    /// Spheres re-inserted to keep the union connected.
+    pub bridging_spheres: usize,
+    /// Of those, spheres below R_min.
+    pub bridging_below_r_min: usize,
+    /// Whether the union of the kept spheres is connected.
+    pub connected: bool,
+    /// Voxel comparison of the union of spheres with the grain (if metrics were computed).
+    pub shape: Option<ShapeCounts>,
+}
+
+/// Report of one packing run (serde: written next to the artifact).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PackingReport {
+    /// Parameters used.
+    pub params: PackingParams,
+    /// Voxel edge [m].
+    pub voxel_m: f64,
+    /// Number of grains (clumps).
+    pub grain_count: usize,
+    /// Medial balls over all grains (before R_min and D).
+    pub medial_spheres: usize,
+    /// Spheres kept.
+    pub sphere_count: usize,
+    /// Mean spheres per grain.
+    pub spheres_per_grain_mean: f64,
+    /// Largest number of spheres in one grain.
+    pub spheres_per_grain_max: usize,
+    /// Smallest sphere radius [voxels].
+    pub smallest_radius_vox: f64,
+    /// Smallest sphere radius [µm].
+    pub smallest_radius_um: f64,
+    /// Volume-weighted volume error Σ|G \ U| / Σ|G| (None without metrics).
+    pub volume_error: Option<f64>,
+    /// Volume-weighted symmetric-difference error Σ|G Δ U| / Σ|G|.
+    pub symmetric_difference_error: Option<f64>,
+    /// Area-weighted surface error Σ|S_U − S_G| / Σ S_G.
+    pub surface_error: Option<f64>,
+    /// Bonds of the grains stage.
+    pub bond_count: usize,
+    /// Bonds with at least one sphere pair.
+    pub bonds_with_pairs: usize,
+    /// bonds_with_pairs / bond_count (1 when there is no bond).
+    pub bond_coverage: f64,
+    /// Sphere pairs over all bonds.
+    pub sphere_pairs: usize,
+    /// Bonds that got no sphere pair (a modelling error).
+    pub lost_bonds: Vec<(u32, u32)>,
+    /// Grains whose union of spheres could not be made connected.
+    pub disconnected_grains: Vec<u32>,
+    /// Spheres re-inserted for connectivity, all grains.
+    pub bridging_spheres: usize,
+    /// Of those, spheres below R_min.
+    pub bridging_below_r_min: usize,
+    /// Wall time of the stage [s] (not deterministic; everything else is).
+    pub runtime_s: f64,
+    /// Per-grain figures, by grain id.
+    pub grains: Vec<GrainReport>,
+}
+
+/// Runs the packing stage (see the crate docs for the method).
+///
+/// Per grain (in parallel, results in grain-id order): distance map on the grain's box, medial
+/// balls, thinning (rule at rate D, R_min, connectivity), optional metrics. Then clumps from the
+/// grain table and sphere pairs for every bond. Errors on anisotropic voxels, inconsistent grain
+/// or bond tables.
+pub fn run(
+    input: &PackingInput,
+    params: &ValidPackingParams,
+    progress: &dyn Progress,
+) -> Result<PackingOutput, PackingError> {
+    let t0 = Instant::now();
+    let p = params.get();
+    let labels = input.labels;
+    let voxel_m = labels
+        .isotropic_voxel_m()
+        .ok_or(PackingError::AnisotropicVoxels(labels.voxel_size_m))?;
+
+    let mut grains: Vec<&GrainProps> = input.grains.iter().collect();
+    grains.sort_by_key(|g| g.id);
+    for w in grains.windows(2) {
+        if w[0].id == w[1].id {
+            return Err(PackingError::DuplicateGrain(w[0].id));
+        }
+    }
+    let ids: BTreeSet<u32> = grains.iter().map(|g| g.id).collect();
+    check_bonds(input.bonds, &ids)?;
+
+    let max_label = labels
+        .data
+        .iter()
+        .copied()
+        .max()
+        .unwrap_or(0)
+        .max(ids.last().copied().unwrap_or(0));
+    let (boxes, first) = label_boxes(labels.data.view(), max_label);
+    for (l, b) in boxes.iter().enumerate() {
+        if b.is_some() && !ids.contains(&(l as u32)) {
+            return Err(PackingError::UnknownLabel {
+                label: l as u32,
+                voxel: first[l],
+            });
+        }
+    }
+    for g in &grains {
+        if g.id == 0 || boxes[g.id as usize].is_none() {
+            return Err(PackingError::EmptyGrain { id: g.id });
+        }
+    }
+
+    progress.begin("packing", grains.len() as u64);
+    let per_grain: Vec<(Vec<Ball>, GrainReport)> = grains
+        .par_iter()
+        .map(|g| {
+            let bbox = boxes[g.id as usize].expect("checked above");
+            let out = pack_grain(labels, g.id, bbox, p, voxel_m);
+            progress.advance(1);
+            out
+        })
+        .collect();
+
+    // Spheres in metres, grouped by grain id.
+    let mut spheres = Vec::new();
+    let mut ranges = BTreeMap::new();
+    for (g, (balls, _)) in grains.iter().zip(&per_grain) {
+        let start = spheres.len();
+        for b in balls {
+            spheres.push(Sphere {
+                center_m: [
+                    labels.origin_m[0] + b.center[0] * voxel_m,
+                    labels.origin_m[1] + b.center[1] * voxel_m,
+                    labels.origin_m[2] + b.center[2] * voxel_m,
+                ],
+                radius_m: b.radius * voxel_m,
+                clump: g.id,
+            });
+        }
+        ranges.insert(g.id, start..spheres.len());
+    }
+    let clumps = grains.iter().map(|g| clump_from_grain(g)).collect();
+
+    let interfaces = if input.bonds.is_empty() {
+        BTreeMap::new()
+    } else {
+        interface_voxels(labels.data.view(), |k, j, i| labels.voxel_center_m(k, j, i))
+    };
+    let (bonds, lost) = find_bond_pairs(
+        &spheres,
+        &ranges,
+        input.bonds.iter().map(|b| (b.a, b.b, b.area_m2)),
+        p.bond_tolerance_vox * voxel_m,
+        Some((&interfaces, (1.0 + p.bond_tolerance_vox) * voxel_m)),
+    );
+
+    let reports: Vec<GrainReport> = per_grain.into_iter().map(|(_, r)| r).collect();
+    let report = summarise(p, voxel_m, &spheres, reports, input.bonds.len(), &bonds, &lost, t0);
+    Ok(PackingOutput {
+        packing: Packing {
+            spheres,
+            clumps,
+            bonds,
+            lost_bonds: lost,
+        },
+        report,
+    })
+}
+
+fn check_bonds(bonds: &[Bond], ids: &BTreeSet<u32>) -> Result<(), PackingError> {
+    let mut seen = BTreeSet::new();
+    for b in bonds {
+        if b.a >= b.b {
+            return Err(PackingError::BadBond {
+                a: b.a,
+                b: b.b,
+                problem: "expected a < b",
+            });
+        }
+        for id in [b.a, b.b] {
+            if !ids.contains(&id) {
+                return Err(PackingError::BondUnknownGrain {
+                    a: b.a,
+                    b: b.b,
+                    missing: id,
+                });
+            }
+        }
+        if !(b.area_m2.is_finite() && b.area_m2 >= 0.0) {
+            return Err(PackingError::BadBond {
+                a: b.a,
+                b: b.b,
+                problem: "area_m2 must be finite and ≥ 0",
+            });
+        }
+        if !seen.insert((b.a, b.b)) {
+            return Err(PackingError::BadBond {
+                a: b.a,
+                b: b.b,
+                problem: "listed twice",
+            });
+        }
+    }
+    Ok(())
+}
+
+fn pack_grain(
+    labels: &Volume<u32>,
+    id: u32,
+    bbox: crate::medial::BBox,
+    p: &PackingParams,
+    voxel_m: f64,
+) -> (Vec<Ball>, GrainReport) {
+    let patch = GrainPatch::new(labels.data.view(), id, bbox);
+    let medial = patch.medial_balls(p.medial_margin_vox, p.radius_shrink_vox);
+    let t = thin(&medial, p.rule, p.d, p.r_min_vox);
+    let balls: Vec<Ball> = t.kept.iter().map(|&i| medial[i]).collect();
+    let shape = (p.compute_metrics && !balls.is_empty())
+        .then(|| shape_counts(&patch, &balls, p.metrics_supersampling, voxel_m));
+    let report = GrainReport {
+        id,
+        voxel_count: patch.voxel_count(),
+        medial_spheres: medial.len(),
+        spheres: balls.len(),
+        smallest_radius_vox: balls.iter().map(|b| b.radius).fold(f64::INFINITY, f64::min),
+        largest_radius_vox: balls.iter().map(|b| b.radius).fold(0.0, f64::max),
+        bridging_spheres: t.bridging,
+        bridging_below_r_min: t.bridging_below_r_min,
+        connected: t.connected,
+        shape,
+    };
+    (balls, report)
+}
+
+/// Interface voxel centres per label pair and the reach [m] a contact point may have from them.
+pub(crate) type InterfaceCheck<'a> = (&'a BTreeMap<(u32, u32), Vec<[f64; 3]>>, f64);
+
+/// Sphere pairs for every bond `(a, b, area)`; returns the bonds with pairs and the lost ones.
+pub(crate) fn find_bond_pairs(
+    spheres: &[Sphere],
+    ranges: &BTreeMap<u32, std::ops::Range<usize>>,
+    bonds: impl Iterator<Item = (u32, u32, f64)>,
+    tolerance_m: f64,
+    interfaces: Option<InterfaceCheck>,
+) -> (Vec<PackingBond>, Vec<(u32, u32)>) {
+    let mut bonds: Vec<(u32, u32, f64)> = bonds.collect();
+    bonds.sort_by_key(|x| (x.0, x.1)); // canonical order: by (a, b)
+    let members = |id: u32| -> Vec<(u32, Sphere)> {
+        ranges[&id]
+            .clone()
+            .map(|i| (i as u32, spheres[i]))
+            .collect()
+    };
+    let results: Vec<(u32, u32, f64, Vec<(u32, u32)>)> = bonds
+        .par_iter()
+        .map(|&(a, b, area)| {
+            let sa = members(a);
+            let sb = members(b);
+            let centres: Vec<[f64; 3]> = sb.iter().map(|s| s.1.center_m).collect();
+            let index_b = PointIndex::new(&centres);
+            let r_max_b = sb.iter().map(|s| s.1.radius_m).fold(0.0, f64::max);
+            let pairs = match interfaces {
+                Some((map, reach)) => {
+                    let pts = map.get(&(a, b)).map(|v| v.as_slice()).unwrap_or(&[]);
+                    let iface = PointIndex::new(pts);
+                    bond_pairs(&sa, &sb, &index_b, r_max_b, tolerance_m, Some((&iface, pts)), reach)
+                }
+                None => bond_pairs(&sa, &sb, &index_b, r_max_b, tolerance_m, None, 0.0),
+            };
+            (a, b, area, pairs)
+        })
+        .collect();
+    let mut with = Vec::new();
+    let mut lost = Vec::new();
+    for (a, b, area, pairs) in results {
+        if pairs.is_empty() {
+            lost.push((a, b));
+        } else {
+            with.push(PackingBond {
+                a,
+                b,
+                area_m2: area,
+                sphere_pairs: pairs,
+            });
+        }
+    }
+    (with, lost)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn summarise(
+    p: &PackingParams,
+    voxel_m: f64,
+    spheres: &[Sphere],
+    grains: Vec<GrainReport>,
+    bond_count: usize,
+    bonds: &[PackingBond],
+    lost: &[(u32, u32)],
+    t0: Instant,
+) -> PackingReport {
+    let n = grains.len();
+    let smallest_vox = spheres
+        .iter()
+        .map(|s| s.radius_m / voxel_m)
+        .fold(f64::INFINITY, f64::min);
+    let shapes: Vec<&ShapeCounts> = grains.iter().filter_map(|g| g.shape.as_ref()).collect();
+    let metrics = p.compute_metrics && !shapes.is_empty();
+    let sum = |f: &dyn Fn(&ShapeCounts) -> f64| shapes.iter().map(|s| f(s)).sum::<f64>();
+    let g_vox = sum(&|s| s.grain_vox);
+    let g_area = sum(&|s| s.grain_area_m2);
+    PackingReport {
+        params: p.clone(),
+        voxel_m,
+        grain_count: n,
+        medial_spheres: grains.iter().map(|g| g.medial_spheres).sum(),
+        sphere_count: spheres.len(),
+        spheres_per_grain_mean: if n > 0 { spheres.len() as f64 / n as f64 } else { 0.0 },
+        spheres_per_grain_max: grains.iter().map(|g| g.spheres).max().unwrap_or(0),
+        smallest_radius_vox: smallest_vox,
+        smallest_radius_um: smallest_vox * voxel_m * 1e6,
+        volume_error: metrics.then(|| sum(&|s| s.missed_vox) / g_vox),
+        symmetric_difference_error: metrics
+            .then(|| sum(&|s| s.missed_vox + s.excess_vox) / g_vox),
+        surface_error: metrics
+            .then(|| sum(&|s| (s.union_area_m2 - s.grain_area_m2).abs()) / g_area),
+        bond_count,
+        bonds_with_pairs: bonds.len(),
+        bond_coverage: if bond_count > 0 {
+            bonds.len() as f64 / bond_count as f64
+        } else {
+            1.0
+        },
+        sphere_pairs: bonds.iter().map(|b| b.sphere_pairs.len()).sum(),
+        lost_bonds: lost.to_vec(),
+        disconnected_grains: grains.iter().filter(|g| !g.connected).map(|g| g.id).collect(),
+        bridging_spheres: grains.iter().map(|g| g.bridging_spheres).sum(),
+        bridging_below_r_min: grains.iter().map(|g| g.bridging_below_r_min).sum(),
+        runtime_s: t0.elapsed().as_secs_f64(),
+        grains,
+    }
+}
