@@ -1,0 +1,161 @@
+//! Material, contact and numerical parameters of a DEM run, and their validation.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::DemError;
+
+/// Parameters of the contact law, the integrator and the numerics.
+///
+/// Every field has a documented default ([`DemParams::default`]); units are in the names.
+/// Validate with [`DemParams::check`] before use.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DemParams {
+    /// Young's modulus E of the spheres, walls and probe [Pa] (default 1e9). Normal stiffness
+    /// of a sphere pair is kn = 2·E·R1·E·R2/(E·R1 + E·R2); of a sphere on a wall or the probe
+    /// kn = E·R (Yade's box/wall convention, radius1 = radius2 = R).
+    pub young_modulus_pa: f64,
+    /// Shear to normal stiffness ratio ks/kn (Yade's CohFrictMat `poisson`) (default 0.3).
+    pub stiffness_ratio: f64,
+    /// Sphere–sphere Coulomb friction coefficient tan φ (default 0.2).
+    pub friction_coefficient: f64,
+    /// Sphere–probe Coulomb friction coefficient (default 0.1).
+    pub probe_friction_coefficient: f64,
+    /// Sphere–wall Coulomb friction coefficient (default 0.2).
+    pub wall_friction_coefficient: f64,
+    /// Cundall non-viscous damping λ in [0, 1) (default 0.2, Yade's NewtonIntegrator default).
+    pub damping: f64,
+    /// Gravity acceleration vector [m s⁻²] (default [0, 0, −9.81]).
+    pub gravity_m_s2: [f64; 3],
+    /// Time step as a fraction of the critical step (default 0.5). Used when `time_step_s` is None.
+    pub time_step_safety: f64,
+    /// Fixed time step [s]; None (default) → `time_step_safety` × critical step at start.
+    pub time_step_s: Option<f64>,
+    /// Allow a time step above the stability limit (default false: refuse to start). Only for
+    /// tests that demonstrate the instability and the watchdog.
+    pub allow_unstable_time_step: bool,
+    /// Verlet skin as a fraction of the mean sphere radius (default 0.2). Candidate pairs are those
+    /// within (R1 + R2 + skin); the lists are rebuilt when a sphere moved more than skin/2.
+    pub verlet_skin_fraction: f64,
+    /// Steps between two watchdog checks (default 100; 0 disables the watchdog).
+    pub watchdog_interval_steps: u64,
+    /// Speed above which the watchdog stops the run [m s⁻¹]; None (default) → 100 × the largest
+    /// prescribed speed (probe, walls, kinematic clumps), at least 1 m s⁻¹.
+    pub watchdog_max_speed_m_s: Option<f64>,
+    /// Use Yade's anti-ratcheting relative velocity (α = (R1+R2)/(R1+R2−u_n)) for sphere pairs
+    /// (default true, Yade's `avoidGranularRatcheting`).
+    pub avoid_granular_ratcheting: bool,
+}
+
+impl Default for DemParams {
+    fn default() -> Self {
+        Self {
+            young_modulus_pa: 1e9,
+            stiffness_ratio: 0.3,
+            friction_coefficient: 0.2,
+            probe_friction_coefficient: 0.1,
+            wall_friction_coefficient: 0.2,
+            damping: 0.2,
+            gravity_m_s2: [0.0, 0.0, -9.81],
+            time_step_safety: 0.5,
+            time_step_s: None,
+            allow_unstable_time_step: false,
+            verlet_skin_fraction: 0.2,
+            watchdog_interval_steps: 100,
+            watchdog_max_speed_m_s: None,
+            avoid_granular_ratcheting: true,
+        }
+    }
+}
+
+/// Parameters that passed [`DemParams::check`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ValidDemParams(DemParams);
+
+impl ValidDemParams {
+    /// The validated parameters.
+    pub fn get(&self) -> &DemParams {
+        &self.0
+    }
+}
+
+impl std::ops::Deref for ValidDemParams {
+    type Target = DemParams;
+    fn deref(&self) -> &DemParams {
+        &self.0
+    }
+}
+
+fn bad(field: &'static str, expected: &'static str, found: f64) -> DemError {
+    DemError::InvalidParameter {
+        field,
+        expected,
+        found: format!("{found}"),
+    }
+}
+
+impl DemParams {
+    /// Validate every field; the error names the field, what was expected and what was found.
+    pub fn check(&self) -> Result<ValidDemParams, DemError> {
+        let p = self;
+        if !(p.young_modulus_pa.is_finite() && p.young_modulus_pa > 0.0) {
+            return Err(bad(
+                "young_modulus_pa",
+                "finite and > 0",
+                p.young_modulus_pa,
+            ));
+        }
+        if !(p.stiffness_ratio.is_finite() && p.stiffness_ratio >= 0.0) {
+            return Err(bad("stiffness_ratio", "finite and >= 0", p.stiffness_ratio));
+        }
+        for (name, v) in [
+            ("friction_coefficient", p.friction_coefficient),
+            ("probe_friction_coefficient", p.probe_friction_coefficient),
+            ("wall_friction_coefficient", p.wall_friction_coefficient),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(name, "finite and >= 0", v));
+            }
+        }
+        if !(p.damping.is_finite() && (0.0..1.0).contains(&p.damping)) {
+            return Err(bad("damping", "in [0, 1)", p.damping));
+        }
+        for g in p.gravity_m_s2 {
+            if !g.is_finite() {
+                return Err(bad("gravity_m_s2", "finite components", g));
+            }
+        }
+        if !(p.time_step_safety.is_finite() && p.time_step_safety > 0.0) {
+            return Err(bad(
+                "time_step_safety",
+                "finite and > 0",
+                p.time_step_safety,
+            ));
+        }
+        if p.time_step_safety > 1.0 && !p.allow_unstable_time_step {
+            return Err(bad(
+                "time_step_safety",
+                "<= 1 (above 1 the step exceeds the stability limit; set allow_unstable_time_step to force it)",
+                p.time_step_safety,
+            ));
+        }
+        if let Some(dt) = p.time_step_s {
+            if !(dt.is_finite() && dt > 0.0) {
+                return Err(bad("time_step_s", "finite and > 0", dt));
+            }
+        }
+        if !(p.verlet_skin_fraction.is_finite() && p.verlet_skin_fraction > 0.0) {
+            return Err(bad(
+                "verlet_skin_fraction",
+                "finite and > 0",
+                p.verlet_skin_fraction,
+            ));
+        }
+        if let Some(v) = p.watchdog_max_speed_m_s {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad("watchdog_max_speed_m_s", "finite and > 0", v));
+            }
+        }
+        Ok(ValidDemParams(p.clone()))
+    }
+}

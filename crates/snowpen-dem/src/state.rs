@@ -1,0 +1,725 @@
+//! The caller-owned simulation state: clumps, member spheres, walls, probe, contacts, energy
+//! budget and event log. Everything needed to continue a run bit for bit lives here (the
+//! [`crate::Solver`] only holds scratch buffers), so a serialised `State` is a checkpoint.
+
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::error::DemError;
+use crate::geometry::{Probe, Wall};
+
+/// 3-vector of f64 used throughout.
+pub type V3 = Vector3<f64>;
+
+/// Rigid clumps (structure of arrays, one entry per clump).
+///
+/// Velocities and angular momenta are leap-frog half-step values: before a step they belong
+/// to t − dt/2, after it to t + dt/2. Positions and orientations belong to t.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct Clumps {
+    /// Mass [kg].
+    pub mass_kg: Vec<f64>,
+    /// Principal moments of inertia about the centre of mass [kg m²] (body frame axes).
+    pub principal_inertia_kg_m2: Vec<V3>,
+    /// Centre of mass [m].
+    pub position_m: Vec<V3>,
+    /// Orientation: rotation from the body (principal) frame to the world frame.
+    pub orientation: Vec<UnitQuaternion<f64>>,
+    /// Centre-of-mass velocity [m s⁻¹].
+    pub velocity_m_s: Vec<V3>,
+    /// Angular momentum about the centre of mass, world frame [kg m² s⁻¹].
+    pub angular_momentum_kg_m2_s: Vec<V3>,
+    /// Angular velocity, world frame [rad s⁻¹].
+    pub angular_velocity_rad_s: Vec<V3>,
+    /// Kinematic clumps move at their prescribed (constant) velocity and angular velocity;
+    /// contact forces on them are recorded in `force_n`/`torque_n_m` but do not move them.
+    pub kinematic: Vec<bool>,
+    /// Member spheres of clump c are `first_sphere[c] .. first_sphere[c+1]` (length n + 1).
+    pub first_sphere: Vec<u32>,
+    /// Resultant contact force on the clump at the last step (gravity excluded) [N].
+    pub force_n: Vec<V3>,
+    /// Resultant contact torque about the centre of mass at the last step [N m].
+    pub torque_n_m: Vec<V3>,
+}
+
+impl Clumps {
+    /// Number of clumps.
+    pub fn len(&self) -> usize {
+        self.mass_kg.len()
+    }
+    /// True if there is no clump.
+    pub fn is_empty(&self) -> bool {
+        self.mass_kg.is_empty()
+    }
+}
+
+/// Member spheres (structure of arrays), grouped contiguously by clump.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct Spheres {
+    /// Clump index of each sphere.
+    pub clump: Vec<u32>,
+    /// Centre in the clump's body frame, relative to its centre of mass [m].
+    pub offset_body_m: Vec<V3>,
+    /// Radius [m].
+    pub radius_m: Vec<f64>,
+    /// World position of the centre at time t [m] (derived from the clump pose).
+    pub position_m: Vec<V3>,
+    /// World velocity of the centre (half step, like the clump's) [m s⁻¹].
+    pub velocity_m_s: Vec<V3>,
+}
+
+impl Spheres {
+    /// Number of spheres.
+    pub fn len(&self) -> usize {
+        self.radius_m.len()
+    }
+    /// True if there is no sphere.
+    pub fn is_empty(&self) -> bool {
+        self.radius_m.is_empty()
+    }
+}
+
+/// Contact flag: the interaction is real (forces are computed). Candidates without it are
+/// Verlet-list neighbours that do not touch yet.
+pub const FLAG_ACTIVE: u8 = 1;
+/// Contact flag: the interaction carries an intact cohesive bond.
+pub const FLAG_BONDED: u8 = 2;
+
+/// Persistent state of one contact (history variables of the law).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct ContactState {
+    /// [`FLAG_ACTIVE`] | [`FLAG_BONDED`].
+    pub flags: u8,
+    /// Reference normal displacement u_n^p [m]: Fn = kn (u_n − u_n^p). Bonds start force-free
+    /// with u_n^p = u_n at creation (negative for a gap).
+    pub reference_overlap_m: f64,
+    /// Contact normal at the last evaluation (from body 1 to body 2).
+    pub normal: [f64; 3],
+    /// Shear force on body 2, world frame [N] (rotated with the contact frame).
+    pub shear_force_n: [f64; 3],
+    /// Normal (tensile) strength a_n [N] (0 unless bonded).
+    pub normal_strength_n: f64,
+    /// Shear strength a_s [N] (0 unless bonded).
+    pub shear_strength_n: f64,
+}
+
+/// Result of the last evaluation of one contact.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct ContactOutput {
+    /// Total force on body 2 (= minus the force on body 1) [N]: Fn·n + Fs.
+    pub force_n: [f64; 3],
+    /// Normal overlap u_n = R1 + R2 − distance (sphere pair) or R − distance (boundary) [m].
+    pub overlap_m: f64,
+}
+
+/// A list of contacts sorted by (body 1, body 2). For sphere pairs body 1 < body 2 are sphere
+/// indices; for boundary contacts body 1 is the sphere and body 2 the kinematic body
+/// ([`BoundaryBody::code`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct ContactList {
+    /// Body 1 of each contact.
+    pub body1: Vec<u32>,
+    /// Body 2 of each contact.
+    pub body2: Vec<u32>,
+    /// History variables.
+    pub state: Vec<ContactState>,
+    /// Last evaluation.
+    pub output: Vec<ContactOutput>,
+}
+
+impl ContactList {
+    /// Number of entries (active contacts and inactive candidates).
+    pub fn len(&self) -> usize {
+        self.body1.len()
+    }
+    /// True if empty.
+    pub fn is_empty(&self) -> bool {
+        self.body1.is_empty()
+    }
+    /// Number of active (touching or bonded) contacts.
+    pub fn active_count(&self) -> usize {
+        self.state
+            .iter()
+            .filter(|s| s.flags & FLAG_ACTIVE != 0)
+            .count()
+    }
+    /// Number of intact bonds.
+    pub fn bonded_count(&self) -> usize {
+        self.state
+            .iter()
+            .filter(|s| s.flags & FLAG_BONDED != 0)
+            .count()
+    }
+    /// Index of the entry for the pair (a, b) (order-insensitive for sphere pairs), if present.
+    pub fn find(&self, a: u32, b: u32) -> Option<usize> {
+        let key = (a.min(b), a.max(b));
+        self.find_exact(key.0, key.1)
+    }
+    /// Index of the entry (body1, body2) exactly, if present.
+    pub fn find_exact(&self, body1: u32, body2: u32) -> Option<usize> {
+        // Binary search on the sorted (body1, body2) keys.
+        let (mut lo, mut hi) = (0usize, self.len());
+        while lo < hi {
+            let mid = (lo + hi) / 2;
+            let k = (self.body1[mid], self.body2[mid]);
+            if k < (body1, body2) {
+                lo = mid + 1;
+            } else {
+                hi = mid;
+            }
+        }
+        (lo < self.len() && self.body1[lo] == body1 && self.body2[lo] == body2).then_some(lo)
+    }
+    pub(crate) fn clear(&mut self) {
+        self.body1.clear();
+        self.body2.clear();
+        self.state.clear();
+        self.output.clear();
+    }
+    pub(crate) fn push(&mut self, b1: u32, b2: u32, s: ContactState, o: ContactOutput) {
+        self.body1.push(b1);
+        self.body2.push(b2);
+        self.state.push(s);
+        self.output.push(o);
+    }
+}
+
+/// A kinematic body a sphere can touch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum BoundaryBody {
+    /// Wall number k of [`State::walls`].
+    Wall(u32),
+    /// The probe.
+    Probe,
+}
+
+impl BoundaryBody {
+    /// Code used as body 2 in [`State::boundary_contacts`]: walls 0..n, probe = u32::MAX.
+    pub fn code(self) -> u32 {
+        match self {
+            BoundaryBody::Wall(k) => k,
+            BoundaryBody::Probe => u32::MAX,
+        }
+    }
+    /// Inverse of [`BoundaryBody::code`].
+    pub fn from_code(c: u32) -> Self {
+        if c == u32::MAX {
+            BoundaryBody::Probe
+        } else {
+            BoundaryBody::Wall(c)
+        }
+    }
+}
+
+/// How a bond broke.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum BreakMode {
+    /// Tensile normal force exceeded the normal strength (−Fn > a_n).
+    Tension,
+    /// Shear force exceeded a_s + Fn·tan φ.
+    Shear,
+}
+
+/// One bond rupture.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BondBreak {
+    /// Simulated time [s].
+    pub time_s: f64,
+    /// Step number.
+    pub step: u64,
+    /// First sphere (smaller index).
+    pub sphere_a: u32,
+    /// Second sphere.
+    pub sphere_b: u32,
+    /// Mode.
+    pub mode: BreakMode,
+    /// Normal force at rupture (positive in compression) [N].
+    pub normal_force_n: f64,
+    /// Magnitude of the (trial) shear force at rupture [N].
+    pub shear_force_n: f64,
+}
+
+/// Energy budget [J], accumulated since the start of the run. At any time
+/// kinetic + elastic + dissipated ≈ initial + inputs ([`EnergyBudget::residual_j`] is constant
+/// up to O(dt²) for the leap-frog scheme).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct EnergyBudget {
+    /// Kinetic energy of the dynamic clumps (translation + rotation) at time t (on-step estimate
+    /// from the mean of the two half-step velocities) [J].
+    pub kinetic_j: f64,
+    /// Elastic energy stored in active contacts ½Fn²/kn + ½|Fs|²/ks at time t [J].
+    pub elastic_j: f64,
+    /// Dissipated by Coulomb sliding (Yade: (F_trial − F_s)·F_s/ks) [J].
+    pub friction_dissipated_j: f64,
+    /// Dissipated by Cundall damping (work of the damping forces and torques) [J].
+    pub damping_dissipated_j: f64,
+    /// Elastic energy released when contacts were deleted (bond ruptures, separations) [J].
+    pub released_at_deletion_j: f64,
+    /// Work of gravity on the dynamic clumps [J].
+    pub gravity_work_j: f64,
+    /// Work done by the probe on the spheres [J].
+    pub probe_work_j: f64,
+    /// Work done by moving walls on the spheres [J].
+    pub wall_work_j: f64,
+    /// Work done by kinematic clumps on the other bodies [J].
+    pub kinematic_work_j: f64,
+    /// Value of the residual at step 0 (set by the first step) [J].
+    pub initial_residual_j: f64,
+}
+
+impl EnergyBudget {
+    /// kinetic + elastic + dissipated − inputs [J]; constant for a consistent run.
+    pub fn residual_j(&self) -> f64 {
+        self.kinetic_j
+            + self.elastic_j
+            + self.friction_dissipated_j
+            + self.damping_dissipated_j
+            + self.released_at_deletion_j
+            - self.gravity_work_j
+            - self.probe_work_j
+            - self.wall_work_j
+            - self.kinematic_work_j
+    }
+    /// Sum of the work inputs (gravity, probe, walls, kinematic clumps) [J].
+    pub fn input_work_j(&self) -> f64 {
+        self.gravity_work_j + self.probe_work_j + self.wall_work_j + self.kinematic_work_j
+    }
+}
+
+/// Broad-phase bookkeeping that must survive a restart (so a restarted run rebuilds its lists
+/// at the same steps as an uninterrupted one).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct VerletState {
+    /// Sphere positions at the last sphere-pair list build [m].
+    pub sphere_reference_m: Vec<V3>,
+    /// Sphere positions at the last boundary list build [m].
+    pub boundary_sphere_reference_m: Vec<V3>,
+    /// Probe tip position at the last boundary list build [m].
+    pub probe_reference_m: V3,
+    /// Wall points at the last boundary list build [m].
+    pub wall_reference_m: Vec<V3>,
+    /// Skin distance [m] (0 until the first build).
+    pub skin_m: f64,
+    /// Number of sphere-pair list builds so far.
+    pub pair_builds: u64,
+    /// Number of boundary list builds so far.
+    pub boundary_builds: u64,
+    /// True when the lists must be rebuilt before the next force evaluation.
+    pub dirty: bool,
+}
+
+/// A caller-created cohesive bond between two spheres of different clumps.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BondSpec {
+    /// First sphere index.
+    pub sphere_a: u32,
+    /// Second sphere index.
+    pub sphere_b: u32,
+    /// Tensile strength a_n [N] (e.g. σ·A/N).
+    pub normal_strength_n: f64,
+    /// Shear strength a_s [N] (e.g. τ·A/N).
+    pub shear_strength_n: f64,
+}
+
+/// Description of one clump for [`State::add_clump`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClumpSpec {
+    /// Mass [kg].
+    pub mass_kg: f64,
+    /// Centre of mass, world frame [m].
+    pub center_of_mass_m: [f64; 3],
+    /// Principal moments of inertia [kg m²].
+    pub principal_inertia_kg_m2: [f64; 3],
+    /// Orientation body → world (columns of its rotation matrix are the principal axes).
+    pub orientation: UnitQuaternion<f64>,
+    /// Member spheres: centre (world frame) [m] and radius [m].
+    pub spheres: Vec<([f64; 3], f64)>,
+    /// Initial velocity of the centre of mass [m s⁻¹].
+    pub velocity_m_s: [f64; 3],
+    /// Initial angular velocity (world) [rad s⁻¹].
+    pub angular_velocity_rad_s: [f64; 3],
+    /// Kinematic (prescribed motion) instead of dynamic.
+    pub kinematic: bool,
+}
+
+impl ClumpSpec {
+    /// A dynamic clump at rest with identity orientation.
+    pub fn new(
+        mass_kg: f64,
+        center_of_mass_m: [f64; 3],
+        principal_inertia_kg_m2: [f64; 3],
+        spheres: Vec<([f64; 3], f64)>,
+    ) -> Self {
+        Self {
+            mass_kg,
+            center_of_mass_m,
+            principal_inertia_kg_m2,
+            orientation: UnitQuaternion::identity(),
+            spheres,
+            velocity_m_s: [0.0; 3],
+            angular_velocity_rad_s: [0.0; 3],
+            kinematic: false,
+        }
+    }
+
+    /// A single sphere of density ρ as its own clump (m = 4/3πr³ρ, I = 2/5 m r²).
+    pub fn sphere(center_m: [f64; 3], radius_m: f64, density_kg_m3: f64) -> Self {
+        let m = 4.0 / 3.0 * std::f64::consts::PI * radius_m.powi(3) * density_kg_m3;
+        let i = 0.4 * m * radius_m * radius_m;
+        Self::new(m, center_m, [i; 3], vec![(center_m, radius_m)])
+    }
+
+    /// Set the orientation from principal axes given as world-frame unit vectors
+    /// (`axes[k]` is the axis of `principal_inertia_kg_m2[k]`). A left-handed set is made
+    /// right-handed by flipping the third axis.
+    pub fn with_principal_axes(mut self, axes: [[f64; 3]; 3]) -> Self {
+        let a0 = V3::from(axes[0]);
+        let a1 = V3::from(axes[1]);
+        let mut a2 = V3::from(axes[2]);
+        if a0.cross(&a1).dot(&a2) < 0.0 {
+            a2 = -a2;
+        }
+        let m = Matrix3::from_columns(&[a0, a1, a2]);
+        let rot = nalgebra::Rotation3::from_matrix(&m);
+        self.orientation = UnitQuaternion::from_rotation_matrix(&rot);
+        self
+    }
+
+    /// Set the initial velocity and angular velocity.
+    pub fn with_velocity(mut self, v_m_s: [f64; 3], w_rad_s: [f64; 3]) -> Self {
+        self.velocity_m_s = v_m_s;
+        self.angular_velocity_rad_s = w_rad_s;
+        self
+    }
+
+    /// Make the clump kinematic (moves at its prescribed velocity).
+    pub fn kinematic(mut self) -> Self {
+        self.kinematic = true;
+        self
+    }
+}
+
+/// The full, serialisable simulation state (a checkpoint).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct State {
+    /// Simulated time t [s].
+    pub time_s: f64,
+    /// Steps done.
+    pub step_count: u64,
+    /// Time step [s] (0 until the solver fixes it at the first step).
+    pub time_step_s: f64,
+    /// Clumps.
+    pub clumps: Clumps,
+    /// Member spheres.
+    pub spheres: Spheres,
+    /// Planar walls.
+    pub walls: Vec<Wall>,
+    /// Optional kinematic probe.
+    pub probe: Option<Probe>,
+    /// Sphere–sphere contacts and Verlet candidates, sorted by (i, j), i < j.
+    pub contacts: ContactList,
+    /// Sphere–wall / sphere–probe contacts and candidates, sorted by (sphere, body code).
+    pub boundary_contacts: ContactList,
+    /// Energy budget.
+    pub energy: EnergyBudget,
+    /// Bond ruptures in order of occurrence.
+    pub bond_breaks: Vec<BondBreak>,
+    /// Broad-phase bookkeeping.
+    pub verlet: VerletState,
+    /// Incremented whenever a contact list is rebuilt (lets the solver refresh its indices).
+    pub contacts_generation: u64,
+    /// Record the probe force every this many steps into `probe_log` (0 = off; set to 1 by
+    /// [`State::set_probe`] when it is 0).
+    pub probe_log_interval_steps: u64,
+    /// Probe force history.
+    pub probe_log: Vec<ProbeSample>,
+}
+
+/// One probe force sample.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ProbeSample {
+    /// Time t of the force evaluation [s].
+    pub time_s: f64,
+    /// Tip height z at that time [m].
+    pub tip_z_m: f64,
+    /// Force of the spheres on the probe [N].
+    pub force_n: [f64; 3],
+}
+
+fn finite3(v: &[f64; 3]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+impl State {
+    /// An empty state.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Append a clump and its member spheres; returns the clump index. Body-frame offsets
+    /// are computed from the given world positions, the centre of mass and the orientation.
+    pub fn add_clump(&mut self, spec: &ClumpSpec) -> Result<u32, DemError> {
+        let index = self.clumps.len();
+        let err = |problem: String| DemError::InvalidInput {
+            what: "clump",
+            index,
+            problem,
+        };
+        if !(spec.mass_kg.is_finite() && spec.mass_kg > 0.0) {
+            return Err(err(format!("mass_kg must be > 0, found {}", spec.mass_kg)));
+        }
+        if !spec
+            .principal_inertia_kg_m2
+            .iter()
+            .all(|i| i.is_finite() && *i > 0.0)
+        {
+            return Err(err(format!(
+                "principal_inertia_kg_m2 must be > 0, found {:?}",
+                spec.principal_inertia_kg_m2
+            )));
+        }
+        let [i0, i1, i2] = spec.principal_inertia_kg_m2;
+        let tol = 1e-9 * (i0 + i1 + i2);
+        if i0 > i1 + i2 + tol || i1 > i0 + i2 + tol || i2 > i0 + i1 + tol {
+            return Err(err(format!(
+                "principal moments {:?} violate the triangle inequality (not a rigid body)",
+                spec.principal_inertia_kg_m2
+            )));
+        }
+        if !finite3(&spec.center_of_mass_m)
+            || !finite3(&spec.velocity_m_s)
+            || !finite3(&spec.angular_velocity_rad_s)
+        {
+            return Err(err("non-finite position or velocity".into()));
+        }
+        if spec.spheres.is_empty() {
+            return Err(err("has no member sphere".into()));
+        }
+        if self.clumps.first_sphere.is_empty() {
+            self.clumps.first_sphere.push(0);
+        }
+        let q = spec.orientation;
+        let com = V3::from(spec.center_of_mass_m);
+        let v = V3::from(spec.velocity_m_s);
+        let w = V3::from(spec.angular_velocity_rad_s);
+        for (k, (c, r)) in spec.spheres.iter().enumerate() {
+            if !(finite3(c) && r.is_finite() && *r > 0.0) {
+                return Err(DemError::InvalidInput {
+                    what: "sphere",
+                    index: self.spheres.len() + k,
+                    problem: format!("centre {c:?} radius {r}: need finite centre and radius > 0"),
+                });
+            }
+        }
+        for (c, r) in &spec.spheres {
+            let x = V3::from(*c);
+            self.spheres.clump.push(index as u32);
+            self.spheres
+                .offset_body_m
+                .push(q.inverse_transform_vector(&(x - com)));
+            self.spheres.radius_m.push(*r);
+            self.spheres.position_m.push(x);
+            self.spheres.velocity_m_s.push(v + w.cross(&(x - com)));
+        }
+        let inertia = V3::from(spec.principal_inertia_kg_m2);
+        let w_body = q.inverse_transform_vector(&w);
+        let l = q.transform_vector(&inertia.component_mul(&w_body));
+        self.clumps.mass_kg.push(spec.mass_kg);
+        self.clumps.principal_inertia_kg_m2.push(inertia);
+        self.clumps.position_m.push(com);
+        self.clumps.orientation.push(q);
+        self.clumps.velocity_m_s.push(v);
+        self.clumps.angular_momentum_kg_m2_s.push(l);
+        self.clumps.angular_velocity_rad_s.push(w);
+        self.clumps.kinematic.push(spec.kinematic);
+        self.clumps.first_sphere.push(self.spheres.len() as u32);
+        self.clumps.force_n.push(V3::zeros());
+        self.clumps.torque_n_m.push(V3::zeros());
+        self.verlet.dirty = true;
+        Ok(index as u32)
+    }
+
+    /// Add a planar wall; returns its index.
+    pub fn add_wall(&mut self, wall: Wall) -> Result<u32, DemError> {
+        let index = self.walls.len();
+        wall.validate(index)?;
+        let mut w = wall;
+        w.normal = w.normal.normalize();
+        self.walls.push(w);
+        self.verlet.dirty = true;
+        Ok(index as u32)
+    }
+
+    /// Set (or replace) the probe.
+    pub fn set_probe(&mut self, probe: Probe) -> Result<(), DemError> {
+        probe.validate()?;
+        self.probe = Some(probe);
+        if self.probe_log_interval_steps == 0 {
+            self.probe_log_interval_steps = 1;
+        }
+        self.verlet.dirty = true;
+        Ok(())
+    }
+
+    /// Create cohesive bonds between the given sphere pairs. Each bond starts force-free from the
+    /// current overlap or gap (u_n^p = u_n now), with zero shear force. Pairs must belong to
+    /// different clumps; a pair already bonded is an error. Returns the number of bonds created.
+    pub fn add_bonds(&mut self, bonds: &[BondSpec]) -> Result<usize, DemError> {
+        let n = self.spheres.len() as u32;
+        let mut new: Vec<(u32, u32, ContactState, ContactOutput)> = Vec::with_capacity(bonds.len());
+        for (index, b) in bonds.iter().enumerate() {
+            let err = |problem: String| DemError::InvalidInput {
+                what: "bond",
+                index,
+                problem,
+            };
+            if b.sphere_a >= n || b.sphere_b >= n {
+                return Err(err(format!(
+                    "sphere index ({}, {}) out of range (have {n} spheres)",
+                    b.sphere_a, b.sphere_b
+                )));
+            }
+            let (i, j) = (b.sphere_a.min(b.sphere_b), b.sphere_a.max(b.sphere_b));
+            if self.spheres.clump[i as usize] == self.spheres.clump[j as usize] {
+                return Err(err(format!(
+                    "spheres {i} and {j} belong to the same clump {}",
+                    self.spheres.clump[i as usize]
+                )));
+            }
+            for (name, v) in [
+                ("normal_strength_n", b.normal_strength_n),
+                ("shear_strength_n", b.shear_strength_n),
+            ] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(err(format!("{name} must be finite and >= 0, found {v}")));
+                }
+            }
+            let xi = self.spheres.position_m[i as usize];
+            let xj = self.spheres.position_m[j as usize];
+            let d = xj - xi;
+            let dist = d.norm();
+            if dist <= 0.0 {
+                return Err(err(format!("spheres {i} and {j} have the same centre")));
+            }
+            let un = self.spheres.radius_m[i as usize] + self.spheres.radius_m[j as usize] - dist;
+            let nrm = d / dist;
+            let st = ContactState {
+                flags: FLAG_ACTIVE | FLAG_BONDED,
+                reference_overlap_m: un,
+                normal: nrm.into(),
+                shear_force_n: [0.0; 3],
+                normal_strength_n: b.normal_strength_n,
+                shear_strength_n: b.shear_strength_n,
+            };
+            new.push((
+                i,
+                j,
+                st,
+                ContactOutput {
+                    force_n: [0.0; 3],
+                    overlap_m: un,
+                },
+            ));
+        }
+        new.sort_by_key(|e| (e.0, e.1));
+        for w in new.windows(2) {
+            if (w[0].0, w[0].1) == (w[1].0, w[1].1) {
+                return Err(DemError::InvalidInput {
+                    what: "bond",
+                    index: 0,
+                    problem: format!("pair ({}, {}) listed twice", w[0].0, w[0].1),
+                });
+            }
+        }
+        // Merge into the sorted contact list; an existing entry is replaced by the bond unless
+        // it is already bonded.
+        let old = std::mem::take(&mut self.contacts);
+        let mut merged = ContactList::default();
+        let (mut a, mut b) = (0usize, 0usize);
+        while a < old.len() || b < new.len() {
+            let ka = (a < old.len()).then(|| (old.body1[a], old.body2[a]));
+            let kb = (b < new.len()).then(|| (new[b].0, new[b].1));
+            match (ka, kb) {
+                (Some(x), Some(y)) if x == y => {
+                    if old.state[a].flags & FLAG_BONDED != 0 {
+                        self.contacts = old;
+                        return Err(DemError::InvalidInput {
+                            what: "bond",
+                            index: b,
+                            problem: format!("pair ({}, {}) is already bonded", x.0, x.1),
+                        });
+                    }
+                    merged.push(y.0, y.1, new[b].2, new[b].3);
+                    a += 1;
+                    b += 1;
+                }
+                (Some(x), Some(y)) if x < y => {
+                    merged.push(x.0, x.1, old.state[a], old.output[a]);
+                    a += 1;
+                }
+                (Some(x), None) => {
+                    merged.push(x.0, x.1, old.state[a], old.output[a]);
+                    a += 1;
+                }
+                (_, Some(y)) => {
+                    merged.push(y.0, y.1, new[b].2, new[b].3);
+                    b += 1;
+                }
+                (None, None) => unreachable!(),
+            }
+        }
+        self.contacts = merged;
+        self.contacts_generation += 1;
+        Ok(new.len())
+    }
+
+    /// Force exerted by the spheres on the probe at the last step [N] (None without a probe).
+    pub fn probe_force_n(&self) -> Option<[f64; 3]> {
+        self.probe.as_ref().map(|p| p.force_n)
+    }
+
+    /// Serialise to JSON (exact: floats round-trip bit for bit).
+    pub fn to_json(&self) -> Result<String, DemError> {
+        serde_json::to_string(self).map_err(|e| DemError::Checkpoint(e.to_string()))
+    }
+
+    /// Restore from [`State::to_json`] output.
+    pub fn from_json(s: &str) -> Result<Self, DemError> {
+        serde_json::from_str(s).map_err(|e| DemError::Checkpoint(e.to_string()))
+    }
+
+    /// Write a checkpoint file (JSON, written to a temporary file then renamed).
+    pub fn save_checkpoint(&self, path: &std::path::Path) -> Result<(), DemError> {
+        let tmp = path.with_extension("tmp");
+        let f = std::fs::File::create(&tmp)
+            .map_err(|e| DemError::Checkpoint(format!("{}: {e}", tmp.display())))?;
+        let mut w = std::io::BufWriter::new(f);
+        serde_json::to_writer(&mut w, self)
+            .map_err(|e| DemError::Checkpoint(format!("{}: {e}", tmp.display())))?;
+        use std::io::Write;
+        w.flush()
+            .map_err(|e| DemError::Checkpoint(format!("{}: {e}", tmp.display())))?;
+        drop(w);
+        std::fs::rename(&tmp, path)
+            .map_err(|e| DemError::Checkpoint(format!("{}: {e}", path.display())))
+    }
+
+    /// Read a checkpoint written by [`State::save_checkpoint`].
+    pub fn load_checkpoint(path: &std::path::Path) -> Result<Self, DemError> {
+        let f = std::fs::File::open(path)
+            .map_err(|e| DemError::Checkpoint(format!("{}: {e}", path.display())))?;
+        serde_json::from_reader(std::io::BufReader::new(f))
+            .map_err(|e| DemError::Checkpoint(format!("{}: {e}", path.display())))
+    }
+
+    /// Total mass of the dynamic clumps [kg].
+    pub fn dynamic_mass_kg(&self) -> f64 {
+        self.clumps
+            .mass_kg
+            .iter()
+            .zip(&self.clumps.kinematic)
+            .filter(|(_, k)| !**k)
+            .map(|(m, _)| m)
+            .sum()
+    }
+}
