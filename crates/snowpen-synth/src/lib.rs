@@ -74,3 +74,14 @@ pub fn generate(
         ct,
     })
 }
+
+/// Parameters of the committed fixture `fixtures/synth64/`: 64³ rounded grains, voxel 10 µm,
+/// 300 kg/m³, mean grain radius 60 µm, seed 2026, default CT model (SNR 6, PSF σ 1 voxel,
+/// 2 % of the pore volume in air bubbles of mean radius 40 µm).
+pub fn synth64_params() -> SynthParams {
+    let mut p = SynthParams::preset(Preset::Rg);
+    p.shape_zyx_vox = [64, 64, 64];
+    p.mean_grain_radius_um = 60.0;
+    p.seed = 2026;
+    p
+}
