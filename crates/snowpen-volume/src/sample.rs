@@ -1,0 +1,256 @@
+//! Sample types a volume file may hold, and the volume of "whatever type was in the file".
+
+use ndarray::Array3;
+use serde::{Deserialize, Serialize};
+use snowpen_core::Volume;
+
+/// The sample (voxel value) types this crate reads and writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SampleType {
+    /// 8-bit unsigned integer.
+    U8,
+    /// 16-bit unsigned integer.
+    U16,
+    /// 32-bit IEEE float.
+    F32,
+}
+
+impl SampleType {
+    /// Bytes per sample.
+    pub const fn bytes(self) -> usize {
+        match self {
+            SampleType::U8 => 1,
+            SampleType::U16 => 2,
+            SampleType::F32 => 4,
+        }
+    }
+
+    /// Short name ("u8", "u16", "f32").
+    pub const fn name(self) -> &'static str {
+        match self {
+            SampleType::U8 => "u8",
+            SampleType::U16 => "u16",
+            SampleType::F32 => "f32",
+        }
+    }
+}
+
+/// Byte order of multi-byte samples in a file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ByteOrder {
+    /// Least significant byte first (x86, "II" TIFF, `<` in NPY).
+    Little,
+    /// Most significant byte first ("MM" TIFF, `>` in NPY).
+    Big,
+}
+
+impl ByteOrder {
+    /// The byte order of this machine.
+    pub const fn native() -> Self {
+        if cfg!(target_endian = "little") {
+            ByteOrder::Little
+        } else {
+            ByteOrder::Big
+        }
+    }
+}
+
+mod sealed {
+    pub trait Sealed {}
+    impl Sealed for u8 {}
+    impl Sealed for u16 {}
+    impl Sealed for f32 {}
+}
+
+/// A voxel value type readable and writable by this crate: `u8`, `u16` or `f32` (sealed).
+pub trait Sample:
+    Copy + Default + PartialEq + std::fmt::Debug + Send + Sync + 'static + sealed::Sealed
+{
+    /// The matching [`SampleType`].
+    const TYPE: SampleType;
+    /// Converts a typed volume into an [`AnyVolume`].
+    fn into_any(volume: Volume<Self>) -> AnyVolume;
+    /// Borrows the typed volume out of an [`AnyVolume`] if the types match.
+    fn from_any(volume: &AnyVolume) -> Option<&Volume<Self>>;
+    /// Reverses the byte order of every sample in place.
+    fn swap_bytes_in_place(values: &mut [Self]);
+    /// Appends the samples to `out` in the given byte order.
+    fn extend_bytes(values: &[Self], order: ByteOrder, out: &mut Vec<u8>);
+}
+
+impl Sample for u8 {
+    const TYPE: SampleType = SampleType::U8;
+    fn into_any(volume: Volume<Self>) -> AnyVolume {
+        AnyVolume::U8(volume)
+    }
+    fn from_any(volume: &AnyVolume) -> Option<&Volume<Self>> {
+        match volume {
+            AnyVolume::U8(v) => Some(v),
+            _ => None,
+        }
+    }
+    fn swap_bytes_in_place(_values: &mut [Self]) {}
+    fn extend_bytes(values: &[Self], _order: ByteOrder, out: &mut Vec<u8>) {
+        out.extend_from_slice(values);
+    }
+}
+
+impl Sample for u16 {
+    const TYPE: SampleType = SampleType::U16;
+    fn into_any(volume: Volume<Self>) -> AnyVolume {
+        AnyVolume::U16(volume)
+    }
+    fn from_any(volume: &AnyVolume) -> Option<&Volume<Self>> {
+        match volume {
+            AnyVolume::U16(v) => Some(v),
+            _ => None,
+        }
+    }
+    fn swap_bytes_in_place(values: &mut [Self]) {
+        for v in values {
+            *v = v.swap_bytes();
+        }
+    }
+    fn extend_bytes(values: &[Self], order: ByteOrder, out: &mut Vec<u8>) {
+        out.reserve(values.len() * 2);
+        match order {
+            ByteOrder::Little => values
+                .iter()
+                .for_each(|v| out.extend_from_slice(&v.to_le_bytes())),
+            ByteOrder::Big => values
+                .iter()
+                .for_each(|v| out.extend_from_slice(&v.to_be_bytes())),
+        }
+    }
+}
+
+impl Sample for f32 {
+    const TYPE: SampleType = SampleType::F32;
+    fn into_any(volume: Volume<Self>) -> AnyVolume {
+        AnyVolume::F32(volume)
+    }
+    fn from_any(volume: &AnyVolume) -> Option<&Volume<Self>> {
+        match volume {
+            AnyVolume::F32(v) => Some(v),
+            _ => None,
+        }
+    }
+    fn swap_bytes_in_place(values: &mut [Self]) {
+        for v in values {
+            *v = f32::from_bits(v.to_bits().swap_bytes());
+        }
+    }
+    fn extend_bytes(values: &[Self], order: ByteOrder, out: &mut Vec<u8>) {
+        out.reserve(values.len() * 4);
+        match order {
+            ByteOrder::Little => values
+                .iter()
+                .for_each(|v| out.extend_from_slice(&v.to_le_bytes())),
+            ByteOrder::Big => values
+                .iter()
+                .for_each(|v| out.extend_from_slice(&v.to_be_bytes())),
+        }
+    }
+}
+
+/// Views a slice of samples as its raw bytes (native byte order), to read files straight into it.
+pub(crate) fn as_bytes_mut<T: Sample>(values: &mut [T]) -> &mut [u8] {
+    let len = std::mem::size_of_val(values);
+    // SAFETY: u8, u16 and f32 (the only `Sample` types, the trait is sealed) have no padding and
+    // every bit pattern is a valid value, so their memory may be viewed and written as bytes;
+    // the byte slice covers exactly the same allocation and borrows it mutably.
+    unsafe { std::slice::from_raw_parts_mut(values.as_mut_ptr().cast::<u8>(), len) }
+}
+
+/// Allocates the final zeroed array once (the allocator hands out lazily zeroed pages).
+pub(crate) fn alloc_zeroed<T: Sample>(shape_zyx: [usize; 3]) -> Array3<T> {
+    Array3::from_elem((shape_zyx[0], shape_zyx[1], shape_zyx[2]), T::default())
+}
+
+/// A volume of whatever sample type the file held.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AnyVolume {
+    /// 8-bit unsigned samples.
+    U8(Volume<u8>),
+    /// 16-bit unsigned samples.
+    U16(Volume<u16>),
+    /// 32-bit float samples.
+    F32(Volume<f32>),
+}
+
+macro_rules! each {
+    ($self:expr, $v:ident => $body:expr) => {
+        match $self {
+            AnyVolume::U8($v) => $body,
+            AnyVolume::U16($v) => $body,
+            AnyVolume::F32($v) => $body,
+        }
+    };
+}
+
+impl AnyVolume {
+    /// The sample type.
+    pub fn sample_type(&self) -> SampleType {
+        match self {
+            AnyVolume::U8(_) => SampleType::U8,
+            AnyVolume::U16(_) => SampleType::U16,
+            AnyVolume::F32(_) => SampleType::F32,
+        }
+    }
+
+    /// Shape `(z, y, x)`.
+    pub fn shape(&self) -> [usize; 3] {
+        each!(self, v => v.shape())
+    }
+
+    /// Voxel size `[δx, δy, δz]` [m].
+    pub fn voxel_size_m(&self) -> [f64; 3] {
+        each!(self, v => v.voxel_size_m)
+    }
+
+    /// Origin (corner of voxel (0, 0, 0)) `[x, y, z]` [m].
+    pub fn origin_m(&self) -> [f64; 3] {
+        each!(self, v => v.origin_m)
+    }
+
+    /// Size of the sample data in bytes.
+    pub fn data_bytes(&self) -> usize {
+        each!(self, v => v.len()) * self.sample_type().bytes()
+    }
+
+    /// Copies out a sub-volume (see [`Volume::crop`]); indices and sizes are `(z, y, x)`.
+    pub fn crop(&self, start_zyx: [usize; 3], size_zyx: [usize; 3]) -> crate::Result<AnyVolume> {
+        Ok(match self {
+            AnyVolume::U8(v) => AnyVolume::U8(v.crop(start_zyx, size_zyx)?),
+            AnyVolume::U16(v) => AnyVolume::U16(v.crop(start_zyx, size_zyx)?),
+            AnyVolume::F32(v) => AnyVolume::F32(v.crop(start_zyx, size_zyx)?),
+        })
+    }
+
+    /// The `u8` volume, if that is the type.
+    pub fn as_u8(&self) -> Option<&Volume<u8>> {
+        u8::from_any(self)
+    }
+
+    /// The `u16` volume, if that is the type.
+    pub fn as_u16(&self) -> Option<&Volume<u16>> {
+        u16::from_any(self)
+    }
+
+    /// The `f32` volume, if that is the type.
+    pub fn as_f32(&self) -> Option<&Volume<f32>> {
+        f32::from_any(self)
+    }
+
+    pub(crate) fn set_geometry(&mut self, voxel_size_m: [f64; 3], origin_m: [f64; 3]) {
+        each!(self, v => { v.voxel_size_m = voxel_size_m; v.origin_m = origin_m; })
+    }
+}
+
+impl<T: Sample> From<Volume<T>> for AnyVolume {
+    fn from(v: Volume<T>) -> Self {
+        T::into_any(v)
+    }
+}

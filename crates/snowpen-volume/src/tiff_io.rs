@@ -1,0 +1,842 @@
+//! TIFF stacks: multi-page files and directories of single-page slice files.
+//!
+//! Reading uses the `tiff` crate's chunk decoder, writing every strip or tile straight into
+//! the final array (one allocation). Writing uses a small classic-TIFF encoder of our own
+//! (uncompressed, one strip per page, little or big endian, ImageJ-compatible description and
+//! resolution tags), so that both byte orders can be produced.
+
+use std::fs::File;
+use std::io::{BufReader, Read, Write};
+use std::path::{Path, PathBuf};
+
+use tiff::decoder::ifd::Value;
+use tiff::decoder::{ChunkType, Decoder, DecodingBuffer, Limits};
+use tiff::tags::Tag;
+use tiff::TiffError;
+
+use crate::atomic::{write_all, write_dir_atomic, write_file_atomic};
+use crate::error::{io_err, Result, VolumeIoError};
+use crate::imagej::ImageJInfo;
+use crate::sample::{alloc_zeroed, AnyVolume, ByteOrder, Sample, SampleType};
+use crate::slices::{numbering_notes, sorted_slice_files};
+use crate::{RawImport, Volume};
+
+/// Extensions recognised as TIFF slices.
+pub(crate) const TIFF_EXTENSIONS: &[&str] = &["tif", "tiff"];
+
+/// What one TIFF page holds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct PageInfo {
+    width: usize,
+    height: usize,
+    sample: SampleType,
+}
+
+/// Per-page metadata worth reporting.
+#[derive(Debug, Default)]
+struct PageMeta {
+    imagej: Option<ImageJInfo>,
+    white_is_zero: bool,
+    compression: u16,
+}
+
+type Dec = Decoder<BufReader<File>>;
+
+fn tiff_err(path: &Path, page: usize, e: TiffError) -> VolumeIoError {
+    match e {
+        TiffError::IoError(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => {
+            VolumeIoError::Truncated {
+                path: path.to_path_buf(),
+                detail: format!("page {page}: file ends inside a directory or strip ({io})"),
+            }
+        }
+        TiffError::IoError(io) => VolumeIoError::Io {
+            path: path.to_path_buf(),
+            op: "read TIFF",
+            source: io,
+        },
+        other => VolumeIoError::Tiff {
+            path: path.to_path_buf(),
+            detail: format!("page {page}: {other}"),
+        },
+    }
+}
+
+/// Reads the first two bytes: "II" little endian, "MM" big endian.
+fn tiff_byte_order(path: &Path) -> Result<ByteOrder> {
+    let mut f = File::open(path).map_err(io_err(path, "open"))?;
+    let mut magic = [0u8; 4];
+    f.read_exact(&mut magic)
+        .map_err(|_| VolumeIoError::Truncated {
+            path: path.to_path_buf(),
+            detail: "shorter than a TIFF header (4 bytes)".into(),
+        })?;
+    match &magic {
+        [b'I', b'I', 42 | 43, 0] => Ok(ByteOrder::Little),
+        [b'M', b'M', 0, 42 | 43] => Ok(ByteOrder::Big),
+        _ => Err(VolumeIoError::Tiff {
+            path: path.to_path_buf(),
+            detail: format!("not a TIFF file (first bytes {magic:02x?})"),
+        }),
+    }
+}
+
+fn open_decoder(path: &Path) -> Result<Dec> {
+    let f = File::open(path).map_err(io_err(path, "open"))?;
+    let dec =
+        Decoder::new(BufReader::with_capacity(1 << 16, f)).map_err(|e| tiff_err(path, 0, e))?;
+    Ok(dec.with_limits(Limits::unlimited()))
+}
+
+fn tag_u64(dec: &mut Dec, path: &Path, page: usize, tag: Tag) -> Result<Option<u64>> {
+    dec.find_tag_unsigned::<u64>(tag)
+        .map_err(|e| tiff_err(path, page, e))
+}
+
+/// Classifies the current page and checks that its strips lie inside the file.
+fn page_info(
+    dec: &mut Dec,
+    path: &Path,
+    page: usize,
+    file_len: u64,
+) -> Result<(PageInfo, PageMeta)> {
+    let (w, h) = dec.dimensions().map_err(|e| tiff_err(path, page, e))?;
+    let photometric = tag_u64(dec, path, page, Tag::PhotometricInterpretation)?.unwrap_or(1);
+    let spp = tag_u64(dec, path, page, Tag::SamplesPerPixel)?.unwrap_or(1);
+    let bits: Vec<u64> = dec
+        .find_tag_unsigned_vec::<u64>(Tag::BitsPerSample)
+        .map_err(|e| tiff_err(path, page, e))?
+        .unwrap_or_else(|| vec![1]);
+    let format: u64 = dec
+        .find_tag_unsigned_vec::<u64>(Tag::SampleFormat)
+        .map_err(|e| tiff_err(path, page, e))?
+        .and_then(|v| v.first().copied())
+        .unwrap_or(1);
+    let compression = tag_u64(dec, path, page, Tag::Compression)?.unwrap_or(1) as u16;
+    let unsupported = |found: String| VolumeIoError::UnsupportedSampleFormat {
+        path: path.to_path_buf(),
+        found: format!("page {page}: {found}"),
+    };
+    let b = bits.first().copied().unwrap_or(1);
+    let kind = match format {
+        1 => "unsigned integer",
+        2 => "signed integer",
+        3 => "float",
+        _ => "undefined sample format",
+    };
+    if spp != 1 || !(photometric == 0 || photometric == 1) {
+        let what = match photometric {
+            2 => "RGB colour",
+            3 => "palette (colour-mapped)",
+            5 => "CMYK",
+            6 => "YCbCr",
+            _ if spp > 1 => "multi-channel",
+            _ => "non-grey photometric interpretation",
+        };
+        return Err(unsupported(format!(
+            "{what} image, {spp} sample(s) per pixel of {b}-bit {kind} (PhotometricInterpretation={photometric})"
+        )));
+    }
+    let sample = match (b, format) {
+        (8, 1) => SampleType::U8,
+        (16, 1) => SampleType::U16,
+        (32, 3) => SampleType::F32,
+        _ => return Err(unsupported(format!("{b}-bit {kind} grey"))),
+    };
+    // Truncation check: every strip/tile must lie inside the file.
+    let (off_tag, cnt_tag, what) = match dec.get_chunk_type() {
+        ChunkType::Strip => (Tag::StripOffsets, Tag::StripByteCounts, "strip"),
+        ChunkType::Tile => (Tag::TileOffsets, Tag::TileByteCounts, "tile"),
+    };
+    let offsets = dec
+        .get_tag_u64_vec(off_tag)
+        .map_err(|e| tiff_err(path, page, e))?;
+    let counts = dec
+        .get_tag_u64_vec(cnt_tag)
+        .map_err(|e| tiff_err(path, page, e))?;
+    for (i, (&o, &c)) in offsets.iter().zip(&counts).enumerate() {
+        if o.saturating_add(c) > file_len {
+            return Err(VolumeIoError::Truncated {
+                path: path.to_path_buf(),
+                detail: format!(
+                    "page {page}: {what} {i} occupies bytes {o}..{} but the file has {file_len} bytes",
+                    o.saturating_add(c)
+                ),
+            });
+        }
+    }
+    let mut meta = PageMeta {
+        white_is_zero: photometric == 0,
+        compression,
+        ..Default::default()
+    };
+    if page == 0 {
+        if let Ok(Some(Value::Ascii(desc))) = dec.find_tag(Tag::ImageDescription) {
+            meta.imagej = ImageJInfo::parse(&desc);
+        }
+        if let Some(ij) = meta.imagej.as_mut() {
+            ij.pixel_width = rational_inverse(dec, Tag::XResolution);
+            ij.pixel_height = rational_inverse(dec, Tag::YResolution);
+        }
+    }
+    Ok((
+        PageInfo {
+            width: w as usize,
+            height: h as usize,
+            sample,
+        },
+        meta,
+    ))
+}
+
+/// 1 / (rational tag value): the pixel size in the resolution unit.
+fn rational_inverse(dec: &mut Dec, tag: Tag) -> Option<f64> {
+    let (n, d) = match dec.find_tag(tag).ok()?? {
+        Value::Rational(n, d) => (n as f64, d as f64),
+        Value::RationalBig(n, d) => (n as f64, d as f64),
+        _ => return None,
+    };
+    (n > 0.0 && d > 0.0).then(|| d / n)
+}
+
+/// A sample type the TIFF chunk decoder can write into.
+trait TiffSample: Sample {
+    fn decoding_buffer(values: &mut [Self]) -> DecodingBuffer<'_>;
+}
+impl TiffSample for u8 {
+    fn decoding_buffer(values: &mut [Self]) -> DecodingBuffer<'_> {
+        DecodingBuffer::U8(values)
+    }
+}
+impl TiffSample for u16 {
+    fn decoding_buffer(values: &mut [Self]) -> DecodingBuffer<'_> {
+        DecodingBuffer::U16(values)
+    }
+}
+impl TiffSample for f32 {
+    fn decoding_buffer(values: &mut [Self]) -> DecodingBuffer<'_> {
+        DecodingBuffer::F32(values)
+    }
+}
+
+/// Decodes the current page into `out` (length width × height), chunk by chunk.
+fn decode_page<T: TiffSample>(
+    dec: &mut Dec,
+    path: &Path,
+    page: usize,
+    out: &mut [T],
+    width: usize,
+) -> Result<()> {
+    let (cw, ch) = dec.chunk_dimensions();
+    let (cw, ch) = (cw as usize, ch as usize);
+    let err = |e| tiff_err(path, page, e);
+    match dec.get_chunk_type() {
+        ChunkType::Strip => {
+            let n = dec.strip_count().map_err(err)?;
+            for s in 0..n {
+                let off = s as usize * ch * width;
+                if off >= out.len() {
+                    return Err(VolumeIoError::Tiff {
+                        path: path.to_path_buf(),
+                        detail: format!("page {page}: strip {s} starts beyond the image height"),
+                    });
+                }
+                dec.read_chunk_to_buffer(T::decoding_buffer(&mut out[off..]), s, width)
+                    .map_err(err)?;
+            }
+        }
+        ChunkType::Tile => {
+            let n = dec.tile_count().map_err(err)?;
+            let across = width.div_ceil(cw.max(1));
+            for t in 0..n {
+                let (tx, ty) = (t as usize % across, t as usize / across);
+                let off = ty * ch * width + tx * cw;
+                if off >= out.len() {
+                    return Err(VolumeIoError::Tiff {
+                        path: path.to_path_buf(),
+                        detail: format!("page {page}: tile {t} lies outside the image"),
+                    });
+                }
+                dec.read_chunk_to_buffer(T::decoding_buffer(&mut out[off..]), t, width)
+                    .map_err(err)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+fn file_len(path: &Path) -> Result<u64> {
+    Ok(std::fs::metadata(path).map_err(io_err(path, "stat"))?.len())
+}
+
+/// Reads a multi-page TIFF file as a z stack (page 0 = slice 0).
+pub(crate) fn read_tiff_file(path: &Path) -> Result<RawImport> {
+    let order = tiff_byte_order(path)?;
+    let len = file_len(path)?;
+    // Pass 1: classify every page (directories only, no pixel data).
+    let mut dec = open_decoder(path)?;
+    let (first, meta) = page_info(&mut dec, path, 0, len)?;
+    let mut pages = 1usize;
+    let mut notes = Vec::new();
+    let mut compression_seen = meta.compression;
+    while dec.more_images() {
+        dec.next_image().map_err(|e| tiff_err(path, pages, e))?;
+        let (info, m) = page_info(&mut dec, path, pages, len)?;
+        if info.sample != first.sample {
+            return Err(VolumeIoError::SliceTypeMismatch {
+                path: path.to_path_buf(),
+                first: "page 0".into(),
+                expected: first.sample,
+                found: info.sample,
+            });
+        }
+        if (info.width, info.height) != (first.width, first.height) {
+            return Err(VolumeIoError::SliceSizeMismatch {
+                path: path.to_path_buf(),
+                first: PathBuf::from(format!("{} page 0", path.display())),
+                expected_h: first.height,
+                expected_w: first.width,
+                found_h: info.height,
+                found_w: info.width,
+            });
+        }
+        compression_seen = compression_seen.max(m.compression);
+        pages += 1;
+    }
+    if pages == 1 {
+        return Err(VolumeIoError::NotThreeD {
+            path: path.to_path_buf(),
+            detail: format!(
+                "single-page TIFF of {}×{} pixels{}",
+                first.width,
+                first.height,
+                match &meta.imagej {
+                    Some(ij) if ij.images.unwrap_or(1) > 1 => format!(
+                        " (ImageJ says images={}: a >4 GiB ImageJ 'raw' stack? not supported)",
+                        ij.images.unwrap_or(1)
+                    ),
+                    _ => String::new(),
+                }
+            ),
+        });
+    }
+    if let Some(ij) = &meta.imagej {
+        let stated = ij.slices.or(ij.images);
+        if let Some(n) = stated {
+            if n != pages {
+                notes.push(format!(
+                    "ImageJ description says {} but the file has {pages} pages; pages are used",
+                    ij.summary()
+                ));
+            }
+        }
+        if ij.frames.unwrap_or(1) > 1 || ij.channels.unwrap_or(1) > 1 {
+            notes.push(format!(
+                "ImageJ hyperstack (frames={:?}, channels={:?}): pages are read as z slices in file order",
+                ij.frames, ij.channels
+            ));
+        }
+    }
+    if meta.white_is_zero {
+        notes.push(
+            "PhotometricInterpretation=WhiteIsZero: values were inverted by the decoder".into(),
+        );
+    }
+    if compression_seen != 1 {
+        notes.push(format!("compressed TIFF (Compression={compression_seen})"));
+    }
+    let shape = [pages, first.height, first.width];
+    // Pass 2: decode straight into the final buffer.
+    let mut dec = open_decoder(path)?;
+    let volume = match first.sample {
+        SampleType::U8 => AnyVolume::U8(decode_pages::<u8>(&mut dec, path, shape)?),
+        SampleType::U16 => AnyVolume::U16(decode_pages::<u16>(&mut dec, path, shape)?),
+        SampleType::F32 => AnyVolume::F32(decode_pages::<f32>(&mut dec, path, shape)?),
+    };
+    Ok(RawImport {
+        volume,
+        header: None,
+        imagej: meta.imagej,
+        byte_order: Some(order),
+        files: vec![path.to_path_buf()],
+        notes,
+    })
+}
+
+fn placeholder<T>(data: ndarray::Array3<T>) -> Volume<T> {
+    Volume {
+        data,
+        voxel_size_m: [1.0; 3],
+        origin_m: [0.0; 3],
+    }
+}
+
+fn decode_pages<T: TiffSample>(dec: &mut Dec, path: &Path, shape: [usize; 3]) -> Result<Volume<T>> {
+    let mut data = alloc_zeroed::<T>(shape);
+    let page_len = shape[1] * shape[2];
+    let buf = data.as_slice_mut().expect("fresh array is contiguous");
+    for (k, page) in buf.chunks_mut(page_len).enumerate() {
+        if k > 0 {
+            dec.next_image().map_err(|e| tiff_err(path, k, e))?;
+        }
+        decode_page(dec, path, k, page, shape[2])?;
+    }
+    Ok(placeholder(data))
+}
+
+/// Reads a directory of single-page TIFF slices, in natural order of their names.
+pub(crate) fn read_tiff_dir(dir: &Path) -> Result<RawImport> {
+    let files = sorted_slice_files(dir, TIFF_EXTENSIONS)?;
+    let mut first: Option<(PageInfo, PageMeta)> = None;
+    let mut orders = Vec::with_capacity(files.len());
+    for f in &files {
+        let len = file_len(f)?;
+        orders.push(tiff_byte_order(f)?);
+        let mut dec = open_decoder(f)?;
+        let (info, meta) = page_info(&mut dec, f, 0, len)?;
+        if dec.more_images() {
+            return Err(VolumeIoError::Tiff {
+                path: f.clone(),
+                detail:
+                    "slice file has more than one page; a slice directory needs single-page files"
+                        .into(),
+            });
+        }
+        match &first {
+            None => first = Some((info, meta)),
+            Some((fi, _)) => {
+                if info.sample != fi.sample {
+                    return Err(VolumeIoError::SliceTypeMismatch {
+                        path: f.clone(),
+                        first: files[0].display().to_string(),
+                        expected: fi.sample,
+                        found: info.sample,
+                    });
+                }
+                if (info.width, info.height) != (fi.width, fi.height) {
+                    return Err(VolumeIoError::SliceSizeMismatch {
+                        path: f.clone(),
+                        first: files[0].clone(),
+                        expected_h: fi.height,
+                        expected_w: fi.width,
+                        found_h: info.height,
+                        found_w: info.width,
+                    });
+                }
+            }
+        }
+    }
+    let (info, meta) = first.expect("at least one file");
+    if files.len() == 1 {
+        return Err(VolumeIoError::NotThreeD {
+            path: dir.to_path_buf(),
+            detail: format!(
+                "the directory holds a single slice ({})",
+                files[0].display()
+            ),
+        });
+    }
+    let mut notes = numbering_notes(&files);
+    if orders.iter().any(|o| *o != orders[0]) {
+        notes.push(
+            "slice files mix little- and big-endian byte orders (each decoded correctly)".into(),
+        );
+    }
+    let shape = [files.len(), info.height, info.width];
+    let volume = match info.sample {
+        SampleType::U8 => AnyVolume::U8(decode_files::<u8>(&files, shape)?),
+        SampleType::U16 => AnyVolume::U16(decode_files::<u16>(&files, shape)?),
+        SampleType::F32 => AnyVolume::F32(decode_files::<f32>(&files, shape)?),
+    };
+    Ok(RawImport {
+        volume,
+        header: None,
+        imagej: meta.imagej,
+        byte_order: Some(orders[0]),
+        files,
+        notes,
+    })
+}
+
+fn decode_files<T: TiffSample>(files: &[PathBuf], shape: [usize; 3]) -> Result<Volume<T>> {
+    let mut data = alloc_zeroed::<T>(shape);
+    let page_len = shape[1] * shape[2];
+    let buf = data.as_slice_mut().expect("fresh array is contiguous");
+    for (f, page) in files.iter().zip(buf.chunks_mut(page_len)) {
+        let mut dec = open_decoder(f)?;
+        decode_page(&mut dec, f, 0, page, shape[2])?;
+    }
+    Ok(placeholder(data))
+}
+
+// ----------------------------------------------------------------------------------------
+// Writer
+// ----------------------------------------------------------------------------------------
+
+/// Options of the TIFF writers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TiffWriteOptions {
+    /// Byte order of the file (default: little endian).
+    pub byte_order: ByteOrder,
+    /// Write the ImageJ description and X/YResolution tags carrying the voxel size in microns
+    /// (default: true), so that ImageJ/Fiji show the right scale.
+    pub imagej_calibration: bool,
+}
+
+impl Default for TiffWriteOptions {
+    fn default() -> Self {
+        Self {
+            byte_order: ByteOrder::Little,
+            imagej_calibration: true,
+        }
+    }
+}
+
+/// A minimal classic-TIFF encoder: uncompressed grey pages, one strip each.
+struct TiffEncoder {
+    order: ByteOrder,
+    /// File offset where the next page starts.
+    pos: u64,
+    /// Reused per-page output buffer.
+    buf: Vec<u8>,
+}
+
+/// One IFD entry: tag, type (3 SHORT, 4 LONG, 2 ASCII, 5 RATIONAL), count, inline value or offset.
+struct Entry {
+    tag: u16,
+    typ: u16,
+    count: u32,
+    value: u32,
+}
+
+impl TiffEncoder {
+    fn u16b(&self, v: u16) -> [u8; 2] {
+        match self.order {
+            ByteOrder::Little => v.to_le_bytes(),
+            ByteOrder::Big => v.to_be_bytes(),
+        }
+    }
+    fn u32b(&self, v: u32) -> [u8; 4] {
+        match self.order {
+            ByteOrder::Little => v.to_le_bytes(),
+            ByteOrder::Big => v.to_be_bytes(),
+        }
+    }
+
+    /// Writes one page: [description][X, Y resolution][pixels] then its IFD, which points to the
+    /// next page's IFD (or 0 for the last page).
+    #[allow(clippy::too_many_arguments)]
+    fn page<T: Sample, W: Write>(
+        &mut self,
+        w: &mut W,
+        path: &Path,
+        pixels: &[T],
+        width: usize,
+        height: usize,
+        description: Option<&str>,
+        resolution: Option<[(u32, u32); 2]>,
+        last: bool,
+    ) -> Result<()> {
+        let bytes_per = T::TYPE.bytes();
+        self.buf.clear();
+        let start = self.pos;
+        let mut desc_off = 0u32;
+        let mut desc_len = 0u32;
+        if let Some(d) = description {
+            desc_off = to_u32(path, start + self.buf.len() as u64)?;
+            self.buf.extend_from_slice(d.as_bytes());
+            self.buf.push(0);
+            desc_len = (d.len() + 1) as u32;
+            if self.buf.len() % 2 == 1 {
+                self.buf.push(0);
+            }
+        }
+        let mut res_off = 0u32;
+        if let Some(xy) = resolution {
+            res_off = to_u32(path, start + self.buf.len() as u64)?;
+            for (num, den) in xy {
+                let (a, b) = (self.u32b(num), self.u32b(den));
+                self.buf.extend_from_slice(&a);
+                self.buf.extend_from_slice(&b);
+            }
+        }
+        let data_off = to_u32(path, start + self.buf.len() as u64)?;
+        let data_len = pixels.len() * bytes_per;
+        T::extend_bytes(pixels, self.order, &mut self.buf);
+        if self.buf.len() % 2 == 1 {
+            self.buf.push(0);
+        }
+        let ifd_off = start + self.buf.len() as u64;
+        let (bits, fmt) = match T::TYPE {
+            SampleType::U8 => (8, 1),
+            SampleType::U16 => (16, 1),
+            SampleType::F32 => (32, 3),
+        };
+        let mut entries = vec![
+            Entry {
+                tag: 256,
+                typ: 4,
+                count: 1,
+                value: width as u32,
+            },
+            Entry {
+                tag: 257,
+                typ: 4,
+                count: 1,
+                value: height as u32,
+            },
+            Entry {
+                tag: 258,
+                typ: 3,
+                count: 1,
+                value: bits,
+            },
+            Entry {
+                tag: 259,
+                typ: 3,
+                count: 1,
+                value: 1,
+            },
+            Entry {
+                tag: 262,
+                typ: 3,
+                count: 1,
+                value: 1,
+            },
+        ];
+        if description.is_some() {
+            entries.push(Entry {
+                tag: 270,
+                typ: 2,
+                count: desc_len,
+                value: desc_off,
+            });
+        }
+        entries.extend([
+            Entry {
+                tag: 273,
+                typ: 4,
+                count: 1,
+                value: data_off,
+            },
+            Entry {
+                tag: 277,
+                typ: 3,
+                count: 1,
+                value: 1,
+            },
+            Entry {
+                tag: 278,
+                typ: 4,
+                count: 1,
+                value: height as u32,
+            },
+            Entry {
+                tag: 279,
+                typ: 4,
+                count: 1,
+                value: to_u32(path, data_len as u64)?,
+            },
+        ]);
+        if resolution.is_some() {
+            entries.push(Entry {
+                tag: 282,
+                typ: 5,
+                count: 1,
+                value: res_off,
+            });
+            entries.push(Entry {
+                tag: 283,
+                typ: 5,
+                count: 1,
+                value: res_off + 8,
+            });
+            entries.push(Entry {
+                tag: 296,
+                typ: 3,
+                count: 1,
+                value: 1,
+            });
+        }
+        entries.push(Entry {
+            tag: 339,
+            typ: 3,
+            count: 1,
+            value: fmt,
+        });
+        let ifd_len = 2 + 12 * entries.len() as u64 + 4;
+        // The next page (no description, no resolution) starts right after this IFD with its
+        // pixels; its IFD follows them.
+        let next = if last {
+            0
+        } else {
+            to_u32(
+                path,
+                ifd_off + ifd_len + (data_len as u64).next_multiple_of(2),
+            )?
+        };
+        let n = self.u16b(entries.len() as u16);
+        self.buf.extend_from_slice(&n);
+        for e in &entries {
+            let (t, ty, c) = (self.u16b(e.tag), self.u16b(e.typ), self.u32b(e.count));
+            self.buf.extend_from_slice(&t);
+            self.buf.extend_from_slice(&ty);
+            self.buf.extend_from_slice(&c);
+            // SHORT values sit left-justified in the 4-byte field.
+            let v = if e.typ == 3 {
+                let mut b = [0u8; 4];
+                b[..2].copy_from_slice(&self.u16b(e.value as u16));
+                b
+            } else {
+                self.u32b(e.value)
+            };
+            self.buf.extend_from_slice(&v);
+        }
+        let nb = self.u32b(next);
+        self.buf.extend_from_slice(&nb);
+        to_u32(path, start + self.buf.len() as u64)?;
+        write_all(w, &self.buf, path)?;
+        self.pos += self.buf.len() as u64;
+        Ok(())
+    }
+}
+
+fn to_u32(path: &Path, v: u64) -> Result<u32> {
+    u32::try_from(v).map_err(|_| VolumeIoError::Unsupported {
+        path: path.to_path_buf(),
+        detail: "the TIFF would exceed 4 GiB (classic TIFF); write NPY or HDF5 instead".into(),
+    })
+}
+
+/// Offset of the first page's IFD: it follows the 8-byte header and the first page's
+/// description, resolution rationals and pixels (the layout of `TiffEncoder::page`).
+fn first_ifd_offset(pixels_bytes: usize, desc: Option<&str>, has_res: bool) -> u64 {
+    let mut n = 8u64;
+    if let Some(d) = desc {
+        n += (d.len() as u64 + 1).next_multiple_of(2);
+    }
+    if has_res {
+        n += 16;
+    }
+    n + (pixels_bytes as u64).next_multiple_of(2)
+}
+
+/// ImageJ resolution rational: pixels per micron = 1e6 / (voxel in pm).
+fn resolution_rational(voxel_m: f64) -> Option<(u32, u32)> {
+    let den = (voxel_m * 1e12).round(); // picometres per pixel
+    (den >= 1.0 && den <= u32::MAX as f64).then_some((1_000_000, den as u32))
+}
+
+fn write_pages<T: Sample, W: Write>(
+    w: &mut W,
+    path: &Path,
+    data: &ndarray::Array3<T>,
+    opts: &TiffWriteOptions,
+    description: Option<&str>,
+    resolution: Option<[(u32, u32); 2]>,
+) -> Result<()> {
+    let (nz, ny, nx) = data.dim();
+    let std = data.as_standard_layout();
+    let flat = std.as_slice().expect("standard layout");
+    let page_len = ny * nx;
+    let first = first_ifd_offset(
+        page_len * T::TYPE.bytes(),
+        description,
+        resolution.is_some(),
+    );
+    let mut enc = TiffEncoder {
+        order: opts.byte_order,
+        pos: 8,
+        buf: Vec::new(),
+    };
+    let mut header = Vec::with_capacity(8);
+    match opts.byte_order {
+        ByteOrder::Little => header.extend_from_slice(b"II\x2a\x00"),
+        ByteOrder::Big => header.extend_from_slice(b"MM\x00\x2a"),
+    }
+    header.extend_from_slice(&enc.u32b(to_u32(path, first)?));
+    write_all(w, &header, path)?;
+    for k in 0..nz {
+        let page = &flat[k * page_len..(k + 1) * page_len];
+        let (d, r) = if k == 0 {
+            (description, resolution)
+        } else {
+            (None, None)
+        };
+        enc.page(w, path, page, nx, ny, d, r, k + 1 == nz)?;
+    }
+    Ok(())
+}
+
+fn check_nonempty<T>(path: &Path, v: &Volume<T>) -> Result<()> {
+    if v.data.is_empty() {
+        return Err(VolumeIoError::Geometry(format!(
+            "{}: refusing to write an empty volume of shape {:?}",
+            path.display(),
+            v.shape()
+        )));
+    }
+    Ok(())
+}
+
+/// Writes a multi-page TIFF (slice 0 = page 0), atomically. With
+/// `opts.imagej_calibration`, the voxel size is stored as ImageJ calibration in microns
+/// (`spacing=` for z, X/YResolution for x/y); readers report it but apply it only when trusted.
+pub fn write_tiff<T: Sample>(
+    path: impl AsRef<Path>,
+    volume: &Volume<T>,
+    opts: &TiffWriteOptions,
+) -> Result<()> {
+    let path = path.as_ref();
+    check_nonempty(path, volume)?;
+    let (desc, res) = calibration(volume, volume.shape()[0], opts);
+    write_file_atomic(path, |w| {
+        write_pages(w, path, &volume.data, opts, desc.as_deref(), res)
+    })
+}
+
+/// The ImageJ description and resolution rationals for `volume` (if calibration is on).
+fn calibration<T>(
+    volume: &Volume<T>,
+    images: usize,
+    opts: &TiffWriteOptions,
+) -> (Option<String>, Option<[(u32, u32); 2]>) {
+    if !opts.imagej_calibration {
+        return (None, None);
+    }
+    let [dx, dy, dz] = volume.voxel_size_m;
+    let desc = ImageJInfo::description_for_stack(images, dz * 1e6);
+    let res = resolution_rational(dx)
+        .zip(resolution_rational(dy))
+        .map(|(x, y)| [x, y]);
+    (Some(desc), res)
+}
+
+/// Writes one single-page TIFF per slice into directory `dir` (`slice_0000.tif`, …),
+/// atomically (a temporary directory renamed into place).
+pub fn write_tiff_dir<T: Sample>(
+    dir: impl AsRef<Path>,
+    volume: &Volume<T>,
+    opts: &TiffWriteOptions,
+) -> Result<()> {
+    let dir = dir.as_ref();
+    check_nonempty(dir, volume)?;
+    let nz = volume.shape()[0];
+    let width = digits(nz);
+    let (desc, res) = calibration(volume, 1, opts);
+    write_dir_atomic(dir, |tmp| {
+        for k in 0..nz {
+            let slice = volume.data.slice(ndarray::s![k..k + 1, .., ..]).to_owned();
+            let p = tmp.join(format!("slice_{k:0width$}.tif"));
+            let mut f = std::io::BufWriter::new(File::create(&p).map_err(io_err(&p, "create"))?);
+            write_pages(&mut f, &p, &slice, opts, desc.as_deref(), res)?;
+            f.flush().map_err(io_err(&p, "write"))?;
+        }
+        Ok(())
+    })
+}
+
+/// Number of digits for zero-padded slice numbers (at least 4).
+pub(crate) fn digits(n: usize) -> usize {
+    n.saturating_sub(1).to_string().len().max(4)
+}
