@@ -83,9 +83,8 @@ fn v3(a: [f64; 3]) -> V3 {
 ///    Fs,max = max(0, Fn tan φ)); Fs is scaled to Fs,max; if Fn < 0 then Fn is set to 0.
 /// 5. Force on body 2: Fn n + Fs.
 ///
-/// Sliding dissipation is booked as the decrease of the shear elastic energy in the radial
-/// return, ½(|F_trial|² − |Fs|²)/ks (Yade's (F_trial − Fs)·Fs/ks to first order); the energy of a
-/// ruptured bond is booked as released.
+/// Sliding dissipation is Yade's plastic work (F_trial − Fs)·Fs/ks; the elastic shear energy
+/// lost when a bond ruptures, and the normal energy lost when Fn is zeroed, are booked as released.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct CohesiveFrictional;
 
@@ -117,6 +116,7 @@ impl ContactLaw for CohesiveFrictional {
         }
         fs -= fs.cross(&k.frame_rotation);
         fs -= fs.cross(&k.twist_rotation);
+        let fs_before = fs.norm_squared();
         fs -= ks * k.shear_increment_m;
         let mut out = LawOutput::default();
         let mut fs_max = (st.shear_strength_n + fnorm * k.friction_coefficient).max(0.0);
@@ -134,13 +134,17 @@ impl ContactLaw for CohesiveFrictional {
             }
             let norm = fs2.sqrt();
             let scale = if norm > 0.0 { fs_max / norm } else { 0.0 };
-            let drop = (fs2 - fs_max * fs_max) * half_inv_ks;
-            fs *= scale;
-            if broke {
-                out.released_j += drop;
+            // Plastic work (Yade): (F_trial − F_s)·F_s / ks = (1/scale − 1)|F_s|²/ks.
+            let fs_new2 = fs_max * fs_max;
+            out.friction_dissipated_j += if ks > 0.0 {
+                (norm - fs_max) * fs_max / ks
             } else {
-                out.friction_dissipated_j += drop;
+                0.0
+            };
+            if broke {
+                out.released_j += ((fs_before - fs_new2) * half_inv_ks).max(0.0);
             }
+            fs *= scale;
             if fnorm < 0.0 {
                 out.released_j += 0.5 * fnorm * fnorm / kn;
                 fnorm = 0.0;

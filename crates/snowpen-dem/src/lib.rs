@@ -58,6 +58,7 @@ pub mod law;
 pub mod params;
 pub mod solver;
 pub mod state;
+pub mod testbed;
 
 pub use error::DemError;
 pub use geometry::{Probe, SurfacePoint, Wall};

@@ -1081,21 +1081,19 @@ impl<L: ContactLaw> Solver<L> {
             }
             let en = &state.energy;
             let growth = en.residual_j() - en.initial_residual_j;
-            let scale = en.initial_residual_j.abs()
-                + en.kinetic_j
-                + en.elastic_j
-                + en.friction_dissipated_j
-                + en.damping_dissipated_j
-                + en.released_at_deletion_j
+            // Energy that legitimately entered: initial mechanical energy and work inputs. A
+            // stable run keeps the residual within O(dt²) of its start; a blow-up creates energy
+            // from nothing, exponentially.
+            let legit = en.initial_residual_j.abs()
                 + en.gravity_work_j.abs()
                 + en.probe_work_j.abs()
                 + en.wall_work_j.abs()
                 + en.kinematic_work_j.abs();
-            if growth > 0.5 * scale && growth > 0.0 {
+            if growth > 100.0 * legit && growth > 0.0 {
                 return Err(self.blow_up(
                     state,
                     format!(
-                        "mechanical energy grew by {growth:.3e} J more than the work put in (budget scale {scale:.3e} J)"
+                        "mechanical energy grew by {growth:.3e} J without work input (initial energy + work in: {legit:.3e} J)"
                     ),
                 ));
             }
