@@ -85,10 +85,20 @@ fn v3(a: [f64; 3]) -> V3 {
 ///
 /// Sliding dissipation is Yade's plastic work (F_trial − Fs)·Fs/ks; the elastic shear energy
 /// lost when a bond ruptures, and the normal energy lost when Fn is zeroed, are booked as released.
+///
+/// With `keep_reference_after_break` (snowpen default, see
+/// [`crate::DemParams::broken_bonds_keep_reference_overlap`]) a deleted bond keeps its reference
+/// overlap max(u_n^p, 0): the pair, if it touches again, pushes only when pressed closer than at
+/// bonding. Without it (strict Yade 2019), a bond created with an overlap repels with kn·u_n
+/// as soon as it breaks, which injects energy into an initially overlapping packing.
 #[derive(Debug, Clone, Copy, Default)]
-pub struct CohesiveFrictional;
+pub struct CohesiveFrictional {
+    /// Keep max(u_n^p, 0) on deleted contacts (see above).
+    pub keep_reference_after_break: bool,
+}
 
 impl ContactLaw for CohesiveFrictional {
+    // A contact deleted here stays in the list with flags = 0 until the next rebuild.
     #[inline]
     fn evaluate(&self, k: &ContactKinematics, st: &mut ContactState) -> LawOutput {
         let kn = k.normal_stiffness_n_m;
@@ -111,7 +121,13 @@ impl ContactLaw for CohesiveFrictional {
                 friction_dissipated_j: 0.0,
                 released_j: 0.5 * fnorm * fnorm / kn + fs.norm_squared() * half_inv_ks,
             };
+            let keep = if self.keep_reference_after_break {
+                st.reference_overlap_m.max(0.0)
+            } else {
+                0.0
+            };
             *st = ContactState::default();
+            st.reference_overlap_m = keep;
             return out;
         }
         fs -= fs.cross(&k.frame_rotation);

@@ -45,6 +45,10 @@ pub struct DemParams {
     /// Use Yade's anti-ratcheting relative velocity (α = (R1+R2)/(R1+R2−u_n)) for sphere pairs
     /// (default true, Yade's `avoidGranularRatcheting`).
     pub avoid_granular_ratcheting: bool,
+    /// A broken or separated bond remembers its reference overlap max(u_n^p, 0), so re-contact
+    /// pushes only beyond the bonded state (default true; false = strict Yade 2019, where a bond
+    /// created with an overlap repels with kn·u_n right after breaking).
+    pub broken_bonds_keep_reference_overlap: bool,
 }
 
 impl Default for DemParams {
@@ -64,6 +68,7 @@ impl Default for DemParams {
             watchdog_interval_steps: 100,
             watchdog_max_speed_m_s: None,
             avoid_granular_ratcheting: true,
+            broken_bonds_keep_reference_overlap: true,
         }
     }
 }

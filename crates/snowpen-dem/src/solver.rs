@@ -116,7 +116,12 @@ pub struct Solver<L: ContactLaw = CohesiveFrictional> {
 impl Solver<CohesiveFrictional> {
     /// A solver with Yade's cohesive-frictional law.
     pub fn new(params: &ValidDemParams) -> Self {
-        Self::with_law(params, CohesiveFrictional)
+        Self::with_law(
+            params,
+            CohesiveFrictional {
+                keep_reference_after_break: params.broken_bonds_keep_reference_overlap,
+            },
+        )
     }
 }
 
@@ -652,7 +657,8 @@ impl<L: ContactLaw> Solver<L> {
                         let dist2 = d.norm_squared();
                         let s = &mut st[k];
                         let active = s.flags & FLAG_ACTIVE != 0;
-                        if !active && dist2 >= (ri + rj) * (ri + rj) {
+                        let reach = ri + rj - s.reference_overlap_m;
+                        if !active && dist2 >= reach * reach {
                             out[k] = ContactOutput::default();
                             ev[k] = 0;
                             continue;
@@ -662,7 +668,9 @@ impl<L: ContactLaw> Solver<L> {
                         let un = ri + rj - dist;
                         let n_prev = if active { v3(s.normal) } else { n };
                         if !active {
+                            let keep = s.reference_overlap_m;
                             *s = ContactState::default();
+                            s.reference_overlap_m = keep;
                         }
                         let wi = w_clump[sp.clump[i] as usize];
                         let wj = w_clump[sp.clump[j] as usize];

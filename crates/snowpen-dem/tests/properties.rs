@@ -1,0 +1,360 @@
+//! Shear objectivity (science.md §8 case 13), determinism across thread counts, bit-exact
+#![allow(clippy::needless_range_loop)]
+//! restart, probe distance and broad phase against brute force.
+
+use nalgebra::{UnitQuaternion, Vector3};
+use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use snowpen_dem::broadphase::{brute_force_pairs, CellGrid};
+use snowpen_dem::testbed::{bonded_bed, BedSpec};
+use snowpen_dem::{BondSpec, ClumpSpec, DemParams, Probe, Solver, State, V3};
+
+const R: f64 = 1e-3;
+
+/// Place kinematic clump `c` (one sphere) at `x` with velocity `v` and spin `w`.
+fn set_pose(st: &mut State, c: usize, x: V3, v: V3, w: V3) {
+    st.clumps.position_m[c] = x;
+    st.clumps.velocity_m_s[c] = v;
+    st.clumps.angular_velocity_rad_s[c] = w;
+    st.spheres.position_m[c] = x;
+    st.spheres.velocity_m_s[c] = v;
+}
+
+struct Pair {
+    st: State,
+    solver: Solver,
+    dt: f64,
+    /// Current positions of the two sphere centres.
+    x: [V3; 2],
+}
+
+impl Pair {
+    fn new() -> Self {
+        let mut st = State::new();
+        for x in [0.0, 2.0 * R] {
+            st.add_clump(&ClumpSpec::sphere([x, 0.0, 0.0], R, 917.0).kinematic())
+                .unwrap();
+        }
+        st.add_bonds(&[BondSpec {
+            sphere_a: 0,
+            sphere_b: 1,
+            normal_strength_n: 1e9,
+            shear_strength_n: 1e9,
+        }])
+        .unwrap();
+        let dt = 1e-7;
+        let p = DemParams {
+            gravity_m_s2: [0.0; 3],
+            time_step_s: Some(dt),
+            ..DemParams::default()
+        }
+        .check()
+        .unwrap();
+        Pair {
+            st,
+            solver: Solver::new(&p),
+            dt,
+            x: [V3::zeros(), V3::new(2.0 * R, 0.0, 0.0)],
+        }
+    }
+    /// Translate sphere 1 by `d` over `n` steps.
+    fn translate(&mut self, d: V3, n: usize) {
+        let v = d / (n as f64 * self.dt);
+        for _ in 0..n {
+            let x1 = self.x[1];
+            set_pose(&mut self.st, 0, self.x[0], V3::zeros(), V3::zeros());
+            set_pose(&mut self.st, 1, x1, v, V3::zeros());
+            self.solver.step(&mut self.st).unwrap();
+            self.x[1] = x1 + v * self.dt;
+        }
+        set_pose(&mut self.st, 1, self.x[1], V3::zeros(), V3::zeros());
+    }
+    /// Rigidly rotate the pair about z through its midpoint by `angle` over `n` steps.
+    fn rotate(&mut self, angle: f64, n: usize) {
+        let mid = 0.5 * (self.x[0] + self.x[1]);
+        let a = [self.x[0] - mid, self.x[1] - mid];
+        let omega = V3::new(0.0, 0.0, angle / (n as f64 * self.dt));
+        for k in 0..n {
+            let q =
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), angle * k as f64 / n as f64);
+            for c in 0..2 {
+                let x = mid + q * a[c];
+                set_pose(&mut self.st, c, x, omega.cross(&(x - mid)), omega);
+            }
+            self.solver.step(&mut self.st).unwrap();
+        }
+        let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), angle);
+        for c in 0..2 {
+            self.x[c] = mid + q * a[c];
+            set_pose(&mut self.st, c, self.x[c], V3::zeros(), V3::zeros());
+        }
+    }
+    fn shear(&self) -> V3 {
+        V3::from(self.st.contacts.state[0].shear_force_n)
+    }
+}
+
+#[test]
+fn case13_shear_force_objective_under_rigid_rotation() {
+    let u = 1e-7;
+    let ks = 0.3 * 1e9 * R * 0.5 * 2.0; // kn = 2E R R /(2R) = E R
+                                        // Load a shear force, then rotate the pair rigidly by 90°: |Fs| unchanged, direction rotated.
+    let mut p = Pair::new();
+    p.translate(V3::new(0.0, u, 0.0), 100);
+    let f0 = p.shear();
+    assert!(
+        (f0.norm() - ks * u).abs() < 1e-6 * ks * u,
+        "{} vs {}",
+        f0.norm(),
+        ks * u
+    );
+    assert!(f0.y < 0.0);
+    p.rotate(std::f64::consts::FRAC_PI_2, 10_000);
+    let f1 = p.shear();
+    assert!(
+        (f1.norm() - f0.norm()).abs() < 1e-3 * f0.norm(),
+        "{} vs {}",
+        f1.norm(),
+        f0.norm()
+    );
+    // +y rotated by +90° about z is −x; the force on sphere 1 was −y → now +x.
+    assert!(
+        (f1.normalize() - V3::new(1.0, 0.0, 0.0)).norm() < 2e-3,
+        "{f1:?}"
+    );
+    // Yade's 4-step cycle: translate, rotate, translate back, rotate back → Fs ≈ 0.
+    let mut p = Pair::new();
+    p.translate(V3::new(0.0, u, 0.0), 100);
+    p.rotate(std::f64::consts::FRAC_PI_2, 10_000);
+    p.translate(V3::new(u, 0.0, 0.0), 100); // undo the relative displacement in the rotated frame
+    p.rotate(-std::f64::consts::FRAC_PI_2, 10_000);
+    let f = p.shear();
+    assert!(
+        f.norm() < 2e-3 * ks * u,
+        "residual shear {} of {}",
+        f.norm(),
+        ks * u
+    );
+}
+
+fn small_bed() -> State {
+    let spec = BedSpec {
+        sites: [12, 12, 6],
+        ..BedSpec::default()
+    };
+    let (mut st, nb) = bonded_bed(&spec).unwrap();
+    assert!(nb > 500);
+    // Put the probe right above a top sphere and push it fast so that it works during the
+    // short runs.
+    let a = 2.0 * spec.radius_m * spec.spacing_fraction;
+    if let Some(p) = st.probe.as_mut() {
+        p.tip_position_m.x -= 0.5 * a;
+        p.tip_position_m.y -= 0.5 * a;
+        p.velocity_m_s.z = -2.0;
+    }
+    st
+}
+
+fn bed_params() -> DemParams {
+    DemParams::default()
+}
+
+#[test]
+fn same_bits_with_one_and_two_threads() {
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut st = small_bed();
+            let p = bed_params().check().unwrap();
+            let mut s = Solver::new(&p);
+            s.run(&mut st, 400).unwrap();
+            st
+        })
+    };
+    let a = run(1);
+    let b = run(2);
+    assert!(a.contacts.active_count() > 500);
+    let fmax = a.probe_log.iter().map(|s| s.force_n[2]).fold(0.0, f64::max);
+    assert!(
+        fmax > 0.0,
+        "probe never touched the bed; dt {} tip {:?}",
+        a.time_step_s,
+        a.probe.unwrap().tip_position_m
+    );
+    // Energy budget closes: kinetic + elastic + dissipated − work in stays at its initial value
+    // to within 2 % of the probe work (bond ruptures, sliding and damping all active).
+    let e = a.energy;
+    assert!(
+        a.bond_breaks.len() > 5 && e.friction_dissipated_j > 0.0 && e.damping_dissipated_j > 0.0
+    );
+    let imbalance = (e.residual_j() - e.initial_residual_j).abs();
+    assert!(
+        imbalance < 0.02 * e.probe_work_j,
+        "imbalance {imbalance:e} vs probe work {:e}",
+        e.probe_work_j
+    );
+    assert_eq!(a.to_json().unwrap(), b.to_json().unwrap());
+    assert!(a == b);
+}
+
+#[test]
+fn restart_from_checkpoint_continues_bit_for_bit() {
+    let p = bed_params().check().unwrap();
+    let mut st = small_bed();
+    let mut s = Solver::new(&p);
+    s.run(&mut st, 150).unwrap();
+    let dir = std::env::temp_dir().join(format!("snowpen-dem-restart-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("state.json");
+    st.save_checkpoint(&path).unwrap();
+    s.run(&mut st, 150).unwrap();
+    let mut restored = State::load_checkpoint(&path).unwrap();
+    let mut s2 = Solver::new(&p);
+    s2.run(&mut restored, 150).unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+    assert_eq!(restored.step_count, 300);
+    assert!(restored == st, "restarted run differs");
+}
+
+#[test]
+fn bad_inputs_give_specific_errors() {
+    let mut st = State::new();
+    let e = st
+        .add_clump(&ClumpSpec::new(
+            -1.0,
+            [0.0; 3],
+            [1.0; 3],
+            vec![([0.0; 3], 1.0)],
+        ))
+        .unwrap_err();
+    assert!(e.to_string().contains("mass_kg"), "{e}");
+    let e = st
+        .add_clump(&ClumpSpec::new(
+            1.0,
+            [0.0; 3],
+            [1.0, 1.0, 5.0],
+            vec![([0.0; 3], 1.0)],
+        ))
+        .unwrap_err();
+    assert!(e.to_string().contains("triangle"), "{e}");
+    st.add_clump(&ClumpSpec::sphere([0.0; 3], R, 917.0))
+        .unwrap();
+    let e = st
+        .add_bonds(&[BondSpec {
+            sphere_a: 0,
+            sphere_b: 7,
+            normal_strength_n: 1.0,
+            shear_strength_n: 1.0,
+        }])
+        .unwrap_err();
+    assert!(e.to_string().contains("out of range"), "{e}");
+    let e = DemParams {
+        damping: 1.5,
+        ..DemParams::default()
+    }
+    .check()
+    .unwrap_err();
+    assert!(e.to_string().contains("damping"), "{e}");
+    let e = State::from_json("{\"time_s\": 1").unwrap_err();
+    assert!(e.to_string().contains("checkpoint"), "{e}");
+    let mut empty = State::new();
+    let p = DemParams::default().check().unwrap();
+    assert!(Solver::new(&p).step(&mut empty).is_err());
+}
+
+/// Dense point cloud on the probe surface (rounded apex, cone, shaft, top cap).
+fn probe_surface_samples(p: &Probe, n_h: usize, n_phi: usize) -> Vec<V3> {
+    let ha = 0.5 * p.apex_angle_rad;
+    let top = p.cone_height_m() + p.shaft_length_m;
+    let mut pts = Vec::new();
+    for a in 0..=n_h {
+        let h = top * a as f64 / n_h as f64;
+        let rho = p.profile_radius_m(h);
+        for b in 0..n_phi {
+            let phi = 2.0 * std::f64::consts::PI * b as f64 / n_phi as f64;
+            pts.push(p.tip_position_m + V3::new(rho * phi.cos(), rho * phi.sin(), h));
+        }
+    }
+    // Top cap disc.
+    for a in 0..=n_h / 4 {
+        let rho = p.base_radius_m * a as f64 / (n_h / 4) as f64;
+        for b in 0..n_phi {
+            let phi = 2.0 * std::f64::consts::PI * b as f64 / n_phi as f64;
+            pts.push(p.tip_position_m + V3::new(rho * phi.cos(), rho * phi.sin(), top));
+        }
+    }
+    let _ = ha;
+    pts
+}
+
+#[test]
+fn probe_distance_matches_brute_force_on_random_points() {
+    let probe = Probe::smp_like([0.1, -0.2, 0.3], [0.0; 3], 1.0, 1.5, 0.2);
+    let pts = probe_surface_samples(&probe, 1600, 360);
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let top = probe.cone_height_m() + probe.shaft_length_m;
+    for _ in 0..300 {
+        let x = probe.tip_position_m
+            + V3::new(
+                rng.gen_range(-2.5..2.5),
+                rng.gen_range(-2.5..2.5),
+                rng.gen_range(-1.0..top + 1.0),
+            );
+        let q = probe.surface_point(&x);
+        let brute = pts
+            .iter()
+            .map(|p| (p - x).norm())
+            .fold(f64::INFINITY, f64::min);
+        // Sampling resolution: ≤ ~0.02 (height step ~0.0023 along the profile, 1° in azimuth).
+        assert!(
+            (q.signed_distance_m.abs() - brute).abs() < 0.02,
+            "x {x:?}: analytic {} brute {brute}",
+            q.signed_distance_m
+        );
+        assert!(brute >= q.signed_distance_m.abs() - 1e-9);
+        // Sign: inside iff within the profile.
+        let d = x - probe.tip_position_m;
+        let rho = (d.x * d.x + d.y * d.y).sqrt();
+        let inside = d.z >= 0.0 && d.z <= top && rho <= probe.profile_radius_m(d.z);
+        assert_eq!(inside, q.signed_distance_m < 0.0);
+        // Moving along the normal changes the distance by the same amount (outside points).
+        if q.signed_distance_m > 0.05 {
+            let q2 = probe.surface_point(&(x + 0.01 * q.normal));
+            assert!((q2.signed_distance_m - q.signed_distance_m - 0.01).abs() < 1e-6);
+        }
+    }
+    // Apex: a point straight below the tip.
+    let q = probe.surface_point(&(probe.tip_position_m - V3::new(0.0, 0.0, 0.5)));
+    assert!((q.signed_distance_m - 0.5).abs() < 1e-12);
+    assert!((q.normal - V3::new(0.0, 0.0, -1.0)).norm() < 1e-12);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+    #[test]
+    fn broad_phase_equals_brute_force(
+        n in 1usize..300,
+        seed in 0u64..1_000_000,
+        spread in 0.5f64..20.0,
+        skin in 0.0f64..0.5,
+        clump_size in 1u32..4,
+    ) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let pos: Vec<V3> = (0..n)
+            .map(|_| V3::new(rng.gen_range(0.0..spread), rng.gen_range(0.0..spread), rng.gen_range(0.0..spread * 0.3)))
+            .collect();
+        let radius: Vec<f64> = (0..n).map(|_| rng.gen_range(0.1..1.0)).collect();
+        let clump: Vec<u32> = (0..n as u32).map(|i| i / clump_size).collect();
+        let rmax = radius.iter().cloned().fold(0.0, f64::max);
+        let mut grid = CellGrid::default();
+        grid.build(&pos, 2.0 * rmax + skin);
+        let mut got = Vec::new();
+        grid.candidate_pairs(&pos, &radius, &clump, skin, &mut got);
+        let want = brute_force_pairs(&pos, &radius, &clump, skin);
+        prop_assert_eq!(got, want);
+    }
+}
