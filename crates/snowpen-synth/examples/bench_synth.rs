@@ -7,6 +7,18 @@ use std::time::Instant;
 use snowpen_core::NoProgress;
 use snowpen_synth::{generate_microstructure, simulate_ct, Preset, SampleStats, SynthParams};
 
+/// CPU time [s] of this process so far (user + system, from /proc; 0 if unavailable).
+fn cpu_seconds() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return 0.0;
+    };
+    // Fields after the command name (which is in parentheses): utime is field 14, stime 15.
+    let rest = stat.rsplit(')').next().unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (ticks(11) + ticks(12)) / 100.0
+}
+
 fn main() {
     let sizes: Vec<usize> = {
         let a: Vec<usize> = std::env::args()
@@ -38,25 +50,45 @@ fn main() {
             .join(" ")
     );
     println!();
-    println!("| preset | size | grains (s) | CT (s) | total (s) | density req → got (kg/m³) | mean r req → got (µm) | grains | bonds | coord. | median neck/r |");
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!(
+        "load average at start: {}",
+        load.split_whitespace()
+            .take(3)
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
+    println!(
+        "date: {}",
+        std::process::Command::new("date")
+            .arg("-u")
+            .output()
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+            .unwrap_or_default()
+    );
+    println!();
+    println!("| preset | size | grains (s) | CT (s) | total wall (s) | total CPU (s) | density req → got (kg/m³) | mean r req → got (µm) | grains | bonds | coord. | median neck/r |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     for &n in &sizes {
         for preset in Preset::ALL {
             let mut p = SynthParams::preset(preset);
             p.shape_zyx_vox = [n; 3];
             let v = p.check().expect("valid parameters");
+            let c0 = cpu_seconds();
             let t0 = Instant::now();
             let micro = generate_microstructure(&v, &NoProgress).expect("generation");
             let t1 = Instant::now();
             let ct = simulate_ct(&micro, &v).expect("ct");
             let t2 = Instant::now();
+            let cpu = cpu_seconds() - c0;
             let s = SampleStats::measure(&micro);
             println!(
-                "| {} | {n}³ | {:.2} | {:.2} | {:.2} | {:.0} → {:.1} | {:.0} → {:.1} (nominal {:.1}) | {} | {} | {:.2} | {:.2} |",
+                "| {} | {n}³ | {:.2} | {:.2} | {:.2} | {:.2} | {:.0} → {:.1} | {:.0} → {:.1} (nominal {:.1}) | {} | {} | {:.2} | {:.2} |",
                 preset.name(),
                 (t1 - t0).as_secs_f64(),
                 (t2 - t1).as_secs_f64(),
                 (t2 - t0).as_secs_f64(),
+                cpu,
                 p.density_kg_m3,
                 s.density_kg_m3,
                 p.mean_grain_radius_um,

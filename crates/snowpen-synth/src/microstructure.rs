@@ -339,15 +339,15 @@ fn evaluate(
     updates: &mut Vec<(u32, f32)>,
 ) -> (u64, u64) {
     updates.clear();
-    let r = shape.bound_radius;
-    let range = |c: f64, n: usize| -> (usize, usize) {
-        let lo = (c - r - 0.5).floor().max(0.0) as usize;
-        let hi = ((c + r - 0.5).ceil() + 1.0).clamp(0.0, n as f64) as usize;
+    let range = |c: f64, h: f64, n: usize| -> (usize, usize) {
+        let lo = (c - h - 0.5).floor().max(0.0) as usize;
+        let hi = ((c + h - 0.5).ceil() + 1.0).clamp(0.0, n as f64) as usize;
         (lo.min(n), hi)
     };
-    let (x0, x1) = range(center[0], nx);
-    let (y0, y1) = range(center[1], ny);
-    let (z0, z1) = range(center[2], nz);
+    let h = shape.half_extent;
+    let (x0, x1) = range(center[0], h[0], nx);
+    let (y0, y1) = range(center[1], h[1], ny);
+    let (z0, z1) = range(center[2], h[2], nz);
     let (mut inside, mut overlap) = (0u64, 0u64);
     for k in z0..z1 {
         let dz = k as f64 + 0.5 - center[2];
@@ -491,6 +491,9 @@ fn repair_connectivity(
                 continue;
             }
             let a = piece[p];
+            if !is_orphan[a as usize] {
+                continue;
+            }
             let (k, j, i) = (p / (ny * nx), (p / nx) % ny, p % nx);
             for o in &offs {
                 let (kk, jj, ii) = (k as isize + o[0], j as isize + o[1], i as isize + o[2]);
@@ -508,7 +511,7 @@ fn repair_connectivity(
                     continue;
                 }
                 let b = piece[q];
-                if a != b && is_orphan[a as usize] {
+                if a != b {
                     *contacts.entry((a, b)).or_insert(0) += 1;
                 }
             }

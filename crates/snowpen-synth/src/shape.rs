@@ -62,6 +62,8 @@ struct Ellipsoid {
     offset: V3,
     /// Rows = body axes divided by the semi-axis lengths.
     m: [V3; 3],
+    /// Half-extents `[x, y, z]` of its axis-aligned bounding box about `offset`.
+    half: V3,
 }
 
 /// A half-space `n·d ≤ h` of a convex polytope (n unit, h > 0).
@@ -83,6 +85,8 @@ pub(crate) struct GrainShape {
     body: Body,
     /// Radius of a ball around the origin containing the body.
     pub bound_radius: f64,
+    /// Half-extents `[x, y, z]` of an axis-aligned box around the origin containing the body.
+    pub half_extent: V3,
 }
 
 impl GrainShape {
@@ -112,6 +116,7 @@ impl GrainShape {
     /// Uniform scaling by `f` about the centre.
     fn scale(&mut self, f: f64) {
         self.bound_radius *= f;
+        self.half_extent = self.half_extent.map(|h| h * f);
         match &mut self.body {
             Body::Ellipsoids(es) => {
                 for e in es {
@@ -194,13 +199,27 @@ fn ellipsoid(offset: V3, radii: V3, rot: [V3; 3]) -> Ellipsoid {
             rot[a][2] / radii[a],
         ]
     });
-    Ellipsoid { offset, m }
+    // Support function of the ellipsoid along world axis w: √(Σ_b (r_b · rot[b][w])²).
+    let half = [0, 1, 2].map(|w| {
+        (0..3)
+            .map(|b| (radii[b] * rot[b][w]).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    });
+    Ellipsoid { offset, m, half }
 }
 
 fn union_shape(es: Vec<Ellipsoid>, bounds: f64) -> GrainShape {
+    let half_extent = [0, 1, 2].map(|w| {
+        es.iter()
+            .map(|e| e.offset[w].abs() + e.half[w])
+            .fold(0.0, f64::max)
+            * 1.02
+    });
     GrainShape {
         body: Body::Ellipsoids(es),
         bound_radius: bounds * 1.02,
+        half_extent,
     }
 }
 
@@ -274,12 +293,18 @@ fn faceted(rng: &mut ChaCha8Rng) -> GrainShape {
             h: half_c * rng.gen_range(0.9..1.1),
         });
     }
-    // Vertices lie within circumradius / 0.9 radially and 1.1 half_c axially.
-    let bound = ((a * 1.1 / 0.9 * 1.0).powi(2) + (half_c * 1.1).powi(2)).sqrt();
+    // Side faces at most 1.1 apothems away put the vertices within 1.1 a radially; basal faces
+    // within 1.1 half_c axially: the body lies in that cylinder.
+    let (radial, axial) = (1.1 * a, 1.1 * half_c);
+    let bound = (radial * radial + axial * axial).sqrt();
+    let c_axis = rot[2];
+    let half_extent =
+        c_axis.map(|cw| (radial * (1.0 - cw * cw).max(0.0).sqrt() + axial * cw.abs()) * 1.02);
     debug_assert!(planes.iter().all(|p| (norm(p.n) - 1.0).abs() < 1e-9));
     GrainShape {
         body: Body::Polytope(planes),
         bound_radius: bound * 1.02,
+        half_extent,
     }
 }
 
@@ -306,6 +331,12 @@ mod tests {
                     let u = random_direction(&mut rng);
                     let t = s.bound_radius * 1.001;
                     assert!(s.gauge(u.map(|c| c * t)) > 1.0);
+                    // Points inside the body lie inside the axis-aligned box.
+                    let p = u.map(|c| c * s.extent_along(u) * 0.999);
+                    assert!(
+                        (0..3).all(|w| p[w].abs() <= s.half_extent[w]),
+                        "{preset:?} AABB"
+                    );
                 }
             }
         }
@@ -321,6 +352,7 @@ mod tests {
             )],
             5.0,
         );
+        assert!(s.half_extent.iter().all(|&h| (h - 5.1).abs() < 1e-9));
         let t = s.extent_along([0.6, 0.0, 0.8]);
         assert!((t - 5.0).abs() < 1e-6, "{t}");
     }
