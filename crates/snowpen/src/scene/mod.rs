@@ -1,1 +1,78 @@
-//! Assembly and running of the cone-penetration DEM scene from a packing (work in progress).
+//! The cone-penetration DEM scene: assembly from a packing, the push, and its outputs.
+//!
+//! Owned by the post-processing engineer; the driver wires it into the `dem` stage and the
+//! `penetrate` command. Entry point: [`run_penetration`]`(&Packing, &ValidSceneParams, out_dir,
+//! progress)`.
+//!
+//! # Scene rules
+//! - One rigid clump per packing clump (mass, centre of mass and principal inertia from the
+//!   packing, i.e. from the voxels); member spheres from the packing.
+//! - Bonds: every sphere pair of a packing bond of area A with N pairs gets normal strength
+//!   σ·A/N and shear strength ratio·σ·A/N; bonded contacts start force-free (the DEM sets
+//!   u_n^p = current overlap); every other touching pair is frictional only.
+//! - A fixed bottom wall at the lowest sphere bottom; fixed side walls at the lateral sphere
+//!   extents (optional); free top. Lateral periodic boundaries are **not supported** by
+//!   `snowpen-dem` (refused with a clear error). `stack_copies` stacks copies of the sample
+//!   along z (offset by the sphere extent height; no bonds across copies).
+//! - Probe: cone (apex angle 60° by default) + cylindrical shaft of the same radius + rounded
+//!   apex, axis vertical through the lateral centre, tip `start_gap_m` above the highest sphere
+//!   top, moving down at `probe_speed_m_per_s` until the tip is `target_depth_m` below the top.
+//!   Optional settling under gravity first (probe at rest; it is then re-placed above the new top).
+//!
+//! # Outputs (in `out_dir`)
+//! `probe_force.bin` (every step, [`forcelog`]), `probe_force_binned.csv` (`distance_mm,force_N`,
+//! depth below the top, F_z binned to the SMP spacing), `broken_bonds.csv`,
+//! `grain_displacement.csv`, plots `penetration_{force,broken_bonds,displacement,slice}.{png,svg}`,
+//! VTU snapshots + `penetration.pvd`, `penetration_summary.json`; `checkpoint/` while running.
+#![allow(clippy::too_many_arguments)]
+
+pub mod assemble;
+pub mod forcelog;
+pub mod params;
+pub mod run;
+#[cfg(test)]
+mod tests;
+
+pub use assemble::{assemble, Scene};
+pub use params::{SceneParams, ValidSceneParams};
+pub use run::{run_penetration, PenetrationSummary};
+
+/// Version of the scene's outputs (part of the DEM stage's cache key; bump when outputs change).
+pub const SCENE_VERSION: u32 = 1;
+
+/// Errors of the penetration scene.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    /// A scene parameter is out of range.
+    #[error("invalid scene parameter {field}: {message}")]
+    Param {
+        /// Parameter name (with unit).
+        field: &'static str,
+        /// What is wrong and what is allowed.
+        message: String,
+    },
+    /// The packing cannot be turned into a scene.
+    #[error("packing: {0}")]
+    Packing(String),
+    /// The DEM refused the scene or stopped the run.
+    #[error(transparent)]
+    Dem(#[from] snowpen_dem::DemError),
+    /// Writing outputs or plots failed.
+    #[error(transparent)]
+    Post(#[from] snowpen_post::PostError),
+    /// A file operation failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// File concerned.
+        path: std::path::PathBuf,
+        /// Underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A force log is malformed.
+    #[error("force log {0}")]
+    ForceLog(String),
+    /// A checkpoint could not be used.
+    #[error("resume: {0}")]
+    Resume(String),
+}

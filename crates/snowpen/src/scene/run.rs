@@ -1,0 +1,565 @@
+//! Running the penetration: optional settling, the constant-speed push, streaming outputs,
+//! snapshots, checkpoints and the final post-processing.
+
+use super::assemble::{assemble, Scene};
+use super::forcelog::{read_force_log, ForceLogWriter, ForceRecord};
+use super::{SceneError, ValidSceneParams, SCENE_VERSION};
+use serde::{Deserialize, Serialize};
+use snowpen_core::{Packing, Progress};
+use snowpen_dem::{BreakMode, Solver, State, FLAG_ACTIVE, FLAG_BONDED};
+use snowpen_post::signal::{bin_to_spacing, force_stats, ForceStats};
+use snowpen_post::vtk::{
+    probe_surface, write_pvd, write_snapshot, PvdEntry, SnapshotBond, SnapshotSphere,
+};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// File names written by [`run_penetration`] in its output directory.
+pub mod files {
+    /// Per-step force log (binary, see [`super::super::forcelog`]).
+    pub const FORCE_LOG: &str = "probe_force.bin";
+    /// Force binned to the SMP spacing: `distance_mm,force_N` (depth below the sample top, F_z).
+    pub const FORCE_BINNED: &str = "probe_force_binned.csv";
+    /// Broken-bond log.
+    pub const BROKEN_BONDS: &str = "broken_bonds.csv";
+    /// Grain displacement table.
+    pub const DISPLACEMENT: &str = "grain_displacement.csv";
+    /// Summary (JSON).
+    pub const SUMMARY: &str = "penetration_summary.json";
+    /// ParaView time series.
+    pub const PVD: &str = "penetration.pvd";
+    /// Checkpoint directory.
+    pub const CHECKPOINT_DIR: &str = "checkpoint";
+}
+
+/// What a penetration run did and measured.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PenetrationSummary {
+    /// False if the run stopped early (`stop_after_steps`); a rerun resumes from the checkpoint.
+    pub completed: bool,
+    /// True if this call resumed from a checkpoint.
+    pub resumed: bool,
+    /// Steps of the settling phase.
+    pub settle_steps: u64,
+    /// Steps of the push.
+    pub push_steps: u64,
+    /// Time step [s].
+    pub time_step_s: f64,
+    /// Critical time step estimate at the start [s].
+    pub critical_time_step_s: f64,
+    /// Simulated time at the end [s].
+    pub simulated_time_s: f64,
+    /// Wall-clock time of the DEM steps (over all resumed parts) [s].
+    pub wall_time_s: f64,
+    /// Spheres in the scene.
+    pub spheres: usize,
+    /// Clumps (grains × copies).
+    pub clumps: usize,
+    /// Bonded sphere pairs at the start.
+    pub bonds: usize,
+    /// Sphere-pair bonds broken.
+    pub broken_bonds: usize,
+    /// Probe base radius [m].
+    pub probe_radius_m: f64,
+    /// Target depth below the sample top [m].
+    pub target_depth_m: f64,
+    /// Tip depth reached [m].
+    pub reached_depth_m: f64,
+    /// Tip depth of the first non-zero probe force [m] (None: never touched).
+    pub first_contact_depth_m: Option<f64>,
+    /// Statistics of the binned F_z over depths ≥ 0 [N].
+    pub force: Option<ForceStats>,
+    /// Mean magnitude of the lateral probe force over the push steps below the surface [N].
+    pub mean_lateral_force_n: f64,
+    /// Radius [probe radii] beyond which the mean grain displacement stays below 5 % of its
+    /// maximum (None if undetermined).
+    pub displacement_decay_radius_probe_radii: Option<f64>,
+    /// Files written.
+    pub files: Vec<PathBuf>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct CheckpointProgress {
+    scene_version: u32,
+    key: String,
+    settle_steps: u64,
+    push_steps: u64,
+    records: u64,
+    next_snapshot: u32,
+    pvd: Vec<(f64, u32, String)>,
+    initial_clump_m: Vec<[f64; 3]>,
+    initial_spheres: Vec<([f64; 3], f64)>,
+    top_z_m: f64,
+    push_start_time_s: f64,
+    critical_time_step_s: f64,
+    first_contact_depth_m: Option<f64>,
+    wall_time_s: f64,
+}
+
+fn io(path: &Path, e: std::io::Error) -> SceneError {
+    SceneError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    }
+}
+
+fn run_key(packing: &Packing, params: &ValidSceneParams) -> Result<String, SceneError> {
+    let mut p = params.get().clone();
+    // Run-control fields do not change the physics.
+    p.stop_after_steps = None;
+    p.checkpoint_interval_s = 0.0;
+    let text = serde_json::to_string(&(SCENE_VERSION, &p, packing))
+        .map_err(|e| SceneError::Resume(e.to_string()))?;
+    Ok(blake3::hash(text.as_bytes()).to_hex().to_string())
+}
+
+fn spheres_of(state: &State) -> Vec<([f64; 3], f64)> {
+    let s = &state.spheres;
+    s.position_m
+        .iter()
+        .zip(&s.radius_m)
+        .map(|(p, r)| ([p[0], p[1], p[2]], *r))
+        .collect()
+}
+
+fn tip_z(state: &State) -> f64 {
+    state
+        .probe
+        .as_ref()
+        .map(|p| p.tip_position_m[2])
+        .unwrap_or(f64::NAN)
+}
+
+fn write_snapshot_files(
+    dir: &Path,
+    index: u32,
+    scene: &Scene,
+    state: &State,
+    pvd: &mut Vec<(f64, u32, String)>,
+) -> Result<(), SceneError> {
+    let s = &state.spheres;
+    let spheres: Vec<SnapshotSphere> = (0..s.len())
+        .map(|i| SnapshotSphere {
+            center_m: [s.position_m[i][0], s.position_m[i][1], s.position_m[i][2]],
+            radius_m: s.radius_m[i],
+            clump_id: scene.clump_ids[s.clump[i] as usize],
+            velocity_m_per_s: [
+                s.velocity_m_s[i][0],
+                s.velocity_m_s[i][1],
+                s.velocity_m_s[i][2],
+            ],
+        })
+        .collect();
+    let bonds: Vec<SnapshotBond> = scene
+        .bond_pairs
+        .iter()
+        .map(|&(a, b)| {
+            let c = state.contacts.find(a, b);
+            let (intact, force) = match c {
+                Some(k) => {
+                    let st = state.contacts.state[k];
+                    let f = state.contacts.output[k].force_n;
+                    let active = st.flags & FLAG_ACTIVE != 0;
+                    (
+                        st.flags & FLAG_BONDED != 0,
+                        if active {
+                            (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt()
+                        } else {
+                            0.0
+                        },
+                    )
+                }
+                None => (false, 0.0),
+            };
+            SnapshotBond {
+                sphere_a: a,
+                sphere_b: b,
+                force_n: force,
+                broken: !intact,
+            }
+        })
+        .collect();
+    let probe = state.probe.as_ref().map(|p| {
+        let t = p.tip_position_m;
+        probe_surface(
+            [t[0], t[1], t[2]],
+            p.base_radius_m,
+            0.5 * p.apex_angle_rad,
+            p.cone_height_m() + p.shaft_length_m,
+            32,
+        )
+    });
+    let (_, entries) = write_snapshot(
+        dir,
+        "penetration",
+        index as usize,
+        state.time_s,
+        &spheres,
+        &bonds,
+        probe.as_ref(),
+    )?;
+    for e in entries {
+        pvd.push((e.time_s, e.part, e.file));
+    }
+    Ok(())
+}
+
+fn save_checkpoint(dir: &Path, state: &State, prog: &CheckpointProgress) -> Result<(), SceneError> {
+    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+    state.save_checkpoint(&dir.join("state.json"))?;
+    let tmp = dir.join("progress.json.tmp");
+    let text = serde_json::to_string(prog).map_err(|e| SceneError::Resume(e.to_string()))?;
+    std::fs::write(&tmp, text).map_err(|e| io(&tmp, e))?;
+    let dst = dir.join("progress.json");
+    std::fs::rename(&tmp, &dst).map_err(|e| io(&dst, e))
+}
+
+fn load_checkpoint(dir: &Path, key: &str) -> Option<(State, CheckpointProgress)> {
+    let text = std::fs::read_to_string(dir.join("progress.json")).ok()?;
+    let prog: CheckpointProgress = serde_json::from_str(&text).ok()?;
+    if prog.key != key || prog.scene_version != SCENE_VERSION {
+        return None;
+    }
+    let state = State::load_checkpoint(&dir.join("state.json")).ok()?;
+    Some((state, prog))
+}
+
+/// Runs the penetration of `packing` with `params`, writing every output into `out_dir`.
+///
+/// If `out_dir/checkpoint` holds a checkpoint of the same packing and physical parameters, the
+/// push resumes from it (bit for bit: the DEM state round-trips exactly; the force log is cut
+/// back to the checkpoint). Settling is not checkpointed (an interruption there restarts it).
+pub fn run_penetration(
+    packing: &Packing,
+    params: &ValidSceneParams,
+    out_dir: &Path,
+    progress: &dyn Progress,
+) -> Result<PenetrationSummary, SceneError> {
+    let p = params.get();
+    std::fs::create_dir_all(out_dir).map_err(|e| io(out_dir, e))?;
+    let ck_dir = out_dir.join(files::CHECKPOINT_DIR);
+    let key = run_key(packing, params)?;
+    let mut scene = assemble(packing, params)?;
+    let mut solver = Solver::new(params.dem());
+    let log_path = out_dir.join(files::FORCE_LOG);
+
+    let (mut state, mut prog, mut log, resumed) = match load_checkpoint(&ck_dir, &key) {
+        Some((state, prog)) => {
+            let log = ForceLogWriter::resume(&log_path, prog.records)?;
+            (state, prog, log, true)
+        }
+        None => {
+            let mut state = std::mem::take(&mut scene.state);
+            let est = solver.prepare(&mut state)?;
+            // Settling under gravity with the probe at rest above the sample.
+            let mut settle_steps = 0u64;
+            if p.settle_time_s > 0.0 {
+                let speed = state
+                    .probe
+                    .as_ref()
+                    .map(|pr| pr.velocity_m_s)
+                    .unwrap_or_default();
+                if let Some(pr) = state.probe.as_mut() {
+                    pr.velocity_m_s = Default::default();
+                }
+                let n = (p.settle_time_s / state.time_step_s).ceil() as u64;
+                progress.begin("settling", n);
+                for k in 0..n {
+                    solver.step(&mut state)?;
+                    if k % 1000 == 999 {
+                        progress.advance(1000);
+                    }
+                }
+                settle_steps = n;
+                let top = spheres_of(&state)
+                    .iter()
+                    .map(|(c, r)| c[2] + r)
+                    .fold(f64::NEG_INFINITY, f64::max);
+                scene.top_z_m = top;
+                if let Some(pr) = state.probe.as_mut() {
+                    pr.velocity_m_s = speed;
+                    pr.tip_position_m[2] = top + scene.start_gap_m;
+                }
+                state.verlet.dirty = true;
+            }
+            let prog = CheckpointProgress {
+                scene_version: SCENE_VERSION,
+                key: key.clone(),
+                settle_steps,
+                push_steps: 0,
+                records: 0,
+                next_snapshot: 0,
+                pvd: Vec::new(),
+                initial_clump_m: state
+                    .clumps
+                    .position_m
+                    .iter()
+                    .map(|c| [c[0], c[1], c[2]])
+                    .collect(),
+                initial_spheres: spheres_of(&state),
+                top_z_m: scene.top_z_m,
+                push_start_time_s: state.time_s,
+                critical_time_step_s: est.critical_s,
+                first_contact_depth_m: None,
+                wall_time_s: 0.0,
+            };
+            let _ = std::fs::remove_dir_all(&ck_dir);
+            (state, prog, ForceLogWriter::create(&log_path)?, false)
+        }
+    };
+    scene.top_z_m = prog.top_z_m;
+    let top = prog.top_z_m;
+    let target = scene.target_depth_m;
+    let gap = scene.start_gap_m;
+    let dt = state.time_step_s;
+    let n_snap = p.snapshot_count;
+    let snapshot_depth = |k: u32| -> f64 {
+        if n_snap <= 1 {
+            target
+        } else if k == 0 {
+            f64::NEG_INFINITY
+        } else {
+            -gap + (target + gap) * k as f64 / (n_snap - 1) as f64
+        }
+    };
+    let total_steps = ((target + gap) / (p.probe_speed_m_per_s * dt)).ceil() as u64;
+    progress.begin("penetration", total_steps);
+    progress.advance(prog.push_steps.min(total_steps));
+    let mut last_ck = Instant::now();
+    let started = Instant::now();
+    let wall_before = prog.wall_time_s;
+    let mut steps_this_call = 0u64;
+    let mut completed = true;
+    loop {
+        let depth = top - tip_z(&state);
+        while prog.next_snapshot < n_snap && depth >= snapshot_depth(prog.next_snapshot) {
+            write_snapshot_files(out_dir, prog.next_snapshot, &scene, &state, &mut prog.pvd)?;
+            prog.next_snapshot += 1;
+        }
+        if depth >= target {
+            break;
+        }
+        let stop_now = p.stop_after_steps.is_some_and(|n| steps_this_call >= n);
+        let ck_due = p.checkpoint_interval_s > 0.0
+            && last_ck.elapsed().as_secs_f64() >= p.checkpoint_interval_s;
+        if stop_now || ck_due {
+            log.flush()?;
+            prog.records = log.records;
+            prog.wall_time_s = wall_before + started.elapsed().as_secs_f64();
+            save_checkpoint(&ck_dir, &state, &prog)?;
+            last_ck = Instant::now();
+            if stop_now {
+                completed = false;
+                break;
+            }
+        }
+        let t = state.time_s;
+        solver.step(&mut state)?;
+        steps_this_call += 1;
+        prog.push_steps += 1;
+        let f = state
+            .probe
+            .as_ref()
+            .map(|pr| pr.force_n)
+            .unwrap_or([0.0; 3]);
+        if prog.first_contact_depth_m.is_none() && f.iter().any(|&x| x != 0.0) {
+            prog.first_contact_depth_m = Some(depth);
+        }
+        log.push(ForceRecord {
+            time_s: t,
+            depth_m: depth,
+            force_n: [f[0] as f32, f[1] as f32, f[2] as f32],
+            broken_bonds: state.bond_breaks.len() as u32,
+        })?;
+        if prog.push_steps % 1000 == 0 {
+            progress.advance(1000);
+        }
+    }
+    log.flush()?;
+    drop(log);
+    prog.records = prog.push_steps;
+    prog.wall_time_s = wall_before + started.elapsed().as_secs_f64();
+    let mut written = vec![log_path.clone()];
+
+    if !completed {
+        return Ok(PenetrationSummary {
+            completed: false,
+            resumed,
+            settle_steps: prog.settle_steps,
+            push_steps: prog.push_steps,
+            time_step_s: dt,
+            critical_time_step_s: prog.critical_time_step_s,
+            simulated_time_s: state.time_s,
+            wall_time_s: prog.wall_time_s,
+            spheres: state.spheres.len(),
+            clumps: state.clumps.len(),
+            bonds: scene.bond_pairs.len(),
+            broken_bonds: state.bond_breaks.len(),
+            probe_radius_m: scene.probe_radius_m,
+            target_depth_m: target,
+            reached_depth_m: top - tip_z(&state),
+            first_contact_depth_m: prog.first_contact_depth_m,
+            force: None,
+            mean_lateral_force_n: 0.0,
+            displacement_decay_radius_probe_radii: None,
+            files: written,
+        });
+    }
+
+    // --- outputs -------------------------------------------------------------------------
+    let records = read_force_log(&log_path)?;
+    let depth_mm: Vec<f64> = records.iter().map(|r| r.depth_m * 1e3).collect();
+    let fz: Vec<f64> = records.iter().map(|r| r.force_n[2] as f64).collect();
+    let binned = bin_to_spacing(&depth_mm, &fz, p.smp_spacing_mm)?;
+    let binned_path = out_dir.join(files::FORCE_BINNED);
+    snowpen_post::profile::write_samples_csv(&binned_path, &binned.distance_mm, &binned.force_n)?;
+    written.push(binned_path);
+    let below: Vec<&ForceRecord> = records.iter().filter(|r| r.depth_m >= 0.0).collect();
+    let mean_lateral = if below.is_empty() {
+        0.0
+    } else {
+        below
+            .iter()
+            .map(|r| (r.force_n[0] as f64).hypot(r.force_n[1] as f64))
+            .sum::<f64>()
+            / below.len() as f64
+    };
+
+    // Broken bonds.
+    let v = p.probe_speed_m_per_s;
+    let break_depth_mm: Vec<f64> = state
+        .bond_breaks
+        .iter()
+        .map(|b| ((b.time_s - prog.push_start_time_s) * v - gap) * 1e3)
+        .collect();
+    let bb_path = out_dir.join(files::BROKEN_BONDS);
+    {
+        let f = std::fs::File::create(&bb_path).map_err(|e| io(&bb_path, e))?;
+        let mut w = std::io::BufWriter::new(f);
+        let e = |x| io(&bb_path, x);
+        writeln!(w, "time_s,step,sphere_a,sphere_b,clump_a,clump_b,mode,normal_force_n,shear_force_n,depth_mm").map_err(e)?;
+        for (b, d) in state.bond_breaks.iter().zip(&break_depth_mm) {
+            let ca = scene.clump_ids[state.spheres.clump[b.sphere_a as usize] as usize];
+            let cb = scene.clump_ids[state.spheres.clump[b.sphere_b as usize] as usize];
+            let mode = match b.mode {
+                BreakMode::Tension => "tension",
+                BreakMode::Shear => "shear",
+            };
+            writeln!(
+                w,
+                "{},{},{},{},{ca},{cb},{mode},{},{},{d}",
+                b.time_s, b.step, b.sphere_a, b.sphere_b, b.normal_force_n, b.shear_force_n
+            )
+            .map_err(e)?;
+        }
+        w.flush().map_err(e)?;
+    }
+    written.push(bb_path);
+
+    // Grain displacements.
+    let final_clump: Vec<[f64; 3]> = state
+        .clumps
+        .position_m
+        .iter()
+        .map(|c| [c[0], c[1], c[2]])
+        .collect();
+    let disp = snowpen_post::sim::radial_displacements(
+        &prog.initial_clump_m,
+        &final_clump,
+        scene.axis_xy_m,
+    );
+    let disp_path = out_dir.join(files::DISPLACEMENT);
+    {
+        let f = std::fs::File::create(&disp_path).map_err(|e| io(&disp_path, e))?;
+        let mut w = std::io::BufWriter::new(f);
+        let e = |x| io(&disp_path, x);
+        writeln!(
+            w,
+            "clump_id,copy,r_m,z_m,radial_displacement_m,vertical_displacement_m"
+        )
+        .map_err(e)?;
+        for (k, d) in disp.iter().enumerate() {
+            writeln!(
+                w,
+                "{},{},{},{},{},{}",
+                scene.clump_ids[k], scene.clump_copy[k], d.r_m, d.z_m, d.radial_m, d.vertical_m
+            )
+            .map_err(e)?;
+        }
+        w.flush().map_err(e)?;
+    }
+    written.push(disp_path);
+    let binned_disp = snowpen_post::sim::bin_by_radius(&disp, 0.5 * scene.probe_radius_m);
+    let decay = snowpen_post::sim::decay_radius(&binned_disp, scene.probe_radius_m, 0.05);
+
+    // Plots.
+    let window = p.moving_average_samples.min(binned.force_n.len().max(1));
+    written.extend(snowpen_post::sim::plot_force_depth(
+        &binned.distance_mm,
+        &binned.force_n,
+        window,
+        "simulated penetration: force on the probe",
+        &out_dir.join("penetration_force"),
+    )?);
+    written.extend(snowpen_post::sim::plot_broken_bonds(
+        &break_depth_mm,
+        target * 1e3,
+        &out_dir.join("penetration_broken_bonds"),
+    )?);
+    written.extend(snowpen_post::sim::plot_displacement(
+        &disp,
+        scene.probe_radius_m,
+        &out_dir.join("penetration_displacement"),
+    )?);
+    written.extend(snowpen_post::sim::plot_slice(
+        &prog.initial_spheres,
+        &spheres_of(&state),
+        scene.axis_xy_m[1],
+        &out_dir.join("penetration_slice"),
+    )?);
+
+    // ParaView series.
+    let pvd_path = out_dir.join(files::PVD);
+    let entries: Vec<PvdEntry> = prog
+        .pvd
+        .iter()
+        .map(|(t, part, f)| PvdEntry {
+            time_s: *t,
+            part: *part,
+            file: f.clone(),
+        })
+        .collect();
+    write_pvd(&pvd_path, &entries)?;
+    written.push(pvd_path);
+    written.extend(entries.iter().map(|e| out_dir.join(&e.file)));
+
+    let summary = PenetrationSummary {
+        completed: true,
+        resumed,
+        settle_steps: prog.settle_steps,
+        push_steps: prog.push_steps,
+        time_step_s: dt,
+        critical_time_step_s: prog.critical_time_step_s,
+        simulated_time_s: state.time_s,
+        wall_time_s: prog.wall_time_s,
+        spheres: state.spheres.len(),
+        clumps: state.clumps.len(),
+        bonds: scene.bond_pairs.len(),
+        broken_bonds: state.bond_breaks.len(),
+        probe_radius_m: scene.probe_radius_m,
+        target_depth_m: target,
+        reached_depth_m: top - tip_z(&state),
+        first_contact_depth_m: prog.first_contact_depth_m,
+        force: force_stats(&binned.force_n),
+        mean_lateral_force_n: mean_lateral,
+        displacement_decay_radius_probe_radii: decay,
+        files: written,
+    };
+    let sum_path = out_dir.join(files::SUMMARY);
+    let text =
+        serde_json::to_string_pretty(&summary).map_err(|e| SceneError::Resume(e.to_string()))?;
+    std::fs::write(&sum_path, text).map_err(|e| io(&sum_path, e))?;
+    let _ = std::fs::remove_dir_all(&ck_dir);
+    Ok(summary)
+}
