@@ -30,3 +30,29 @@ fn committed_fixture_matches_the_generator() {
         "fixtures take {total} bytes (limit 2 MB)"
     );
 }
+
+#[test]
+fn fixture_reads_back_through_the_pipeline_reader() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../fixtures")
+        .join(fixture_files::FIXTURE_DIR);
+    let params = snowpen_synth::synth64_params();
+    let sample =
+        snowpen_synth::generate(&params.check().unwrap(), &snowpen_core::NoProgress).unwrap();
+    let voxel_m = params.voxel_size_um * 1e-6;
+    let opts = snowpen_volume::ReadOptions::new(snowpen_volume::VoxelSizeChoice::user_isotropic_m(
+        voxel_m,
+    ));
+    let imported = snowpen_volume::read_volume(dir.join("ct.tif"), &opts).unwrap();
+    let grey = imported.volume.as_u16().expect("ct.tif is 16-bit");
+    assert_eq!(grey.data, sample.ct.grey.data, "page k must be z slice k");
+    assert_eq!(grey.voxel_size_m, [voxel_m; 3]);
+    // The ImageJ calibration written into the file states the same voxel size.
+    let header = imported.imagej.expect("ImageJ description");
+    let stated = header
+        .voxel_size_m()
+        .expect("spacing and unit in the description");
+    assert!((stated[2] / voxel_m - 1.0).abs() < 1e-9, "{stated:?}");
+    let labels: ndarray::Array3<u32> = ndarray_npy::read_npy(dir.join("labels.npy")).unwrap();
+    assert_eq!(labels, sample.micro.labels.data);
+}

@@ -1,7 +1,8 @@
 //! Encoding of the committed fixture `fixtures/synth64/` (shared by `examples/make_fixtures.rs`
 //! and the test that checks the committed bytes).
 //!
-//! Files: `ct.npy` (u16 grey image), `phases.npy` (u8: 0 liquid, 1 ice, 2 bubble),
+//! Files: `ct.tif` (u16 grey image, multi-page little-endian TIFF with ImageJ calibration,
+//! written by `snowpen-volume`), `phases.npy` (u8: 0 liquid, 1 ice, 2 bubble),
 //! `labels.npy` (u32 grain labels, 0 = not ice), `bonds.csv`, `grains.csv`, `params.json`.
 
 use ndarray_npy::WriteNpyExt;
@@ -18,8 +19,16 @@ pub fn fixture_files(s: &SynthSample) -> Vec<(&'static str, Vec<u8>)> {
         write(&mut buf);
         out.push((name, buf));
     };
-    npy("ct.npy", &|b| {
-        s.ct.grey.data.write_npy(b).expect("in-memory NPY")
+    let tmp = tempfile::tempdir().expect("temporary directory");
+    let tif = tmp.path().join("ct.tif");
+    snowpen_volume::write_tiff(
+        &tif,
+        &s.ct.grey,
+        &snowpen_volume::TiffWriteOptions::default(),
+    )
+    .expect("TIFF writer");
+    npy("ct.tif", &|b| {
+        b.extend(std::fs::read(&tif).expect("read back TIFF"))
     });
     npy("phases.npy", &|b| {
         s.ct.phases.data.write_npy(b).expect("in-memory NPY")
@@ -76,7 +85,7 @@ pub fn fixture_files(s: &SynthSample) -> Vec<(&'static str, Vec<u8>)> {
         "shape_zyx_vox": s.params.shape_zyx_vox,
         "axis_order": "arrays are (z, y, x), C order; positions [x, y, z] in metres; voxel (k, j, i) centre = ((i + 0.5) δ, (j + 0.5) δ, (k + 0.5) δ)",
         "files": {
-            "ct.npy": "u16 simulated CT grey image",
+            "ct.tif": "u16 simulated CT grey image, 64 pages (z slices, page 0 = bottom), little-endian, ImageJ calibration in µm",
             "phases.npy": "u8 true phases: 0 pore liquid (1-chloronaphthalene), 1 ice, 2 air bubble",
             "labels.npy": "u32 true grain labels: 0 not ice, 1..=n grains (each one 26-connected component)",
             "bonds.csv": "true bonds: grain pair a < b, neck area [m²] (Cauchy–Crofton on the label interface), centroid [m], unit normal a → b, neck radius [m]",
