@@ -18,7 +18,7 @@ use crate::{HeaderGeometry, RawImport, Volume};
 /// Name of the dataset [`write_hdf5`] writes.
 pub const HDF5_DATASET: &str = "volume";
 
-fn h5err(path: &Path, what: &str) -> impl Fn(hdf5::Error) -> VolumeIoError + '_ {
+fn h5err<'a>(path: &'a Path, what: &str) -> impl Fn(hdf5::Error) -> VolumeIoError + 'a {
     let what = what.to_string();
     move |e| VolumeIoError::Hdf5 {
         path: path.to_path_buf(),
@@ -60,33 +60,34 @@ fn read_attr3(ds: &hdf5::Dataset, name: &str, path: &Path) -> Result<Option<[f64
 /// Reads one 3-D dataset (`dataset`, or the only 3-D dataset in the file).
 pub(crate) fn read_hdf5(path: &Path, dataset: Option<&str>) -> Result<RawImport> {
     let file = hdf5::File::open(path).map_err(h5err(path, "open"))?;
-    let name =
-        match dataset {
-            Some(d) => d.to_string(),
-            None => {
-                let mut all = Vec::new();
-                list_datasets(&file, "", &mut all).map_err(h5err(path, "list datasets"))?;
-                let three: Vec<&String> = all
-                    .iter()
-                    .filter(|n| file.dataset(n).map(|d| d.ndim() == 3).unwrap_or(false))
-                    .collect();
-                match three.as_slice() {
-                    [one] => one.to_string(),
-                    [] => {
-                        return Err(VolumeIoError::NotThreeD {
-                            path: path.to_path_buf(),
-                            detail: format!("no 3-D dataset in the file (datasets: {all:?})"),
-                        })
-                    }
-                    many => return Err(VolumeIoError::Header {
+    let name = match dataset {
+        Some(d) => d.to_string(),
+        None => {
+            let mut all = Vec::new();
+            list_datasets(&file, "", &mut all).map_err(h5err(path, "list datasets"))?;
+            let three: Vec<&String> = all
+                .iter()
+                .filter(|n| file.dataset(n).map(|d| d.ndim() == 3).unwrap_or(false))
+                .collect();
+            match three.as_slice() {
+                [one] => one.to_string(),
+                [] => {
+                    return Err(VolumeIoError::NotThreeD {
+                        path: path.to_path_buf(),
+                        detail: format!("no 3-D dataset in the file (datasets: {all:?})"),
+                    })
+                }
+                many => {
+                    return Err(VolumeIoError::Header {
                         path: path.to_path_buf(),
                         detail: format!(
                             "several 3-D datasets {many:?}: choose one (ReadOptions::hdf5_dataset)"
                         ),
-                    }),
+                    })
                 }
             }
-        };
+        }
+    };
     let ds = file
         .dataset(&name)
         .map_err(h5err(path, &format!("open dataset {name}")))?;

@@ -29,6 +29,8 @@ struct PngInfo {
     height: usize,
     kind: PngKind,
     has_trns: bool,
+    /// Pixel size [m] from a pHYs chunk in metres (x, y), reported only.
+    phys_m: Option<(f64, f64)>,
 }
 
 fn png_err(path: &Path, e: png::DecodingError) -> VolumeIoError {
@@ -96,6 +98,10 @@ fn classify(path: &Path, reader: &png::Reader<BufReader<File>>) -> Result<PngInf
         height: info.height as usize,
         kind,
         has_trns: info.trns.is_some(),
+        phys_m: info.pixel_dims.and_then(|d| {
+            (d.unit == png::Unit::Meter && d.xppu > 0 && d.yppu > 0)
+                .then(|| (1.0 / d.xppu as f64, 1.0 / d.yppu as f64))
+        }),
     })
 }
 
@@ -139,6 +145,13 @@ pub(crate) fn read_png(path: &Path) -> Result<RawImport> {
         notes.push(
             "palette PNG slices with a grey palette: indices mapped to their grey values".into(),
         );
+    }
+    if let Some((x, y)) = infos[0].phys_m {
+        notes.push(format!(
+            "PNG pHYs states {:.4} × {:.4} µm pixels (no slice spacing); not applied",
+            x * 1e6,
+            y * 1e6
+        ));
     }
     if infos.iter().any(|i| i.has_trns) {
         notes.push("PNG transparency (tRNS) ignored".into());

@@ -88,3 +88,68 @@ fn fiberform_from_header_is_refused_because_imagej_is_not_trusted() {
         Err(VolumeIoError::MissingVoxelSize { .. })
     ));
 }
+
+fn snow_png() -> PathBuf {
+    shared_data().join("snowex_2s7_smp_microct/2n13_139-137cm_20um_redo_rec_voi_0253.png")
+}
+
+#[test]
+fn real_snow_palette_png_slice_is_read_as_grey() {
+    let png = snow_png();
+    // A single PNG is 2-D: refused with a specific error.
+    match read_volume(
+        &png,
+        &ReadOptions::new(VoxelSizeChoice::user_isotropic_m(20e-6)),
+    ) {
+        Err(VolumeIoError::NotThreeD { path, .. }) => assert_eq!(path, png),
+        other => panic!("expected NotThreeD, got {other:?}"),
+    }
+    // Two links to the real slice (the file itself is read in place, not copied).
+    let dir = tempfile::tempdir().unwrap();
+    for k in [0, 1] {
+        std::os::unix::fs::symlink(&png, dir.path().join(format!("slice_{k}.png"))).unwrap();
+    }
+    let im = read_volume(
+        dir.path(),
+        &ReadOptions::new(VoxelSizeChoice::user_isotropic_m(20e-6)),
+    )
+    .unwrap();
+    assert_eq!(im.format, Format::Png);
+    assert_eq!(im.volume.shape(), [2, 535, 535]);
+    let AnyVolume::U8(v) = &im.volume else {
+        panic!("u8 expected")
+    };
+    assert!(
+        im.notes.iter().any(|n| n.contains("grey palette")),
+        "{:?}",
+        im.notes
+    );
+    // Binary segmentation. Reference counts from an independent decode (Python zlib +
+    // PNG unfiltering): per slice 222 057 pixels of index 0 (grey 0, pore) and 64 168 of index
+    // 255, whose palette entry is (254, 254, 254): ice reads as 254, not 255.
+    let ice = v.data.iter().filter(|&&x| x == 254).count();
+    let pore = v.data.iter().filter(|&&x| x == 0).count();
+    assert_eq!(ice, 2 * 64_168);
+    assert_eq!(pore, 2 * 222_057);
+    assert_eq!(ice + pore, v.len());
+    // The pHYs chunk (48 564 px/m = 20.59 µm) is reported, not applied.
+    assert!(
+        im.notes
+            .iter()
+            .any(|n| n.contains("pHYs") && n.contains("not applied")),
+        "{:?}",
+        im.notes
+    );
+    // Independent check of the decoding: decode with the png crate's own palette expansion
+    // (indexed -> RGB) and compare the red channel with our grey values.
+    let mut dec = png::Decoder::new(std::fs::File::open(&png).unwrap());
+    dec.set_transformations(png::Transformations::EXPAND);
+    let mut r = dec.read_info().unwrap();
+    let mut rgb = vec![0u8; r.output_buffer_size()];
+    let info = r.next_frame(&mut rgb).unwrap();
+    let ch = info.color_type.samples();
+    let ours = v.data.index_axis(ndarray::Axis(0), 1);
+    for (k, g) in ours.iter().enumerate() {
+        assert_eq!(*g, rgb[k * ch], "pixel {k}");
+    }
+}

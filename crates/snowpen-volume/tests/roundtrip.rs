@@ -152,6 +152,13 @@ fn all_formats<T: Sample + ndarray_npy_bound::Npy>(v: Volume<T>) {
     let p = d.join("v.npy");
     T::write(&p, &v);
     check(&v, &p, header, Format::Npy, 0.0, true);
+
+    #[cfg(feature = "hdf5")]
+    {
+        let p = d.join("v.h5");
+        T::write_h5(&p, &v);
+        check(&v, &p, header, Format::Hdf5, 0.0, true);
+    }
 }
 
 /// Lets the generic test call `write_npy`, whose bound includes ndarray-npy's element trait.
@@ -159,20 +166,34 @@ mod ndarray_npy_bound {
     use super::*;
     pub trait Npy: Sized {
         fn write(p: &std::path::Path, v: &Volume<Self>);
+        #[cfg(feature = "hdf5")]
+        fn write_h5(p: &std::path::Path, v: &Volume<Self>);
     }
     impl Npy for u8 {
         fn write(p: &std::path::Path, v: &Volume<Self>) {
             write_npy(p, v).unwrap()
+        }
+        #[cfg(feature = "hdf5")]
+        fn write_h5(p: &std::path::Path, v: &Volume<Self>) {
+            snowpen_volume::write_hdf5(p, v).unwrap()
         }
     }
     impl Npy for u16 {
         fn write(p: &std::path::Path, v: &Volume<Self>) {
             write_npy(p, v).unwrap()
         }
+        #[cfg(feature = "hdf5")]
+        fn write_h5(p: &std::path::Path, v: &Volume<Self>) {
+            snowpen_volume::write_hdf5(p, v).unwrap()
+        }
     }
     impl Npy for f32 {
         fn write(p: &std::path::Path, v: &Volume<Self>) {
             write_npy(p, v).unwrap()
+        }
+        #[cfg(feature = "hdf5")]
+        fn write_h5(p: &std::path::Path, v: &Volume<Self>) {
+            snowpen_volume::write_hdf5(p, v).unwrap()
         }
     }
 }
