@@ -93,7 +93,7 @@ fn slices_of_different_sizes_in_a_directory() {
     write_tiff_dir(&d, &ramp_u16((3, 6, 8)), &TiffWriteOptions::default()).unwrap();
     // Replace the middle slice by a 6×9 one.
     let odd = d.join("slice_0001.tif");
-    write_tiff_crate::<tiff::encoder::colortype::Gray16>(&odd, 9, 6, 1, &vec![7u16; 54]);
+    write_tiff_crate::<tiff::encoder::colortype::Gray16>(&odd, 9, 6, 1, &[7u16; 54]);
     match names(read_err(&d, &user()), &odd) {
         VolumeIoError::SliceSizeMismatch {
             expected_h: 6,
