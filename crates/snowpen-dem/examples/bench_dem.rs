@@ -1,0 +1,184 @@
+//! DEM benchmark: a bonded bed of 2×2-sphere clumps under gravity with the probe pushed into it,
+//! at ~10⁴ and ~10⁵ spheres, 1 and 2 threads. Prints a Markdown table (ns per sphere-step and per
+//! contact-step, steps/s, share of time per phase) and the memory-bandwidth bound of the loop.
+//!
+//! `cargo run --release -p snowpen-dem --example bench_dem [-- --quick]`
+
+use std::time::Instant;
+
+use snowpen_dem::testbed::{bonded_bed, BedSpec};
+use snowpen_dem::{ContactOutput, ContactState, DemParams, Solver, State};
+
+fn bed(sites: [usize; 3]) -> (State, usize) {
+    let spec = BedSpec {
+        sites,
+        ..BedSpec::default()
+    };
+    let a = 2.0 * spec.radius_m * spec.spacing_fraction;
+    let (mut st, nb) = bonded_bed(&spec).expect("bed");
+    // Probe right above a top sphere, pushed fast enough to load the bed during the run.
+    if let Some(p) = st.probe.as_mut() {
+        p.tip_position_m.x -= 0.5 * a;
+        p.tip_position_m.y -= 0.5 * a;
+        p.velocity_m_s.z = -1.0;
+    }
+    (st, nb)
+}
+
+/// STREAM-like copy bandwidth [bytes/s] (read + write counted), best of a few passes.
+fn copy_bandwidth(threads: usize) -> f64 {
+    let n = 16 << 20; // 16 Mi f64 = 128 MiB per array
+    let a = vec![1.0f64; n];
+    let mut b = vec![0.0f64; n];
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    let mut best = 0.0f64;
+    for _ in 0..5 {
+        let t = Instant::now();
+        pool.install(|| {
+            use rayon::prelude::*;
+            b.par_chunks_mut(1 << 16)
+                .zip(a.par_chunks(1 << 16))
+                .for_each(|(d, s)| d.copy_from_slice(s));
+        });
+        let s = t.elapsed().as_secs_f64();
+        best = best.max(2.0 * 8.0 * n as f64 / s);
+    }
+    std::hint::black_box(&b);
+    best
+}
+
+struct Row {
+    spheres: usize,
+    clumps: usize,
+    contacts: usize,
+    bonds: usize,
+    threads: usize,
+    steps: u64,
+    wall_s: f64,
+    times: snowpen_dem::PhaseTimes,
+    breaks: usize,
+    probe_fz: f64,
+    dt: f64,
+}
+
+fn run(sites: [usize; 3], threads: usize, steps: u64) -> Row {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| {
+        let (mut st, nb) = bed(sites);
+        let p = DemParams::default().check().unwrap();
+        let mut s = Solver::new(&p);
+        s.prepare(&mut st).unwrap();
+        s.run(&mut st, 20).unwrap();
+        s.set_profiling(true);
+        s.reset_phase_times();
+        let t = Instant::now();
+        s.run(&mut st, steps).unwrap();
+        let wall_s = t.elapsed().as_secs_f64();
+        Row {
+            spheres: st.spheres.len(),
+            clumps: st.clumps.len(),
+            contacts: st.contacts.active_count() + st.boundary_contacts.active_count(),
+            bonds: nb,
+            threads,
+            steps,
+            wall_s,
+            times: s.phase_times(),
+            breaks: st.bond_breaks.len(),
+            probe_fz: st.probe.map(|p| p.force_n[2]).unwrap_or(0.0),
+            dt: st.time_step_s,
+        }
+    })
+}
+
+fn main() {
+    let quick = std::env::args().any(|a| a == "--quick");
+    let cases: Vec<([usize; 3], u64)> = if quick {
+        vec![([26, 26, 15], 100)]
+    } else {
+        vec![([26, 26, 15], 1000), ([50, 50, 40], 200)]
+    };
+    let date = std::process::Command::new("date")
+        .arg("-u")
+        .arg("+%Y-%m-%d %H:%M UTC")
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_default();
+    println!("## snowpen-dem benchmark\n");
+    println!(
+        "machine: {} cores, command: `cargo run --release -p snowpen-dem --example bench_dem`, date: {date}\n",
+        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0)
+    );
+    println!("| spheres | clumps | active contacts | bonds at t0 | threads | steps | dt [s] | ns/sphere-step | ns/contact-step | steps/s | broad % | contacts % | accum % | integr % | other % | breaks | probe Fz [N] |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let mut rows = Vec::new();
+    for (sites, steps) in &cases {
+        for threads in [1, 2] {
+            let r = run(*sites, threads, *steps);
+            let t = r.times;
+            let tot =
+                t.broad_phase_s + t.contacts_s + t.accumulation_s + t.integration_s + t.other_s;
+            let pct = |x: f64| 100.0 * x / tot;
+            println!(
+                "| {} | {} | {} | {} | {} | {} | {:.2e} | {:.1} | {:.1} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {:.3e} |",
+                r.spheres,
+                r.clumps,
+                r.contacts,
+                r.bonds,
+                r.threads,
+                r.steps,
+                r.dt,
+                1e9 * r.wall_s / (r.steps as f64 * r.spheres as f64),
+                1e9 * r.wall_s / (r.steps as f64 * r.contacts as f64),
+                r.steps as f64 / r.wall_s,
+                pct(t.broad_phase_s),
+                pct(t.contacts_s),
+                pct(t.accumulation_s),
+                pct(t.integration_s),
+                pct(t.other_s),
+                r.breaks,
+                r.probe_fz
+            );
+            rows.push(r);
+        }
+    }
+    // Memory-bandwidth bound of the hot loop.
+    let cs = std::mem::size_of::<ContactState>() as f64;
+    let co = std::mem::size_of::<ContactOutput>() as f64;
+    // Contact kernel: pair ids (8) + state read/write (2·cs) + output write (co) + event (1);
+    // accumulation: output + normal read from both sides (2·(co + 24)) + transposed index (4).
+    let per_contact = 8.0 + 2.0 * cs + co + 1.0 + 2.0 * (co + 24.0) + 4.0;
+    // Per sphere: position/velocity/offset/radius/clump reads, position/velocity writes,
+    // force/torque write+read, Verlet reference read (≈ 8 × 24 + 8 + 4 + 2·48).
+    let per_sphere = 8.0 * 24.0 + 12.0 + 96.0;
+    // Per clump: pose, velocities, momentum read/write, force/torque, rotation matrix (≈ 450).
+    let per_clump = 450.0;
+    println!("\nMemory-bandwidth bound (bytes per step = {per_contact:.0} × contacts + {per_sphere:.0} × spheres + {per_clump:.0} × clumps; copy bandwidth measured with a parallel 128 MiB copy):\n");
+    println!("| spheres | threads | copy bandwidth [GB/s] | bytes/step [MB] | bound [ms/step] | measured [ms/step] | measured / bound |");
+    println!("|---|---|---|---|---|---|---|");
+    for threads in [1, 2] {
+        let bw = copy_bandwidth(threads);
+        for r in rows.iter().filter(|r| r.threads == threads) {
+            let bytes = per_contact * r.contacts as f64
+                + per_sphere * r.spheres as f64
+                + per_clump * r.clumps as f64;
+            let bound = bytes / bw;
+            let meas = r.wall_s / r.steps as f64;
+            println!(
+                "| {} | {} | {:.1} | {:.1} | {:.3} | {:.3} | {:.1} |",
+                r.spheres,
+                threads,
+                bw / 1e9,
+                bytes / 1e6,
+                1e3 * bound,
+                1e3 * meas,
+                meas / bound
+            );
+        }
+    }
+}
