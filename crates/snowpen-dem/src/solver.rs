@@ -141,6 +141,20 @@ fn sign(x: f64) -> f64 {
     }
 }
 
+/// sin and cos; Taylor series for small angles (exact to rounding for |θ| < 1e-3: the first
+/// neglected terms are θ⁷/5040 and θ⁸/40320), libm otherwise.
+#[inline]
+fn sin_cos_small(theta: f64) -> (f64, f64) {
+    if theta.abs() < 1e-3 {
+        let t2 = theta * theta;
+        let s = theta * (1.0 - t2 / 6.0 * (1.0 - t2 / 20.0));
+        let c = 1.0 - t2 / 2.0 * (1.0 - t2 / 12.0 * (1.0 - t2 / 30.0));
+        (s, c)
+    } else {
+        theta.sin_cos()
+    }
+}
+
 /// Free rigid-body rotation over `dt` at constant world angular momentum `l`, by the symplectic
 /// splitting of Dullweber, Leimkuhler & McLachlan (1997): exact rotations about the principal
 /// axes 1(dt/2) 2(dt/2) 3(dt) 2(dt/2) 1(dt/2). Conserves |L| exactly and the rotational energy
@@ -155,12 +169,12 @@ pub fn free_rotation(
     let mut qq = *q.quaternion();
     for (axis, frac) in [(0usize, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)] {
         let theta = frac * dt * lb[axis] / inertia[axis];
-        let (s, c) = theta.sin_cos();
+        let (s, c) = sin_cos_small(theta);
         let (a, b) = ((axis + 1) % 3, (axis + 2) % 3);
         let (la, lbb) = (lb[a], lb[b]);
         lb[a] = c * la + s * lbb;
         lb[b] = -s * la + c * lbb;
-        let (hs, hc) = (0.5 * theta).sin_cos();
+        let (hs, hc) = sin_cos_small(0.5 * theta);
         let mut im = V3::zeros();
         im[axis] = hs;
         qq *= Quaternion::from_parts(hc, im);

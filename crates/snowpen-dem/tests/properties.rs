@@ -1,6 +1,6 @@
 //! Shear objectivity (science.md §8 case 13), determinism across thread counts, bit-exact
-#![allow(clippy::needless_range_loop)]
 //! restart, probe distance and broad phase against brute force.
+#![allow(clippy::needless_range_loop)]
 
 use nalgebra::{UnitQuaternion, Vector3};
 use proptest::prelude::*;
@@ -112,6 +112,11 @@ fn case13_shear_force_objective_under_rigid_rotation() {
     assert!(f0.y < 0.0);
     p.rotate(std::f64::consts::FRAC_PI_2, 10_000);
     let f1 = p.shear();
+    eprintln!(
+        "case13: |Fs| after 90° rotation / before {}, direction {:?}",
+        f1.norm() / f0.norm(),
+        f1.normalize()
+    );
     assert!(
         (f1.norm() - f0.norm()).abs() < 1e-3 * f0.norm(),
         "{} vs {}",
@@ -130,6 +135,10 @@ fn case13_shear_force_objective_under_rigid_rotation() {
     p.translate(V3::new(u, 0.0, 0.0), 100); // undo the relative displacement in the rotated frame
     p.rotate(-std::f64::consts::FRAC_PI_2, 10_000);
     let f = p.shear();
+    eprintln!(
+        "case13: 4-step cycle residual |Fs| / (ks u) {}",
+        f.norm() / (ks * u)
+    );
     assert!(
         f.norm() < 2e-3 * ks * u,
         "residual shear {} of {}",
@@ -192,6 +201,11 @@ fn same_bits_with_one_and_two_threads() {
         a.bond_breaks.len() > 5 && e.friction_dissipated_j > 0.0 && e.damping_dissipated_j > 0.0
     );
     let imbalance = (e.residual_j() - e.initial_residual_j).abs();
+    eprintln!(
+        "energy: imbalance {imbalance:e} J, probe work {:e} J, breaks {}",
+        e.probe_work_j,
+        a.bond_breaks.len()
+    );
     assert!(
         imbalance < 0.02 * e.probe_work_j,
         "imbalance {imbalance:e} vs probe work {:e}",

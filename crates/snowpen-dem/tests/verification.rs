@@ -85,6 +85,7 @@ fn case1_linear_collision_duration_overlap_restitution() {
     let tc_exact = PI * (m_star / kn).sqrt();
     assert!((tc_exact - 4.354e-6).abs() < 1e-9);
     let dmax_exact = 0.2 * (m_star / kn).sqrt();
+    eprintln!("case1: t_c {tc:e} (exact {tc_exact:e}), δmax {dmax:e} (exact {dmax_exact:e}), e {e}, momentum {p:e}");
     assert!(
         (tc - tc_exact).abs() / tc_exact < 2e-3,
         "t_c {tc} vs {tc_exact}"
@@ -107,6 +108,7 @@ fn case2_restitution_with_cundall_damping() {
     let tc_exact = 0.5
         * PI
         * ((m_star / (kn * (1.0 + lambda))).sqrt() + (m_star / (kn * (1.0 - lambda))).sqrt());
+    eprintln!("case2: e {e} (exact {e_exact}), t_c {tc:e} (exact {tc_exact:e})");
     assert!((e - e_exact).abs() < 5e-3, "e {e} vs {e_exact}");
     assert!(
         (tc - tc_exact).abs() / tc_exact < 5e-3,
@@ -162,6 +164,7 @@ fn case4_stability_limit_below_and_above() {
     // 0.99: bounded oscillation.
     let mut first = 0.0f64;
     let mut last = 0.0f64;
+    eprintln!("case4: critical {:e} (exact {crit:e})", est.critical_s);
     for k in 0..20_000 {
         s.step(&mut st).unwrap();
         let x = (st.clumps.position_m[1].x - st.clumps.position_m[0].x - 2.0 * R).abs();
@@ -197,6 +200,7 @@ fn case4_stability_limit_below_and_above() {
         Some(DemError::BlowUp {
             diagnosis, step, ..
         }) => {
+            eprintln!("case4: 1.01 × critical stopped at step {step}: {diagnosis}");
             assert!(step < 2_000);
             assert!(diagnosis.contains("time step"), "{diagnosis}");
         }
@@ -262,6 +266,7 @@ fn case5_energy_conservation_1e5_steps() {
     let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
     let drift = (mean(&e[n_steps - 10_000..]) - mean(&e[..10_000])).abs() / e0;
     // Leap-frog: bounded O((ω dt)²) oscillation of the on-step energy, no drift.
+    eprintln!("case5: max |ΔE|/E {max_dev:e}, drift {drift:e} over {n_steps} steps");
     assert!(max_dev < 1e-2, "max deviation {max_dev}");
     assert!(drift < 1e-4, "drift {drift}");
     assert!(st.contacts.bonded_count() == 12);
@@ -321,6 +326,11 @@ fn case6_bond_tension_rupture_at_strength() {
     }
     let k = broke_at.expect("bond never broke");
     let ext_at_break = v * dt * k as f64;
+    eprintln!(
+        "case6: rupture extension {ext_at_break:e} (exact {:e}), step {:e}",
+        a_n / kn,
+        v * dt
+    );
     assert!(
         (ext_at_break - a_n / kn).abs() <= 1.01 * v * dt,
         "{ext_at_break} vs {}",
@@ -378,6 +388,10 @@ fn case7_bond_shear_rupture_then_coulomb_sliding() {
     let b = st.bond_breaks.first().expect("no shear break");
     assert_eq!(b.mode, BreakMode::Shear);
     let limit = a_s + fnorm * mu;
+    eprintln!(
+        "case7: peak shear {peak:e} (exact {limit:e}); sliding |Fs|/(μFn) last {:e}",
+        after.last().map(|(f, s)| s / (mu * f.abs())).unwrap_or(0.0)
+    );
     assert!(
         (peak - limit).abs() <= ks * v * 1e-7 * 1.01 + 1e-3 * limit,
         "peak {peak} vs {limit}"
@@ -448,6 +462,7 @@ fn case8_block_on_incline_static_and_sliding() {
     let dx = st.clumps.position_m[0].x;
     let ks = 0.3 * E * R;
     let elastic = mass() * 4.0 * 9.81 * theta.sin() / (4.0 * ks);
+    eprintln!("case8: static drift {dx:e} m (elastic deflection {elastic:e})");
     assert!(
         dx.abs() < 3.0 * elastic,
         "static block moved {dx} (elastic {elastic})"
@@ -459,6 +474,7 @@ fn case8_block_on_incline_static_and_sliding() {
     let dt = st.time_step_s;
     let a = (vx[19_999] - vx[9_999]) / (10_000.0 * dt);
     let a_exact = 9.81 * (theta.sin() - mu * theta.cos());
+    eprintln!("case8: sliding a {a} (exact {a_exact})");
     assert!((a - a_exact).abs() / a_exact < 1e-2, "a {a} vs {a_exact}");
 }
 
@@ -502,6 +518,7 @@ fn case9_rolling_sphere_on_incline() {
     let theta = 0.3f64.atan();
     let (a, alpha) = sphere_on_incline(theta, 0.5, 20_000);
     let a_exact = 5.0 / 7.0 * g * theta.sin();
+    eprintln!("case9: rolling a {a} (exact {a_exact}), αR {}", alpha * R);
     assert!((a - a_exact).abs() / a_exact < 1e-2, "a {a} vs {a_exact}");
     assert!(
         (alpha * R - a).abs() / a < 1e-2,
@@ -514,6 +531,7 @@ fn case9_rolling_sphere_on_incline() {
     let (a, alpha) = sphere_on_incline(theta, mu, 20_000);
     let a_exact = g * (theta.sin() - mu * theta.cos());
     let alpha_exact = 2.5 * mu * g * theta.cos() / R;
+    eprintln!("case9: slipping a {a} (exact {a_exact}), α {alpha} (exact {alpha_exact})");
     assert!((a - a_exact).abs() / a_exact < 1e-2, "a {a} vs {a_exact}");
     assert!(
         (alpha - alpha_exact).abs() / alpha_exact < 1e-2,
@@ -610,6 +628,7 @@ fn case11_torque_free_asymmetric_top_tennis_racket() {
     // The splitting conserves E with a bounded O(dt²) error (no drift).
     assert!(de < 1e-7, "ΔE/E = {de}");
     let min_w2 = wb.iter().map(|w| w[1]).fold(f64::INFINITY, f64::min);
+    eprintln!("case11: |ΔL|/L {dl:e}, ΔE/E {de:e}, min ω₂ {min_w2}");
     assert!(min_w2 < -0.9, "no flip: min ω₂ = {min_w2}");
     // Largest and smallest axes: stable.
     for axis in [0, 2] {
