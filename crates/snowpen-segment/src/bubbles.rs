@@ -2,9 +2,12 @@
 //!
 //! Rules (documented in `docs/segmentation.md`):
 //! 1. **Cores.** After a Gaussian pre-smoothing (σ = `bubble_smoothing_sigma_vox`), a voxel is a
-//!    *bubble core* voxel if its most probable class is the bubble class, a *liquid core* voxel
-//!    if it is the liquid class. Bubble cores are 26-connected components of at least
-//!    `bubble_min_voxels` voxels (smaller ones are noise).
+//!    *bubble core* voxel if its smoothed grey lies more than `bubble_core_threshold_std`
+//!    standard deviations (of the smoothed image) below the ice mean — dark enough that it is
+//!    not ice, even when a small bubble's blurred centre never reaches the bubble grey level —
+//!    and a *liquid core* voxel if its most probable class is liquid. Bubble cores are
+//!    26-connected components of at least `bubble_min_voxels` voxels (smaller ones are noise).
+//!    Their data term is set to `+ΔD` (pore).
 //! 2. **Partial volume.** On a bubble/liquid interface the blurred grey level passes through the
 //!    ice level. A voxel that is neither core, with the nearest bubble core voxel `b` at distance
 //!    `d_b`, and some liquid core voxel `l` at distance `d_l` with `d_b + d_l ≤ gap` and the
@@ -31,16 +34,25 @@ pub(crate) struct Cores {
 }
 
 /// Rule 1 on a pre-smoothed volume.
-pub(crate) fn find_cores(smoothed: ArrayView3<f32>, model: &GreyModel, min_voxels: u32) -> Cores {
+pub(crate) fn find_cores(
+    smoothed: ArrayView3<f32>,
+    model: &GreyModel,
+    min_voxels: u32,
+    threshold_std: f64,
+) -> Cores {
     let mut bubble = Array3::from_elem(smoothed.dim(), false);
     let mut liquid = Array3::from_elem(smoothed.dim(), false);
+    let ice_mean = model.class(ClassRole::Ice).map(|c| c.mean).unwrap_or(0.0);
+    let dark = (ice_mean - threshold_std * model.smoothed_std) as f32;
     Zip::from(&mut bubble)
         .and(&mut liquid)
         .and(smoothed)
-        .par_for_each(|b, l, &s| match model.most_probable(s as f64) {
-            ClassRole::AirBubble => *b = true,
-            ClassRole::PoreLiquid => *l = true,
-            _ => {}
+        .par_for_each(|b, l, &s| {
+            if s < dark {
+                *b = true;
+            } else if model.most_probable(s as f64) == ClassRole::PoreLiquid {
+                *l = true;
+            }
         });
     let (labels, n) = label_components(bubble.view(), Connectivity::TwentySix);
     let mut sizes = vec![0u64; n as usize + 1];

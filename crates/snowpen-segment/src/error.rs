@@ -40,12 +40,6 @@ pub enum SegmentError {
         "segmentation needs an isotropic voxel size (Cauchy–Crofton weights), got [δx, δy, δz] = {0:?} m"
     )]
     AnisotropicVoxels([f64; 3]),
-    /// The user asked for the middle grey class to be ice, but only two classes exist.
-    #[error(
-        "ice_grey_level = \"middle\" needs three grey-level classes, but the histogram fit found only two \
-         (dry, non-impregnated sample); use \"brightest\" or \"auto\""
-    )]
-    MiddleNeedsThreeClasses,
     /// A geometry problem reported by `snowpen-core`.
     #[error(transparent)]
     Volume(#[from] VolumeError),

@@ -18,6 +18,7 @@
 
 pub mod bubbles;
 pub mod error;
+pub mod eval;
 pub mod filter;
 pub mod grey;
 pub mod mixture;
@@ -34,7 +35,7 @@ pub use error::SegmentError;
 pub use grey::GreyValue;
 pub use mixture::{ClassDecision, ClassRole, GreyClass, GreyModel};
 pub use otsu::{otsu_baseline, OtsuOutput, OtsuParams};
-pub use params::{IceGreyLevel, SampleKind, SegmentParams, ValidSegmentParams};
+pub use params::{SampleKind, SegmentParams, ValidSegmentParams};
 pub use tv::{binary_energy, minimise_binary_tv, TvOptions, TvStats};
 
 /// Version of the stage's outputs; bump when the same inputs give different outputs.
@@ -90,40 +91,58 @@ pub struct SegmentOutput {
     pub summary: SegmentSummary,
 }
 
-/// Grey-level model, data term and β for a volume (steps 1–2 of the pipeline), exposed for
-/// benchmarks and tests. Returns (model, per-voxel cost `D(ice) − D(pore)` [nats]).
+/// The grey-level model and the per-voxel data cost `D(ice) − D(pore)` [nats] (steps 1–2 of the
+/// pipeline), plus the pre-smoothed volume (σ = `bubble_smoothing_sigma_vox`) when the sample is
+/// impregnated (it is needed for the bubble rules). Exposed for benchmarks and tests.
+#[allow(clippy::type_complexity)]
 pub fn data_term<T: GreyValue>(
     volume: &Volume<T>,
     params: &ValidSegmentParams,
-) -> Result<(GreyModel, Array3<f32>), SegmentError> {
+) -> Result<(GreyModel, Array3<f32>, Option<Array3<f32>>), SegmentError> {
     let p = params.get();
     let (lo, hi) = grey::value_range(volume.data.view())?;
     if lo == hi {
         return Err(SegmentError::ConstantVolume { value: lo as f64 });
     }
-    let h = grey::histogram(volume.data.view(), lo, hi, p.histogram_bins);
-    let model = mixture::fit_grey_model(&h, p.sample_kind, p.ice_grey_level, &p.class_decision)?;
+    let smoothed = filter::gaussian_filter(volume.data.view(), p.bubble_smoothing_sigma_vox);
+    let (slo, shi) = grey::value_range(smoothed.view())?;
+    let h_smoothed = grey::histogram(smoothed.view(), slo, shi.max(slo + 1e-3), p.histogram_bins);
     let mut cost = Array3::<f32>::zeros(volume.data.dim());
-    if T::INTEGER {
-        let n = (hi - lo) as usize + 1;
-        let lut: Vec<f32> = (0..n)
-            .map(|v| model.ice_cost(lo as f64 + v as f64) as f32)
-            .collect();
+    let model = if p.data_smoothing_sigma_vox > 0.0 {
+        // Data term on a lightly smoothed image; its own histogram gives the class widths.
+        let data = filter::gaussian_filter(volume.data.view(), p.data_smoothing_sigma_vox);
+        let (dlo, dhi) = grey::value_range(data.view())?;
+        let h_data = grey::histogram(data.view(), dlo, dhi.max(dlo + 1e-3), p.histogram_bins);
+        let model = mixture::fit_grey_model(&h_smoothed, &h_data, p.sample_kind, &p.class_decision)?;
         Zip::from(&mut cost)
-            .and(&volume.data)
-            .par_for_each(|c, &g| *c = lut[(g.to_f32() - lo) as usize]);
+            .and(&data)
+            .par_for_each(|c, &g| *c = model.ice_cost(g as f64) as f32);
+        model
     } else {
-        Zip::from(&mut cost)
-            .and(&volume.data)
-            .par_for_each(|c, &g| *c = model.ice_cost(g.to_f32() as f64) as f32);
-    }
-    Ok((model, cost))
+        let h_raw = grey::histogram(volume.data.view(), lo, hi, p.histogram_bins);
+        let model = mixture::fit_grey_model(&h_smoothed, &h_raw, p.sample_kind, &p.class_decision)?;
+        if T::INTEGER {
+            let n = (hi - lo) as usize + 1;
+            let lut: Vec<f32> = (0..n)
+                .map(|v| model.ice_cost(lo as f64 + v as f64) as f32)
+                .collect();
+            Zip::from(&mut cost)
+                .and(&volume.data)
+                .par_for_each(|c, &g| *c = lut[(g.to_f32() - lo) as usize]);
+        } else {
+            Zip::from(&mut cost)
+                .and(&volume.data)
+                .par_for_each(|c, &g| *c = model.ice_cost(g.to_f32() as f64) as f32);
+        }
+        model
+    };
+    let smoothed = model.impregnated.then_some(smoothed);
+    Ok((model, cost, smoothed))
 }
 
 /// Runs the `segment` stage on a grey-level volume (u8, u16 or f32; isotropic voxels).
 ///
-/// Errors: empty, constant or non-finite volumes, anisotropic voxels, `ice_grey_level = middle`
-/// on a two-class sample. Deterministic: same bits for any thread count.
+/// Errors: empty, constant or non-finite volumes, anisotropic voxels. Deterministic: same bits for any thread count.
 pub fn run<T: GreyValue>(
     volume: &Volume<T>,
     params: &ValidSegmentParams,
@@ -138,7 +157,7 @@ pub fn run<T: GreyValue>(
         .isotropic_voxel_m()
         .ok_or(SegmentError::AnisotropicVoxels(volume.voxel_size_m))?;
     progress.begin("segment: grey-level model", 0);
-    let (model, mut cost) = data_term(volume, params)?;
+    let (model, mut cost, smoothed) = data_term(volume, params)?;
     let r_min_vox = p
         .min_feature_radius_um
         .map(|um| um * 1e-6 / voxel_m)
@@ -149,14 +168,25 @@ pub fn run<T: GreyValue>(
     let mut bubble_dist: Option<Array3<f32>> = None;
     let mut n_bubbles = 0;
     let mut n_pv = 0;
-    if model.impregnated {
+    if let Some(smoothed) = smoothed {
         progress.begin("segment: bubbles", 0);
-        let cores = {
-            let smoothed = filter::gaussian_filter(volume.data.view(), p.bubble_smoothing_sigma_vox);
-            bubbles::find_cores(smoothed.view(), &model, p.bubble_min_voxels)
-        };
+        let cores = bubbles::find_cores(
+            smoothed.view(),
+            &model,
+            p.bubble_min_voxels,
+            p.bubble_core_threshold_std,
+        );
+        drop(smoothed);
         n_bubbles = cores.n_bubbles;
         if n_bubbles > 0 {
+            let pore_cost = contrast as f32;
+            Zip::from(&mut cost)
+                .and(&cores.bubble)
+                .par_for_each(|c, &b| {
+                    if b {
+                        *c = pore_cost;
+                    }
+                });
             let d = bubbles::bubble_distance(&cores);
             n_pv = bubbles::mark_partial_volume(
                 &mut cost,

@@ -1,9 +1,11 @@
 //! Baseline: Gaussian filter + Otsu threshold(s) (the classical "sequential" segmentation).
 //!
-//! Two classes: one Otsu threshold, ice above it. Three classes (impregnated): the two-threshold
-//! Otsu (maximal between-class variance over all threshold pairs), ice in the middle band, bubble
-//! below, liquid above. No spatial prior and no partial-volume handling: this is the reference the
-//! energy method is compared with.
+//! One Otsu threshold `t` on the histogram of the filtered volume separates the two main classes;
+//! ice is the minority side (the same physical rule as the energy method, `crate::mixture`).
+//! Optionally (`bubble_threshold`), filtered values below a given grey level are air bubbles —
+//! Otsu itself cannot place that threshold: with bubbles at ~1 % of the voxels, both the joint
+//! two-threshold Otsu and a second Otsu inside the dark side split the big classes instead. No
+//! spatial prior and no partial-volume handling: this is the classical baseline.
 
 use ndarray::Zip;
 use serde::{Deserialize, Serialize};
@@ -19,8 +21,9 @@ use crate::SegmentError;
 pub struct OtsuParams {
     /// Gaussian pre-filter σ [voxels]. Default 1.0.
     pub smoothing_sigma_vox: f64,
-    /// 2 (dry: pore/ice) or 3 (impregnated: bubble/ice/liquid). Default 3.
-    pub classes: u8,
+    /// Filtered grey level below which a voxel on the ice side is an air bubble (impregnated
+    /// samples). Default `None` (no bubble phase).
+    pub bubble_threshold: Option<f64>,
     /// Histogram bins of the filtered volume. Default 1024.
     pub histogram_bins: usize,
 }
@@ -29,7 +32,7 @@ impl Default for OtsuParams {
     fn default() -> Self {
         Self {
             smoothing_sigma_vox: 1.0,
-            classes: 3,
+            bubble_threshold: None,
             histogram_bins: 1024,
         }
     }
@@ -40,47 +43,44 @@ impl Default for OtsuParams {
 pub struct OtsuOutput {
     /// Phase codes (0 pore liquid/air, 1 ice, 2 bubble).
     pub phases: Volume<u8>,
-    /// Threshold(s) on the filtered grey values, increasing.
+    /// Thresholds on the filtered grey values, increasing (bubble threshold first if given).
     pub thresholds: Vec<f64>,
 }
 
-/// Otsu thresholds (1 or 2) maximising the between-class variance of a histogram.
-pub fn otsu_thresholds(h: &Histogram, classes: u8) -> Vec<f64> {
-    let n = h.counts.len();
-    let mut w = vec![0.0f64; n + 1];
-    let mut m = vec![0.0f64; n + 1];
-    for b in 0..n {
-        w[b + 1] = w[b] + h.counts[b] as f64;
-        m[b + 1] = m[b] + h.counts[b] as f64 * h.centre(b);
+/// Otsu threshold of bins `[a, b)` of a histogram (maximal between-class variance); returns the
+/// bin index `t` (classes `[a, t)` and `[t, b)`).
+fn otsu_bin(h: &Histogram, a: usize, b: usize) -> usize {
+    let mut w = 0.0f64;
+    let mut m = 0.0f64;
+    let (mut wt, mut mt) = (0.0f64, 0.0f64);
+    for bin in a..b {
+        wt += h.counts[bin] as f64;
+        mt += h.counts[bin] as f64 * h.centre(bin);
     }
-    // Between-class score of bins [a, b): (Σx)²/Σw (the constant terms drop out).
-    let score = |a: usize, b: usize| {
-        let ww = w[b] - w[a];
-        if ww > 0.0 {
-            let mm = m[b] - m[a];
-            mm * mm / ww
-        } else {
-            0.0
-        }
-    };
-    let edge = |b: usize| h.lo + b as f64 * h.width;
-    if classes == 2 {
-        let best = (1..n)
-            .map(|t| (score(0, t) + score(t, n), t))
-            .fold((f64::NEG_INFINITY, 1), |a, b| if b.0 > a.0 { b } else { a });
-        vec![edge(best.1)]
-    } else {
-        let mut best = (f64::NEG_INFINITY, 1, 2);
-        for t1 in 1..n.saturating_sub(1) {
-            for t2 in t1 + 1..n {
-                let s = score(0, t1) + score(t1, t2) + score(t2, n);
-                if s > best.0 {
-                    best = (s, t1, t2);
-                }
+    let mut best = (f64::NEG_INFINITY, a + 1);
+    for t in a + 1..b {
+        w += h.counts[t - 1] as f64;
+        m += h.counts[t - 1] as f64 * h.centre(t - 1);
+        let w2 = wt - w;
+        if w > 0.0 && w2 > 0.0 {
+            let m2 = mt - m;
+            let score = m * m / w + m2 * m2 / w2;
+            if score > best.0 {
+                best = (score, t);
             }
         }
-        vec![edge(best.1), edge(best.2)]
     }
+    best.1
+}
+
+/// The Otsu threshold of a histogram (grey units) and whether ice is the darker side
+/// (the darker side holds at most half the voxels).
+pub fn otsu_threshold(h: &Histogram) -> (f64, bool) {
+    let n = h.counts.len();
+    let t = otsu_bin(h, 0, n);
+    let below: u64 = h.counts[..t].iter().sum();
+    let above: u64 = h.counts[t..].iter().sum();
+    (h.lo + t as f64 * h.width, below <= above)
 }
 
 /// Gaussian filter + Otsu threshold(s) (module docs). Same errors as [`crate::run`] for empty,
@@ -89,11 +89,13 @@ pub fn otsu_baseline<T: GreyValue>(
     volume: &Volume<T>,
     params: &OtsuParams,
 ) -> Result<OtsuOutput, SegmentError> {
-    if !(params.classes == 2 || params.classes == 3) {
-        return Err(SegmentError::BadParameter {
-            name: "classes",
-            problem: format!("expected 2 or 3, got {}", params.classes),
-        });
+    if let Some(b) = params.bubble_threshold {
+        if !b.is_finite() {
+            return Err(SegmentError::BadParameter {
+                name: "bubble_threshold",
+                problem: format!("expected a finite grey value, got {b}"),
+            });
+        }
     }
     if !(params.smoothing_sigma_vox.is_finite() && params.smoothing_sigma_vox >= 0.0) {
         return Err(SegmentError::BadParameter {
@@ -108,32 +110,26 @@ pub fn otsu_baseline<T: GreyValue>(
     let f = gaussian_filter(volume.data.view(), params.smoothing_sigma_vox);
     let (flo, fhi) = value_range(f.view())?;
     let h = histogram(f.view(), flo, fhi.max(flo + f32::EPSILON), params.histogram_bins.clamp(16, 65536));
-    let t = otsu_thresholds(&h, params.classes);
+    let (t, ice_darker) = otsu_threshold(&h);
     let mut phases = ndarray::Array3::<u8>::zeros(f.dim());
-    let t1 = t[0] as f32;
-    let t2 = t.get(1).map(|&x| x as f32);
+    let t_main = t as f32;
+    let t_low = params.bubble_threshold.map(|b| b as f32);
     Zip::from(&mut phases).and(&f).par_for_each(|p, &x| {
-        *p = match t2 {
-            None => {
-                if x >= t1 {
-                    Phase::Ice.code()
-                } else {
-                    Phase::Pore.code()
-                }
-            }
-            Some(t2) => {
-                if x < t1 {
-                    Phase::Bubble.code()
-                } else if x < t2 {
-                    Phase::Ice.code()
-                } else {
-                    Phase::Pore.code()
-                }
-            }
-        }
+        let ice_side = if ice_darker { x < t_main } else { x >= t_main };
+        *p = if !ice_side {
+            Phase::Pore.code()
+        } else if t_low.is_some_and(|tl| x < tl) {
+            Phase::Bubble.code()
+        } else {
+            Phase::Ice.code()
+        };
     });
+    let mut thresholds = vec![t];
+    if let Some(b) = params.bubble_threshold {
+        thresholds.insert(0, b);
+    }
     Ok(OtsuOutput {
         phases: volume.map_like(phases)?,
-        thresholds: t,
+        thresholds,
     })
 }

@@ -7,34 +7,20 @@ use crate::tv::TvOptions;
 use crate::SegmentError;
 
 /// Effective resolution used when `min_feature_radius_um` is not set [voxels].
-pub const DEFAULT_MIN_FEATURE_RADIUS_VOX: f64 = 1.0;
+pub const DEFAULT_MIN_FEATURE_RADIUS_VOX: f64 = 0.5;
 
-/// How many grey-level classes the sample has.
+/// What fills the pores (decides which main grey class is ice; see [`crate::mixture`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum SampleKind {
-    /// Decide from the histogram fit (rule in [`crate::mixture`]).
+    /// Ice is the minority main class (valid below ~460 kg m⁻³): darker minority → impregnated,
+    /// brighter minority → dry.
     #[default]
     Auto,
-    /// Three classes: air bubbles, ice, impregnation liquid.
+    /// Pores filled with a liquid brighter than ice (and air bubbles darker than ice).
     Impregnated,
-    /// Two classes: air (pore) and ice.
+    /// Pores filled with air, darker than ice: two classes.
     Dry,
-}
-
-/// Which grey-level class is ice (class order is not assumed; see [`crate::mixture`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum IceGreyLevel {
-    /// Middle class with three classes, brightest with two.
-    #[default]
-    Auto,
-    /// The class with the middle mean (three classes only).
-    Middle,
-    /// The brightest class.
-    Brightest,
-    /// The darkest class.
-    Darkest,
 }
 
 /// Parameters of [`crate::run`]. Every field has a documented default (`SegmentParams::default()`).
@@ -44,18 +30,22 @@ pub struct SegmentParams {
     /// Effective resolution [µm]: radius of the thinnest ice cylinder (neck, branch) — and of
     /// the thinnest pore channel — the segmentation keeps; smaller ones are removed by the area
     /// prior. Sets β = r_min·ΔD/2 (science.md §1.2; `docs/segmentation.md`). Default `None` =
-    /// [`DEFAULT_MIN_FEATURE_RADIUS_VOX`] (1.0) voxel.
+    /// [`DEFAULT_MIN_FEATURE_RADIUS_VOX`] (0.5) voxel.
     pub min_feature_radius_um: Option<f64>,
-    /// Two or three classes. Default `Auto`.
+    /// What fills the pores (user hint for the class roles). Default `Auto`.
     pub sample_kind: SampleKind,
-    /// Which class is ice. Default `Auto`.
-    pub ice_grey_level: IceGreyLevel,
     /// Class-count decision thresholds and EM cap (defaults in [`ClassDecision`]).
     pub class_decision: ClassDecision,
-    /// Histogram bins for the fit (integer types: whole grey values per bin). Default 4096.
+    /// Gaussian σ [voxels] of a light smoothing of the image the data term is computed from
+    /// (0 = raw voxels). Default 0.7.
+    pub data_smoothing_sigma_vox: f64,
+    /// Histogram bins for the fit (integer types: whole grey values per bin). Default 1024.
     pub histogram_bins: usize,
-    /// Gaussian pre-smoothing [voxels] used only to find bubble and liquid cores. Default 1.0.
+    /// Gaussian pre-smoothing [voxels] of the volume used to decide the classes and their means,
+    /// and to find bubble and liquid cores (the data term uses the raw voxels). Default 1.0.
     pub bubble_smoothing_sigma_vox: f64,
+    /// Bubble-core threshold: smoothed grey below ice mean − this × smoothed std. Default 3.0.
+    pub bubble_core_threshold_std: f64,
     /// Bubble cores (26-connected) smaller than this many voxels are noise, not bubbles. Default 27.
     pub bubble_min_voxels: u32,
     /// Pore voxels within this distance [voxels] of a bubble core are bubble (phase 2). Default 1.5.
@@ -73,10 +63,11 @@ impl Default for SegmentParams {
         Self {
             min_feature_radius_um: None,
             sample_kind: SampleKind::Auto,
-            ice_grey_level: IceGreyLevel::Auto,
             class_decision: ClassDecision::default(),
-            histogram_bins: 4096,
+            data_smoothing_sigma_vox: 0.7,
+            histogram_bins: 1024,
             bubble_smoothing_sigma_vox: 1.0,
+            bubble_core_threshold_std: 3.0,
             bubble_min_voxels: 27,
             bubble_dilation_vox: 1.5,
             partial_volume_gap_vox: 3.5,
@@ -109,14 +100,14 @@ impl SegmentParams {
             }
         }
         let d = &self.class_decision;
-        if !(d.min_class_weight.is_finite() && (0.0..0.5).contains(&d.min_class_weight)) {
-            return Err(bad("class_decision.min_class_weight", format!("expected 0 ≤ w < 0.5, got {}", d.min_class_weight)));
+        if !(d.min_peak_prominence.is_finite() && (0.0..=1.0).contains(&d.min_peak_prominence)) {
+            return Err(bad("class_decision.min_peak_prominence", format!("expected 0..=1, got {}", d.min_peak_prominence)));
         }
-        if !(d.min_separation_std.is_finite() && d.min_separation_std >= 0.0) {
-            return Err(bad("class_decision.min_separation_std", format!("expected ≥ 0, got {}", d.min_separation_std)));
+        if !(d.min_bubble_weight.is_finite() && (0.0..0.5).contains(&d.min_bubble_weight)) {
+            return Err(bad("class_decision.min_bubble_weight", format!("expected 0 ≤ w < 0.5, got {}", d.min_bubble_weight)));
         }
-        if !d.min_gain_nats.is_finite() {
-            return Err(bad("class_decision.min_gain_nats", format!("expected a finite value, got {}", d.min_gain_nats)));
+        if !(d.min_bubble_separation_std.is_finite() && d.min_bubble_separation_std >= 0.0) {
+            return Err(bad("class_decision.min_bubble_separation_std", format!("expected ≥ 0, got {}", d.min_bubble_separation_std)));
         }
         if d.em_max_iterations == 0 {
             return Err(bad("class_decision.em_max_iterations", "expected ≥ 1, got 0".into()));
@@ -126,6 +117,12 @@ impl SegmentParams {
         }
         if !(self.bubble_smoothing_sigma_vox.is_finite() && (0.0..=10.0).contains(&self.bubble_smoothing_sigma_vox)) {
             return Err(bad("bubble_smoothing_sigma_vox", format!("expected 0..=10 voxels, got {}", self.bubble_smoothing_sigma_vox)));
+        }
+        if !(self.data_smoothing_sigma_vox.is_finite() && (0.0..=5.0).contains(&self.data_smoothing_sigma_vox)) {
+            return Err(bad("data_smoothing_sigma_vox", format!("expected 0..=5 voxels, got {}", self.data_smoothing_sigma_vox)));
+        }
+        if !(self.bubble_core_threshold_std.is_finite() && self.bubble_core_threshold_std >= 0.0) {
+            return Err(bad("bubble_core_threshold_std", format!("expected a finite value ≥ 0, got {}", self.bubble_core_threshold_std)));
         }
         if !(self.bubble_dilation_vox.is_finite() && (0.0..=10.0).contains(&self.bubble_dilation_vox)) {
             return Err(bad("bubble_dilation_vox", format!("expected 0..=10 voxels, got {}", self.bubble_dilation_vox)));
