@@ -105,6 +105,16 @@ fn every_ice_voxel_labelled_and_every_grain_one_26_component() {
             .iter()
             .zip(m.ice.data.iter())
             .all(|(&l, &i)| (l > 0) == (i == 1)));
+        // Grains are sintered into one network: the largest ice component holds ≥ 99 % of the ice.
+        let (comp, n) =
+            label_components(m.ice.data.mapv(|v| v == 1).view(), Connectivity::TwentySix);
+        let mut sizes = vec![0u64; n as usize + 1];
+        comp.iter().for_each(|&c| sizes[c as usize] += 1);
+        let largest = *sizes[1..].iter().max().unwrap();
+        assert!(
+            largest as f64 >= 0.99 * sizes[1..].iter().sum::<u64>() as f64,
+            "{preset:?}: ice network falls apart ({n} components)"
+        );
         let mut counts = vec![0u64; m.grains.len() + 1];
         lab.iter().for_each(|&l| counts[l as usize] += 1);
         for g in &m.grains {
