@@ -77,8 +77,11 @@ for i in O.interactions:
         nb += 1
 O.run(20, True)
 t = time.time()
+c = time.process_time()
 O.run(steps, True)
 wall = time.time() - t
+cpu = time.process_time() - c
+load = open('/proc/loadavg').read().split()[0]
 ninter = len([i for i in O.interactions if i.isReal])
-print("YADE spheres=%d bonds=%d interactions=%d threads=%d steps=%d wall_s=%.3f ns_per_sphere_step=%.1f"
-      % (nsph, nb, ninter, O.numThreads, steps, wall, 1e9 * wall / (steps * nsph)))
+print("YADE spheres=%d bonds=%d interactions=%d threads=%d steps=%d wall_s=%.3f ns_per_sphere_step=%.1f cpu_ns_per_sphere_step=%.1f load=%s"
+      % (nsph, nb, ninter, O.numThreads, steps, wall, 1e9 * wall / (steps * nsph), 1e9 * cpu / (steps * nsph), load))

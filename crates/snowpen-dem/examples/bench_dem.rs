@@ -25,6 +25,27 @@ fn bed(sites: [usize; 3]) -> (State, usize) {
     (st, nb)
 }
 
+/// Process CPU time (user + system, all threads) [s] from /proc/self/stat (10 ms ticks); robust
+/// to other processes competing for the cores, unlike wall time.
+fn cpu_time_s() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let after = stat.rsplit(')').next().unwrap_or("");
+    let f: Vec<&str> = after.split_whitespace().collect();
+    // Fields after the command name: state is index 0, utime is 11, stime is 12.
+    let ut: f64 = f.get(11).and_then(|x| x.parse().ok()).unwrap_or(0.0);
+    let st: f64 = f.get(12).and_then(|x| x.parse().ok()).unwrap_or(0.0);
+    (ut + st) / 100.0
+}
+
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .unwrap_or_default()
+        .split_whitespace()
+        .next()
+        .unwrap_or("?")
+        .to_string()
+}
+
 /// STREAM-like copy bandwidth [bytes/s] (read + write counted), best of a few passes.
 fn copy_bandwidth(threads: usize) -> f64 {
     let n = 16 << 20; // 16 Mi f64 = 128 MiB per array
@@ -58,6 +79,8 @@ struct Row {
     threads: usize,
     steps: u64,
     wall_s: f64,
+    cpu_s: f64,
+    load: String,
     times: snowpen_dem::PhaseTimes,
     breaks: usize,
     probe_fz: f64,
@@ -78,8 +101,10 @@ fn run(sites: [usize; 3], threads: usize, steps: u64) -> Row {
         s.set_profiling(true);
         s.reset_phase_times();
         let t = Instant::now();
+        let c0 = cpu_time_s();
         s.run(&mut st, steps).unwrap();
         let wall_s = t.elapsed().as_secs_f64();
+        let cpu_s = cpu_time_s() - c0;
         Row {
             spheres: st.spheres.len(),
             clumps: st.clumps.len(),
@@ -88,6 +113,8 @@ fn run(sites: [usize; 3], threads: usize, steps: u64) -> Row {
             threads,
             steps,
             wall_s,
+            cpu_s,
+            load: load_average(),
             times: s.phase_times(),
             breaks: st.bond_breaks.len(),
             probe_fz: st.probe.map(|p| p.force_n[2]).unwrap_or(0.0),
@@ -114,8 +141,9 @@ fn main() {
         "machine: {} cores, command: `cargo run --release -p snowpen-dem --example bench_dem`, date: {date}\n",
         std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0)
     );
-    println!("| spheres | clumps | active contacts | bonds at t0 | threads | steps | dt [s] | ns/sphere-step | ns/contact-step | steps/s | broad % | contacts % | accum % | integr % | other % | breaks | probe Fz [N] |");
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("Wall-clock figures depend on the machine load (load average shown); CPU ns/sphere-step is the process CPU time (all threads) per sphere-step.\n");
+    println!("| spheres | clumps | active contacts | bonds at t0 | threads | steps | dt [s] | ns/sphere-step | ns/contact-step | CPU ns/sphere-step | steps/s | load avg | broad % | contacts % | accum % | integr % | other % | breaks | probe Fz [N] |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut rows = Vec::new();
     for (sites, steps) in &cases {
         for threads in [1, 2] {
@@ -125,7 +153,7 @@ fn main() {
                 t.broad_phase_s + t.contacts_s + t.accumulation_s + t.integration_s + t.other_s;
             let pct = |x: f64| 100.0 * x / tot;
             println!(
-                "| {} | {} | {} | {} | {} | {} | {:.2e} | {:.1} | {:.1} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {:.3e} |",
+                "| {} | {} | {} | {} | {} | {} | {:.2e} | {:.1} | {:.1} | {:.1} | {:.0} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {:.3e} |",
                 r.spheres,
                 r.clumps,
                 r.contacts,
@@ -135,7 +163,9 @@ fn main() {
                 r.dt,
                 1e9 * r.wall_s / (r.steps as f64 * r.spheres as f64),
                 1e9 * r.wall_s / (r.steps as f64 * r.contacts as f64),
+                1e9 * r.cpu_s / (r.steps as f64 * r.spheres as f64),
                 r.steps as f64 / r.wall_s,
+                r.load,
                 pct(t.broad_phase_s),
                 pct(t.contacts_s),
                 pct(t.accumulation_s),

@@ -99,7 +99,7 @@ pub struct CohesiveFrictional {
 
 impl ContactLaw for CohesiveFrictional {
     // A contact deleted here stays in the list with flags = 0 until the next rebuild.
-    #[inline]
+    #[inline(always)]
     fn evaluate(&self, k: &ContactKinematics, st: &mut ContactState) -> LawOutput {
         let kn = k.normal_stiffness_n_m;
         let ks = k.shear_stiffness_n_m;

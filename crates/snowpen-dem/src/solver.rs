@@ -147,8 +147,9 @@ fn sign(x: f64) -> f64 {
 fn sin_cos_small(theta: f64) -> (f64, f64) {
     if theta.abs() < 1e-3 {
         let t2 = theta * theta;
-        let s = theta * (1.0 - t2 / 6.0 * (1.0 - t2 / 20.0));
-        let c = 1.0 - t2 / 2.0 * (1.0 - t2 / 12.0 * (1.0 - t2 / 30.0));
+        // Multiplications by reciprocal constants (no divisions in the hot loop).
+        let s = theta * (1.0 - t2 * (1.0 / 6.0) * (1.0 - t2 * (1.0 / 20.0)));
+        let c = 1.0 - t2 * 0.5 * (1.0 - t2 * (1.0 / 12.0) * (1.0 - t2 * (1.0 / 30.0)));
         (s, c)
     } else {
         theta.sin_cos()
@@ -159,6 +160,7 @@ fn sin_cos_small(theta: f64) -> (f64, f64) {
 /// splitting of Dullweber, Leimkuhler & McLachlan (1997): exact rotations about the principal
 /// axes 1(dt/2) 2(dt/2) 3(dt) 2(dt/2) 1(dt/2). Conserves |L| exactly and the rotational energy
 /// without drift (bounded O(dt²) error). Returns the new orientation and world angular velocity.
+#[inline]
 pub fn free_rotation(
     q: &UnitQuaternion<f64>,
     l: &V3,
@@ -166,19 +168,40 @@ pub fn free_rotation(
     dt: f64,
 ) -> (UnitQuaternion<f64>, V3) {
     let mut lb = q.inverse_transform_vector(l);
-    let mut qq = *q.quaternion();
+    let qi = q.quaternion();
+    let (mut w, mut x, mut y, mut z) = (qi.w, qi.i, qi.j, qi.k);
+    let rate = V3::new(dt / inertia[0], dt / inertia[1], dt / inertia[2]);
     for (axis, frac) in [(0usize, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)] {
-        let theta = frac * dt * lb[axis] / inertia[axis];
+        let theta = frac * rate[axis] * lb[axis];
         let (s, c) = sin_cos_small(theta);
         let (a, b) = ((axis + 1) % 3, (axis + 2) % 3);
         let (la, lbb) = (lb[a], lb[b]);
         lb[a] = c * la + s * lbb;
         lb[b] = -s * la + c * lbb;
+        // q ← q ⊗ (cos θ/2, sin θ/2 e_axis), written out for the axis-aligned factor.
         let (hs, hc) = sin_cos_small(0.5 * theta);
-        let mut im = V3::zeros();
-        im[axis] = hs;
-        qq *= Quaternion::from_parts(hc, im);
+        (w, x, y, z) = match axis {
+            0 => (
+                w * hc - x * hs,
+                w * hs + x * hc,
+                y * hc + z * hs,
+                z * hc - y * hs,
+            ),
+            1 => (
+                w * hc - y * hs,
+                x * hc - z * hs,
+                w * hs + y * hc,
+                x * hs + z * hc,
+            ),
+            _ => (
+                w * hc - z * hs,
+                x * hc + y * hs,
+                y * hc - x * hs,
+                w * hs + z * hc,
+            ),
+        };
     }
+    let qq = Quaternion::new(w, x, y, z);
     let qn = UnitQuaternion::from_quaternion(qq);
     let w = qn.transform_vector(&lb.component_div(inertia));
     (qn, w)
@@ -678,7 +701,8 @@ impl<L: ContactLaw> Solver<L> {
                             continue;
                         }
                         let dist = dist2.sqrt();
-                        let n = d / dist;
+                        let inv_dist = 1.0 / dist;
+                        let n = d * inv_dist;
                         let un = ri + rj - dist;
                         let n_prev = if active { v3(s.normal) } else { n };
                         if !active {
@@ -690,7 +714,7 @@ impl<L: ContactLaw> Solver<L> {
                         let wj = w_clump[sp.clump[j] as usize];
                         let vi = sp.velocity_m_s[i];
                         let vj = sp.velocity_m_s[j];
-                        let alpha = if ratchet { (ri + rj) / dist } else { 1.0 };
+                        let alpha = if ratchet { (ri + rj) * inv_dist } else { 1.0 };
                         let v12 = if ratchet {
                             alpha * (vj - vi) - wj.cross(&(rj * n)) - wi.cross(&(ri * n))
                         } else {
