@@ -11,7 +11,9 @@ fn main() {
         std::process::exit(2);
     };
     let files: Vec<PathBuf> = args.collect();
-    let params = AnalysisParams::default().check().expect("default parameters are valid");
+    let params = AnalysisParams::default()
+        .check()
+        .expect("default parameters are valid");
     let mut failed = 0;
     for (f, r) in files.iter().zip(analyse_profiles(&files, &out, &params)) {
         match r {

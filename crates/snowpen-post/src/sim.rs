@@ -395,6 +395,35 @@ mod tests {
     }
 
     #[test]
+    fn superposition_and_slice_plots_render() {
+        let dir = tempfile::tempdir().unwrap();
+        let sim = Profile::from_samples("sim", vec![0.0, 0.1, 0.2], vec![0.0, 0.5, 0.2]).unwrap();
+        let meas = Profile::from_samples(
+            "meas",
+            (0..100).map(|i| i as f64 * 0.01).collect(),
+            vec![0.3; 100],
+        )
+        .unwrap();
+        let f = plot_superposition(&sim, &meas, 0.05, 3, &dir.path().join("sup")).unwrap();
+        let svg = std::fs::read_to_string(&f[1]).unwrap();
+        assert!(svg.contains("simulated sim") && svg.contains("measured meas"));
+        let before = [
+            ([0.0, 0.0, 0.0], 1.0),
+            ([2.0, 0.5, 0.0], 1.0),
+            ([0.0, 5.0, 0.0], 1.0),
+        ];
+        let after = [
+            ([0.0, 0.0, -0.5], 1.0),
+            ([2.0, 0.5, 0.0], 1.0),
+            ([0.0, 5.0, 0.0], 1.0),
+        ];
+        let f = plot_slice(&before, &after, 0.0, &dir.path().join("slice")).unwrap();
+        let svg = std::fs::read_to_string(&f[1]).unwrap();
+        // Two spheres cut by y = 0 in each panel (the third lies 5 away): 4 discs.
+        assert_eq!(svg.matches("<polygon").count(), 4, "{svg}");
+    }
+
+    #[test]
     fn decay_radius_finds_the_edge_of_the_disturbed_zone() {
         let d: Vec<RadialDisplacement> = (0..100)
             .map(|i| {
