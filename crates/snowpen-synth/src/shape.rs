@@ -343,6 +343,32 @@ mod tests {
     }
 
     #[test]
+    fn axis_aligned_bounds_contain_the_body() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for preset in Preset::ALL {
+            for _ in 0..30 {
+                let s = GrainShape::random(preset, 8.0, &mut rng);
+                let r = s.bound_radius;
+                let n = 40;
+                for a in 0..n {
+                    for b in 0..n {
+                        for c in 0..n {
+                            let d = [a, b, c].map(|q| -r + (q as f64 + 0.5) * 2.0 * r / n as f64);
+                            if s.gauge(d) <= 1.0 {
+                                assert!(
+                                    (0..3).all(|w| d[w].abs() <= s.half_extent[w]),
+                                    "{preset:?}: {d:?} outside {:?}",
+                                    s.half_extent
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
     fn extent_of_sphere_is_radius() {
         let s = union_shape(
             vec![ellipsoid(
