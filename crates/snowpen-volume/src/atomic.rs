@@ -78,6 +78,21 @@ pub(crate) fn write_dir_atomic(dest: &Path, fill: impl FnOnce(&Path) -> Result<(
     result
 }
 
+/// Writes `bytes` to a new file `path` and syncs it (used inside temporary directories and
+/// for files written by other libraries, so that the final rename publishes durable data).
+pub(crate) fn write_synced(path: &Path, bytes: &[u8]) -> Result<()> {
+    let mut f = File::create(path).map_err(io_err(path, "create"))?;
+    f.write_all(bytes).map_err(io_err(path, "write"))?;
+    f.sync_all().map_err(io_err(path, "sync"))
+}
+
+/// Syncs an existing file to disk.
+pub(crate) fn sync_file(path: &Path) -> Result<()> {
+    File::open(path)
+        .and_then(|f| f.sync_all())
+        .map_err(io_err(path, "sync"))
+}
+
 /// Writes all of `bytes` and maps the error to the file.
 pub(crate) fn write_all(w: &mut impl Write, bytes: &[u8], path: &Path) -> Result<()> {
     w.write_all(bytes).map_err(io_err(path, "write"))

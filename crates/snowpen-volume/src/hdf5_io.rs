@@ -212,6 +212,7 @@ pub fn write_hdf5<T: Sample + hdf5::H5Type>(
                 .map_err(h5err(path, &format!("write attribute {name}")))?;
         }
         file.close().map_err(h5err(path, "close"))?;
+        crate::atomic::sync_file(&tmp)?;
         std::fs::rename(&tmp, path).map_err(crate::error::io_err(
             path,
             "rename temporary file into place",

@@ -295,7 +295,7 @@ pub fn write_png_dir<T: Sample>(dir: impl AsRef<Path>, volume: &Volume<T>) -> Re
             let mut w = enc.write_header().map_err(png_err)?;
             w.write_image_data(&bytes).map_err(png_err)?;
             w.finish().map_err(png_err)?;
-            std::fs::write(&p, &encoded).map_err(io_err(&p, "write"))?;
+            crate::atomic::write_synced(&p, &encoded)?;
         }
         Ok(())
     })

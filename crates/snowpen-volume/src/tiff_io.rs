@@ -828,9 +828,9 @@ pub fn write_tiff_dir<T: Sample>(
         for k in 0..nz {
             let slice = volume.data.slice(ndarray::s![k..k + 1, .., ..]).to_owned();
             let p = tmp.join(format!("slice_{k:0width$}.tif"));
-            let mut f = std::io::BufWriter::new(File::create(&p).map_err(io_err(&p, "create"))?);
-            write_pages(&mut f, &p, &slice, opts, desc.as_deref(), res)?;
-            f.flush().map_err(io_err(&p, "write"))?;
+            let mut bytes = Vec::new();
+            write_pages(&mut bytes, &p, &slice, opts, desc.as_deref(), res)?;
+            crate::atomic::write_synced(&p, &bytes)?;
         }
         Ok(())
     })
