@@ -124,7 +124,7 @@ impl Resolved {
 #[derive(Debug, Clone)]
 pub enum Freshness {
     /// Cached and verified.
-    Fresh(Resolved),
+    Fresh(Box<Resolved>),
     /// Must be (re)computed, for these reasons.
     Stale(Vec<String>),
 }
@@ -262,12 +262,12 @@ impl Cache {
             reasons.extend(verify_outputs(&dir, &manifest));
         }
         if reasons.is_empty() {
-            Ok(Freshness::Fresh(Resolved {
+            Ok(Freshness::Fresh(Box::new(Resolved {
                 stage: stage.name().to_string(),
                 key,
                 dir,
                 manifest,
-            }))
+            })))
         } else {
             Ok(Freshness::Stale(reasons))
         }
@@ -335,7 +335,7 @@ impl Cache {
         let mut reasons = match self.check(stage, inputs)? {
             Freshness::Fresh(resolved) if !force => {
                 return Ok(Outcome {
-                    resolved,
+                    resolved: *resolved,
                     action: Action::Reused,
                     reasons: Vec::new(),
                 })
@@ -782,7 +782,7 @@ mod tests {
         let down = Toy::new("dem", 10.0);
         let u1 = cache.ensure(&up, &[], &NoProgress, false).unwrap().resolved;
         let d1 = cache
-            .ensure(&down, &[u1.clone()], &NoProgress, false)
+            .ensure(&down, std::slice::from_ref(&u1), &NoProgress, false)
             .unwrap();
         assert_eq!(d1.resolved.manifest.inputs["packing"].key, u1.key);
         assert_eq!(
@@ -795,7 +795,7 @@ mod tests {
             .unwrap()
             .resolved;
         let d2 = cache
-            .ensure(&down, &[u2.clone()], &NoProgress, false)
+            .ensure(&down, std::slice::from_ref(&u2), &NoProgress, false)
             .unwrap();
         assert_eq!(d2.action, Action::Computed);
         assert_eq!(
@@ -852,7 +852,7 @@ mod tests {
         let down = Toy::new("segment", 0.0);
         let u = cache.ensure(&up, &[], &NoProgress, false).unwrap().resolved;
         cache
-            .ensure(&down, &[u.clone()], &NoProgress, false)
+            .ensure(&down, std::slice::from_ref(&u), &NoProgress, false)
             .unwrap();
         // Upstream was rewritten with other bytes under the same key (e.g. a nondeterministic
         // recomputation): the downstream stage must not trust its old result.

@@ -117,8 +117,12 @@ impl Config {
         let raw_table = raw
             .as_table()
             .ok_or_else(|| anyhow!("{}: `{name}` must be a section", where_()))?;
-        let params: P = raw
-            .clone()
+        // Start from the serialised defaults so that partial sections work even for params
+        // structs without `#[serde(default)]`.
+        let mut merged = toml::Value::try_from(P::default())
+            .map_err(|e| anyhow!("section [{name}]: cannot serialise defaults: {e}"))?;
+        merge(&mut merged, raw);
+        let params: P = merged
             .try_into()
             .map_err(|e: toml::de::Error| anyhow!("{}: {}", where_(), e.message().trim()))?;
         // Reject keys the params struct does not know (serde would silently drop them).
@@ -156,6 +160,23 @@ impl Config {
             }
         }
         Ok(())
+    }
+}
+
+/// Deep-merges `over` into `base` (tables merge key by key; other values replace).
+fn merge(base: &mut toml::Value, over: &toml::Value) {
+    match (base, over) {
+        (toml::Value::Table(b), toml::Value::Table(o)) => {
+            for (k, v) in o {
+                match b.get_mut(k) {
+                    Some(bv) if bv.is_table() && v.is_table() => merge(bv, v),
+                    _ => {
+                        b.insert(k.clone(), v.clone());
+                    }
+                }
+            }
+        }
+        (b, o) => *b = o.clone(),
     }
 }
 
@@ -353,6 +374,49 @@ mod tests {
         c.set("packing.dd=1").unwrap();
         let e = c.section::<P>("packing").unwrap_err().to_string();
         assert!(e.contains("packing.dd") && e.contains("r_min_vox"), "{e}");
+    }
+
+    /// A params struct without `#[serde(default)]`: partial sections still work.
+    #[derive(Debug, Serialize, Deserialize, PartialEq)]
+    struct Strict {
+        preset: String,
+        inner: Inner,
+    }
+    #[derive(Debug, Serialize, Deserialize, PartialEq)]
+    struct Inner {
+        snr: f64,
+        grey: u16,
+    }
+    impl Default for Strict {
+        fn default() -> Self {
+            Self {
+                preset: "RG".into(),
+                inner: Inner {
+                    snr: 6.0,
+                    grey: 100,
+                },
+            }
+        }
+    }
+
+    #[test]
+    fn partial_sections_fill_defaults_without_serde_default() {
+        let mut c = Config::new();
+        c.set("synth.inner.snr=3").unwrap();
+        let p: Strict = c.section("synth").unwrap();
+        assert_eq!(
+            p,
+            Strict {
+                preset: "RG".into(),
+                inner: Inner {
+                    snr: 3.0,
+                    grey: 100
+                }
+            }
+        );
+        c.set("synth.inner.gray=1").unwrap();
+        let e = c.section::<Strict>("synth").unwrap_err().to_string();
+        assert!(e.contains("synth.inner.gray"), "{e}");
     }
 
     #[test]

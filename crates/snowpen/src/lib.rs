@@ -11,4 +11,8 @@
 pub mod cache;
 pub mod config;
 pub mod interrupt;
+pub mod pipeline;
+pub mod progress;
 pub mod scene;
+pub mod stages;
+pub mod store;

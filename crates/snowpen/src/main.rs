@@ -1,5 +1,282 @@
-//! The `snowpen` command-line interface (work in progress).
-fn main() {
-    eprintln!("snowpen: under construction");
-    std::process::exit(2);
+//! The `snowpen` command-line interface (see `docs/cli.md`).
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand};
+use snowpen::config::Config;
+use snowpen::pipeline::{format_summary, Pipeline, RunOptions, RunRecord, RunSummary, Source};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// From a snow µCT volume to a simulated Snow Micro-Penetrometer force–depth curve.
+#[derive(Parser, Debug)]
+#[command(name = "snowpen", version, about, long_about = None)]
+struct Cli {
+    /// Run directory holding the stage cache (default: ./snowpen-run, ./snowpen-demo for `demo`).
+    #[arg(long, global = true, value_name = "DIR")]
+    workdir: Option<PathBuf>,
+    /// No progress bars, no summary (errors are still printed).
+    #[arg(long, short, global = true)]
+    quiet: bool,
+    /// Print a machine-readable JSON summary on stdout.
+    #[arg(long, global = true)]
+    json: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Args, Debug, Clone, Default)]
+struct ConfigArgs {
+    /// TOML configuration file (one section per stage; see `snowpen config`).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Override one parameter: `--set section.key=value` (repeatable).
+    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
+    set: Vec<String>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Import a volume into the run directory (the first stage only).
+    Import {
+        /// Volume file or slice directory (TIFF, PNG slices, MHD/NRRD, NPY, HDF5 with `--features hdf5`).
+        input: PathBuf,
+        /// Voxel edge length [µm] (required unless the file's header states it).
+        #[arg(long, value_name = "UM")]
+        voxel_size_um: Option<f64>,
+        #[command(flatten)]
+        cfg: ConfigArgs,
+    },
+    /// Run every stage on INPUT, reusing whatever is cached and fresh.
+    Run {
+        /// Volume file or slice directory.
+        input: PathBuf,
+        /// Voxel edge length [µm] (required unless the file's header states it).
+        #[arg(long, value_name = "UM")]
+        voxel_size_um: Option<f64>,
+        #[command(flatten)]
+        cfg: ConfigArgs,
+        /// Stop after this stage.
+        #[arg(long, value_name = "STAGE")]
+        until: Option<String>,
+    },
+    /// (Re)run one stage (and whatever it needs) with the last run's configuration plus `--set`.
+    Stage {
+        /// Stage name (import/synth, segment, grains, packing, dem, post).
+        name: String,
+        /// Override one parameter (repeatable).
+        #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
+        set: Vec<String>,
+        /// Recompute even if the cached output is fresh.
+        #[arg(long)]
+        force: bool,
+    },
+    /// What is cached for the last run's configuration: fresh or stale, and why.
+    Status,
+    /// Generate a small synthetic sample and run the whole chain on it.
+    Demo {
+        #[command(flatten)]
+        cfg: ConfigArgs,
+    },
+    /// Print the configuration with every default (a starting `snowpen.toml`).
+    Config {
+        #[command(flatten)]
+        cfg: ConfigArgs,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    snowpen::interrupt::install(cli.quiet);
+    match dispatch(&cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn load_config(cfg: &ConfigArgs) -> Result<Config> {
+    let mut config = match &cfg.config {
+        Some(p) => Config::load(p)?,
+        None => Config::new(),
+    };
+    for s in &cfg.set {
+        config.set(s)?;
+    }
+    Ok(config)
+}
+
+fn set_voxel_size(config: &mut Config, voxel_size_um: Option<f64>) -> Result<()> {
+    if let Some(v) = voxel_size_um {
+        if !(v.is_finite() && v > 0.0) {
+            bail!("--voxel-size-um must be a positive number of micrometres, got {v}");
+        }
+        config.set_value("import.voxel_size_um", toml::Value::Float(v))?;
+    }
+    Ok(())
+}
+
+fn workdir(cli: &Cli, default: &str) -> PathBuf {
+    cli.workdir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(default))
+}
+
+fn dispatch(cli: &Cli) -> Result<ExitCode> {
+    match &cli.command {
+        Command::Import {
+            input,
+            voxel_size_um,
+            cfg,
+        } => {
+            let mut config = load_config(cfg)?;
+            set_voxel_size(&mut config, *voxel_size_um)?;
+            let source = file_source(input)?;
+            run_chain(
+                cli,
+                &workdir(cli, "snowpen-run"),
+                config,
+                source,
+                Some("import".into()),
+                None,
+            )
+        }
+        Command::Run {
+            input,
+            voxel_size_um,
+            cfg,
+            until,
+        } => {
+            let mut config = load_config(cfg)?;
+            set_voxel_size(&mut config, *voxel_size_um)?;
+            let source = file_source(input)?;
+            run_chain(
+                cli,
+                &workdir(cli, "snowpen-run"),
+                config,
+                source,
+                until.clone(),
+                None,
+            )
+        }
+        Command::Demo { cfg } => {
+            let mut config = load_config(cfg)?;
+            snowpen::stages::apply_demo_defaults(&mut config)?;
+            run_chain(
+                cli,
+                &workdir(cli, "snowpen-demo"),
+                config,
+                Source::Synth,
+                None,
+                None,
+            )
+        }
+        Command::Stage { name, set, force } => {
+            let wd = workdir(cli, "snowpen-run");
+            let record = RunRecord::load(&wd)?;
+            let mut config = Config::from_toml_str(&record.config_toml)?;
+            for s in set {
+                config.set(s)?;
+            }
+            let name = match (name.as_str(), &record.source) {
+                ("source", Source::File { .. }) => "import".to_string(),
+                ("source", Source::Synth) => "synth".to_string(),
+                _ => name.clone(),
+            };
+            let force = force.then(|| name.clone());
+            let pipeline = Pipeline::new(config, record.source, &wd)?;
+            let summary = pipeline.run(&RunOptions {
+                until: Some(name),
+                force,
+                quiet: cli.quiet,
+            })?;
+            print_summary(cli, &summary)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Status => {
+            let wd = workdir(cli, "snowpen-run");
+            let record = RunRecord::load(&wd)?;
+            let config = Config::from_toml_str(&record.config_toml)?;
+            let pipeline = Pipeline::new(config, record.source.clone(), &wd)?;
+            let lines = pipeline.status()?;
+            if cli.json {
+                println!("{}", serde_json::to_string_pretty(&lines)?);
+            } else {
+                println!(
+                    "run directory {} (source: {})",
+                    wd.display(),
+                    describe(&record.source)
+                );
+                for l in &lines {
+                    let key = l.key.as_deref().unwrap_or("-");
+                    if l.fresh {
+                        println!("{:<9} {:<17} fresh", l.stage, key);
+                    } else {
+                        println!("{:<9} {:<17} stale: {}", l.stage, key, l.reasons.join("; "));
+                    }
+                }
+                let missing = snowpen::pipeline::missing_stages();
+                if !missing.is_empty() {
+                    println!("not available in this build yet: {}", missing.join(", "));
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Config { cfg } => {
+            let config = load_config(cfg)?;
+            print!("{}", snowpen::stages::full_config_toml(&config)?);
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn describe(s: &Source) -> String {
+    match s {
+        Source::File { path } => path.display().to_string(),
+        Source::Synth => "synthetic sample ([synth])".into(),
+    }
+}
+
+fn file_source(input: &Path) -> Result<Source> {
+    if !input.exists() {
+        bail!("input {} does not exist", input.display());
+    }
+    let path = input
+        .canonicalize()
+        .with_context(|| format!("cannot resolve input path {}", input.display()))?;
+    Ok(Source::File { path })
+}
+
+fn run_chain(
+    cli: &Cli,
+    wd: &Path,
+    config: Config,
+    source: Source,
+    until: Option<String>,
+    force: Option<String>,
+) -> Result<ExitCode> {
+    let record = RunRecord {
+        source: source.clone(),
+        config_toml: config.to_toml_string(),
+    };
+    let pipeline = Pipeline::new(config, source, wd)?;
+    // Validate every stage's parameters before recording or running anything.
+    pipeline.build()?;
+    record.save(wd)?;
+    let summary = pipeline.run(&RunOptions {
+        until,
+        force,
+        quiet: cli.quiet,
+    })?;
+    print_summary(cli, &summary)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_summary(cli: &Cli, summary: &RunSummary) -> Result<()> {
+    if cli.json {
+        println!("{}", serde_json::to_string_pretty(summary)?);
+    } else if !cli.quiet {
+        print!("{}", format_summary(summary));
+    }
+    Ok(())
 }

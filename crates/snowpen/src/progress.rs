@@ -1,0 +1,59 @@
+//! Progress bars for the CLI: an indicatif implementation of [`snowpen_core::Progress`].
+//!
+//! Bars draw on stderr and only when it is a terminal (indicatif hides them otherwise), so logs
+//! and pipes stay clean; `--quiet` hides them always.
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use snowpen_core::Progress;
+
+/// One progress bar per stage, showing the current phase, position and ETA.
+pub struct BarProgress {
+    bar: ProgressBar,
+    stage: String,
+}
+
+impl BarProgress {
+    /// A bar for `stage`; hidden when `quiet` or stderr is not a terminal.
+    pub fn new(stage: &str, quiet: bool) -> Self {
+        let target = if quiet {
+            ProgressDrawTarget::hidden()
+        } else {
+            ProgressDrawTarget::stderr()
+        };
+        let bar = ProgressBar::with_draw_target(Some(0), target);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{prefix:>8} {msg:<24} [{bar:30}] {percent:>3}% {elapsed_precise} ETA {eta}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        bar.set_prefix(stage.to_string());
+        Self {
+            bar,
+            stage: stage.to_string(),
+        }
+    }
+
+    /// Removes the bar from the terminal.
+    pub fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+}
+
+impl Progress for BarProgress {
+    fn begin(&self, phase: &str, total: u64) {
+        self.bar.set_message(if phase == self.stage {
+            String::new()
+        } else {
+            phase.to_string()
+        });
+        self.bar.set_length(total);
+        self.bar.set_position(0);
+        self.bar.reset_eta();
+    }
+
+    fn advance(&self, n: u64) {
+        self.bar.inc(n);
+    }
+}

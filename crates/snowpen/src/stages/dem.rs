@@ -1,0 +1,96 @@
+//! `dem` stage: the cone-penetration scene ([`crate::scene`]) on the packing stage's output.
+//!
+//! The scene writes its outputs (force log, binned `distance_mm,force_N` curve, broken bonds,
+//! displacements, plots, VTU series, summary) and its checkpoints into the stage's scratch
+//! directory (`.partial-<key>/`, which survives an interrupted run), so a killed DEM resumes from
+//! its last checkpoint; once it completes, the outputs (not the checkpoint) move into the
+//! stage's output directory and are committed.
+
+use super::{boxed, version};
+use crate::cache::{Resolved, Stage, StageContext};
+use crate::config::{canonical_value, Config};
+use crate::pipeline::BuildContext;
+use crate::scene::{self, SceneParams, ValidSceneParams};
+use crate::store;
+use anyhow::{bail, Context, Result};
+use serde_json::Value;
+use snowpen_core::Packing;
+use std::path::Path;
+
+/// The `[dem]` parameters of a configuration.
+pub fn params(config: &Config) -> Result<SceneParams> {
+    config.section("dem")
+}
+
+/// The dem stage.
+pub struct DemStage {
+    params: SceneParams,
+    valid: ValidSceneParams,
+}
+
+/// Builds the stage (parameters checked now).
+pub fn build(ctx: &BuildContext) -> Result<Box<dyn Stage>> {
+    let params = params(ctx.config)?;
+    let valid = params.check().context("section [dem]")?;
+    boxed(DemStage { params, valid })
+}
+
+/// Creates the stage from parameters directly (`penetrate`, `sweep`).
+pub fn from_params(params: SceneParams) -> Result<DemStage> {
+    let valid = params.check().context("section [dem]")?;
+    Ok(DemStage { params, valid })
+}
+
+/// Parameters that steer how the run is executed but not its result; kept out of the key.
+const RUN_CONTROL: &[&str] = &["checkpoint_interval_s", "stop_after_steps"];
+
+/// Runs the penetration of `packing` into `ctx` (shared by the dem stage and `penetrate`).
+pub fn penetrate(packing: &Packing, valid: &ValidSceneParams, ctx: &StageContext) -> Result<Value> {
+    let work = ctx.scratch_dir;
+    let summary = scene::run_penetration(packing, valid, work, ctx.progress)?;
+    if !summary.completed {
+        bail!(
+            "the penetration stopped after {} push steps (dem.stop_after_steps); its checkpoint is kept, rerun to continue",
+            summary.push_steps
+        );
+    }
+    move_outputs(work, ctx.out_dir)?;
+    store::write_report(&ctx.out_dir.join(scene::run::files::SUMMARY), &summary)
+}
+
+/// Moves every file and directory of `from` except the checkpoint into `to`.
+fn move_outputs(from: &Path, to: &Path) -> Result<()> {
+    for e in std::fs::read_dir(from).with_context(|| format!("cannot list {}", from.display()))? {
+        let e = e?;
+        let name = e.file_name();
+        if name == scene::run::files::CHECKPOINT_DIR {
+            continue;
+        }
+        let dst = to.join(&name);
+        std::fs::rename(e.path(), &dst)
+            .with_context(|| format!("cannot move {} to {}", e.path().display(), dst.display()))?;
+    }
+    Ok(())
+}
+
+impl Stage for DemStage {
+    fn name(&self) -> &str {
+        "dem"
+    }
+    fn version(&self) -> u32 {
+        version(scene::SCENE_VERSION * 100 + snowpen_dem::STAGE_VERSION)
+    }
+    fn params(&self) -> Value {
+        let mut v = canonical_value(&self.params).unwrap_or(Value::Null);
+        if let Value::Object(m) = &mut v {
+            for k in RUN_CONTROL {
+                m.remove(*k);
+            }
+        }
+        v
+    }
+    fn run(&self, inputs: &[Resolved], ctx: &StageContext) -> Result<Value> {
+        let packing = super::packing::read(&inputs[0].dir)?;
+        penetrate(&packing, &self.valid, ctx)
+    }
+}

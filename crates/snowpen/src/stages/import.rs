@@ -1,0 +1,181 @@
+//! `import` stage: reads a user volume with `snowpen-volume` and stores it as `volume.npy`.
+
+use super::{boxed, version};
+use crate::cache::{Resolved, Stage, StageContext};
+use crate::config::{canonical_value, Config};
+use crate::pipeline::{BuildContext, Source};
+use crate::store;
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Value};
+use snowpen_volume::{read_volume, AnyVolume, ReadOptions, VoxelSizeChoice, VoxelSizeSource};
+use std::path::{Path, PathBuf};
+
+/// `[import]` section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct ImportParams {
+    /// Voxel edge length [µm] (isotropic). No default: when absent, the file's header (MHD,
+    /// NRRD, NPY sidecar, HDF5 attribute) must state it, otherwise the import refuses to run.
+    pub voxel_size_um: Option<f64>,
+    /// Accept a TIFF's ImageJ calibration as the voxel size (default false: it is often wrong).
+    pub trust_imagej: bool,
+    /// Crop: first voxel `(z, y, x)` of the sub-volume to keep (default: whole volume).
+    pub crop_start_zyx_vox: Option<[usize; 3]>,
+    /// Crop: size `(z, y, x)` [voxels] of the sub-volume (needs `crop_start_zyx_vox`).
+    pub crop_size_zyx_vox: Option<[usize; 3]>,
+}
+
+/// The `[import]` parameters of a configuration.
+pub fn params(config: &Config) -> Result<ImportParams> {
+    let p: ImportParams = config.section("import")?;
+    if let Some(v) = p.voxel_size_um {
+        if !(v.is_finite() && v > 0.0) {
+            bail!("import.voxel_size_um must be a positive number of micrometres, got {v}");
+        }
+    }
+    if p.crop_size_zyx_vox.is_some() != p.crop_start_zyx_vox.is_some() {
+        bail!("import.crop_start_zyx_vox and import.crop_size_zyx_vox must be given together");
+    }
+    Ok(p)
+}
+
+/// The import stage for one input path.
+pub struct ImportStage {
+    input: PathBuf,
+    input_digest: String,
+    params: ImportParams,
+}
+
+/// Builds the stage (digests the input files, so that edits to them invalidate the cache).
+pub fn build(ctx: &BuildContext) -> Result<Box<dyn Stage>> {
+    let Source::File { path } = ctx.source else {
+        bail!("the import stage needs an input file");
+    };
+    boxed(ImportStage {
+        input: path.clone(),
+        input_digest: digest_input(path)?,
+        params: params(ctx.config)?,
+    })
+}
+
+/// blake3 over the sorted file names and contents under `path` (a file or a directory).
+pub fn digest_input(path: &Path) -> Result<String> {
+    let mut files = Vec::new();
+    if path.is_dir() {
+        for e in
+            std::fs::read_dir(path).with_context(|| format!("cannot list {}", path.display()))?
+        {
+            let p = e?.path();
+            if p.is_file() {
+                files.push(p);
+            }
+        }
+        files.sort();
+    } else {
+        files.push(path.to_path_buf());
+        // MHD/NRRD headers point at a data file next to them: include the siblings it may name.
+        if let Some(ext) = path.extension().and_then(|e| e.to_str()) {
+            if matches!(ext.to_ascii_lowercase().as_str(), "mhd" | "nhdr") {
+                if let Ok(text) = std::fs::read_to_string(path) {
+                    for line in text.lines() {
+                        let l = line.trim();
+                        let value = l
+                            .strip_prefix("ElementDataFile")
+                            .or_else(|| l.strip_prefix("data file"))
+                            .or_else(|| l.strip_prefix("datafile"))
+                            .and_then(|r| r.split_once(['=', ':']).map(|x| x.1.trim()));
+                        if let (Some(v), Some(dir)) = (value, path.parent()) {
+                            let f = dir.join(v);
+                            if f.is_file() {
+                                files.push(f);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        // NPY sidecar.
+        let side = snowpen_volume::sidecar_path(path);
+        if side.is_file() {
+            files.push(side);
+        }
+    }
+    let mut h = blake3::Hasher::new();
+    for f in &files {
+        let name = f
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        h.update(name.as_bytes());
+        h.update(&[0]);
+        let file =
+            std::fs::File::open(f).with_context(|| format!("cannot read input {}", f.display()))?;
+        h.update_reader(std::io::BufReader::with_capacity(1 << 20, file))
+            .with_context(|| format!("cannot read input {}", f.display()))?;
+    }
+    Ok(h.finalize().to_hex().to_string())
+}
+
+impl Stage for ImportStage {
+    fn name(&self) -> &str {
+        "import"
+    }
+    fn version(&self) -> u32 {
+        version(snowpen_volume::STAGE_VERSION)
+    }
+    fn params(&self) -> Value {
+        json!({
+            "input_blake3": self.input_digest,
+            "import": canonical_value(&self.params).unwrap_or(Value::Null),
+        })
+    }
+    fn run(&self, _inputs: &[Resolved], ctx: &StageContext) -> Result<Value> {
+        ctx.progress.begin("read volume", 0);
+        let choice = match self.params.voxel_size_um {
+            Some(um) => VoxelSizeChoice::user_isotropic_m(um * 1e-6),
+            None => VoxelSizeChoice::FromHeader {
+                trust_imagej: self.params.trust_imagej,
+            },
+        };
+        let imported = read_volume(&self.input, &ReadOptions::new(choice)).map_err(|e| {
+            let hint = if matches!(e, snowpen_volume::VolumeIoError::MissingVoxelSize { .. }) {
+                " (give it with --voxel-size-um or import.voxel_size_um)"
+            } else {
+                ""
+            };
+            anyhow::anyhow!("{e}{hint}")
+        })?;
+        let mut volume = imported.volume;
+        if let (Some(start), Some(size)) = (
+            self.params.crop_start_zyx_vox,
+            self.params.crop_size_zyx_vox,
+        ) {
+            volume = volume.crop(start, size).context("import crop")?;
+        }
+        let out = ctx.out_dir;
+        match &volume {
+            AnyVolume::U8(v) => store::write_grid(out, "volume", v, "uint8")?,
+            AnyVolume::U16(v) => store::write_grid(out, "volume", v, "uint16")?,
+            AnyVolume::F32(v) => store::write_grid(out, "volume", v, "float32")?,
+        }
+        let voxel_size_source = match &imported.voxel_size_source {
+            VoxelSizeSource::User => "user (--voxel-size-um / import.voxel_size_um)".to_string(),
+            VoxelSizeSource::Header { file, field } => {
+                format!("header {} field {field}", file.display())
+            }
+        };
+        let info = json!({
+            "input": self.input,
+            "format": imported.format.name(),
+            "files": imported.files.len(),
+            "shape_zyx": volume.shape(),
+            "voxel_size_m": volume.voxel_size_m(),
+            "voxel_size_source": voxel_size_source,
+            "sample_type": format!("{:?}", volume.sample_type()),
+            "notes": imported.notes,
+        });
+        store::write_json(&out.join("import.json"), &info)?;
+        Ok(info)
+    }
+}
