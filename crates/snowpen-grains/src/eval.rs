@@ -1,0 +1,230 @@
+//! Accuracy of a grain segmentation against ground truth (synthetic samples).
+//!
+//! - Adjusted Rand index of the voxel labels over the voxels that are ice in either labelling.
+//! - Grains are matched by maximum voxel overlap (ties: smaller id), in both directions.
+//! - A true bond `(a, b)` is *found* if its grains match two different predicted grains that
+//!   share a bond (recall); a predicted bond is *correct* if its grains match two different
+//!   true grains that share a true bond (precision).
+//! - Relative bond-area error `|A_pred − A_true| / A_true` over the found true bonds.
+
+use std::collections::{HashMap, HashSet};
+
+use ndarray::ArrayView3;
+
+/// A bond reduced to what the evaluation needs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BondArea {
+    /// One grain.
+    pub a: u32,
+    /// The other grain.
+    pub b: u32,
+    /// Area [m²].
+    pub area_m2: f64,
+}
+
+/// Scores of one predicted segmentation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scores {
+    /// Adjusted Rand index (1 = identical partitions).
+    pub ari: f64,
+    /// True grain count.
+    pub true_grains: usize,
+    /// Predicted grain count.
+    pub predicted_grains: usize,
+    /// (predicted − true) / true grain count.
+    pub grain_count_error: f64,
+    /// True bonds.
+    pub true_bonds: usize,
+    /// Predicted bonds.
+    pub predicted_bonds: usize,
+    /// Found true bonds / true bonds (NaN-free: 1 if there is no true bond).
+    pub bond_recall: f64,
+    /// Correct predicted bonds / predicted bonds (1 if there is no predicted bond).
+    pub bond_precision: f64,
+    /// Median relative area error over the found true bonds (NaN if none found).
+    pub median_area_error: f64,
+    /// Median signed relative area error (A_pred − A_true) / A_true (NaN if none found).
+    pub median_signed_area_error: f64,
+}
+
+fn comb2(n: u64) -> f64 {
+    let n = n as f64;
+    n * (n - 1.0) / 2.0
+}
+
+/// For each label of `from`, the label of `to` it overlaps most (0 if it overlaps only 0).
+fn best_match(counts: &HashMap<(u32, u32), u64>, swap: bool) -> HashMap<u32, u32> {
+    let mut best: HashMap<u32, (u64, u32)> = HashMap::new();
+    for (&(t, p), &n) in counts {
+        let (from, to) = if swap { (p, t) } else { (t, p) };
+        if from == 0 || to == 0 {
+            continue;
+        }
+        let e = best.entry(from).or_insert((0, u32::MAX));
+        if n > e.0 || (n == e.0 && to < e.1) {
+            *e = (n, to);
+        }
+    }
+    best.into_iter().map(|(k, (_, v))| (k, v)).collect()
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// Scores `predicted` against `truth` (label grids of the same shape, 0 = not ice).
+pub fn score(
+    truth: ArrayView3<u32>,
+    truth_bonds: &[BondArea],
+    predicted: ArrayView3<u32>,
+    predicted_bonds: &[BondArea],
+) -> Scores {
+    assert_eq!(
+        truth.shape(),
+        predicted.shape(),
+        "label grids differ in shape"
+    );
+    let mut counts: HashMap<(u32, u32), u64> = HashMap::new();
+    for (&t, &p) in truth.iter().zip(predicted.iter()) {
+        if t != 0 || p != 0 {
+            *counts.entry((t, p)).or_default() += 1;
+        }
+    }
+    // ARI over voxels that are ice in either labelling.
+    let mut rows: HashMap<u32, u64> = HashMap::new();
+    let mut cols: HashMap<u32, u64> = HashMap::new();
+    let mut total = 0u64;
+    let mut sum_ij = 0.0;
+    for (&(t, p), &n) in &counts {
+        *rows.entry(t).or_default() += n;
+        *cols.entry(p).or_default() += n;
+        total += n;
+        sum_ij += comb2(n);
+    }
+    let sum_a: f64 = rows.values().map(|&n| comb2(n)).sum();
+    let sum_b: f64 = cols.values().map(|&n| comb2(n)).sum();
+    let expected = sum_a * sum_b / comb2(total).max(1.0);
+    let max_index = 0.5 * (sum_a + sum_b);
+    let ari = if (max_index - expected).abs() < 1e-12 {
+        1.0
+    } else {
+        (sum_ij - expected) / (max_index - expected)
+    };
+    let true_grains = rows.keys().filter(|&&t| t != 0).count();
+    let predicted_grains = cols.keys().filter(|&&p| p != 0).count();
+    let t2p = best_match(&counts, false);
+    let p2t = best_match(&counts, true);
+    let key = |a: u32, b: u32| (a.min(b), a.max(b));
+    let pred_set: HashSet<(u32, u32)> = predicted_bonds.iter().map(|b| key(b.a, b.b)).collect();
+    let pred_area: HashMap<(u32, u32), f64> = predicted_bonds
+        .iter()
+        .map(|b| (key(b.a, b.b), b.area_m2))
+        .collect();
+    let true_set: HashSet<(u32, u32)> = truth_bonds.iter().map(|b| key(b.a, b.b)).collect();
+    let mut found = 0usize;
+    let mut errors = Vec::new();
+    let mut signed = Vec::new();
+    for tb in truth_bonds {
+        let (Some(&pa), Some(&pb)) = (t2p.get(&tb.a), t2p.get(&tb.b)) else {
+            continue;
+        };
+        if pa == pb || !pred_set.contains(&key(pa, pb)) {
+            continue;
+        }
+        found += 1;
+        let a = pred_area[&key(pa, pb)];
+        errors.push((a - tb.area_m2).abs() / tb.area_m2);
+        signed.push((a - tb.area_m2) / tb.area_m2);
+    }
+    let correct = predicted_bonds
+        .iter()
+        .filter(|pb| match (p2t.get(&pb.a), p2t.get(&pb.b)) {
+            (Some(&ta), Some(&tb)) => ta != tb && true_set.contains(&key(ta, tb)),
+            _ => false,
+        })
+        .count();
+    Scores {
+        ari,
+        true_grains,
+        predicted_grains,
+        grain_count_error: (predicted_grains as f64 - true_grains as f64)
+            / (true_grains.max(1) as f64),
+        true_bonds: truth_bonds.len(),
+        predicted_bonds: predicted_bonds.len(),
+        bond_recall: if truth_bonds.is_empty() {
+            1.0
+        } else {
+            found as f64 / truth_bonds.len() as f64
+        },
+        bond_precision: if predicted_bonds.is_empty() {
+            1.0
+        } else {
+            correct as f64 / predicted_bonds.len() as f64
+        },
+        median_area_error: median(errors),
+        median_signed_area_error: median(signed),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::Array3;
+
+    #[test]
+    fn identical_partitions_score_perfectly_and_relabelling_does_not_matter() {
+        let t = Array3::from_shape_vec((1, 1, 6), vec![1, 1, 2, 2, 0, 3]).unwrap();
+        let p = Array3::from_shape_vec((1, 1, 6), vec![7, 7, 5, 5, 0, 9]).unwrap();
+        let tb = [BondArea {
+            a: 1,
+            b: 2,
+            area_m2: 2.0,
+        }];
+        let pb = [BondArea {
+            a: 7,
+            b: 5,
+            area_m2: 2.5,
+        }];
+        let s = score(t.view(), &tb, p.view(), &pb);
+        assert!((s.ari - 1.0).abs() < 1e-12);
+        assert_eq!(s.grain_count_error, 0.0);
+        assert_eq!(s.bond_recall, 1.0);
+        assert_eq!(s.bond_precision, 1.0);
+        assert!((s.median_area_error - 0.25).abs() < 1e-12);
+    }
+
+    #[test]
+    fn ari_of_a_known_contingency_table() {
+        // Truth {0,0,0,1,1,1}, prediction {0,0,1,1,2,2} (labels shifted by one to avoid 0):
+        // the adjusted Rand index of this classic pair is 0.24242424...
+        let t = Array3::from_shape_vec((1, 1, 6), vec![1, 1, 1, 2, 2, 2]).unwrap();
+        let p = Array3::from_shape_vec((1, 1, 6), vec![1, 1, 2, 2, 3, 3]).unwrap();
+        let s = score(t.view(), &[], p.view(), &[]);
+        assert!((s.ari - 0.242_424_242_424_242_4).abs() < 1e-12, "{}", s.ari);
+        assert!((s.grain_count_error - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn merged_grains_lose_their_bond() {
+        let t = Array3::from_shape_vec((1, 1, 4), vec![1, 1, 2, 2]).unwrap();
+        let p = Array3::from_shape_vec((1, 1, 4), vec![1, 1, 1, 1]).unwrap();
+        let tb = [BondArea {
+            a: 1,
+            b: 2,
+            area_m2: 1.0,
+        }];
+        let s = score(t.view(), &tb, p.view(), &[]);
+        assert_eq!(s.bond_recall, 0.0);
+        assert!(s.median_area_error.is_nan());
+        assert_eq!(s.bond_precision, 1.0);
+    }
+}

@@ -1,0 +1,527 @@
+//! Region adjacency graph of a label grid and the neck-driven merging of its regions.
+//!
+//! Pair statistics are integer counts (per direction, signed and unsigned), integer sums of pair
+//! midpoints and a maximum, so they are exact and independent of the order (and thread count) in
+//! which voxels are visited, and they add up exactly when regions merge.
+
+use std::cmp::Ordering;
+use std::collections::{BinaryHeap, HashMap};
+
+use ndarray::ArrayView3;
+use petgraph::graphmap::UnGraphMap;
+use rayon::prelude::*;
+
+use crate::crofton::Directions;
+
+/// Statistics of the interface between two regions `lo < hi`.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct PairStats {
+    /// Number of 26-neighbour pairs (one voxel in each region) per direction of `CROFTON_26`.
+    pub cut: [u64; 13],
+    /// Same, signed: +1 when the voxel of `lo` is at `p` and that of `hi` at `p + offset`.
+    pub signed: [i64; 13],
+    /// Rim pairs per direction: one end in one region, the other in the pore, with a voxel of
+    /// the other region on a lattice path between them (counted with weight ½ by `CroftonRim`).
+    pub rim: [u64; 13],
+    /// Same, signed like `signed` (the rim pair's ice end on the `lo` side → +1).
+    pub rim_signed: [i64; 13],
+    /// Σ over pairs of `(p + q)` voxel indices `[x, y, z]` (twice the midpoint).
+    pub mid2: [i64; 3],
+    /// Neck (saddle): max over pairs of min(d²(p), d²(q)), squared distance units.
+    pub saddle_d2: f32,
+    /// Bumped whenever the pair changes (lazy invalidation of merge candidates).
+    pub version: u32,
+}
+
+impl PairStats {
+    fn add(&mut self, other: &PairStats, flip: bool) {
+        let s = if flip { -1 } else { 1 };
+        for k in 0..13 {
+            self.cut[k] += other.cut[k];
+            self.signed[k] += s * other.signed[k];
+            self.rim[k] += other.rim[k];
+            self.rim_signed[k] += s * other.rim_signed[k];
+        }
+        for a in 0..3 {
+            self.mid2[a] += other.mid2[a];
+        }
+        self.saddle_d2 = self.saddle_d2.max(other.saddle_d2);
+    }
+
+    fn flipped(&self) -> PairStats {
+        let mut p = self.clone();
+        p.signed.iter_mut().for_each(|s| *s = -*s);
+        p.rim_signed.iter_mut().for_each(|s| *s = -*s);
+        p
+    }
+
+    /// Number of neighbour pairs.
+    pub fn pairs(&self) -> u64 {
+        self.cut.iter().sum()
+    }
+
+    /// Crofton area [m²].
+    pub fn crofton_area_m2(&self, dirs: &Directions) -> f64 {
+        (0..13)
+            .map(|k| self.cut[k] as f64 * dirs.weight_m2[k])
+            .sum()
+    }
+
+    /// Crofton area with half-weighted rim pairs [m²].
+    pub fn crofton_rim_area_m2(&self, dirs: &Directions) -> f64 {
+        (0..13)
+            .map(|k| (self.cut[k] as f64 + 0.5 * self.rim[k] as f64) * dirs.weight_m2[k])
+            .sum()
+    }
+
+    /// Norm of the signed face-pair area vector [m²] (face directions are k = 0, 1, 2: x, y, z).
+    pub fn face_vector_area_m2(&self, voxel_m: [f64; 3]) -> f64 {
+        let [dx, dy, dz] = voxel_m;
+        let ax = self.signed[0] as f64 * dy * dz;
+        let ay = self.signed[1] as f64 * dx * dz;
+        let az = self.signed[2] as f64 * dx * dy;
+        (ax * ax + ay * ay + az * az).sqrt()
+    }
+
+    /// Unit normal `[x, y, z]` from `lo` to `hi`: Crofton-weighted sum of oriented directions.
+    pub fn normal(&self, dirs: &Directions) -> [f64; 3] {
+        let mut n = [0.0; 3];
+        for k in 0..13 {
+            for (a, na) in n.iter_mut().enumerate() {
+                let s = self.signed[k] as f64 + 0.5 * self.rim_signed[k] as f64;
+                *na += s * dirs.weight_m2[k] * dirs.unit[k][a];
+            }
+        }
+        let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        if len > 0.0 {
+            [n[0] / len, n[1] / len, n[2] / len]
+        } else {
+            // A closed or perfectly symmetric interface has no mean orientation.
+            [0.0; 3]
+        }
+    }
+
+    /// Centroid in voxel index coordinates `[x, y, z]` (voxel (0,0,0) centre at 0).
+    pub fn centroid_index(&self) -> [f64; 3] {
+        let n = 2.0 * self.pairs() as f64;
+        [
+            self.mid2[0] as f64 / n,
+            self.mid2[1] as f64 / n,
+            self.mid2[2] as f64 / n,
+        ]
+    }
+}
+
+/// Pair statistics and region peaks of a label grid.
+pub(crate) struct Adjacency {
+    /// Pairs `(lo, hi)` → statistics.
+    pub pairs: HashMap<(u32, u32), PairStats>,
+    /// Largest squared distance per region (index = label; entry 0 unused).
+    pub peak_d2: Vec<f32>,
+}
+
+/// A diagonal step of the 26-neighbourhood with the voxels on lattice paths between its ends.
+struct RimStep {
+    offset: [isize; 3],
+    /// Index of the undirected direction in `CROFTON_26` order.
+    dir: usize,
+    /// +1 if `offset` is that direction, −1 if its opposite.
+    sign: i64,
+    /// Linear index offset of `offset`.
+    lin: isize,
+    /// Linear offsets of the voxels `m` with every component 0 or equal to `offset`'s,
+    /// `m ≠ 0`, `m ≠ offset` (the voxels on lattice paths from `p` to `p + offset`).
+    between_lin: Vec<isize>,
+}
+
+fn rim_steps(dirs: &Directions, ny: usize, nx: usize) -> Vec<RimStep> {
+    let lin = |o: [isize; 3]| (o[0] * ny as isize + o[1]) * nx as isize + o[2];
+    let mut out = Vec::new();
+    for (dir, e) in dirs.offsets.iter().enumerate() {
+        for sign in [1isize, -1] {
+            let offset = e.map(|c| c * sign);
+            let mut between = Vec::new();
+            for mask in 1..7u8 {
+                let m: [isize; 3] =
+                    std::array::from_fn(|a| if mask >> a & 1 == 1 { offset[a] } else { 0 });
+                if m != [0; 3] && m != offset && !between.contains(&m) {
+                    between.push(m);
+                }
+            }
+            if !between.is_empty() {
+                out.push(RimStep {
+                    offset,
+                    dir,
+                    sign: sign as i64,
+                    lin: lin(offset),
+                    between_lin: between.into_iter().map(lin).collect(),
+                });
+            }
+        }
+    }
+    out
+}
+
+/// Scans all 26-neighbour pairs of `labels` (0 = not ice) once, in parallel over z-slices.
+pub(crate) fn adjacency(
+    labels: ArrayView3<u32>,
+    d2: ArrayView3<f32>,
+    regions: u32,
+    dirs: &Directions,
+) -> Adjacency {
+    let (nz, ny, nx) = labels.dim();
+    let labels = labels.as_standard_layout();
+    let d2 = d2.as_standard_layout();
+    let lab = labels.as_slice().expect("standard layout");
+    let dist = d2.as_slice().expect("standard layout");
+    let n = regions as usize + 1;
+    let rim_steps = rim_steps(dirs, ny, nx);
+    let lin = |o: &[isize; 3]| (o[0] * ny as isize + o[1]) * nx as isize + o[2];
+    let fwd: Vec<isize> = dirs.offsets.iter().map(lin).collect();
+    let all26: Vec<([isize; 3], isize)> = snowpen_core::voxel::Connectivity::TwentySix
+        .offsets()
+        .into_iter()
+        .map(|o| (o, lin(&o)))
+        .collect();
+    let inside = |k: usize, j: usize, i: usize, o: &[isize; 3]| {
+        let (kk, jj, ii) = (k as isize + o[0], j as isize + o[1], i as isize + o[2]);
+        kk >= 0 && jj >= 0 && ii >= 0 && kk < nz as isize && jj < ny as isize && ii < nx as isize
+    };
+    let empty = || (HashMap::<(u32, u32), PairStats>::new(), vec![0f32; n]);
+    let (pairs, peak_d2) = (0..nz)
+        .into_par_iter()
+        .fold(empty, |(mut pairs, mut peak), k| {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let p = (k * ny + j) * nx + i;
+                    let a = lab[p];
+                    if a == 0 {
+                        continue;
+                    }
+                    let da = dist[p];
+                    let pk = &mut peak[a as usize];
+                    *pk = pk.max(da);
+                    let interior =
+                        k > 0 && j > 0 && i > 0 && k + 1 < nz && j + 1 < ny && i + 1 < nx;
+                    let (mut near_other, mut near_pore) = (false, false);
+                    for (o, l) in &all26 {
+                        if interior || inside(k, j, i, o) {
+                            let b = lab[(p as isize + l) as usize];
+                            near_pore |= b == 0;
+                            near_other |= b != 0 && b != a;
+                        }
+                    }
+                    if !near_other {
+                        continue;
+                    }
+                    for (dir, o) in dirs.offsets.iter().enumerate() {
+                        if !(interior || inside(k, j, i, o)) {
+                            continue;
+                        }
+                        let q = (p as isize + fwd[dir]) as usize;
+                        let b = lab[q];
+                        if b == 0 || b == a {
+                            continue;
+                        }
+                        let key = (a.min(b), a.max(b));
+                        let st = pairs.entry(key).or_default();
+                        st.cut[dir] += 1;
+                        st.signed[dir] += if a < b { 1 } else { -1 };
+                        st.mid2[0] += (2 * i as isize + o[2]) as i64;
+                        st.mid2[1] += (2 * j as isize + o[1]) as i64;
+                        st.mid2[2] += (2 * k as isize + o[0]) as i64;
+                        st.saddle_d2 = st.saddle_d2.max(da.min(dist[q]));
+                    }
+                    if !near_pore {
+                        continue;
+                    }
+                    // Rim pairs: diagonal steps from this ice voxel into the pore that pass a
+                    // voxel of another region.
+                    for step in &rim_steps {
+                        if !(interior || inside(k, j, i, &step.offset)) {
+                            continue;
+                        }
+                        if lab[(p as isize + step.lin) as usize] != 0 {
+                            continue;
+                        }
+                        // The intermediates lie inside the box spanned by p and q: in bounds.
+                        let other = step.between_lin.iter().find_map(|m| {
+                            let b = lab[(p as isize + m) as usize];
+                            (b != 0 && b != a).then_some(b)
+                        });
+                        if let Some(b) = other {
+                            let st = pairs.entry((a.min(b), a.max(b))).or_default();
+                            st.rim[step.dir] += 1;
+                            let lo_first = if a < b { 1 } else { -1 };
+                            st.rim_signed[step.dir] += lo_first * step.sign;
+                        }
+                    }
+                }
+            }
+            (pairs, peak)
+        })
+        .reduce(empty, |(mut pa, mut ka), (pb, kb)| {
+            for (key, st) in pb {
+                pa.entry(key).or_default().add(&st, false);
+            }
+            ka.iter_mut().zip(kb).for_each(|(x, y)| *x = x.max(y));
+            (pa, ka)
+        });
+    Adjacency { pairs, peak_d2 }
+}
+
+/// Constriction ratio `neck / min(R_lo, R_hi)` (distances, not squared).
+fn constriction(saddle_d2: f32, peak_a: f32, peak_b: f32) -> f64 {
+    let m = peak_a.min(peak_b) as f64;
+    if m <= 0.0 {
+        return 1.0;
+    }
+    (saddle_d2 as f64 / m).sqrt()
+}
+
+#[derive(PartialEq)]
+struct Candidate {
+    ratio: f64,
+    lo: u32,
+    hi: u32,
+    version: u32,
+}
+impl Eq for Candidate {}
+impl Ord for Candidate {
+    fn cmp(&self, o: &Self) -> Ordering {
+        // Highest ratio first; among equal ratios the smallest (lo, hi) first.
+        self.ratio
+            .total_cmp(&o.ratio)
+            .then_with(|| (o.lo, o.hi).cmp(&(self.lo, self.hi)))
+    }
+}
+impl PartialOrd for Candidate {
+    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
+        Some(self.cmp(o))
+    }
+}
+
+/// The merged region graph.
+pub(crate) struct Merged {
+    /// For each region label (index), the label of the region it was merged into (itself if it
+    /// survived). Index 0 unused.
+    pub representative: Vec<u32>,
+    /// Surviving pairs `(lo, hi)` (representative labels) with their statistics.
+    pub pairs: Vec<((u32, u32), PairStats)>,
+    /// Number of merges performed.
+    pub merges: u32,
+}
+
+/// Greedy merging: while some adjacent pair has constriction ratio ≥ `max_ratio`, merge the pair
+/// with the highest ratio (ties: smallest `(lo, hi)`); the merged region keeps the smaller label,
+/// its peak is the larger peak and its interfaces are the sums of the merged ones.
+pub(crate) fn merge_regions(adj: Adjacency, max_ratio: f64) -> Merged {
+    let Adjacency { pairs, mut peak_d2 } = adj;
+    let n = peak_d2.len();
+    let mut keys: Vec<(u32, u32)> = pairs.keys().copied().collect();
+    keys.sort_unstable();
+    let mut stats: Vec<PairStats> = Vec::with_capacity(keys.len());
+    let mut graph: UnGraphMap<u32, usize> = UnGraphMap::new();
+    for r in 1..n as u32 {
+        graph.add_node(r);
+    }
+    let mut pairs = pairs;
+    for key in &keys {
+        let st = pairs.remove(key).expect("key from the map");
+        graph.add_edge(key.0, key.1, stats.len());
+        stats.push(st);
+    }
+    let mut heap = BinaryHeap::new();
+    for &(lo, hi) in &keys {
+        let st = &stats[*graph.edge_weight(lo, hi).expect("edge")];
+        let ratio = constriction(st.saddle_d2, peak_d2[lo as usize], peak_d2[hi as usize]);
+        if ratio >= max_ratio {
+            heap.push(Candidate {
+                ratio,
+                lo,
+                hi,
+                version: st.version,
+            });
+        }
+    }
+    let mut representative: Vec<u32> = (0..n as u32).collect();
+    let mut merges = 0u32;
+    while let Some(c) = heap.pop() {
+        let Some(&e) = graph.edge_weight(c.lo, c.hi) else {
+            continue;
+        };
+        if stats[e].version != c.version {
+            continue;
+        }
+        let (keep, gone) = (c.lo, c.hi);
+        merges += 1;
+        representative[gone as usize] = keep;
+        peak_d2[keep as usize] = peak_d2[keep as usize].max(peak_d2[gone as usize]);
+        graph.remove_edge(keep, gone);
+        let mut nbrs: Vec<u32> = graph.neighbors(gone).collect();
+        nbrs.sort_unstable();
+        for m in nbrs {
+            let eg = *graph.edge_weight(gone, m).expect("edge to neighbour");
+            // Stats of (gone, m) are oriented min → max; re-orient for (keep, m).
+            let flip = (gone < m) != (keep < m);
+            let moved = if flip {
+                stats[eg].flipped()
+            } else {
+                stats[eg].clone()
+            };
+            match graph.edge_weight(keep, m).copied() {
+                Some(ek) => stats[ek].add(&moved, false),
+                None => {
+                    graph.add_edge(keep, m, eg);
+                    stats[eg] = moved;
+                }
+            }
+        }
+        graph.remove_node(gone);
+        let mut nbrs: Vec<u32> = graph.neighbors(keep).collect();
+        nbrs.sort_unstable();
+        for m in nbrs {
+            let ek = *graph.edge_weight(keep, m).expect("edge");
+            stats[ek].version += 1;
+            let (lo, hi) = (keep.min(m), keep.max(m));
+            let ratio = constriction(
+                stats[ek].saddle_d2,
+                peak_d2[lo as usize],
+                peak_d2[hi as usize],
+            );
+            if ratio >= max_ratio {
+                heap.push(Candidate {
+                    ratio,
+                    lo,
+                    hi,
+                    version: stats[ek].version,
+                });
+            }
+        }
+    }
+    // Path-compress representatives (a region merged into one that merged later).
+    for r in 0..n {
+        let mut x = r;
+        while representative[x] as usize != x {
+            x = representative[x] as usize;
+        }
+        representative[r] = x as u32;
+    }
+    let mut out: Vec<((u32, u32), PairStats)> = graph
+        .all_edges()
+        .map(|(a, b, &e)| ((a.min(b), a.max(b)), stats[e].clone()))
+        .collect();
+    out.sort_unstable_by_key(|p| p.0);
+    Merged {
+        representative,
+        pairs: out,
+        merges,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::Array3;
+
+    /// Two labels split a digital cylinder of radius `r` by the plane through `c` normal to its
+    /// axis `dir`.
+    fn cut_cylinder(r: f64, dir: [f64; 3]) -> Array3<u32> {
+        let n = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]).sqrt();
+        let u = dir.map(|v| v / n);
+        let c = 20.3;
+        Array3::from_shape_fn((40, 40, 40), |(k, j, i)| {
+            let p = [i as f64 - c, j as f64 - c, k as f64 - c];
+            let t = p[0] * u[0] + p[1] * u[1] + p[2] * u[2];
+            let q = [p[0] - t * u[0], p[1] - t * u[1], p[2] - t * u[2]];
+            let rr = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt();
+            match (rr <= r && t.abs() < 15.0, t < 0.0) {
+                (false, _) => 0,
+                (true, true) => 1,
+                (true, false) => 2,
+            }
+        })
+    }
+
+    fn stats(lab: &Array3<u32>) -> PairStats {
+        let d2 = lab.mapv(|l| if l > 0 { 1.0f32 } else { 0.0 });
+        let dirs = Directions::new([1.0; 3]);
+        adjacency(lab.view(), d2.view(), 2, &dirs).pairs[&(1, 2)].clone()
+    }
+
+    #[test]
+    fn rim_pairs_correct_the_area_of_flat_cuts() {
+        let dirs = Directions::new([1.0; 3]);
+        for (r, dir) in [
+            (4.0, [1.0, 0.0, 0.0]),
+            (4.0, [1.0, 1.0, 0.0]),
+            (4.0, [1.0, 1.0, 1.0]),
+            (6.0, [1.0, 1.0, 0.0]),
+            (4.0, [1.0, 2.0, 3.0]),
+        ] {
+            let st = stats(&cut_cylinder(r, dir));
+            let a0 = std::f64::consts::PI * r * r;
+            let rim = st.crofton_rim_area_m2(&dirs) / a0;
+            let plain = st.crofton_area_m2(&dirs) / a0;
+            assert!(
+                (rim - 1.0).abs() < 0.10,
+                "r {r} {dir:?}: rim estimate {rim}"
+            );
+            assert!(
+                plain < rim - 0.08,
+                "r {r} {dir:?}: plain {plain} vs rim {rim}"
+            );
+            // Normal along the axis, oriented from label 1 (t < 0) to label 2.
+            let nv = st.normal(&dirs);
+            let len = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]).sqrt();
+            let cos = (0..3).map(|a| nv[a] * dir[a] / len).sum::<f64>();
+            assert!(cos > 0.99, "normal {nv:?}");
+        }
+    }
+
+    #[test]
+    fn single_face_contact_counts_about_one_face() {
+        let mut lab = Array3::<u32>::zeros((5, 5, 6));
+        lab[[2, 2, 2]] = 1;
+        lab[[2, 2, 3]] = 2;
+        let st = stats(&lab);
+        let dirs = Directions::new([1.0; 3]);
+        // 1 face pair + 16 rim pairs (8 edge, 8 corner) at half weight.
+        assert_eq!(st.pairs(), 1);
+        let a = st.crofton_rim_area_m2(&dirs);
+        let want = 0.18331 + 0.5 * (8.0 * 0.10452 + 8.0 * 0.08128);
+        assert!((a - want).abs() < 1e-12, "{a} vs {want}");
+        assert_eq!(st.normal(&dirs), [1.0, 0.0, 0.0]);
+        assert_eq!(st.centroid_index(), [2.5, 2.0, 2.0]);
+    }
+
+    #[test]
+    fn merging_keeps_a_neck_and_merges_a_convex_split() {
+        // Three regions in a row: 1–2 meet at a wide saddle (ratio 0.95), 2–3 at a narrow one.
+        let mut pairs = HashMap::new();
+        let wide = PairStats {
+            cut: [10, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0],
+            signed: [10, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0],
+            saddle_d2: 0.95f32 * 0.95 * 100.0,
+            ..Default::default()
+        };
+        let narrow = PairStats {
+            saddle_d2: 0.3f32 * 0.3 * 100.0,
+            ..wide.clone()
+        };
+        pairs.insert((1, 2), wide);
+        pairs.insert((2, 3), narrow);
+        let adj = Adjacency {
+            pairs,
+            peak_d2: vec![0.0, 100.0, 100.0, 100.0],
+        };
+        let m = merge_regions(adj, 0.9);
+        assert_eq!(m.merges, 1);
+        assert_eq!(m.representative, vec![0, 1, 1, 3]);
+        assert_eq!(m.pairs.len(), 1);
+        assert_eq!(m.pairs[0].0, (1, 3));
+        // The surviving interface is the 2–3 one, re-oriented for (1, 3): 2 < 3 and 1 < 3, so
+        // no flip.
+        assert_eq!(m.pairs[0].1.signed[0], 10);
+    }
+}
