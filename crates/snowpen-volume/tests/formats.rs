@@ -1,0 +1,393 @@
+//! Format features beyond our own writers' output: files written by hand or by other encoders
+//! (big endian, header offsets, attached data, compression), stacking, cropping, atomic writes.
+
+use std::fs;
+use std::path::Path;
+
+use ndarray::Array3;
+use snowpen_volume::{
+    read_volume, stack_z, write_npy, write_png_dir, write_tiff, AnyVolume, ByteOrder, Format,
+    ReadOptions, TiffWriteOptions, Volume, VolumeIoError, VoxelSizeChoice, VoxelSizeSource,
+};
+
+fn header() -> ReadOptions {
+    ReadOptions::new(VoxelSizeChoice::from_header())
+}
+
+fn user() -> ReadOptions {
+    ReadOptions::new(VoxelSizeChoice::user_isotropic_m(1e-5))
+}
+
+/// Values (z, y, x) → distinct u16 with both bytes non-trivial (catches byte-order bugs).
+fn expected_u16(shape: (usize, usize, usize)) -> Array3<u16> {
+    Array3::from_shape_fn(shape, |(k, j, i)| {
+        (0x0102u32 * (k * 97 + j * 13 + i) as u32 % 65521) as u16
+    })
+}
+
+fn be_bytes(a: &Array3<u16>) -> Vec<u8> {
+    a.iter().flat_map(|v| v.to_be_bytes()).collect()
+}
+
+fn as_u16(im: &snowpen_volume::ImportedVolume) -> &Array3<u16> {
+    &im.volume.as_u16().expect("u16 volume").data
+}
+
+#[test]
+fn mhd_big_endian_with_header_size_and_local_data() {
+    let dir = tempfile::tempdir().unwrap();
+    let want = expected_u16((3, 4, 5));
+    // Detached, big endian, 16 junk bytes before the data.
+    let mut raw = vec![0xAB; 16];
+    raw.extend(be_bytes(&want));
+    fs::write(dir.path().join("be.raw"), &raw).unwrap();
+    let hdr = dir.path().join("be.mhd");
+    fs::write(
+        &hdr,
+        "ObjectType = Image\nNDims = 3\nBinaryDataByteOrderMSB = True\nElementSpacing = 0.01 0.02 0.03\n\
+         Offset = 0.005 0.01 0.015\nDimSize = 5 4 3\nElementType = MET_USHORT\nHeaderSize = 16\nElementDataFile = be.raw\n",
+    )
+    .unwrap();
+    let im = read_volume(&hdr, &header()).unwrap();
+    assert_eq!(as_u16(&im), &want);
+    assert_eq!(im.byte_order, Some(ByteOrder::Big));
+    let v = im.volume.voxel_size_m();
+    assert!(
+        (v[0] - 1e-5).abs() < 1e-18 && (v[1] - 2e-5).abs() < 1e-18 && (v[2] - 3e-5).abs() < 1e-18
+    );
+    // Offset is the centre of the first voxel: the corner is at 0.
+    assert!(
+        im.volume.origin_m().iter().all(|o| o.abs() < 1e-18),
+        "{:?}",
+        im.volume.origin_m()
+    );
+    assert!(im.notes.iter().any(|n| n.contains("millimetres")));
+    match &im.voxel_size_source {
+        VoxelSizeSource::Header { file, field } => {
+            assert_eq!(file, &hdr);
+            assert_eq!(field, "ElementSpacing");
+        }
+        other => panic!("{other:?}"),
+    }
+    // HeaderSize = -1: data at the end of the file.
+    let t = fs::read_to_string(&hdr)
+        .unwrap()
+        .replace("HeaderSize = 16", "HeaderSize = -1");
+    fs::write(&hdr, t).unwrap();
+    assert_eq!(as_u16(&read_volume(&hdr, &header()).unwrap()), &want);
+    // .mha with LOCAL data right after the header, little endian.
+    let mha = dir.path().join("local.mha");
+    let mut bytes = b"ObjectType = Image\nNDims = 3\nElementSpacing = 1 1 1\nDimSize = 5 4 3\nElementType = MET_USHORT\nElementDataFile = LOCAL\n".to_vec();
+    bytes.extend(want.iter().flat_map(|v| v.to_le_bytes()));
+    fs::write(&mha, bytes).unwrap();
+    let im = read_volume(&mha, &header()).unwrap();
+    assert_eq!(im.format, Format::Mhd);
+    assert_eq!(as_u16(&im), &want);
+    assert_eq!(im.volume.voxel_size_m(), [1e-3; 3]);
+}
+
+#[test]
+fn nrrd_attached_detached_units_and_skips() {
+    let dir = tempfile::tempdir().unwrap();
+    let want = expected_u16((3, 4, 5));
+    // Attached, big endian, spacings in micrometres.
+    let p = dir.path().join("a.nrrd");
+    let mut bytes = b"NRRD0004\n# comment\ntype: unsigned short\ndimension: 3\nsizes: 5 4 3\nspacings: 10 10 20\nunits: \"um\" \"um\" \"um\"\nendian: big\nencoding: raw\n\n".to_vec();
+    bytes.extend(be_bytes(&want));
+    fs::write(&p, bytes).unwrap();
+    let im = read_volume(&p, &header()).unwrap();
+    assert_eq!(im.format, Format::Nrrd);
+    assert_eq!(as_u16(&im), &want);
+    let v = im.volume.voxel_size_m();
+    assert!(
+        (v[0] - 1e-5).abs() < 1e-18 && (v[2] - 2e-5).abs() < 1e-18,
+        "{v:?}"
+    );
+    // Detached with line skip 2 and byte skip 3, no units: millimetres, noted.
+    let mut raw = b"line one\nline two\nxyz".to_vec();
+    raw.extend(want.iter().flat_map(|v| v.to_le_bytes()));
+    fs::write(dir.path().join("d.dat"), &raw).unwrap();
+    let h = dir.path().join("d.nhdr");
+    fs::write(
+        &h,
+        "NRRD0005\ntype: uint16\ndimension: 3\nsizes: 5 4 3\nspace directions: (0.01,0,0) (0,0.01,0) (0,0,0.01)\n\
+         endian: little\nencoding: raw\nline skip: 2\nbyte skip: 3\ndata file: d.dat\n",
+    )
+    .unwrap();
+    let im = read_volume(&h, &header()).unwrap();
+    assert_eq!(as_u16(&im), &want);
+    assert!((im.volume.voxel_size_m()[0] - 1e-5).abs() < 1e-18);
+    assert!(
+        im.notes.iter().any(|n| n.contains("no units")),
+        "{:?}",
+        im.notes
+    );
+    // byte skip -1: data at the end.
+    let t = fs::read_to_string(&h)
+        .unwrap()
+        .replace("line skip: 2\nbyte skip: 3", "byte skip: -1");
+    fs::write(&h, t).unwrap();
+    assert_eq!(as_u16(&read_volume(&h, &header()).unwrap()), &want);
+    // gzip encoding is refused clearly.
+    let t = fs::read_to_string(&h)
+        .unwrap()
+        .replace("encoding: raw", "encoding: gzip");
+    fs::write(&h, t).unwrap();
+    assert!(matches!(
+        read_volume(&h, &header()),
+        Err(VolumeIoError::Unsupported { .. })
+    ));
+}
+
+#[test]
+fn npy_big_endian_written_by_hand() {
+    let dir = tempfile::tempdir().unwrap();
+    let want = expected_u16((2, 3, 4));
+    let mut dict = "{'descr': '>u2', 'fortran_order': False, 'shape': (2, 3, 4), }".to_string();
+    while (10 + dict.len() + 1) % 64 != 0 {
+        dict.push(' ');
+    }
+    dict.push('\n');
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    bytes.extend((dict.len() as u16).to_le_bytes());
+    bytes.extend(dict.as_bytes());
+    bytes.extend(be_bytes(&want));
+    let p = dir.path().join("be.npy");
+    fs::write(&p, &bytes).unwrap();
+    let im = read_volume(&p, &user()).unwrap();
+    assert_eq!(im.byte_order, Some(ByteOrder::Big));
+    assert_eq!(as_u16(&im), &want);
+    // Truncated data.
+    fs::write(&p, &bytes[..bytes.len() - 3]).unwrap();
+    assert!(matches!(
+        read_volume(&p, &user()),
+        Err(VolumeIoError::Truncated { .. })
+    ));
+    // Fortran order is refused (it would need a second buffer).
+    let mut fb = bytes.clone();
+    let at = fb.windows(5).position(|w| w == b"False").unwrap();
+    fb.splice(at..at + 5, b"True ".iter().copied());
+    fs::write(&p, &fb).unwrap();
+    assert!(matches!(
+        read_volume(&p, &user()),
+        Err(VolumeIoError::Unsupported { .. })
+    ));
+}
+
+#[test]
+fn tiff_from_another_encoder_compressed_multi_page() {
+    use tiff::encoder::{colortype, compression, TiffEncoder};
+    let dir = tempfile::tempdir().unwrap();
+    let want = expected_u16((4, 6, 7));
+    let p = dir.path().join("lzw.tif");
+    {
+        let mut enc = TiffEncoder::new(fs::File::create(&p).unwrap()).unwrap();
+        for k in 0..4 {
+            let page: Vec<u16> = want
+                .index_axis(ndarray::Axis(0), k)
+                .iter()
+                .copied()
+                .collect();
+            enc.write_image_with_compression::<colortype::Gray16, _>(7, 6, compression::Lzw, &page)
+                .unwrap();
+        }
+    }
+    let im = read_volume(&p, &user()).unwrap();
+    assert_eq!(as_u16(&im), &want);
+    assert_eq!(im.byte_order, Some(ByteOrder::Little));
+    assert!(im.imagej.is_none());
+    assert!(
+        im.notes.iter().any(|n| n.contains("compressed")),
+        "{:?}",
+        im.notes
+    );
+    // f32 pages, deflate.
+    let wf = want.mapv(|v| v as f32 * 0.5 - 100.0);
+    let p = dir.path().join("deflate.tif");
+    {
+        let mut enc = TiffEncoder::new(fs::File::create(&p).unwrap()).unwrap();
+        for k in 0..4 {
+            let page: Vec<f32> = wf.index_axis(ndarray::Axis(0), k).iter().copied().collect();
+            enc.write_image_with_compression::<colortype::Gray32Float, _>(
+                7,
+                6,
+                compression::Deflate::default(),
+                &page,
+            )
+            .unwrap();
+        }
+    }
+    let im = read_volume(&p, &user()).unwrap();
+    assert_eq!(im.volume.as_f32().unwrap().data, wf);
+}
+
+#[test]
+fn imagej_calibration_used_only_when_trusted() {
+    let dir = tempfile::tempdir().unwrap();
+    let v = Volume::with_geometry(expected_u16((3, 4, 5)), [2e-6, 3e-6, 5e-6], [0.0; 3]).unwrap();
+    let p = dir.path().join("cal.tif");
+    write_tiff(&p, &v, &TiffWriteOptions::default()).unwrap();
+    let im = read_volume(
+        &p,
+        &ReadOptions::new(VoxelSizeChoice::FromHeader { trust_imagej: true }),
+    )
+    .unwrap();
+    let got = im.volume.voxel_size_m();
+    assert!(
+        (0..3).all(|i| (got[i] - v.voxel_size_m[i]).abs() < 1e-18),
+        "{got:?}"
+    );
+    assert!(
+        im.notes.iter().any(|n| n.contains("trusts")),
+        "{:?}",
+        im.notes
+    );
+    let ij = im.imagej.unwrap();
+    assert_eq!(ij.unit.as_deref(), Some("micron"));
+    assert_eq!(ij.images, Some(3));
+    // A user value wins and the disagreeing ImageJ calibration is reported.
+    let im = read_volume(&p, &user()).unwrap();
+    assert_eq!(im.volume.voxel_size_m(), [1e-5; 3]);
+    assert!(
+        im.notes
+            .iter()
+            .any(|n| n.contains("ImageJ calibration") && n.contains("not applied")),
+        "{:?}",
+        im.notes
+    );
+}
+
+#[test]
+fn stack_and_crop() {
+    let a = Volume::with_geometry(expected_u16((2, 3, 4)), [1e-5; 3], [1e-3, 0.0, 0.0]).unwrap();
+    let b = Volume::new(Array3::from_elem((3, 3, 4), 7u16), 1e-5).unwrap();
+    let s = stack_z(&[&a, &b]).unwrap();
+    assert_eq!(s.shape(), [5, 3, 4]);
+    assert_eq!(s.origin_m, a.origin_m);
+    assert_eq!(s.data.slice(ndarray::s![0..2, .., ..]), a.data);
+    assert!(s
+        .data
+        .slice(ndarray::s![2.., .., ..])
+        .iter()
+        .all(|&x| x == 7));
+    let c = Volume::new(Array3::from_elem((1, 3, 5), 0u16), 1e-5).unwrap();
+    assert!(matches!(
+        stack_z(&[&a, &c]),
+        Err(VolumeIoError::Geometry(_))
+    ));
+    let d = Volume::new(Array3::from_elem((1, 3, 4), 0u16), 2e-5).unwrap();
+    assert!(matches!(
+        stack_z(&[&a, &d]),
+        Err(VolumeIoError::Geometry(_))
+    ));
+    assert!(stack_z::<u16>(&[]).is_err());
+    // Crop through AnyVolume keeps physical positions.
+    let any = AnyVolume::from(s.clone());
+    let cr = any.crop([1, 1, 1], [3, 2, 2]).unwrap();
+    assert_eq!(cr.shape(), [3, 2, 2]);
+    let cv = cr.as_u16().unwrap();
+    assert_eq!(cv.voxel_center_m(0, 0, 0), s.voxel_center_m(1, 1, 1));
+    assert_eq!(cv.data[[0, 0, 0]], s.data[[1, 1, 1]]);
+    assert!(matches!(
+        any.crop([4, 0, 0], [2, 1, 1]),
+        Err(VolumeIoError::Volume(_))
+    ));
+}
+
+fn leftovers(dir: &Path) -> Vec<String> {
+    fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains(".tmp-"))
+        .collect()
+}
+
+#[test]
+fn writers_are_atomic_and_leave_no_temporaries() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let v = Volume::new(expected_u16((2, 3, 4)), 1e-5).unwrap();
+    // Overwrite an existing file: the new content replaces the old entirely.
+    let p = d.join("v.npy");
+    fs::write(&p, vec![0u8; 100_000]).unwrap();
+    write_npy(&p, &v).unwrap();
+    assert_eq!(as_u16(&read_volume(&p, &header()).unwrap()), &v.data);
+    // Replacing an existing slice directory with fewer slices leaves no stale slice.
+    let pd = d.join("png");
+    write_png_dir(&pd, &Volume::new(expected_u16((5, 3, 4)), 1e-5).unwrap()).unwrap();
+    write_png_dir(&pd, &v).unwrap();
+    assert_eq!(fs::read_dir(&pd).unwrap().count(), 2);
+    // A failing write (f32 cannot be PNG) creates nothing.
+    let f = Volume::new(Array3::<f32>::zeros((2, 2, 2)), 1e-5).unwrap();
+    assert!(write_png_dir(d.join("never"), &f).is_err());
+    assert!(!d.join("never").exists());
+    // Writing into a missing directory fails with an I/O error naming the path.
+    let missing = d.join("no/such/dir/v.tif");
+    match write_tiff(&missing, &v, &TiffWriteOptions::default()) {
+        Err(VolumeIoError::Io { path, .. }) => {
+            assert!(path.to_string_lossy().contains("no/such/dir"))
+        }
+        other => panic!("expected Io error, got {other:?}"),
+    }
+    assert!(leftovers(d).is_empty(), "{:?}", leftovers(d));
+}
+
+#[cfg(feature = "hdf5")]
+#[test]
+fn hdf5_attributes_and_dataset_choice() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("fiji.h5");
+    let want = expected_u16((3, 4, 5));
+    {
+        let f = hdf5::File::create(&p).unwrap();
+        let g = f.create_group("exported").unwrap();
+        let ds = g
+            .new_dataset::<u16>()
+            .shape([3, 4, 5])
+            .create("data")
+            .unwrap();
+        ds.write_raw(want.as_slice().unwrap()).unwrap();
+        // element_size_um is (z, y, x) in micrometres.
+        ds.new_attr::<f64>()
+            .shape([3])
+            .create("element_size_um")
+            .unwrap()
+            .write_raw(&[30.0, 20.0, 10.0])
+            .unwrap();
+        f.new_dataset::<f32>().shape([4, 4]).create("flat").unwrap();
+    }
+    let im = read_volume(&p, &header()).unwrap();
+    assert_eq!(as_u16(&im), &want);
+    let v = im.volume.voxel_size_m();
+    assert!(
+        (v[0] - 10e-6).abs() < 1e-18
+            && (v[1] - 20e-6).abs() < 1e-18
+            && (v[2] - 30e-6).abs() < 1e-18,
+        "{v:?}"
+    );
+    // Two 3-D datasets: ambiguous unless one is named.
+    {
+        let f = hdf5::File::append(&p).unwrap();
+        f.new_dataset::<f64>()
+            .shape([2, 2, 2])
+            .create("other")
+            .unwrap();
+    }
+    assert!(matches!(
+        read_volume(&p, &header()),
+        Err(VolumeIoError::Header { .. })
+    ));
+    let mut o = header();
+    o.hdf5_dataset = Some("/exported/data".into());
+    assert_eq!(as_u16(&read_volume(&p, &o).unwrap()), &want);
+    o.hdf5_dataset = Some("other".into());
+    assert!(matches!(
+        read_volume(&p, &o),
+        Err(VolumeIoError::UnsupportedSampleFormat { .. })
+    ));
+    o.hdf5_dataset = Some("flat".into());
+    assert!(matches!(
+        read_volume(&p, &o),
+        Err(VolumeIoError::NotThreeD { .. })
+    ));
+}
