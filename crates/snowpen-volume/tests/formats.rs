@@ -144,7 +144,7 @@ fn npy_big_endian_written_by_hand() {
     let dir = tempfile::tempdir().unwrap();
     let want = expected_u16((2, 3, 4));
     let mut dict = "{'descr': '>u2', 'fortran_order': False, 'shape': (2, 3, 4), }".to_string();
-    while (10 + dict.len() + 1) % 64 != 0 {
+    while !(10 + dict.len() + 1).is_multiple_of(64) {
         dict.push(' ');
     }
     dict.push('\n');
