@@ -87,6 +87,7 @@ pub(crate) fn write_synced(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 /// Syncs an existing file to disk.
+#[cfg_attr(not(feature = "hdf5"), allow(dead_code))]
 pub(crate) fn sync_file(path: &Path) -> Result<()> {
     File::open(path)
         .and_then(|f| f.sync_all())
