@@ -55,6 +55,25 @@ fn vm_hwm_mib() -> f64 {
         .unwrap_or(f64::NAN)
 }
 
+/// CPU time (user + system) of this process [s], from /proc/self/stat (clock ticks of 10 ms).
+fn cpu_seconds() -> f64 {
+    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let after = s.rsplit(')').next().unwrap_or("");
+    let f: Vec<&str> = after.split_whitespace().collect();
+    let tick = |i: usize| {
+        f.get(i)
+            .and_then(|v| v.parse::<f64>().ok())
+            .unwrap_or(f64::NAN)
+    };
+    (tick(11) + tick(12)) / 100.0
+}
+
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_default()
+}
+
 fn header(cmd: &str) {
     let host = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
@@ -70,8 +89,9 @@ fn header(cmd: &str) {
         .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
         .unwrap_or_default();
     println!(
-        "machine: {host}, {} rayon threads; date: {date}\ncommand: {cmd}\n",
-        rayon::current_num_threads()
+        "machine: {host}, {} rayon threads; date: {date}; load average at start: {}\ncommand: {cmd}\n",
+        rayon::current_num_threads(),
+        load_average()
     );
 }
 
@@ -104,11 +124,15 @@ fn baseline_params(summary: &snowpen_segment::SegmentSummary) -> OtsuParams {
 }
 
 fn accuracy(args: &[String]) {
-    let n: usize = arg(args, "--size").map(|s| s.parse().unwrap()).unwrap_or(256);
-    let snrs = arg(args, "--snr").map(|s| list_f64(&s)).unwrap_or(vec![2.0, 4.0, 8.0]);
+    let n: usize = arg(args, "--size")
+        .map(|s| s.parse().unwrap())
+        .unwrap_or(256);
+    let snrs = arg(args, "--snr")
+        .map(|s| list_f64(&s))
+        .unwrap_or(vec![2.0, 4.0, 8.0]);
     let presets = arg(args, "--presets").unwrap_or("rg,df,fc".into());
     let r_min: Option<f64> = arg(args, "--r-min-vox").map(|s| s.parse().unwrap());
-    println!("| preset | SNR | method | misclassified ice/non-ice % | misclassified phase % | density error % | SSA error % | ice components seg / true | bubble recall | time s |");
+    println!("| preset | SNR | method | misclassified ice/non-ice % | misclassified phase % | density error % | SSA error % | ice components seg / true | bubble recall | CPU s |");
     println!("|---|---|---|---|---|---|---|---|---|---|");
     for p in presets.split(',') {
         for &snr in &snrs {
@@ -125,14 +149,14 @@ fn accuracy(args: &[String]) {
                 params.data_smoothing_sigma_vox = sd.parse().unwrap();
             }
             let valid = params.check().unwrap();
-            let t = Instant::now();
+            let t = cpu_seconds();
             let out = run(&smp.ct.grey, &valid, &NoProgress).expect("segment");
-            let secs = t.elapsed().as_secs_f64();
+            let secs = cpu_seconds() - t;
             let acc = compare(out.phases.data.view(), smp.ct.phases.data.view(), vox);
             row("energy", p, snr, &acc, secs);
-            let t = Instant::now();
+            let t = cpu_seconds();
             let base = otsu_baseline(&smp.ct.grey, &baseline_params(&out.summary)).expect("otsu");
-            let secs = t.elapsed().as_secs_f64();
+            let secs = cpu_seconds() - t;
             let acc = compare(base.phases.data.view(), smp.ct.phases.data.view(), vox);
             row("otsu", p, snr, &acc, secs);
             eprintln!(
@@ -148,8 +172,12 @@ fn accuracy(args: &[String]) {
 }
 
 fn beta_sweep(args: &[String]) {
-    let n: usize = arg(args, "--size").map(|s| s.parse().unwrap()).unwrap_or(128);
-    let snr: f64 = arg(args, "--snr").map(|s| s.parse().unwrap()).unwrap_or(4.0);
+    let n: usize = arg(args, "--size")
+        .map(|s| s.parse().unwrap())
+        .unwrap_or(128);
+    let snr: f64 = arg(args, "--snr")
+        .map(|s| s.parse().unwrap())
+        .unwrap_or(4.0);
     let presets = arg(args, "--presets").unwrap_or("rg,df,fc".into());
     let radii = [0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0];
     println!("| preset | r_min (voxels) | misclassified ice % | density error % | SSA error % | components seg / true |");
@@ -187,7 +215,10 @@ fn beta_sweep(args: &[String]) {
 /// Hand-written SVG: misclassification and |SSA error| vs effective resolution.
 fn svg_plot(curves: &[(String, Vec<(f64, Accuracy)>)], snr: f64, n: usize) -> String {
     let (w, h) = (760.0, 330.0);
-    let panels = [("misclassified ice/non-ice voxels (%)", 0), ("SSA error (%)", 1)];
+    let panels = [
+        ("misclassified ice/non-ice voxels (%)", 0),
+        ("SSA error (%)", 1),
+    ];
     let colors = ["#1f77b4", "#d62728", "#2ca02c"];
     let mut out = format!(
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n<text x=\"{}\" y=\"18\" text-anchor=\"middle\" font-size=\"14\">Effective resolution sweep ({n}³ synthetic, SNR {snr})</text>\n",
@@ -213,11 +244,23 @@ fn svg_plot(curves: &[(String, Vec<(f64, Accuracy)>)], snr: f64, n: usize) -> St
         let sx = |x: f64| x0 + x / x_max * pw;
         let sy = |y: f64| y0 + ph - (y - y_min) / (y_max - y_min) * ph;
         out += &format!("<rect x=\"{x0}\" y=\"{y0}\" width=\"{pw}\" height=\"{ph}\" fill=\"none\" stroke=\"black\"/>\n");
-        out += &format!("<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{title}</text>\n", x0 + pw / 2.0, y0 - 6.0);
-        out += &format!("<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">r_min (voxels)</text>\n", x0 + pw / 2.0, y0 + ph + 32.0);
+        out += &format!(
+            "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{title}</text>\n",
+            x0 + pw / 2.0,
+            y0 - 6.0
+        );
+        out += &format!(
+            "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">r_min (voxels)</text>\n",
+            x0 + pw / 2.0,
+            y0 + ph + 32.0
+        );
         for t in 0..=4 {
             let x = t as f64;
-            out += &format!("<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{t}</text>\n", sx(x), y0 + ph + 15.0);
+            out += &format!(
+                "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{t}</text>\n",
+                sx(x),
+                y0 + ph + 15.0
+            );
         }
         for t in 0..=4 {
             let y = y_min + (y_max - y_min) * t as f64 / 4.0;
@@ -227,7 +270,12 @@ fn svg_plot(curves: &[(String, Vec<(f64, Accuracy)>)], snr: f64, n: usize) -> St
             );
         }
         if y_min < 0.0 {
-            out += &format!("<line x1=\"{x0}\" x2=\"{}\" y1=\"{}\" y2=\"{}\" stroke=\"#888\"/>\n", x0 + pw, sy(0.0), sy(0.0));
+            out += &format!(
+                "<line x1=\"{x0}\" x2=\"{}\" y1=\"{}\" y2=\"{}\" stroke=\"#888\"/>\n",
+                x0 + pw,
+                sy(0.0),
+                sy(0.0)
+            );
         }
         for (ci, (name, c)) in curves.iter().enumerate() {
             let pts: Vec<String> = c
@@ -242,7 +290,10 @@ fn svg_plot(curves: &[(String, Vec<(f64, Accuracy)>)], snr: f64, n: usize) -> St
                 })
                 .collect();
             let col = colors[ci % colors.len()];
-            out += &format!("<polyline points=\"{}\" fill=\"none\" stroke=\"{col}\" stroke-width=\"2\"/>\n", pts.join(" "));
+            out += &format!(
+                "<polyline points=\"{}\" fill=\"none\" stroke=\"{col}\" stroke-width=\"2\"/>\n",
+                pts.join(" ")
+            );
             if pi == 0 {
                 out += &format!(
                     "<text x=\"{}\" y=\"{}\" fill=\"{col}\">{}</text>\n",
@@ -268,8 +319,12 @@ fn mirror_tile(v: &Volume<u16>) -> Volume<u16> {
 }
 
 fn scale(args: &[String]) {
-    let n: usize = arg(args, "--size").map(|s| s.parse().unwrap()).unwrap_or(256);
-    let base = n.min(256);
+    let n: usize = arg(args, "--size")
+        .map(|s| s.parse().unwrap())
+        .unwrap_or(256);
+    // A small synthetic sample, mirror-tiled up to the size, keeps the generator's own memory
+    // out of the peak.
+    let base = n.min(128);
     let smp = sample(Preset::Rg, base, 4.0, 1);
     let mut grey = smp.ct.grey.clone();
     drop(smp);
@@ -283,20 +338,26 @@ fn scale(args: &[String]) {
         grey
     };
     let before = vm_hwm_mib();
-    let t = Instant::now();
-    let out = run(&grey, &SegmentParams::default().check().unwrap(), &NoProgress).unwrap();
-    let secs = t.elapsed().as_secs_f64();
-    let t = Instant::now();
+    let (t, c) = (Instant::now(), cpu_seconds());
+    let out = run(
+        &grey,
+        &SegmentParams::default().check().unwrap(),
+        &NoProgress,
+    )
+    .unwrap();
+    let (secs, cpu) = (t.elapsed().as_secs_f64(), cpu_seconds() - c);
+    let after = vm_hwm_mib();
+    let (t, c) = (Instant::now(), cpu_seconds());
     let _ = otsu_baseline(&grey, &OtsuParams::default()).unwrap();
-    let otsu_secs = t.elapsed().as_secs_f64();
-    println!("| size | energy method s | Otsu s | VmHWM MiB (process, after) | VmHWM before segment MiB | input MiB | blocks | max iterations |");
-    println!("|---|---|---|---|---|---|---|---|");
+    let (otsu_secs, otsu_cpu) = (t.elapsed().as_secs_f64(), cpu_seconds() - c);
+    println!("| size | energy method wall s | energy CPU s | Otsu wall s | Otsu CPU s | VmHWM after segment MiB | VmHWM before MiB | input u16 MiB | blocks | max iterations | load avg after |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     println!(
-        "| {n}³ | {secs:.1} | {otsu_secs:.1} | {:.0} | {before:.0} | {:.0} | {} | {} |",
-        vm_hwm_mib(),
+        "| {n}³ | {secs:.1} | {cpu:.1} | {otsu_secs:.1} | {otsu_cpu:.1} | {after:.0} | {before:.0} | {:.0} | {} | {} | {} |",
         (n * n * n * 2) as f64 / 1048576.0,
         out.summary.solver.blocks,
-        out.summary.solver.max_iterations_used
+        out.summary.solver.max_iterations_used,
+        load_average()
     );
 }
 
@@ -311,6 +372,8 @@ fn main() {
         Some("accuracy") => accuracy(&args),
         Some("beta") => beta_sweep(&args),
         Some("scale") => scale(&args),
-        _ => eprintln!("usage: bench_segment accuracy|beta|scale [--size N] [--snr a,b] [--presets rg,df,fc]"),
+        _ => eprintln!(
+            "usage: bench_segment accuracy|beta|scale [--size N] [--snr a,b] [--presets rg,df,fc]"
+        ),
     }
 }

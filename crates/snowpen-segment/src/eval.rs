@@ -42,7 +42,11 @@ fn density_ssa(ice: ArrayView3<bool>, voxel_m: f64) -> (f64, f64) {
 
 /// Compares phase grids (same shape; codes 0/1/2) with voxel edge `voxel_m` [m].
 pub fn compare(seg: ArrayView3<u8>, truth: ArrayView3<u8>, voxel_m: f64) -> Accuracy {
-    assert_eq!(seg.dim(), truth.dim(), "segmentation and truth shapes differ");
+    assert_eq!(
+        seg.dim(),
+        truth.dim(),
+        "segmentation and truth shapes differ"
+    );
     let ice = Phase::Ice.code();
     let bubble = Phase::Bubble.code();
     let seg_ice = seg.mapv(|p| p == ice);

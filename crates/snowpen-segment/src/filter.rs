@@ -52,32 +52,36 @@ pub fn gaussian_filter<T: GreyValue>(data: ArrayView3<T>, sigma_vox: f64) -> Arr
     }
     let k = kernel(sigma_vox);
     // x and y inside each z-plane.
-    out.axis_iter_mut(Axis(0)).into_par_iter().for_each(|mut plane| {
-        let mut buf = Vec::new();
-        let mut line = Vec::new();
-        for mut row in plane.rows_mut() {
-            line.clear();
-            line.extend(row.iter().cloned());
-            convolve_line(&mut line, &mut buf, &k);
-            row.iter_mut().zip(&line).for_each(|(o, v)| *o = *v);
-        }
-        for mut col in plane.columns_mut() {
-            line.clear();
-            line.extend(col.iter().cloned());
-            convolve_line(&mut line, &mut buf, &k);
-            col.iter_mut().zip(&line).for_each(|(o, v)| *o = *v);
-        }
-    });
+    out.axis_iter_mut(Axis(0))
+        .into_par_iter()
+        .for_each(|mut plane| {
+            let mut buf = Vec::new();
+            let mut line = Vec::new();
+            for mut row in plane.rows_mut() {
+                line.clear();
+                line.extend(row.iter().cloned());
+                convolve_line(&mut line, &mut buf, &k);
+                row.iter_mut().zip(&line).for_each(|(o, v)| *o = *v);
+            }
+            for mut col in plane.columns_mut() {
+                line.clear();
+                line.extend(col.iter().cloned());
+                convolve_line(&mut line, &mut buf, &k);
+                col.iter_mut().zip(&line).for_each(|(o, v)| *o = *v);
+            }
+        });
     // z, one y at a time.
-    out.axis_iter_mut(Axis(1)).into_par_iter().for_each(|mut zx| {
-        let mut buf = Vec::new();
-        let mut line = Vec::new();
-        for mut col in zx.columns_mut() {
-            line.clear();
-            line.extend(col.iter().cloned());
-            convolve_line(&mut line, &mut buf, &k);
-            col.iter_mut().zip(&line).for_each(|(o, v)| *o = *v);
-        }
-    });
+    out.axis_iter_mut(Axis(1))
+        .into_par_iter()
+        .for_each(|mut zx| {
+            let mut buf = Vec::new();
+            let mut line = Vec::new();
+            for mut col in zx.columns_mut() {
+                line.clear();
+                line.extend(col.iter().cloned());
+                convolve_line(&mut line, &mut buf, &k);
+                col.iter_mut().zip(&line).for_each(|(o, v)| *o = *v);
+            }
+        });
     out
 }

@@ -80,7 +80,9 @@ impl Histogram {
 pub fn value_range<T: GreyValue>(data: ArrayView3<T>) -> Result<(f32, f32), SegmentError> {
     let (nz, ny, nx) = data.dim();
     if data.is_empty() {
-        return Err(SegmentError::EmptyVolume { shape: [nz, ny, nx] });
+        return Err(SegmentError::EmptyVolume {
+            shape: [nz, ny, nx],
+        });
     }
     let per_plane: Vec<Result<(f32, f32), SegmentError>> = (0..nz)
         .into_par_iter()
@@ -115,7 +117,12 @@ pub fn value_range<T: GreyValue>(data: ArrayView3<T>) -> Result<(f32, f32), Segm
 
 /// Histogram of at most `max_bins` bins over `[lo, hi]`. For integer types the bin width is a
 /// whole number of grey values, so every bin holds the same set of integers.
-pub fn histogram<T: GreyValue>(data: ArrayView3<T>, lo: f32, hi: f32, max_bins: usize) -> Histogram {
+pub fn histogram<T: GreyValue>(
+    data: ArrayView3<T>,
+    lo: f32,
+    hi: f32,
+    max_bins: usize,
+) -> Histogram {
     let max_bins = max_bins.max(2);
     let (start, width, bins) = if T::INTEGER {
         let span = (hi - lo) as f64 + 1.0;

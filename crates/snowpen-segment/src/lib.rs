@@ -113,7 +113,8 @@ pub fn data_term<T: GreyValue>(
         let data = filter::gaussian_filter(volume.data.view(), p.data_smoothing_sigma_vox);
         let (dlo, dhi) = grey::value_range(data.view())?;
         let h_data = grey::histogram(data.view(), dlo, dhi.max(dlo + 1e-3), p.histogram_bins);
-        let model = mixture::fit_grey_model(&h_smoothed, &h_data, p.sample_kind, &p.class_decision)?;
+        let model =
+            mixture::fit_grey_model(&h_smoothed, &h_data, p.sample_kind, &p.class_decision)?;
         Zip::from(&mut cost)
             .and(&data)
             .par_for_each(|c, &g| *c = model.ice_cost(g as f64) as f32);
@@ -151,7 +152,9 @@ pub fn run<T: GreyValue>(
     let p = params.get();
     let [nz, ny, nx] = volume.shape();
     if volume.is_empty() {
-        return Err(SegmentError::EmptyVolume { shape: [nz, ny, nx] });
+        return Err(SegmentError::EmptyVolume {
+            shape: [nz, ny, nx],
+        });
     }
     let voxel_m = volume
         .isotropic_voxel_m()
@@ -216,11 +219,19 @@ pub fn run<T: GreyValue>(
                     Phase::Pore.code()
                 }
             }),
-        None => Zip::from(&mut phases).and(&ice).par_for_each(|ph, &is_ice| {
-            *ph = if is_ice { Phase::Ice.code() } else { Phase::Pore.code() }
-        }),
+        None => Zip::from(&mut phases)
+            .and(&ice)
+            .par_for_each(|ph, &is_ice| {
+                *ph = if is_ice {
+                    Phase::Ice.code()
+                } else {
+                    Phase::Pore.code()
+                }
+            }),
     }
-    let summary = summarise(&phases, &ice, voxel_m, model, stats, n_bubbles, n_pv, r_min_vox, contrast, beta);
+    let summary = summarise(
+        &phases, &ice, voxel_m, model, stats, n_bubbles, n_pv, r_min_vox, contrast, beta,
+    );
     Ok(SegmentOutput {
         phases: volume.map_like(phases)?,
         summary,

@@ -118,13 +118,20 @@ fn hwhm_std(h: &Histogram, peak_x: f64, outward: isize) -> f64 {
     let b0 = h.bin_of(peak_x);
     let top = smooth[b0];
     let mut b = b0 as isize;
-    while b + outward >= 0 && ((b + outward) as usize) < nb && smooth[(b + outward) as usize] > 0.5 * top {
+    while b + outward >= 0
+        && ((b + outward) as usize) < nb
+        && smooth[(b + outward) as usize] > 0.5 * top
+    {
         b += outward;
     }
     let next = b + outward;
     let frac = if next >= 0 && (next as usize) < nb {
         let (a, c) = (smooth[b as usize], smooth[next as usize]);
-        if a > c { ((a - 0.5 * top) / (a - c)).clamp(0.0, 1.0) } else { 0.0 }
+        if a > c {
+            ((a - 0.5 * top) / (a - c)).clamp(0.0, 1.0)
+        } else {
+            0.0
+        }
     } else {
         0.0
     };
@@ -132,7 +139,10 @@ fn hwhm_std(h: &Histogram, peak_x: f64, outward: isize) -> f64 {
     let hw = hw_bins * h.width;
     let measured = hw / (2.0f64 * std::f64::consts::LN_2).sqrt();
     let smoothing = sigma_bins * h.width;
-    (measured * measured - smoothing * smoothing).max(0.0).sqrt().max(0.5 * h.width)
+    (measured * measured - smoothing * smoothing)
+        .max(0.0)
+        .sqrt()
+        .max(0.5 * h.width)
 }
 
 fn smooth_counts(h: &Histogram, sigma: f64) -> Vec<f64> {
@@ -424,7 +434,9 @@ pub fn fit_grey_model(
     let mut significant: Vec<Peak> = Vec::new();
     for p in peaks(h_smoothed) {
         if p.prominence >= decision.min_peak_prominence * p.height
-            && significant.iter().all(|q| (q.x - p.x).abs() >= 0.1 * spread)
+            && significant
+                .iter()
+                .all(|q| (q.x - p.x).abs() >= 0.1 * spread)
         {
             significant.push(p);
         }
@@ -491,12 +503,19 @@ pub fn fit_grey_model(
         bubble.mu,
         bubble.w,
         (main[0] - bubble.mu) / bubble.sd,
-        if ok { "" } else { " — rejected, no bubble class" }
+        if ok {
+            ""
+        } else {
+            " — rejected, no bubble class"
+        }
     );
     let decision_text = format!("main classes from {source}; {orientation}; {bubble_text}");
     if ok {
         Ok(GreyModel {
-            classes: with_roles(&three, &[ClassRole::AirBubble, ClassRole::Ice, ClassRole::PoreLiquid]),
+            classes: with_roles(
+                &three,
+                &[ClassRole::AirBubble, ClassRole::Ice, ClassRole::PoreLiquid],
+            ),
             impregnated: true,
             decision: decision_text,
             log_likelihood_per_voxel: ll3,
@@ -526,9 +545,21 @@ fn em_bubble(
     max_iter: u32,
 ) -> (Vec<Comp>, f64) {
     let mut comps = [
-        Comp { w: 0.01, mu: bubble_start, sd },
-        Comp { w: 0.33, mu: ice, sd },
-        Comp { w: 0.66, mu: liquid, sd },
+        Comp {
+            w: 0.01,
+            mu: bubble_start,
+            sd,
+        },
+        Comp {
+            w: 0.33,
+            mu: ice,
+            sd,
+        },
+        Comp {
+            w: 0.66,
+            mu: liquid,
+            sd,
+        },
     ];
     let total = h.total() as f64;
     let mut last = f64::NEG_INFINITY;
@@ -542,7 +573,10 @@ fn em_bubble(
                 continue;
             }
             let x = h.centre(b);
-            let lp: Vec<f64> = comps.iter().map(|k| k.w.max(1e-300).ln() + log_normal(x, k)).collect();
+            let lp: Vec<f64> = comps
+                .iter()
+                .map(|k| k.w.max(1e-300).ln() + log_normal(x, k))
+                .collect();
             let m = lp.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
             let lse = m + lp.iter().map(|l| (l - m).exp()).sum::<f64>().ln();
             ll += c as f64 * lse;
@@ -644,5 +678,76 @@ impl GreyModel {
             .map(|c| c.mean)
             .unwrap_or(0.0);
         (0.5 * (self.ice_cost(pore) - self.ice_cost(ice))).max(1e-3)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Histogram of an exact mixture (expected counts per bin, 1e7 voxels).
+    fn mixture_histogram(classes: &[(f64, f64, f64)], lo: f64, hi: f64, bins: usize) -> Histogram {
+        let width = (hi - lo) / bins as f64;
+        let counts = (0..bins)
+            .map(|b| {
+                let x = lo + (b as f64 + 0.5) * width;
+                let d: f64 = classes
+                    .iter()
+                    .map(|&(w, mu, sd)| {
+                        w * (-0.5 * ((x - mu) / sd).powi(2)).exp()
+                            / (sd * (2.0 * std::f64::consts::PI).sqrt())
+                    })
+                    .sum();
+                (1e7 * d * width).round() as u64
+            })
+            .collect();
+        Histogram { lo, width, counts }
+    }
+
+    #[test]
+    fn recovers_means_weights_and_noise_of_an_impregnated_mixture() {
+        let truth = [
+            (0.01, 8000.0, 1500.0),
+            (0.33, 25000.0, 1500.0),
+            (0.66, 40000.0, 1500.0),
+        ];
+        let h = mixture_histogram(&truth, 0.0, 50000.0, 1024);
+        let m = fit_grey_model(&h, &h, SampleKind::Auto, &ClassDecision::default()).unwrap();
+        assert!(m.impregnated, "{}", m.decision);
+        let roles = [ClassRole::AirBubble, ClassRole::Ice, ClassRole::PoreLiquid];
+        for ((w, mu, sd), role) in truth.iter().zip(roles) {
+            let c = m.class(role).unwrap();
+            assert!(
+                (c.mean - mu).abs() < 0.01 * 15000.0,
+                "{role:?} mean {} vs {mu}",
+                c.mean
+            );
+            assert!(
+                (c.weight - w).abs() < 0.1 * w + 1e-3,
+                "{role:?} weight {} vs {w}",
+                c.weight
+            );
+            assert!(
+                (c.std - sd).abs() < 0.05 * sd,
+                "{role:?} std {} vs {sd}",
+                c.std
+            );
+        }
+        // Cost is negative at the ice mean, positive at the liquid and bubble means, and zero
+        // halfway between ice and liquid (equal priors, tied σ).
+        assert!(m.ice_cost(25000.0) < 0.0);
+        assert!(m.ice_cost(40000.0) > 0.0 && m.ice_cost(8000.0) > 0.0);
+        assert!(m.ice_cost(32500.0).abs() < 0.05, "{}", m.ice_cost(32500.0));
+    }
+
+    #[test]
+    fn dry_mixture_is_two_classes_with_ice_brighter() {
+        let truth = [(0.7, 10000.0, 2000.0), (0.3, 30000.0, 2000.0)];
+        let h = mixture_histogram(&truth, 0.0, 40000.0, 1024);
+        let m = fit_grey_model(&h, &h, SampleKind::Auto, &ClassDecision::default()).unwrap();
+        assert!(!m.impregnated);
+        assert!(m.decision.contains("dry"), "{}", m.decision);
+        assert!((m.class(ClassRole::Ice).unwrap().mean - 30000.0).abs() < 200.0);
+        assert!(m.class(ClassRole::AirBubble).is_none());
     }
 }

@@ -11,8 +11,8 @@ use ndarray::Zip;
 use serde::{Deserialize, Serialize};
 use snowpen_core::{Phase, Volume};
 
-use crate::grey::{histogram, value_range, GreyValue, Histogram};
 use crate::filter::gaussian_filter;
+use crate::grey::{histogram, value_range, GreyValue, Histogram};
 use crate::SegmentError;
 
 /// Parameters of [`otsu_baseline`].
@@ -100,7 +100,10 @@ pub fn otsu_baseline<T: GreyValue>(
     if !(params.smoothing_sigma_vox.is_finite() && params.smoothing_sigma_vox >= 0.0) {
         return Err(SegmentError::BadParameter {
             name: "smoothing_sigma_vox",
-            problem: format!("expected a finite value ≥ 0, got {}", params.smoothing_sigma_vox),
+            problem: format!(
+                "expected a finite value ≥ 0, got {}",
+                params.smoothing_sigma_vox
+            ),
         });
     }
     let (lo, hi) = value_range(volume.data.view())?;
@@ -109,7 +112,12 @@ pub fn otsu_baseline<T: GreyValue>(
     }
     let f = gaussian_filter(volume.data.view(), params.smoothing_sigma_vox);
     let (flo, fhi) = value_range(f.view())?;
-    let h = histogram(f.view(), flo, fhi.max(flo + f32::EPSILON), params.histogram_bins.clamp(16, 65536));
+    let h = histogram(
+        f.view(),
+        flo,
+        fhi.max(flo + f32::EPSILON),
+        params.histogram_bins.clamp(16, 65536),
+    );
     let (t, ice_darker) = otsu_threshold(&h);
     let mut phases = ndarray::Array3::<u8>::zeros(f.dim());
     let t_main = t as f32;

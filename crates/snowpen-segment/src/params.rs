@@ -96,39 +96,92 @@ impl SegmentParams {
     pub fn check(&self) -> Result<ValidSegmentParams, SegmentError> {
         if let Some(r) = self.min_feature_radius_um {
             if !(r.is_finite() && r >= 0.0) {
-                return Err(bad("min_feature_radius_um", format!("expected a finite value ≥ 0 µm, got {r}")));
+                return Err(bad(
+                    "min_feature_radius_um",
+                    format!("expected a finite value ≥ 0 µm, got {r}"),
+                ));
             }
         }
         let d = &self.class_decision;
         if !(d.min_peak_prominence.is_finite() && (0.0..=1.0).contains(&d.min_peak_prominence)) {
-            return Err(bad("class_decision.min_peak_prominence", format!("expected 0..=1, got {}", d.min_peak_prominence)));
+            return Err(bad(
+                "class_decision.min_peak_prominence",
+                format!("expected 0..=1, got {}", d.min_peak_prominence),
+            ));
         }
         if !(d.min_bubble_weight.is_finite() && (0.0..0.5).contains(&d.min_bubble_weight)) {
-            return Err(bad("class_decision.min_bubble_weight", format!("expected 0 ≤ w < 0.5, got {}", d.min_bubble_weight)));
+            return Err(bad(
+                "class_decision.min_bubble_weight",
+                format!("expected 0 ≤ w < 0.5, got {}", d.min_bubble_weight),
+            ));
         }
         if !(d.min_bubble_separation_std.is_finite() && d.min_bubble_separation_std >= 0.0) {
-            return Err(bad("class_decision.min_bubble_separation_std", format!("expected ≥ 0, got {}", d.min_bubble_separation_std)));
+            return Err(bad(
+                "class_decision.min_bubble_separation_std",
+                format!("expected ≥ 0, got {}", d.min_bubble_separation_std),
+            ));
         }
         if d.em_max_iterations == 0 {
-            return Err(bad("class_decision.em_max_iterations", "expected ≥ 1, got 0".into()));
+            return Err(bad(
+                "class_decision.em_max_iterations",
+                "expected ≥ 1, got 0".into(),
+            ));
         }
         if !(16..=65536).contains(&self.histogram_bins) {
-            return Err(bad("histogram_bins", format!("expected 16..=65536, got {}", self.histogram_bins)));
+            return Err(bad(
+                "histogram_bins",
+                format!("expected 16..=65536, got {}", self.histogram_bins),
+            ));
         }
-        if !(self.bubble_smoothing_sigma_vox.is_finite() && (0.0..=10.0).contains(&self.bubble_smoothing_sigma_vox)) {
-            return Err(bad("bubble_smoothing_sigma_vox", format!("expected 0..=10 voxels, got {}", self.bubble_smoothing_sigma_vox)));
+        if !(self.bubble_smoothing_sigma_vox.is_finite()
+            && (0.0..=10.0).contains(&self.bubble_smoothing_sigma_vox))
+        {
+            return Err(bad(
+                "bubble_smoothing_sigma_vox",
+                format!(
+                    "expected 0..=10 voxels, got {}",
+                    self.bubble_smoothing_sigma_vox
+                ),
+            ));
         }
-        if !(self.data_smoothing_sigma_vox.is_finite() && (0.0..=5.0).contains(&self.data_smoothing_sigma_vox)) {
-            return Err(bad("data_smoothing_sigma_vox", format!("expected 0..=5 voxels, got {}", self.data_smoothing_sigma_vox)));
+        if !(self.data_smoothing_sigma_vox.is_finite()
+            && (0.0..=5.0).contains(&self.data_smoothing_sigma_vox))
+        {
+            return Err(bad(
+                "data_smoothing_sigma_vox",
+                format!(
+                    "expected 0..=5 voxels, got {}",
+                    self.data_smoothing_sigma_vox
+                ),
+            ));
         }
         if !(self.bubble_core_threshold_std.is_finite() && self.bubble_core_threshold_std >= 0.0) {
-            return Err(bad("bubble_core_threshold_std", format!("expected a finite value ≥ 0, got {}", self.bubble_core_threshold_std)));
+            return Err(bad(
+                "bubble_core_threshold_std",
+                format!(
+                    "expected a finite value ≥ 0, got {}",
+                    self.bubble_core_threshold_std
+                ),
+            ));
         }
-        if !(self.bubble_dilation_vox.is_finite() && (0.0..=10.0).contains(&self.bubble_dilation_vox)) {
-            return Err(bad("bubble_dilation_vox", format!("expected 0..=10 voxels, got {}", self.bubble_dilation_vox)));
+        if !(self.bubble_dilation_vox.is_finite()
+            && (0.0..=10.0).contains(&self.bubble_dilation_vox))
+        {
+            return Err(bad(
+                "bubble_dilation_vox",
+                format!("expected 0..=10 voxels, got {}", self.bubble_dilation_vox),
+            ));
         }
-        if !(self.partial_volume_gap_vox.is_finite() && (0.0..=10.0).contains(&self.partial_volume_gap_vox)) {
-            return Err(bad("partial_volume_gap_vox", format!("expected 0..=10 voxels, got {}", self.partial_volume_gap_vox)));
+        if !(self.partial_volume_gap_vox.is_finite()
+            && (0.0..=10.0).contains(&self.partial_volume_gap_vox))
+        {
+            return Err(bad(
+                "partial_volume_gap_vox",
+                format!(
+                    "expected 0..=10 voxels, got {}",
+                    self.partial_volume_gap_vox
+                ),
+            ));
         }
         let s = &self.solver;
         if s.max_iterations == 0 {
@@ -138,10 +191,16 @@ impl SegmentParams {
             return Err(bad("solver.check_every", "expected ≥ 1, got 0".into()));
         }
         if !(s.gap_tolerance.is_finite() && s.gap_tolerance >= 0.0) {
-            return Err(bad("solver.gap_tolerance", format!("expected a finite value ≥ 0, got {}", s.gap_tolerance)));
+            return Err(bad(
+                "solver.gap_tolerance",
+                format!("expected a finite value ≥ 0, got {}", s.gap_tolerance),
+            ));
         }
         if s.block_core_vox < 8 {
-            return Err(bad("solver.block_core_vox", format!("expected ≥ 8 voxels, got {}", s.block_core_vox)));
+            return Err(bad(
+                "solver.block_core_vox",
+                format!("expected ≥ 8 voxels, got {}", s.block_core_vox),
+            ));
         }
         Ok(ValidSegmentParams(self.clone()))
     }

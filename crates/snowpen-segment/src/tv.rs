@@ -159,11 +159,22 @@ pub fn minimise_binary_tv(
     for &(z0, z1) in &rz {
         for &(y0, y1) in &ry {
             for &(x0, x1) in &rx {
-                let lo = [z0.saturating_sub(halo), y0.saturating_sub(halo), x0.saturating_sub(halo)];
-                let hi = [(z1 + halo).min(nz), (y1 + halo).min(ny), (x1 + halo).min(nx)];
+                let lo = [
+                    z0.saturating_sub(halo),
+                    y0.saturating_sub(halo),
+                    x0.saturating_sub(halo),
+                ];
+                let hi = [
+                    (z1 + halo).min(nz),
+                    (y1 + halo).min(ny),
+                    (x1 + halo).min(nx),
+                ];
                 let dims = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
                 let sub = cost.slice(ndarray::s![lo[0]..hi[0], lo[1]..hi[1], lo[2]..hi[2]]);
-                let g: Vec<f32> = sub.iter().map(|&c| (-c / beta).clamp(-clamp, clamp)).collect();
+                let g: Vec<f32> = sub
+                    .iter()
+                    .map(|&c| (-c / beta).clamp(-clamp, clamp))
+                    .collect();
                 let (v, iters, capped, gap) = solve_rof_block(&g, dims, options);
                 stats.max_gap_per_voxel = stats.max_gap_per_voxel.max(gap);
                 stats.blocks += 1;
@@ -214,12 +225,23 @@ fn edges() -> [Edge; 13] {
     e
 }
 
+/// `(y range, x range)` of the voxels whose neighbour along an edge lies inside the plane.
+type RowRanges = ((usize, usize), (usize, usize));
+
 /// Valid (y range, x range) of an edge inside a plane of `ny × nx`.
-fn valid_ranges(e: &Edge, ny: usize, nx: usize) -> ((usize, usize), (usize, usize)) {
+fn valid_ranges(e: &Edge, ny: usize, nx: usize) -> RowRanges {
     let y0 = if e.dy < 0 { (-e.dy) as usize } else { 0 };
-    let y1 = if e.dy > 0 { ny.saturating_sub(e.dy as usize) } else { ny };
+    let y1 = if e.dy > 0 {
+        ny.saturating_sub(e.dy as usize)
+    } else {
+        ny
+    };
     let x0 = if e.dx < 0 { (-e.dx) as usize } else { 0 };
-    let x1 = if e.dx > 0 { nx.saturating_sub(e.dx as usize) } else { nx };
+    let x1 = if e.dx > 0 {
+        nx.saturating_sub(e.dx as usize)
+    } else {
+        nx
+    };
     ((y0, y1.max(y0)), (x0, x1.max(x0)))
 }
 
@@ -242,30 +264,33 @@ fn solve_rof_block(g: &[f32], dims: [usize; 3], opt: &TvOptions) -> (Vec<f32>, u
     let mut gap = f64::INFINITY;
     while it < opt.max_iterations {
         // Dual ascent: y_e ← clamp(y_e + σ (v̄_q − v̄_p), ±w_e).
-        y.par_chunks_mut(13 * plane).enumerate().for_each(|(k, yz)| {
-            for (ei, e) in edges.iter().enumerate() {
-                if k + e.dz >= nz {
-                    continue;
-                }
-                let ((j0, j1), (i0, i1)) = ranges[ei];
-                let ye = &mut yz[ei * plane..(ei + 1) * plane];
-                for j in j0..j1 {
-                    let p = k * plane + j * nx;
-                    let q = (k + e.dz) * plane + (j as isize + e.dy) as usize * nx;
-                    let q = (q as isize + e.dx) as usize;
-                    let yrow = &mut ye[j * nx + i0..j * nx + i1];
-                    let vp = &vbar[p + i0..p + i1];
-                    let vq = &vbar[q + i0..q + i1];
-                    for ((yv, &a), &b) in yrow.iter_mut().zip(vp).zip(vq) {
-                        *yv = (*yv + sigma * (b - a)).clamp(-e.w, e.w);
+        y.par_chunks_mut(13 * plane)
+            .enumerate()
+            .for_each(|(k, yz)| {
+                for (ei, e) in edges.iter().enumerate() {
+                    if k + e.dz >= nz {
+                        continue;
+                    }
+                    let ((j0, j1), (i0, i1)) = ranges[ei];
+                    let ye = &mut yz[ei * plane..(ei + 1) * plane];
+                    for j in j0..j1 {
+                        let p = k * plane + j * nx;
+                        let q = (k + e.dz) * plane + (j as isize + e.dy) as usize * nx;
+                        let q = (q as isize + e.dx) as usize;
+                        let yrow = &mut ye[j * nx + i0..j * nx + i1];
+                        let vp = &vbar[p + i0..p + i1];
+                        let vq = &vbar[q + i0..q + i1];
+                        for ((yv, &a), &b) in yrow.iter_mut().zip(vp).zip(vq) {
+                            *yv = (*yv + sigma * (b - a)).clamp(-e.w, e.w);
+                        }
                     }
                 }
-            }
-        });
+            });
         // Primal descent: v ← (v − τ Kᵀy + τ g)/(1 + τ); v̄ ← v + θ (v_new − v).
         let theta = 1.0 / (1.0 + 2.0 * tau).sqrt();
         it += 1;
-        let check = opt.gap_tolerance > 0.0 && (it % check_every == 0 || it == opt.max_iterations);
+        let check =
+            opt.gap_tolerance > 0.0 && (it.is_multiple_of(check_every) || it == opt.max_iterations);
         let yref = &y;
         // Per plane: Σ min(0, −g + Kᵀy) (the dual lower bound, normalised by β).
         let lower: Vec<f64> = v
@@ -334,7 +359,7 @@ fn normalised_energy(
     g: &[f32],
     dims: [usize; 3],
     edges: &[Edge; 13],
-    ranges: &[((usize, usize), (usize, usize))],
+    ranges: &[RowRanges],
 ) -> f64 {
     let [nz, _ny, nx] = dims;
     let plane = dims[1] * nx;

@@ -61,7 +61,10 @@ fn equals_brute_force_on_a_3x2x3_volume() {
         let (mask, _) = minimise_binary_tv(cost.view(), beta as f32, &tight(), &NoProgress);
         let e = binary_energy(cost.view(), beta, mask.view());
         let e_min = brute_force_min(&cost, beta);
-        assert!(e - e_min <= 1e-5 * (1.0 + e_min.abs()), "β={beta}: {e} vs {e_min}");
+        assert!(
+            e - e_min <= 1e-5 * (1.0 + e_min.abs()),
+            "β={beta}: {e} vs {e_min}"
+        );
     }
 }
 
@@ -157,7 +160,13 @@ fn min_cut_energy(cost: &Array3<f32>, beta: f64) -> f64 {
         }
         for (o, w) in CROFTON_26.iter() {
             let (kk, jj, ii) = (k as isize + o[0], j as isize + o[1], i as isize + o[2]);
-            if kk < 0 || jj < 0 || ii < 0 || kk >= nz as isize || jj >= ny as isize || ii >= nx as isize {
+            if kk < 0
+                || jj < 0
+                || ii < 0
+                || kk >= nz as isize
+                || jj >= ny as isize
+                || ii >= nx as isize
+            {
                 continue;
             }
             let q = idx(kk as usize, jj as usize, ii as usize);
@@ -189,18 +198,25 @@ fn equals_max_flow_on_a_noisy_ball_with_default_stopping_rule() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let n = 10;
     let cost = Array3::from_shape_fn((n, n, n), |(k, j, i)| {
-        let r2 = [k, j, i].iter().map(|&a| (a as f32 - 4.5).powi(2)).sum::<f32>();
+        let r2 = [k, j, i]
+            .iter()
+            .map(|&a| (a as f32 - 4.5).powi(2))
+            .sum::<f32>();
         let truth = if r2 < 9.0 { -2.0 } else { 2.0 };
         truth + rng.gen_range(-3.0..3.0)
     });
     let beta = 2.0;
-    let (mask, stats) = minimise_binary_tv(cost.view(), beta as f32, &TvOptions::default(), &NoProgress);
+    let (mask, stats) =
+        minimise_binary_tv(cost.view(), beta as f32, &TvOptions::default(), &NoProgress);
     let e = binary_energy(cost.view(), beta, mask.view());
     let e_cut = min_cut_energy(&cost, beta);
     // The solver's certificate: E(x) − min E ≤ gap · β · voxels, and gap ≤ the tolerance.
     let certified = stats.max_gap_per_voxel * beta * cost.len() as f64;
     assert!(stats.max_gap_per_voxel <= TvOptions::default().gap_tolerance);
-    assert!(e >= e_cut - 1e-6 * (1.0 + e_cut.abs()), "below the max-flow minimum: {e} < {e_cut}");
+    assert!(
+        e >= e_cut - 1e-6 * (1.0 + e_cut.abs()),
+        "below the max-flow minimum: {e} < {e_cut}"
+    );
     assert!(
         e - e_cut <= certified + 1e-6 * (1.0 + e_cut.abs()),
         "excess {} above the certified bound {certified} ({} iterations)",
@@ -208,10 +224,17 @@ fn equals_max_flow_on_a_noisy_ball_with_default_stopping_rule() {
         stats.max_iterations_used
     );
     // With a tight tolerance the same data reaches the max-flow energy.
-    let tight_opts = TvOptions { gap_tolerance: 1e-8, max_iterations: 20_000, ..TvOptions::default() };
+    let tight_opts = TvOptions {
+        gap_tolerance: 1e-8,
+        max_iterations: 20_000,
+        ..TvOptions::default()
+    };
     let (mask, _) = minimise_binary_tv(cost.view(), beta as f32, &tight_opts, &NoProgress);
     let e = binary_energy(cost.view(), beta, mask.view());
-    assert!((e - e_cut).abs() <= 1e-5 * (1.0 + e_cut.abs()), "tight: {e} vs {e_cut}");
+    assert!(
+        (e - e_cut).abs() <= 1e-5 * (1.0 + e_cut.abs()),
+        "tight: {e} vs {e_cut}"
+    );
 }
 
 #[test]
@@ -237,7 +260,10 @@ fn blocks_with_halo_match_the_single_block_solution() {
     assert_eq!(sa.blocks, 1);
     assert_eq!(sb.blocks, 27);
     let differ = a.iter().zip(b.iter()).filter(|(x, y)| x != y).count();
-    assert!(differ as f64 <= 1e-3 * a.len() as f64, "{differ} voxels differ between block layouts");
+    assert!(
+        differ as f64 <= 1e-3 * a.len() as f64,
+        "{differ} voxels differ between block layouts"
+    );
 }
 
 #[test]
