@@ -75,6 +75,11 @@ for i in O.interactions:
     if isinstance(i.phys, CohFrictPhys):
         i.phys.unp = i.geom.penetrationDepth
         nb += 1
+# The first step ran with unp = 0 (repulsive bonds); undo its velocity kick.
+for b in O.bodies:
+    b.state.vel = Vector3(0, 0, 0)
+    b.state.angVel = Vector3(0, 0, 0)
+    b.state.angMom = Vector3(0, 0, 0)
 O.run(20, True)
 t = time.time()
 c = time.process_time()

@@ -389,7 +389,10 @@ impl<L: ContactLaw> Solver<L> {
             let s = state.boundary_contacts.body1[k] as usize;
             let r = sp.radius_m[s];
             let n = match BoundaryBody::from_code(state.boundary_contacts.body2[k]) {
-                BoundaryBody::Wall(w) => state.walls[w as usize].normal,
+                BoundaryBody::Wall(w) => match state.walls.get(w as usize) {
+                    Some(wall) => wall.normal,
+                    None => continue,
+                },
                 BoundaryBody::Probe => match &state.probe {
                     Some(pr) => pr.surface_point(&sp.position_m[s]).normal,
                     None => continue,
@@ -661,6 +664,26 @@ impl<L: ContactLaw> Solver<L> {
         Ok(())
     }
 
+    /// Run up to `n` steps, calling `progress(&state)` every `every` steps (and after the last);
+    /// the callback returns false to stop early (e.g. to checkpoint on Ctrl-C). Returns the
+    /// number of steps done.
+    pub fn run_with_progress(
+        &mut self,
+        state: &mut State,
+        n: u64,
+        every: u64,
+        mut progress: impl FnMut(&State) -> bool,
+    ) -> Result<u64, DemError> {
+        let every = every.max(1);
+        for k in 1..=n {
+            self.step(state)?;
+            if (k % every == 0 || k == n) && !progress(state) {
+                return Ok(k);
+            }
+        }
+        Ok(n)
+    }
+
     fn contact_forces(&mut self, state: &mut State) {
         let p = &self.params;
         let dt = state.time_step_s;
@@ -701,6 +724,12 @@ impl<L: ContactLaw> Solver<L> {
                             continue;
                         }
                         let dist = dist2.sqrt();
+                        if dist <= 1e-12 * (ri + rj) {
+                            // Coincident centres: no defined normal; carry no force this step.
+                            out[k] = ContactOutput::default();
+                            ev[k] = 0;
+                            continue;
+                        }
                         let inv_dist = 1.0 / dist;
                         let n = d * inv_dist;
                         let un = ri + rj - dist;
@@ -769,21 +798,26 @@ impl<L: ContactLaw> Solver<L> {
                         let s_idx = b1[base + k] as usize;
                         let x = sp.position_m[s_idx];
                         let r = sp.radius_m[s_idx];
-                        let (sd, n, vb, mu_b) = match BoundaryBody::from_code(b2[base + k]) {
-                            BoundaryBody::Wall(w) => {
-                                let wall = &walls[w as usize];
+                        // A body removed by the caller since the last rebuild: no force.
+                        let geom = match BoundaryBody::from_code(b2[base + k]) {
+                            BoundaryBody::Wall(w) => walls.get(w as usize).map(|wall| {
                                 (
                                     wall.signed_distance(&x),
                                     wall.normal,
                                     wall.velocity_m_s,
                                     mu_w,
                                 )
-                            }
-                            BoundaryBody::Probe => {
-                                let pr = probe.expect("probe contact without a probe");
+                            }),
+                            BoundaryBody::Probe => probe.map(|pr| {
                                 let q = pr.surface_point(&x);
                                 (q.signed_distance_m, q.normal, pr.velocity_m_s, mu_p)
-                            }
+                            }),
+                        };
+                        let Some((sd, n, vb, mu_b)) = geom else {
+                            st[k] = ContactState::default();
+                            out[k] = ContactOutput::default();
+                            ev[k] = 0;
+                            continue;
                         };
                         let s = &mut st[k];
                         let active = s.flags & FLAG_ACTIVE != 0;
@@ -1065,7 +1099,11 @@ impl<L: ContactLaw> Solver<L> {
                     probe_f += f;
                     probe_t += (cpt - tip).cross(&f);
                 }
-                BoundaryBody::Wall(w) => wall_f[w as usize] += f,
+                BoundaryBody::Wall(w) => {
+                    if let Some(x) = wall_f.get_mut(w as usize) {
+                        *x += f;
+                    }
+                }
             }
         }
         // Note: sphere positions are already at t + dt here; the probe torque arm uses them

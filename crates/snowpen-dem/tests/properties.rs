@@ -220,7 +220,15 @@ fn restart_from_checkpoint_continues_bit_for_bit() {
     let p = bed_params().check().unwrap();
     let mut st = small_bed();
     let mut s = Solver::new(&p);
-    s.run(&mut st, 150).unwrap();
+    // Progress callback: called every 50 steps, may stop the run early.
+    let mut calls = Vec::new();
+    let done = s
+        .run_with_progress(&mut st, 150, 50, |x| {
+            calls.push(x.step_count);
+            true
+        })
+        .unwrap();
+    assert_eq!((done, calls), (150, vec![50, 100, 150]));
     let dir = std::env::temp_dir().join(format!("snowpen-dem-restart-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("state.json");
@@ -228,7 +236,10 @@ fn restart_from_checkpoint_continues_bit_for_bit() {
     s.run(&mut st, 150).unwrap();
     let mut restored = State::load_checkpoint(&path).unwrap();
     let mut s2 = Solver::new(&p);
-    s2.run(&mut restored, 150).unwrap();
+    let done = s2
+        .run_with_progress(&mut restored, 1000, 150, |x| x.step_count < 300)
+        .unwrap();
+    assert_eq!(done, 150);
     std::fs::remove_dir_all(&dir).ok();
     assert_eq!(restored.step_count, 300);
     assert!(restored == st, "restarted run differs");
