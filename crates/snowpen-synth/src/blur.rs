@@ -4,7 +4,7 @@
 use ndarray::Array3;
 use rayon::prelude::*;
 
-/// Normalised 1-D Gaussian kernel of standard deviation `sigma` [voxels], truncated at
+/// Normalised 1-D Gaussian kernel of standard deviation `sigma` \[voxels\], truncated at
 /// `ceil(3σ)` voxels.
 fn kernel(sigma: f64) -> Vec<f32> {
     let r = (3.0 * sigma).ceil().max(1.0) as i64;
@@ -15,7 +15,7 @@ fn kernel(sigma: f64) -> Vec<f32> {
     w.iter().map(|v| (v / s) as f32).collect()
 }
 
-/// Gaussian blur with standard deviation `sigma_vox` [voxels] along each axis, the border
+/// Gaussian blur with standard deviation `sigma_vox` \[voxels\] along each axis, the border
 /// extended by replicating the edge voxels. Each output voxel is the same fixed-order sum of its
 /// input neighbourhood, so the result is the same for any thread count. `sigma_vox ≤ 0` returns
 /// a copy.

@@ -15,7 +15,7 @@ struct Acc {
     backward: [u64; 13],
     /// Σ (p + q) over cut pairs, `[x, y, z]` voxel indices (twice the midpoint).
     mid2: [i64; 3],
-    /// max over cut pairs of min(d(p), d(q)) [voxels].
+    /// max over cut pairs of min(d(p), d(q)) \[voxels\].
     neck: f32,
 }
 

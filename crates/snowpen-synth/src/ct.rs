@@ -26,9 +26,9 @@ use crate::{CtParams, Microstructure, SynthError, ValidSynthParams};
 /// One air bubble.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Bubble {
-    /// Centre `[x, y, z]` [m] (a voxel centre).
+    /// Centre `[x, y, z]` \[m\] (a voxel centre).
     pub center_m: [f64; 3],
-    /// Radius [m]: voxels whose centre is within this distance of the centre are bubble.
+    /// Radius \[m\]: voxels whose centre is within this distance of the centre are bubble.
     pub radius_m: f64,
 }
 
@@ -42,7 +42,7 @@ pub struct CtReport {
     /// Bubble voxels / pore voxels (target: `ct.bubble_pore_fraction`; lower if the pore space
     /// has no room left).
     pub bubble_pore_fraction: f64,
-    /// Standard deviation of the added noise [grey levels] (0 without noise).
+    /// Standard deviation of the added noise \[grey levels\] (0 without noise).
     pub noise_sigma: f64,
 }
 

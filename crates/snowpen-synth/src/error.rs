@@ -20,9 +20,9 @@ pub enum SynthError {
          lower density_kg_m3 or raise max_overlap_fraction"
     )]
     DensityUnreachable {
-        /// Requested density [kg m⁻³].
+        /// Requested density \[kg m⁻³\].
         requested_kg_m3: f64,
-        /// Density reached when the generator gave up [kg m⁻³].
+        /// Density reached when the generator gave up \[kg m⁻³\].
         reached_kg_m3: f64,
         /// Number of placement attempts made.
         attempts: u64,

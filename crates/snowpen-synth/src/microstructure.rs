@@ -44,13 +44,13 @@ pub struct TrueGrain {
     /// Index (0-based, placement order) of the generated body this grain comes from; `None` for
     /// ice that no body claimed (smoothing fillets cut off from every grain).
     pub source_body: Option<u32>,
-    /// Centre `[x, y, z]` [m] of the generating body (may lie outside the volume).
+    /// Centre `[x, y, z]` \[m\] of the generating body (may lie outside the volume).
     pub nominal_center_m: [f64; 3],
-    /// Equivalent-sphere radius [m] of the generating body before overlaps and clipping.
+    /// Equivalent-sphere radius \[m\] of the generating body before overlaps and clipping.
     pub nominal_equivalent_radius_m: f64,
     /// Number of voxels with this label.
     pub voxel_count: u64,
-    /// Equivalent-sphere radius [m] of the labelled voxels, `(3 n δ³ / 4π)^(1/3)`.
+    /// Equivalent-sphere radius \[m\] of the labelled voxels, `(3 n δ³ / 4π)^(1/3)`.
     pub equivalent_radius_m: f64,
     /// Inclusive voxel bounding box, lower corner `(z, y, x)`.
     pub bbox_min_zyx: [usize; 3],

@@ -47,7 +47,7 @@ pub struct CtParams {
     pub grey_ice: u16,
     /// Grey level of trapped air bubbles. Default 8000.
     pub grey_bubble: u16,
-    /// Standard deviation of the Gaussian point-spread function [voxels]; 0 = no blur. Default 1.0.
+    /// Standard deviation of the Gaussian point-spread function \[voxels\]; 0 = no blur. Default 1.0.
     pub psf_sigma_vox: f64,
     /// Signal-to-noise ratio `|grey_liquid − grey_ice| / σ_noise`, with σ_noise the standard
     /// deviation of the additive Gaussian noise (added after the blur, before rounding to u16).
@@ -55,9 +55,9 @@ pub struct CtParams {
     pub snr: Option<f64>,
     /// Target fraction of the pore volume occupied by air bubbles, in [0, 0.3]. Default 0.02.
     pub bubble_pore_fraction: f64,
-    /// Mean bubble radius [µm] (log-normal, coefficient of variation 0.3). Default 40.
+    /// Mean bubble radius \[µm\] (log-normal, coefficient of variation 0.3). Default 40.
     pub mean_bubble_radius_um: f64,
-    /// Minimum gap between a bubble and the ice [voxels] (bubbles lie strictly inside the
+    /// Minimum gap between a bubble and the ice \[voxels\] (bubbles lie strictly inside the
     /// pore space). Default 1.0.
     pub bubble_ice_gap_vox: f64,
 }
@@ -97,13 +97,13 @@ impl Default for CtParams {
 pub struct SynthParams {
     /// Grain-shape family.
     pub preset: Preset,
-    /// Grid shape `[nz, ny, nx]` [voxels].
+    /// Grid shape `[nz, ny, nx]` \[voxels\].
     pub shape_zyx_vox: [usize; 3],
-    /// Voxel edge [µm] (isotropic).
+    /// Voxel edge \[µm\] (isotropic).
     pub voxel_size_um: f64,
-    /// Snow density [kg m⁻³] = ice volume fraction × 917. Supported 50–500 (tested 100–450).
+    /// Snow density \[kg m⁻³\] = ice volume fraction × 917. Supported 50–500 (tested 100–450).
     pub density_kg_m3: f64,
-    /// Mean equivalent-sphere radius of the grain bodies [µm] (radius of the sphere of the same
+    /// Mean equivalent-sphere radius of the grain bodies \[µm\] (radius of the sphere of the same
     /// volume, before the overlaps with neighbours are shared out).
     pub mean_grain_radius_um: f64,
     /// Coefficient of variation of the (log-normal) equivalent radius, in [0, 1].
@@ -114,7 +114,7 @@ pub struct SynthParams {
     /// Largest fraction of a new grain's volume that may overlap grains already placed, in
     /// (0, 0.5]; relaxed automatically (×1.25, up to 0.5) when placement stalls at high density.
     pub max_overlap_fraction: f64,
-    /// Neck rounding: Gaussian blur σ [voxels] of the ice indicator, re-thresholded so that the
+    /// Neck rounding: Gaussian blur σ \[voxels\] of the ice indicator, re-thresholded so that the
     /// ice volume equals the requested one exactly; 0 = no smoothing.
     pub smoothing_sigma_vox: f64,
     /// Seed of all random streams (ChaCha8).
@@ -287,7 +287,7 @@ impl ValidSynthParams {
         &self.0
     }
 
-    /// Voxel edge [m].
+    /// Voxel edge \[m\].
     pub fn voxel_m(&self) -> f64 {
         self.0.voxel_size_um * 1e-6
     }
@@ -297,7 +297,7 @@ impl ValidSynthParams {
         self.0.density_kg_m3 / ICE_DENSITY_KG_M3
     }
 
-    /// Mean grain equivalent radius [voxels].
+    /// Mean grain equivalent radius \[voxels\].
     pub fn mean_grain_radius_vox(&self) -> f64 {
         self.0.mean_grain_radius_um / self.0.voxel_size_um
     }

@@ -10,26 +10,26 @@ use crate::Microstructure;
 pub struct SampleStats {
     /// Ice voxels / all voxels.
     pub ice_fraction: f64,
-    /// Density [kg m⁻³] = ice fraction × 917.
+    /// Density \[kg m⁻³\] = ice fraction × 917.
     pub density_kg_m3: f64,
     /// Number of grains (labels).
     pub grain_count: u32,
     /// Grains not touching the volume border.
     pub interior_grain_count: u32,
-    /// Mean equivalent-sphere radius [µm] of the labelled voxels of interior grains, with the
+    /// Mean equivalent-sphere radius \[µm\] of the labelled voxels of interior grains, with the
     /// Miles–Lantuéjoul weight `1 / Π_a (L_a − w_a)` (`L` box side, `w` grain bounding-box side,
     /// voxels) that removes the bias against large grains that border exclusion causes.
     pub mean_equivalent_radius_um: f64,
     /// Coefficient of variation of that radius (same weights).
     pub equivalent_radius_cv: f64,
-    /// Mean equivalent radius [µm] of the generating bodies (before overlaps), over all grains
+    /// Mean equivalent radius \[µm\] of the generating bodies (before overlaps), over all grains
     /// that come from a body.
     pub mean_nominal_radius_um: f64,
     /// Number of bonds.
     pub bond_count: u32,
     /// Mean coordination number 2 × bonds / grains.
     pub mean_coordination: f64,
-    /// Median bond area [µm²].
+    /// Median bond area \[µm²\].
     pub median_bond_area_um2: f64,
     /// Median over bonds of neck radius / smaller grain equivalent radius.
     pub median_neck_to_grain_radius: f64,
