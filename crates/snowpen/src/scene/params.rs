@@ -68,6 +68,8 @@ pub struct SceneParams {
     pub snapshot_count: u32,
     /// Wall-clock seconds between checkpoints (0 = never). Default 300.
     pub checkpoint_interval_s: f64,
+    /// Steps between two checks of the DEM watchdog (0 = off). Default 100.
+    pub watchdog_interval_steps: u64,
     /// Stop after this many steps of the push and return an unfinished summary (with a
     /// checkpoint), as if interrupted. Default `None`. For tests and time-boxed batches.
     pub stop_after_steps: Option<u64>,
@@ -100,6 +102,7 @@ impl Default for SceneParams {
             moving_average_samples: 300,
             snapshot_count: 6,
             checkpoint_interval_s: 300.0,
+            watchdog_interval_steps: 100,
             stop_after_steps: None,
         }
     }
@@ -158,6 +161,7 @@ impl SceneParams {
             damping: self.damping,
             gravity_m_s2: [0.0, 0.0, -self.gravity_m_s2],
             time_step_safety: self.time_step_safety,
+            watchdog_interval_steps: self.watchdog_interval_steps,
             ..DemParams::default()
         }
     }

@@ -1,0 +1,195 @@
+//! Experiments on synthetic rounded grains (RG): a baseline penetration and the parameter
+//! trends of the reference study (cohesion, friction, displacement range). Not part of CI:
+//! run them with
+//! `cargo test -p snowpen --lib scene::experiments -- --ignored --nocapture --test-threads 1`.
+//!
+//! Environment: `SNOWPEN_EXP_OUT` (output directory, default `/tmp/snowpen-exp`),
+//! `SNOWPEN_EXP_VOX` (grid edge in voxels, default 80), `SNOWPEN_EXP_DEPTH_MM` (push depth,
+//! default 0.8), `SNOWPEN_EXP_SPEED` (probe speed m/s, default 0.1). E = 1e8 Pa, no gravity.
+
+use super::*;
+use snowpen_core::{NoProgress, Packing};
+use snowpen_post::plot::{Chart, Figure, Series, PALETTE};
+use std::path::PathBuf;
+
+fn env_f64(name: &str, default: f64) -> f64 {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+fn out_dir() -> PathBuf {
+    PathBuf::from(std::env::var("SNOWPEN_EXP_OUT").unwrap_or_else(|_| "/tmp/snowpen-exp".into()))
+}
+
+/// Synthetic RG sample (20 µm voxels, 300 kg/m³, mean grain radius 100 µm) → packing
+/// (default D and R_min of the packing stage).
+fn rg_packing(n_vox: usize, seed: u64) -> Packing {
+    let mut sp = snowpen_synth::SynthParams::preset(snowpen_synth::Preset::Rg);
+    sp.shape_zyx_vox = [n_vox; 3];
+    sp.voxel_size_um = 20.0;
+    sp.seed = seed;
+    let valid = sp.check().expect("valid synth parameters");
+    let micro =
+        snowpen_synth::generate_microstructure(&valid, &NoProgress).expect("synthetic sample");
+    let grains = snowpen_packing::rigid::grain_props_from_labels(&micro.labels).expect("isotropic");
+    let input = snowpen_packing::PackingInput {
+        labels: &micro.labels,
+        grains: &grains,
+        bonds: &micro.bonds,
+    };
+    let pp = snowpen_packing::PackingParams::default()
+        .check()
+        .expect("valid packing parameters");
+    snowpen_packing::run(&input, &pp, &NoProgress)
+        .expect("packing")
+        .packing
+}
+
+fn base_params() -> SceneParams {
+    SceneParams {
+        young_modulus_pa: 1e8,
+        // No gravity: unbonded fragments would fall during the short push and blur the
+        // displacement field the probe causes (the synthetic sample is not settled).
+        gravity_m_s2: 0.0,
+        // snowpen-dem's energy watchdog fires on 1e-32 J noise at the start of this scene
+        // (reported to the DEM owner); the runs below are checked by their outputs instead.
+        watchdog_interval_steps: 0,
+        probe_speed_m_per_s: env_f64("SNOWPEN_EXP_SPEED", 0.1),
+        target_depth_m: Some(env_f64("SNOWPEN_EXP_DEPTH_MM", 0.8) * 1e-3),
+        snapshot_count: 4,
+        moving_average_samples: 30,
+        checkpoint_interval_s: 0.0,
+        ..SceneParams::default()
+    }
+}
+
+fn row(label: &str, s: &PenetrationSummary) -> String {
+    let f = s.force.unwrap();
+    format!(
+        "| {label} | {:.4} | {:.4} | {:.4} | {} / {} | {} | {:.1} | {} |",
+        f.mean_n,
+        f.std_n,
+        f.peak_n,
+        s.broken_bonds,
+        s.bonds,
+        s.push_steps,
+        s.wall_time_s,
+        s.displacement_decay_radius_probe_radii
+            .map(|r| format!("{r:.1}"))
+            .unwrap_or_else(|| "–".into())
+    )
+}
+
+const HEADER: &str = "| run | mean F [N] | std F [N] | peak F [N] | broken / bonds | steps | wall [s] | displacement < 5 % beyond [probe radii] |\n|---|---|---|---|---|---|---|---|";
+
+fn overlay(title: &str, runs: &[(String, PathBuf)], stem: &std::path::Path) {
+    let mut chart = Chart {
+        title: title.into(),
+        x_label: "depth below surface [mm]".into(),
+        y_label: "force, moving average [N]".into(),
+        ..Default::default()
+    };
+    for (k, (label, dir)) in runs.iter().enumerate() {
+        let p = snowpen_post::Profile::from_csv(&dir.join(run::files::FORCE_BINNED)).unwrap();
+        let ma = snowpen_post::signal::moving_average(&p.force_n, 30);
+        chart.series.push(Series::line(
+            label,
+            p.distance_mm.iter().copied().zip(ma).collect(),
+            PALETTE[k % PALETTE.len()],
+        ));
+    }
+    Figure::single(chart).render(stem).unwrap();
+}
+
+#[test]
+#[ignore = "experiment (minutes): cargo test -p snowpen --lib scene::experiments -- --ignored"]
+fn rg_baseline_and_trends() {
+    let n = env_f64("SNOWPEN_EXP_VOX", 80.0) as usize;
+    let t0 = std::time::Instant::now();
+    let packing = rg_packing(n, 7);
+    println!(
+        "RG {n}³ × 20 µm: {} grains, {} spheres, {} bonds ({} sphere pairs), packing in {:.1} s",
+        packing.clumps.len(),
+        packing.spheres.len(),
+        packing.bonds.len(),
+        packing
+            .bonds
+            .iter()
+            .map(|b| b.sphere_pairs.len())
+            .sum::<usize>(),
+        t0.elapsed().as_secs_f64()
+    );
+    let out = out_dir();
+    let mut lines = vec![HEADER.to_string()];
+    let mut cohesion_runs = Vec::new();
+    for sigma in [1e5, 1e6, 1e7] {
+        let dir = out.join(format!("cohesion_{sigma:e}"));
+        let p = SceneParams {
+            cohesion_pa: sigma,
+            ..base_params()
+        }
+        .check()
+        .unwrap();
+        let s = run_penetration(&packing, &p, &dir, &NoProgress).unwrap();
+        let label = format!("σ = {sigma:e} Pa, μ = 0.2");
+        println!("{}", row(&label, &s));
+        lines.push(row(&label, &s));
+        cohesion_runs.push((label, dir));
+    }
+    let mut friction_runs = Vec::new();
+    for mu in [0.1, 0.2, 0.4, 0.8] {
+        // μ = 0.2 with σ = 1 MPa is the cohesion series' middle run: reuse it.
+        let dir = if mu == 0.2 {
+            cohesion_runs[1].1.clone()
+        } else {
+            out.join(format!("friction_{mu}"))
+        };
+        let p = SceneParams {
+            friction: mu,
+            ..base_params()
+        }
+        .check()
+        .unwrap();
+        let s = if mu == 0.2 {
+            serde_json::from_str(&std::fs::read_to_string(dir.join(run::files::SUMMARY)).unwrap())
+                .unwrap()
+        } else {
+            run_penetration(&packing, &p, &dir, &NoProgress).unwrap()
+        };
+        let label = format!("σ = 1e6 Pa, μ = {mu}");
+        println!("{}", row(&label, &s));
+        lines.push(row(&label, &s));
+        friction_runs.push((label, dir));
+    }
+    overlay(
+        "cohesion (μ = 0.2)",
+        &cohesion_runs,
+        &out.join("penetration_sweep_cohesion"),
+    );
+    overlay(
+        "friction (σ = 1 MPa)",
+        &friction_runs,
+        &out.join("penetration_sweep_friction"),
+    );
+    std::fs::write(out.join("sweep.md"), lines.join("\n") + "\n").unwrap();
+    // Superposition of the baseline (σ = 1 MPa, μ = 0.2) on the measured S37M0876 profile
+    // below its surface marker.
+    let pnt = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data/snowmicropyn/S37M0876.pnt");
+    if pnt.exists() {
+        let measured = snowpen_post::Profile::from_pnt(&pnt).unwrap();
+        let sim =
+            snowpen_post::Profile::from_csv(&cohesion_runs[1].1.join(run::files::FORCE_BINNED))
+                .unwrap();
+        snowpen_post::sim::plot_superposition(
+            &sim,
+            &measured,
+            measured.surface_mm.unwrap_or(0.0),
+            30,
+            &out.join("penetration_superposition"),
+        )
+        .unwrap();
+    }
+}
