@@ -14,6 +14,7 @@ use crate::atomic::temp_sibling;
 use crate::error::{Result, VolumeIoError};
 use crate::sample::{AnyVolume, Sample};
 use crate::{HeaderGeometry, RawImport, Volume};
+use snowpen_core::Progress;
 
 /// Name of the dataset [`write_hdf5`] writes.
 pub const HDF5_DATASET: &str = "volume";
@@ -58,7 +59,11 @@ fn read_attr3(ds: &hdf5::Dataset, name: &str, path: &Path) -> Result<Option<[f64
 }
 
 /// Reads one 3-D dataset (`dataset`, or the only 3-D dataset in the file).
-pub(crate) fn read_hdf5(path: &Path, dataset: Option<&str>) -> Result<RawImport> {
+pub(crate) fn read_hdf5(
+    path: &Path,
+    dataset: Option<&str>,
+    progress: &dyn Progress,
+) -> Result<RawImport> {
     let file = hdf5::File::open(path).map_err(h5err(path, "open"))?;
     let name = match dataset {
         Some(d) => d.to_string(),
@@ -104,6 +109,7 @@ pub(crate) fn read_hdf5(path: &Path, dataset: Option<&str>) -> Result<RawImport>
         .dtype()
         .and_then(|t| t.to_descriptor())
         .map_err(h5err(path, "read dataset type"))?;
+    progress.begin("read HDF5", shape3[0] as u64);
     let volume = match td {
         TypeDescriptor::Unsigned(IntSize::U1) => {
             AnyVolume::U8(read_typed::<u8>(&ds, path, shape3)?)
@@ -121,6 +127,7 @@ pub(crate) fn read_hdf5(path: &Path, dataset: Option<&str>) -> Result<RawImport>
             })
         }
     };
+    progress.advance(shape3[0] as u64);
     let mut notes = Vec::new();
     let header = if let Some(v) = read_attr3(&ds, "voxel_size_m", path)? {
         Some(("voxel_size_m", v))

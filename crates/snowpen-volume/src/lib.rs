@@ -37,6 +37,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 pub use snowpen_core::Volume;
+use snowpen_core::{NoProgress, Progress};
 
 pub use detect::detect_format;
 pub use error::{Result, VolumeIoError};
@@ -210,6 +211,15 @@ pub(crate) struct RawImport {
 ///
 /// The voxel size follows `options.voxel_size`; float volumes are checked for NaN/inf.
 pub fn read_volume(path: impl AsRef<Path>, options: &ReadOptions) -> Result<ImportedVolume> {
+    read_volume_with_progress(path, options, &NoProgress)
+}
+
+/// [`read_volume`] reporting progress (one unit per z slice; HDF5 and NPY report at the end).
+pub fn read_volume_with_progress(
+    path: impl AsRef<Path>,
+    options: &ReadOptions,
+    progress: &dyn Progress,
+) -> Result<ImportedVolume> {
     let path = path.as_ref();
     if let VoxelSizeChoice::User { voxel_size_m } = options.voxel_size {
         check_voxel_size(path, voxel_size_m, "user-supplied voxel size")?;
@@ -221,16 +231,16 @@ pub fn read_volume(path: impl AsRef<Path>, options: &ReadOptions) -> Result<Impo
     let raw = match format {
         Format::Tiff => {
             if path.is_dir() {
-                tiff_io::read_tiff_dir(path)?
+                tiff_io::read_tiff_dir(path, progress)?
             } else {
-                tiff_io::read_tiff_file(path)?
+                tiff_io::read_tiff_file(path, progress)?
             }
         }
-        Format::Png => png_io::read_png(path)?,
-        Format::Mhd => raw_io::read_mhd(path)?,
-        Format::Nrrd => raw_io::read_nrrd(path)?,
-        Format::Npy => npy_io::read_npy_volume(path)?,
-        Format::Hdf5 => read_hdf5_dispatch(path, options)?,
+        Format::Png => png_io::read_png(path, progress)?,
+        Format::Mhd => raw_io::read_mhd(path, progress)?,
+        Format::Nrrd => raw_io::read_nrrd(path, progress)?,
+        Format::Npy => npy_io::read_npy_volume(path, progress)?,
+        Format::Hdf5 => read_hdf5_dispatch(path, options, progress)?,
     };
     if let AnyVolume::F32(v) = &raw.volume {
         check_finite(path, v)?;
@@ -239,12 +249,20 @@ pub fn read_volume(path: impl AsRef<Path>, options: &ReadOptions) -> Result<Impo
 }
 
 #[cfg(feature = "hdf5")]
-fn read_hdf5_dispatch(path: &Path, options: &ReadOptions) -> Result<RawImport> {
-    hdf5_io::read_hdf5(path, options.hdf5_dataset.as_deref())
+fn read_hdf5_dispatch(
+    path: &Path,
+    options: &ReadOptions,
+    progress: &dyn Progress,
+) -> Result<RawImport> {
+    hdf5_io::read_hdf5(path, options.hdf5_dataset.as_deref(), progress)
 }
 
 #[cfg(not(feature = "hdf5"))]
-fn read_hdf5_dispatch(path: &Path, _options: &ReadOptions) -> Result<RawImport> {
+fn read_hdf5_dispatch(
+    path: &Path,
+    _options: &ReadOptions,
+    _progress: &dyn Progress,
+) -> Result<RawImport> {
     Err(VolumeIoError::Unsupported {
         path: path.to_path_buf(),
         detail: "HDF5 support is not compiled in: rebuild with `--features hdf5` (needs the system package libhdf5-dev)".into(),

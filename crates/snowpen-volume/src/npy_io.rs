@@ -15,6 +15,7 @@ use crate::atomic::write_file_atomic;
 use crate::error::{io_err, Result, VolumeIoError};
 use crate::sample::{AnyVolume, ByteOrder, Sample, SampleType};
 use crate::{HeaderGeometry, RawImport, Volume};
+use snowpen_core::Progress;
 
 /// Value of [`NpySidecar::format`].
 pub const SIDECAR_FORMAT: &str = "snowpen-volume-sidecar";
@@ -164,7 +165,7 @@ fn read_typed<T: ReadableElement + Sample>(path: &Path) -> Result<Volume<T>> {
 }
 
 /// Reads an NPY volume and its sidecar (if present).
-pub(crate) fn read_npy_volume(path: &Path) -> Result<RawImport> {
+pub(crate) fn read_npy_volume(path: &Path, progress: &dyn Progress) -> Result<RawImport> {
     let h = read_npy_header(path)?;
     let unsupported = |found: String| VolumeIoError::UnsupportedSampleFormat {
         path: path.to_path_buf(),
@@ -205,11 +206,13 @@ pub(crate) fn read_npy_volume(path: &Path) -> Result<RawImport> {
             detail: "Fortran-order NPY would need a second full buffer to reorder; save it with numpy.ascontiguousarray".into(),
         });
     }
+    progress.begin("read NPY", h.shape[0] as u64);
     let volume = match sample {
         SampleType::U8 => AnyVolume::U8(read_typed::<u8>(path)?),
         SampleType::U16 => AnyVolume::U16(read_typed::<u16>(path)?),
         SampleType::F32 => AnyVolume::F32(read_typed::<f32>(path)?),
     };
+    progress.advance(h.shape[0] as u64);
     let side = sidecar_path(path);
     let mut files = vec![path.to_path_buf()];
     let header = if side.exists() {

@@ -10,6 +10,7 @@ use crate::sample::{alloc_zeroed, as_bytes_mut, AnyVolume, Sample, SampleType};
 use crate::slices::{numbering_notes, sorted_slice_files};
 use crate::tiff_io::digits;
 use crate::{RawImport, Volume};
+use snowpen_core::Progress;
 
 /// Extensions recognised as PNG slices.
 pub(crate) const PNG_EXTENSIONS: &[&str] = &["png"];
@@ -106,7 +107,7 @@ fn classify(path: &Path, reader: &png::Reader<BufReader<File>>) -> Result<PngInf
 }
 
 /// Reads a directory of PNG slices in natural order; a single PNG file is refused as 2-D.
-pub(crate) fn read_png(path: &Path) -> Result<RawImport> {
+pub(crate) fn read_png(path: &Path, progress: &dyn Progress) -> Result<RawImport> {
     if !path.is_dir() {
         let r = open(path)?;
         let i = classify(path, &r)?;
@@ -158,8 +159,8 @@ pub(crate) fn read_png(path: &Path) -> Result<RawImport> {
     }
     let shape = [files.len(), infos[0].height, infos[0].width];
     let volume = match infos[0].kind {
-        PngKind::Grey16 => AnyVolume::U16(decode_all::<u16>(&files, &infos, shape)?),
-        _ => AnyVolume::U8(decode_all::<u8>(&files, &infos, shape)?),
+        PngKind::Grey16 => AnyVolume::U16(decode_all::<u16>(&files, &infos, shape, progress)?),
+        _ => AnyVolume::U8(decode_all::<u8>(&files, &infos, shape, progress)?),
     };
     Ok(RawImport {
         volume,
@@ -204,7 +205,9 @@ fn decode_all<T: Sample>(
     files: &[PathBuf],
     infos: &[PngInfo],
     shape: [usize; 3],
+    progress: &dyn Progress,
 ) -> Result<Volume<T>> {
+    progress.begin("read PNG slices", shape[0] as u64);
     let mut data = alloc_zeroed::<T>(shape);
     let page_len = shape[1] * shape[2];
     let buf = data.as_slice_mut().expect("fresh array is contiguous");
@@ -238,6 +241,7 @@ fn decode_all<T: Sample>(
                 }
             }
         }
+        progress.advance(1);
     }
     Ok(Volume {
         data,

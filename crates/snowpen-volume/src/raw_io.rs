@@ -16,6 +16,7 @@ use crate::atomic::{write_all, write_file_atomic};
 use crate::error::{io_err, Result, VolumeIoError};
 use crate::sample::{alloc_zeroed, as_bytes_mut, AnyVolume, ByteOrder, Sample, SampleType};
 use crate::{HeaderGeometry, RawImport, Volume};
+use snowpen_core::Progress;
 
 /// Where the data starts in its file.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -64,7 +65,7 @@ fn three<T: Copy>(path: &Path, key: &str, v: Vec<T>) -> Result<[T; 3]> {
 }
 
 /// Reads raw samples into the final array (one allocation), checking the data size first.
-fn read_raw(header: &Path, spec: &RawSpec) -> Result<AnyVolume> {
+fn read_raw(header: &Path, spec: &RawSpec, progress: &dyn Progress) -> Result<AnyVolume> {
     let path = &spec.data_file;
     let len = std::fs::metadata(path)
         .map_err(io_err(path, "stat data file"))?
@@ -117,9 +118,15 @@ fn read_raw(header: &Path, spec: &RawSpec) -> Result<AnyVolume> {
         .map_err(io_err(path, "seek"))?;
     let shape = [nz, ny, nx];
     Ok(match spec.sample {
-        SampleType::U8 => AnyVolume::U8(read_into::<u8>(&mut file, path, shape, spec.order)?),
-        SampleType::U16 => AnyVolume::U16(read_into::<u16>(&mut file, path, shape, spec.order)?),
-        SampleType::F32 => AnyVolume::F32(read_into::<f32>(&mut file, path, shape, spec.order)?),
+        SampleType::U8 => AnyVolume::U8(read_into::<u8>(
+            &mut file, path, shape, spec.order, progress,
+        )?),
+        SampleType::U16 => AnyVolume::U16(read_into::<u16>(
+            &mut file, path, shape, spec.order, progress,
+        )?),
+        SampleType::F32 => AnyVolume::F32(read_into::<f32>(
+            &mut file, path, shape, spec.order, progress,
+        )?),
     })
 }
 
@@ -128,13 +135,19 @@ fn read_into<T: Sample>(
     path: &Path,
     shape: [usize; 3],
     order: ByteOrder,
+    progress: &dyn Progress,
 ) -> Result<Volume<T>> {
     let mut data = alloc_zeroed::<T>(shape);
     let buf = data.as_slice_mut().expect("fresh array is contiguous");
-    file.read_exact(as_bytes_mut(buf))
-        .map_err(io_err(path, "read data"))?;
-    if order != ByteOrder::native() {
-        T::swap_bytes_in_place(buf);
+    progress.begin("read raw slices", shape[0] as u64);
+    // Slice by slice straight into the final buffer (progress per slice, no extra copy).
+    for slice in buf.chunks_mut((shape[1] * shape[2]).max(1)) {
+        file.read_exact(as_bytes_mut(slice))
+            .map_err(io_err(path, "read data"))?;
+        if order != ByteOrder::native() {
+            T::swap_bytes_in_place(slice);
+        }
+        progress.advance(1);
     }
     Ok(Volume {
         data,
@@ -191,7 +204,7 @@ fn to_geometry(spacing_m: [f64; 3], centre_origin_m: Option<[f64; 3]>) -> Option
 // ------------------------------------------------------------------------------------------
 
 /// Reads a MetaImage header (`.mhd` with a separate data file, or `.mha` with `LOCAL` data).
-pub(crate) fn read_mhd(path: &Path) -> Result<RawImport> {
+pub(crate) fn read_mhd(path: &Path, progress: &dyn Progress) -> Result<RawImport> {
     let (lines, header_end) = read_header_lines(path)?;
     let mut fields: Vec<(String, String, usize)> = Vec::new();
     for (no, line) in &lines {
@@ -353,7 +366,7 @@ pub(crate) fn read_mhd(path: &Path) -> Result<RawImport> {
         sample,
         order,
     };
-    let volume = read_raw(path, &spec)?;
+    let volume = read_raw(path, &spec, progress)?;
     let header = spacing.map(|(key, s)| HeaderGeometry {
         voxel_size_m: s,
         origin_m: to_geometry(s, origin_mm.map(|o| o.map(|x| x * 1e-3))),
@@ -419,7 +432,7 @@ fn nrrd_vectors(path: &Path, key: &str, v: &str) -> Result<Vec<[f64; 3]>> {
 }
 
 /// Reads an NRRD header (`.nhdr` with a detached data file, or `.nrrd` with attached data).
-pub(crate) fn read_nrrd(path: &Path) -> Result<RawImport> {
+pub(crate) fn read_nrrd(path: &Path, progress: &dyn Progress) -> Result<RawImport> {
     let (lines, header_end) = read_header_lines(path)?;
     let magic = lines.first().map(|l| l.1.as_str()).unwrap_or("");
     if !magic.starts_with("NRRD000") {
@@ -626,7 +639,7 @@ pub(crate) fn read_nrrd(path: &Path) -> Result<RawImport> {
         sample,
         order,
     };
-    let volume = read_raw(path, &spec)?;
+    let volume = read_raw(path, &spec, progress)?;
     let header = spacing.map(|s| HeaderGeometry {
         voxel_size_m: s,
         origin_m: to_geometry(s, origin),

@@ -20,6 +20,7 @@ use crate::imagej::ImageJInfo;
 use crate::sample::{alloc_zeroed, AnyVolume, ByteOrder, Sample, SampleType};
 use crate::slices::{numbering_notes, sorted_slice_files};
 use crate::{RawImport, Volume};
+use snowpen_core::Progress;
 
 /// Extensions recognised as TIFF slices.
 pub(crate) const TIFF_EXTENSIONS: &[&str] = &["tif", "tiff"];
@@ -270,7 +271,7 @@ fn file_len(path: &Path) -> Result<u64> {
 }
 
 /// Reads a multi-page TIFF file as a z stack (page 0 = slice 0).
-pub(crate) fn read_tiff_file(path: &Path) -> Result<RawImport> {
+pub(crate) fn read_tiff_file(path: &Path, progress: &dyn Progress) -> Result<RawImport> {
     let order = tiff_byte_order(path)?;
     let len = file_len(path)?;
     // Pass 1: classify every page (directories only, no pixel data).
@@ -349,9 +350,9 @@ pub(crate) fn read_tiff_file(path: &Path) -> Result<RawImport> {
     // Pass 2: decode straight into the final buffer.
     let mut dec = open_decoder(path)?;
     let volume = match first.sample {
-        SampleType::U8 => AnyVolume::U8(decode_pages::<u8>(&mut dec, path, shape)?),
-        SampleType::U16 => AnyVolume::U16(decode_pages::<u16>(&mut dec, path, shape)?),
-        SampleType::F32 => AnyVolume::F32(decode_pages::<f32>(&mut dec, path, shape)?),
+        SampleType::U8 => AnyVolume::U8(decode_pages::<u8>(&mut dec, path, shape, progress)?),
+        SampleType::U16 => AnyVolume::U16(decode_pages::<u16>(&mut dec, path, shape, progress)?),
+        SampleType::F32 => AnyVolume::F32(decode_pages::<f32>(&mut dec, path, shape, progress)?),
     };
     Ok(RawImport {
         volume,
@@ -371,7 +372,13 @@ fn placeholder<T>(data: ndarray::Array3<T>) -> Volume<T> {
     }
 }
 
-fn decode_pages<T: TiffSample>(dec: &mut Dec, path: &Path, shape: [usize; 3]) -> Result<Volume<T>> {
+fn decode_pages<T: TiffSample>(
+    dec: &mut Dec,
+    path: &Path,
+    shape: [usize; 3],
+    progress: &dyn Progress,
+) -> Result<Volume<T>> {
+    progress.begin("read TIFF pages", shape[0] as u64);
     let mut data = alloc_zeroed::<T>(shape);
     let page_len = shape[1] * shape[2];
     let buf = data.as_slice_mut().expect("fresh array is contiguous");
@@ -380,12 +387,13 @@ fn decode_pages<T: TiffSample>(dec: &mut Dec, path: &Path, shape: [usize; 3]) ->
             dec.next_image().map_err(|e| tiff_err(path, k, e))?;
         }
         decode_page(dec, path, k, page, shape[2])?;
+        progress.advance(1);
     }
     Ok(placeholder(data))
 }
 
 /// Reads a directory of single-page TIFF slices, in natural order of their names.
-pub(crate) fn read_tiff_dir(dir: &Path) -> Result<RawImport> {
+pub(crate) fn read_tiff_dir(dir: &Path, progress: &dyn Progress) -> Result<RawImport> {
     let files = sorted_slice_files(dir, TIFF_EXTENSIONS)?;
     let mut first: Option<(PageInfo, PageMeta)> = None;
     let mut orders = Vec::with_capacity(files.len());
@@ -444,9 +452,9 @@ pub(crate) fn read_tiff_dir(dir: &Path) -> Result<RawImport> {
     }
     let shape = [files.len(), info.height, info.width];
     let volume = match info.sample {
-        SampleType::U8 => AnyVolume::U8(decode_files::<u8>(&files, shape)?),
-        SampleType::U16 => AnyVolume::U16(decode_files::<u16>(&files, shape)?),
-        SampleType::F32 => AnyVolume::F32(decode_files::<f32>(&files, shape)?),
+        SampleType::U8 => AnyVolume::U8(decode_files::<u8>(&files, shape, progress)?),
+        SampleType::U16 => AnyVolume::U16(decode_files::<u16>(&files, shape, progress)?),
+        SampleType::F32 => AnyVolume::F32(decode_files::<f32>(&files, shape, progress)?),
     };
     Ok(RawImport {
         volume,
@@ -458,13 +466,19 @@ pub(crate) fn read_tiff_dir(dir: &Path) -> Result<RawImport> {
     })
 }
 
-fn decode_files<T: TiffSample>(files: &[PathBuf], shape: [usize; 3]) -> Result<Volume<T>> {
+fn decode_files<T: TiffSample>(
+    files: &[PathBuf],
+    shape: [usize; 3],
+    progress: &dyn Progress,
+) -> Result<Volume<T>> {
+    progress.begin("read TIFF slices", shape[0] as u64);
     let mut data = alloc_zeroed::<T>(shape);
     let page_len = shape[1] * shape[2];
     let buf = data.as_slice_mut().expect("fresh array is contiguous");
     for (f, page) in files.iter().zip(buf.chunks_mut(page_len)) {
         let mut dec = open_decoder(f)?;
         decode_page(&mut dec, f, 0, page, shape[2])?;
+        progress.advance(1);
     }
     Ok(placeholder(data))
 }

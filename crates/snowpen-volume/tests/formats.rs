@@ -391,3 +391,42 @@ fn hdf5_attributes_and_dataset_choice() {
         Err(VolumeIoError::NotThreeD { .. })
     ));
 }
+
+#[test]
+fn progress_counts_one_unit_per_slice() {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    #[derive(Default)]
+    struct Count {
+        total: AtomicU64,
+        done: AtomicU64,
+    }
+    impl snowpen_core::Progress for Count {
+        fn begin(&self, _stage: &str, total: u64) {
+            self.total.store(total, Ordering::SeqCst);
+        }
+        fn advance(&self, n: u64) {
+            self.done.fetch_add(n, Ordering::SeqCst);
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let v = Volume::new(expected_u16((6, 3, 4)), 1e-5).unwrap();
+    let paths = [
+        (dir.path().join("p.tif"), 0),
+        (dir.path().join("p.mhd"), 1),
+        (dir.path().join("png"), 2),
+        (dir.path().join("p.npy"), 3),
+    ];
+    for (p, kind) in &paths {
+        match kind {
+            0 => write_tiff(p, &v, &TiffWriteOptions::default()).unwrap(),
+            1 => snowpen_volume::write_mhd(p, &v).unwrap(),
+            2 => write_png_dir(p, &v).unwrap(),
+            _ => write_npy(p, &v).unwrap(),
+        }
+        let c = Count::default();
+        let im = snowpen_volume::read_volume_with_progress(p, &user(), &c).unwrap();
+        assert_eq!(as_u16(&im), &v.data);
+        assert_eq!(c.total.load(Ordering::SeqCst), 6, "{}", p.display());
+        assert_eq!(c.done.load(Ordering::SeqCst), 6, "{}", p.display());
+    }
+}
