@@ -37,13 +37,22 @@ pub fn measure_bonds(labels: &Volume<u32>) -> Vec<Bond> {
     let voxel_m = labels.voxel_size_m[0];
     let ice = lab.mapv(|l| l > 0);
     let dist: Array3<f32> = edt(ice.view(), [1.0; 3], Outside::Background);
+    let lab_std = lab.as_standard_layout();
+    let flat = lab_std.as_slice().expect("standard layout is contiguous");
+    let dflat = dist.as_slice().expect("fresh array is contiguous");
+    let offs: Vec<isize> = CROFTON_26
+        .iter()
+        .map(|(o, _)| (o[0] * ny as isize + o[1]) * nx as isize + o[2])
+        .collect();
     let per_slice: Vec<HashMap<(u32, u32), Acc>> = (0..nz)
         .into_par_iter()
         .map(|k| {
             let mut m: HashMap<(u32, u32), Acc> = HashMap::new();
             for j in 0..ny {
+                let row = (k * ny + j) * nx;
                 for i in 0..nx {
-                    let la = lab[[k, j, i]];
+                    let p = row + i;
+                    let la = flat[p];
                     if la == 0 {
                         continue;
                     }
@@ -51,16 +60,16 @@ pub fn measure_bonds(labels: &Volume<u32>) -> Vec<Bond> {
                         let (kk, jj, ii) =
                             (k as isize + o[0], j as isize + o[1], i as isize + o[2]);
                         if kk < 0
+                            || kk >= nz as isize
                             || jj < 0
                             || ii < 0
-                            || kk >= nz as isize
                             || jj >= ny as isize
                             || ii >= nx as isize
                         {
                             continue;
                         }
-                        let q = [kk as usize, jj as usize, ii as usize];
-                        let lb = lab[q];
+                        let q = (p as isize + offs[d]) as usize;
+                        let lb = flat[q];
                         if lb == 0 || lb == la {
                             continue;
                         }
@@ -71,10 +80,10 @@ pub fn measure_bonds(labels: &Volume<u32>) -> Vec<Bond> {
                         } else {
                             acc.backward[d] += 1;
                         }
-                        acc.mid2[0] += (i + q[2]) as i64;
-                        acc.mid2[1] += (j + q[1]) as i64;
-                        acc.mid2[2] += (k + q[0]) as i64;
-                        acc.neck = acc.neck.max(dist[[k, j, i]].min(dist[q]));
+                        acc.mid2[0] += (i as isize + ii) as i64;
+                        acc.mid2[1] += (j as isize + jj) as i64;
+                        acc.mid2[2] += (k as isize + kk) as i64;
+                        acc.neck = acc.neck.max(dflat[p].min(dflat[q]));
                     }
                 }
             }
