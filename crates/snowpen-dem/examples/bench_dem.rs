@@ -181,8 +181,8 @@ fn main() {
     let cs = std::mem::size_of::<ContactState>() as f64;
     let co = std::mem::size_of::<ContactOutput>() as f64;
     // Contact kernel: pair ids (8) + state read/write (2·cs) + output write (co) + event (1);
-    // accumulation: output + normal read from both sides (2·(co + 24)) + transposed index (4).
-    let per_contact = 8.0 + 2.0 * cs + co + 1.0 + 2.0 * (co + 24.0) + 4.0;
+    // accumulation: output read from both sides (2·co) + transposed index (4).
+    let per_contact = 8.0 + 2.0 * cs + co + 1.0 + 2.0 * co + 4.0;
     // Per sphere: position/velocity/offset/radius/clump reads, position/velocity writes,
     // force/torque write+read, Verlet reference read (≈ 8 × 24 + 8 + 4 + 2·48).
     let per_sphere = 8.0 * 24.0 + 12.0 + 96.0;

@@ -765,6 +765,7 @@ impl<L: ContactLaw> Solver<L> {
                         out[k] = ContactOutput {
                             force_n: r.force_n.into(),
                             overlap_m: un,
+                            normal_cross_force_n: n.cross(&r.force_n).into(),
                         };
                         ev[k] = r.event as u8;
                         if r.event != ContactEvent::None {
@@ -849,6 +850,7 @@ impl<L: ContactLaw> Solver<L> {
                         out[k] = ContactOutput {
                             force_n: res.force_n.into(),
                             overlap_m: un,
+                            normal_cross_force_n: n.cross(&res.force_n).into(),
                         };
                         ev[k] = res.event as u8;
                         acc.elastic_j += res.elastic_j;
@@ -880,28 +882,20 @@ impl<L: ContactLaw> Solver<L> {
                     let r = sp.radius_m[s];
                     let mut f = V3::zeros();
                     let mut t = V3::zeros();
-                    for idx in by_i[s] as usize..by_i[s + 1] as usize {
-                        let o = &c.output[idx];
-                        let fc = v3(o.force_n);
-                        let n = v3(c.state[idx].normal);
-                        f -= fc;
-                        // arm (r − u_n/2) n, force −F.
-                        t -= ((r - 0.5 * o.overlap_m) * n).cross(&fc);
+                    for o in &c.output[by_i[s] as usize..by_i[s + 1] as usize] {
+                        // Force −F at arm (r − u_n/2) n.
+                        f -= v3(o.force_n);
+                        t -= (r - 0.5 * o.overlap_m) * v3(o.normal_cross_force_n);
                     }
                     for &idx in &by_j_list[by_j[s] as usize..by_j[s + 1] as usize] {
-                        let idx = idx as usize;
-                        let o = &c.output[idx];
-                        let fc = v3(o.force_n);
-                        let n = v3(c.state[idx].normal);
-                        f += fc;
-                        t -= ((r - 0.5 * o.overlap_m) * n).cross(&fc);
+                        let o = &c.output[idx as usize];
+                        // Force +F at arm −(r − u_n/2) n.
+                        f += v3(o.force_n);
+                        t -= (r - 0.5 * o.overlap_m) * v3(o.normal_cross_force_n);
                     }
-                    for idx in bnd[s] as usize..bnd[s + 1] as usize {
-                        let o = &b.output[idx];
-                        let fc = v3(o.force_n);
-                        let n = v3(b.state[idx].normal);
-                        f += fc;
-                        t -= ((r - 0.5 * o.overlap_m) * n).cross(&fc);
+                    for o in &b.output[bnd[s] as usize..bnd[s + 1] as usize] {
+                        f += v3(o.force_n);
+                        t -= (r - 0.5 * o.overlap_m) * v3(o.normal_cross_force_n);
                     }
                     fo[k] = f;
                     to[k] = t;

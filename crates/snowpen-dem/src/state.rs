@@ -110,6 +110,9 @@ pub struct ContactOutput {
     pub force_n: [f64; 3],
     /// Normal overlap u_n = R1 + R2 − distance (sphere pair) or R − distance (boundary) [m].
     pub overlap_m: f64,
+    /// n × force [N]: the torque on sphere k about its centre is −(R_k − u_n/2)·(n × F), so the
+    /// accumulation needs neither the normal nor a cross product.
+    pub normal_cross_force_n: [f64; 3],
 }
 
 /// A list of contacts sorted by (body 1, body 2). For sphere pairs body 1 < body 2 are sphere
@@ -618,6 +621,7 @@ impl State {
                 ContactOutput {
                     force_n: [0.0; 3],
                     overlap_m: un,
+                    normal_cross_force_n: [0.0; 3],
                 },
             ));
         }
