@@ -32,7 +32,8 @@ pub fn interface_voxels(
                         continue;
                     }
                     for d in &dirs {
-                        let (k2, j2, i2) = (k as isize + d[0], j as isize + d[1], i as isize + d[2]);
+                        let (k2, j2, i2) =
+                            (k as isize + d[0], j as isize + d[1], i as isize + d[2]);
                         if k2 < 0 || j2 < 0 || i2 < 0 {
                             continue;
                         }

@@ -20,9 +20,9 @@
 use crate::rigid::clump_from_spheres;
 use crate::stage::find_bond_pairs;
 use crate::PackingError;
+use rayon::prelude::*;
 use snowpen_core::{Clump, Packing, PackingBond, Sphere};
 use std::collections::{BTreeMap, BTreeSet};
-use rayon::prelude::*;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -236,7 +236,11 @@ fn create(path: &Path) -> Result<std::io::BufWriter<std::fs::File>, PackingError
         })
 }
 
-fn write_lines(path: &Path, header: &str, lines: impl Iterator<Item = String>) -> Result<(), PackingError> {
+fn write_lines(
+    path: &Path,
+    header: &str,
+    lines: impl Iterator<Item = String>,
+) -> Result<(), PackingError> {
     let io = |source| PackingError::Io {
         path: path.to_path_buf(),
         source,
@@ -250,7 +254,11 @@ fn write_lines(path: &Path, header: &str, lines: impl Iterator<Item = String>) -
 }
 
 /// Writes the external CSV form: spheres and bonds (area only; sphere pairs are not part of it).
-pub fn write_external_csv(packing: &Packing, spheres: &Path, bonds: &Path) -> Result<(), PackingError> {
+pub fn write_external_csv(
+    packing: &Packing,
+    spheres: &Path,
+    bonds: &Path,
+) -> Result<(), PackingError> {
     write_lines(
         spheres,
         SPHERES_HEADER,
@@ -261,13 +269,18 @@ pub fn write_external_csv(packing: &Packing, spheres: &Path, bonds: &Path) -> Re
             )
         }),
     )?;
-    let mut all: Vec<(u32, u32, f64)> = packing.bonds.iter().map(|b| (b.a, b.b, b.area_m2)).collect();
+    let mut all: Vec<(u32, u32, f64)> = packing
+        .bonds
+        .iter()
+        .map(|b| (b.a, b.b, b.area_m2))
+        .collect();
     // Lost bonds have no area in the artifact; they are not part of the external form.
     all.sort_by_key(|x| (x.0, x.1));
     write_lines(
         bonds,
         BONDS_HEADER,
-        all.into_iter().map(|(a, b, area)| format!("{a},{b},{area:?}")),
+        all.into_iter()
+            .map(|(a, b, area)| format!("{a},{b},{area:?}")),
     )
 }
 
@@ -329,7 +342,9 @@ pub fn read_packing(dir: &Path) -> Result<Packing, PackingError> {
     let ct = Table::read(&dir.join("clumps.csv"), CLUMPS_HEADER)?;
     let mut clumps = Vec::new();
     for row in &ct.rows {
-        let v: Vec<f64> = (1..17).map(|c| ct.f64_at(row, c)).collect::<Result<_, _>>()?;
+        let v: Vec<f64> = (1..17)
+            .map(|c| ct.f64_at(row, c))
+            .collect::<Result<_, _>>()?;
         let id = ct.u32_at(row, 0)?;
         if !ids.contains(&id) {
             return Err(ct.err(row.0, 0, format!("clump {id} has no sphere")));
@@ -339,7 +354,11 @@ pub fn read_packing(dir: &Path) -> Result<Packing, PackingError> {
             mass_kg: v[0],
             center_of_mass_m: [v[1], v[2], v[3]],
             principal_moments_kg_m2: [v[4], v[5], v[6]],
-            principal_axes: [[v[7], v[8], v[9]], [v[10], v[11], v[12]], [v[13], v[14], v[15]]],
+            principal_axes: [
+                [v[7], v[8], v[9]],
+                [v[10], v[11], v[12]],
+                [v[13], v[14], v[15]],
+            ],
         });
     }
     let clump_ids: BTreeSet<u32> = clumps.iter().map(|c| c.id).collect();
@@ -362,9 +381,15 @@ pub fn read_packing(dir: &Path) -> Result<Packing, PackingError> {
             pt.u32_at(row, 3)?,
         );
         for (col, idx, clump) in [(2, i, a), (3, j, b)] {
-            let ok = ranges.get(&clump).is_some_and(|r| r.contains(&(idx as usize)));
+            let ok = ranges
+                .get(&clump)
+                .is_some_and(|r| r.contains(&(idx as usize)));
             if !ok {
-                return Err(pt.err(row.0, col, format!("sphere {idx} is not a sphere of clump {clump}")));
+                return Err(pt.err(
+                    row.0,
+                    col,
+                    format!("sphere {idx} is not a sphere of clump {clump}"),
+                ));
             }
         }
         pairs.entry((a, b)).or_default().push((i, j));

@@ -83,7 +83,7 @@ impl GrainPatch {
     /// Medial balls: grain voxels p such that no 26-neighbour q has d(q) ≥ d(p) + |q − p| − margin
     /// (the ball of q would contain the ball of p, up to `margin_vox`). Radius = d(p) − `shrink_vox`
     /// (balls of non-positive radius are dropped). Sorted by decreasing radius, then by raster
-    /// order `(z, y, x)` of the centre voxel.
+    /// order `(z, y, x)` of the centre voxel. The voxel of largest d is always included.
     pub fn medial_balls(&self, margin_vox: f64, shrink_vox: f64) -> Vec<Ball> {
         const EPS: f64 = 1e-9;
         let (nz, ny, nx) = self.mask.dim();
@@ -100,6 +100,14 @@ impl GrainPatch {
             }
         }
         let mut balls = Vec::new();
+        // The voxel of largest d (first in raster order) is always a centre: no neighbour can
+        // contain its ball, whatever the margin.
+        let mut top = (f64::NEG_INFINITY, [0usize; 3]);
+        for ((k, j, i), &m) in self.mask.indexed_iter() {
+            if m && d[[k, j, i]] > top.0 {
+                top = (d[[k, j, i]], [k, j, i]);
+            }
+        }
         // Margin voxels are never grain voxels, so every neighbour index is in range.
         for k in 1..nz - 1 {
             for j in 1..ny - 1 {
@@ -117,7 +125,7 @@ impl GrainPatch {
                         ]];
                         best = best.max(q - len);
                     }
-                    if dp - best > margin_vox.max(EPS) {
+                    if dp - best > margin_vox.max(EPS) || [k, j, i] == top.1 {
                         let r = dp - shrink_vox;
                         if r > 0.0 {
                             balls.push(Ball {
@@ -137,7 +145,10 @@ impl GrainPatch {
 
 /// Bounding boxes of labels `1..=max_label` (index = label; `None` if absent) and the first voxel
 /// `(z, y, x)` of every label (to report unknown labels).
-pub fn label_boxes(labels: ArrayView3<u32>, max_label: u32) -> (Vec<Option<BBox>>, Vec<[usize; 3]>) {
+pub fn label_boxes(
+    labels: ArrayView3<u32>,
+    max_label: u32,
+) -> (Vec<Option<BBox>>, Vec<[usize; 3]>) {
     let mut boxes: Vec<Option<BBox>> = vec![None; max_label as usize + 1];
     let mut first = vec![[usize::MAX; 3]; max_label as usize + 1];
     for ((k, j, i), &l) in labels.indexed_iter() {

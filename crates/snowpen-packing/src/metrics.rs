@@ -38,6 +38,7 @@ impl ShapeCounts {
 
 /// Voxelises the union of `balls` (voxel units) on the patch's box refined `s` times per axis
 /// (a sub-voxel is in U if its centre lies strictly inside a ball) and compares it with the grain.
+/// Balls must be centred in the grain with radius ≤ their distance-map value (as the packing's).
 pub fn shape_counts(patch: &GrainPatch, balls: &[Ball], s: u32, voxel_m: f64) -> ShapeCounts {
     let (nz, ny, nx) = patch.mask.dim();
     let s = s as usize;
@@ -56,8 +57,25 @@ pub fn shape_counts(patch: &GrainPatch, balls: &[Ball], s: u32, voxel_m: f64) ->
         patch.corner[1] as f64,
         patch.corner[0] as f64,
     ];
+    // Only sub-voxels of the grain and of its one-voxel shell are tested: a ball centred in
+    // the grain with r ≤ d(centre) cannot reach farther.
+    let mut shell = patch.mask.clone();
+    for ((k, j, i), &m) in patch.mask.indexed_iter() {
+        if m {
+            for dk in 0..3 {
+                for dj in 0..3 {
+                    for di in 0..3 {
+                        shell[[k + dk - 1, j + dj - 1, i + di - 1]] = true;
+                    }
+                }
+            }
+        }
+    }
     let (mut missed, mut excess) = (0u64, 0u64);
     for ((k, j, i), u) in union.indexed_iter_mut() {
+        if !shell[[k / s, j / s, i / s]] {
+            continue;
+        }
         let q = [
             base[0] + (i as f64 + 0.5) / s as f64,
             base[1] + (j as f64 + 0.5) / s as f64,

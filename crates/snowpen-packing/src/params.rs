@@ -10,12 +10,32 @@ pub enum DeletionRule {
     /// Nested farthest-first thinning (default): a D-independent greedy order gives every sphere
     /// an insertion level λ; the spheres kept at rate D are exactly those with λ > D. Monotone by
     /// construction: a larger D (or R_min) keeps a subset.
-    #[default]
     Nested,
     /// The literal sweep of science.md §3.2: by decreasing radius, keep sphere i and delete every
     /// not-yet-kept j with |c_j − c_i| < D·r_i. Not monotone in D in general (see the docs);
     /// kept for comparison.
     RadiusSweep,
+    /// Volume-aware: the medial balls ≥ R_min are ordered by lazy greedy marginal coverage of
+    /// the grain's voxels (ties: larger radius first); rate D deletes the last fraction D of that
+    /// order (keeps the first ⌈(1 − D)·n⌉, at least one). D = 0 keeps all; the kept set is nested
+    /// in D, and its size is non-increasing in D and in R_min (default: best accuracy per sphere).
+    #[default]
+    Coverage,
+}
+
+/// How the union of a grain's spheres is made connected after thinning.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ConnectMode {
+    /// Re-insert the shortest chains of deleted medial balls (≥ R_min first) joining the
+    /// largest ball's component to the others (default).
+    #[default]
+    Bridge,
+    /// Keep only the component of the largest ball (drops detached balls). With the nested rule
+    /// this keeps the result exactly nested in D and R_min.
+    DropDetached,
+    /// Leave the union as thinned (may be disconnected; reported).
+    Off,
 }
 
 /// User parameters of the packing stage. Every field has a documented default ([`Default`]).
@@ -23,10 +43,10 @@ pub enum DeletionRule {
 #[serde(default, deny_unknown_fields)]
 pub struct PackingParams {
     /// Deletion rate D ∈ [0, 1] (dimensionless). 0 keeps every medial sphere; larger values
-    /// delete more (a kept sphere i removes the spheres whose centres lie within D·r_i of its
-    /// centre). Default **0.7**.
+    /// delete more; its exact meaning depends on [`PackingParams::rule`]. Default **0.75**.
     pub d: f64,
-    /// R_min: smallest sphere radius kept, in voxels (≥ 0). Default **2**.
+    /// R_min: smallest sphere radius kept, in voxels (≥ 0). Default **1** (no filter: medial
+    /// radii are ≥ 1 voxel; see docs/packing.md for the cost/accuracy trade-off).
     /// The largest sphere of a grain is kept even if it is smaller.
     pub r_min_vox: f64,
     /// Detection tolerance for sphere pairs across a bond, in voxels (≥ 0): spheres i of grain a
@@ -38,10 +58,19 @@ pub struct PackingParams {
     /// instead of overlapping by up to one voxel. Default **0**.
     pub radius_shrink_vox: f64,
     /// Medial-axis pruning margin, in voxels (≥ 0): voxel p is a medial centre only if
-    /// d(p) − max_q (d(q) − |q − p|) > margin over its 26 neighbours q. Default **0**.
+    /// d(p) − max_q (d(q) − |q − p|) > margin over its 26 neighbours q. With margin 0 the local
+    /// test keeps most voxels near curved surfaces (no 26-direction is exactly along the distance
+    /// gradient); ridge voxels of the medial axis have a margin of ≈ 1 (sheets, lines) to 2
+    /// (centres of balls). Default **0.5**.
     pub medial_margin_vox: f64,
-    /// Thinning rule for D. Default [`DeletionRule::Nested`].
+    /// Re-insert, for every bond that the thinning lost, the medial sphere pair across it with
+    /// the largest smaller radius (ignoring D and R_min), so that every bond of the grains stage
+    /// keeps at least one sphere pair when the medial spheres allow it. Default **true**.
+    pub keep_bonds: bool,
+    /// Thinning rule for D. Default [`DeletionRule::Coverage`].
     pub rule: DeletionRule,
+    /// Connectivity enforcement. Default [`ConnectMode::Bridge`].
+    pub connect: ConnectMode,
     /// Compute the accuracy metrics (volume, symmetric-difference and surface error) per grain.
     /// Default **true**.
     pub compute_metrics: bool,
@@ -53,12 +82,14 @@ pub struct PackingParams {
 impl Default for PackingParams {
     fn default() -> Self {
         Self {
-            d: 0.7,
-            r_min_vox: 2.0,
+            d: 0.75,
+            r_min_vox: 1.0,
             bond_tolerance_vox: 0.5,
             radius_shrink_vox: 0.0,
-            medial_margin_vox: 0.0,
-            rule: DeletionRule::Nested,
+            medial_margin_vox: 0.5,
+            keep_bonds: true,
+            rule: DeletionRule::Coverage,
+            connect: ConnectMode::Bridge,
             compute_metrics: true,
             metrics_supersampling: 1,
         }

@@ -50,7 +50,8 @@ impl Moments {
         for a in 0..3 {
             for b in 0..3 {
                 let delta = if a == b { 1.0 } else { 0.0 };
-                inertia[a][b] = mass * (tr * delta - cov[a][b]) + if a == b { own * n } else { 0.0 };
+                inertia[a][b] =
+                    mass * (tr * delta - cov[a][b]) + if a == b { own * n } else { 0.0 };
             }
         }
         let center = [ref_m[0] + mean[0], ref_m[1] + mean[1], ref_m[2] + mean[2]];
@@ -148,7 +149,10 @@ pub const MAX_CELLS_PER_AXIS: f64 = 96.0;
 /// of the clump's bounding box) over the bounding box; a cell counts if its centre lies in at
 /// least one sphere. Ice density. Relative mass error is O(h / r): ≈ 1 % for two overlapping spheres at h = r/8 (tested).
 pub fn clump_from_spheres(id: u32, spheres: &[Sphere]) -> Clump {
-    let r_min = spheres.iter().map(|s| s.radius_m).fold(f64::INFINITY, f64::min);
+    let r_min = spheres
+        .iter()
+        .map(|s| s.radius_m)
+        .fold(f64::INFINITY, f64::min);
     let r_max = spheres.iter().map(|s| s.radius_m).fold(0.0, f64::max);
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];
@@ -160,7 +164,9 @@ pub fn clump_from_spheres(id: u32, spheres: &[Sphere]) -> Clump {
     }
     let l_max = (0..3).map(|a| hi[a] - lo[a]).fold(0.0, f64::max);
     let h = (r_min / CELLS_PER_MIN_RADIUS).max(l_max / MAX_CELLS_PER_AXIS);
-    let n: Vec<usize> = (0..3).map(|a| ((hi[a] - lo[a]) / h).ceil().max(1.0) as usize).collect();
+    let n: Vec<usize> = (0..3)
+        .map(|a| ((hi[a] - lo[a]) / h).ceil().max(1.0) as usize)
+        .collect();
     // Power-distance lift: nearest lifted centre = sphere of minimal |q − c|² − r².
     let lifted: Vec<[f64; 4]> = spheres
         .iter()

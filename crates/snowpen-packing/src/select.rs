@@ -4,8 +4,10 @@
 
 use crate::index::PointIndex;
 use crate::medial::Ball;
-use crate::params::DeletionRule;
+use crate::medial::GrainPatch;
+use crate::params::{ConnectMode, DeletionRule};
 use std::cmp::Ordering;
+use std::cmp::Reverse;
 use std::collections::{BinaryHeap, VecDeque};
 
 /// Heap entry of the nested thinning: larger ρ first, then larger radius, then smaller index.
@@ -139,10 +141,76 @@ pub struct Thinned {
     pub connected: bool,
 }
 
-/// Applies the rule at rate `d`, the R_min filter (`r_min` voxels; ball 0 always kept), then
-/// re-inserts deleted balls until the union is connected (bridges from balls ≥ R_min first,
-/// then from any medial ball).
-pub fn thin(balls: &[Ball], rule: DeletionRule, d: f64, r_min: f64) -> Thinned {
+/// Lazy greedy order of `candidates` (indices into `balls`, ascending) by marginal coverage of
+/// the grain voxels of `patch`: each step takes the ball covering the most not-yet-covered voxel
+/// centres (ties: lower index = larger radius). Balls that add nothing come last, in index order.
+pub fn coverage_order(balls: &[Ball], candidates: &[usize], patch: &GrainPatch) -> Vec<usize> {
+    let (nz, ny, nx) = patch.mask.dim();
+    let corner = patch.corner;
+    let lists: Vec<Vec<u32>> = candidates
+        .iter()
+        .map(|&c| {
+            let b = &balls[c];
+            // Patch index of coordinate x (voxel units): x − corner − ½.
+            let pc = [
+                b.center[2] - corner[0] as f64 - 0.5,
+                b.center[1] - corner[1] as f64 - 0.5,
+                b.center[0] - corner[2] as f64 - 0.5,
+            ];
+            let r = b.radius;
+            let r2 = r * r * (1.0 - 1e-9);
+            let rng = |a: usize, n: usize| {
+                let lo = (pc[a] - r).floor().max(0.0) as usize;
+                let hi = ((pc[a] + r).ceil() as usize).min(n - 1);
+                lo..=hi
+            };
+            let mut v = Vec::new();
+            for k in rng(0, nz) {
+                for j in rng(1, ny) {
+                    for i in rng(2, nx) {
+                        let d2 = (k as f64 - pc[0]).powi(2)
+                            + (j as f64 - pc[1]).powi(2)
+                            + (i as f64 - pc[2]).powi(2);
+                        if d2 < r2 && patch.mask[[k, j, i]] {
+                            v.push(((k * ny + j) * nx + i) as u32);
+                        }
+                    }
+                }
+            }
+            v
+        })
+        .collect();
+    let mut covered = vec![false; nz * ny * nx];
+    let mut heap: BinaryHeap<(usize, Reverse<usize>)> = lists
+        .iter()
+        .enumerate()
+        .map(|(t, l)| (l.len(), Reverse(t)))
+        .collect();
+    let mut order = Vec::with_capacity(candidates.len());
+    while let Some((bound, Reverse(t))) = heap.pop() {
+        let gain = lists[t].iter().filter(|&&v| !covered[v as usize]).count();
+        if gain == bound {
+            order.push(candidates[t]);
+            for &v in &lists[t] {
+                covered[v as usize] = true;
+            }
+        } else {
+            heap.push((gain, Reverse(t)));
+        }
+    }
+    order
+}
+
+/// Applies the rule at rate `d` and the R_min filter (`r_min` voxels; ball 0 always kept), then
+/// enforces connectivity per `connect`. `patch` (the grain) is needed by [`DeletionRule::Coverage`].
+pub fn thin(
+    balls: &[Ball],
+    rule: DeletionRule,
+    d: f64,
+    r_min: f64,
+    connect: ConnectMode,
+    patch: &GrainPatch,
+) -> Thinned {
     if balls.is_empty() {
         return Thinned {
             kept: Vec::new(),
@@ -156,6 +224,16 @@ pub fn thin(balls: &[Ball], rule: DeletionRule, d: f64, r_min: f64) -> Thinned {
     let by_rule = match rule {
         DeletionRule::Nested => nested_keep(balls, &index, d),
         DeletionRule::RadiusSweep => sweep_keep(balls, &index, d),
+        DeletionRule::Coverage => {
+            let eligible: Vec<usize> = (0..balls.len())
+                .filter(|&i| i == 0 || balls[i].radius >= r_min)
+                .collect();
+            let order = coverage_order(balls, &eligible, patch);
+            let m = (((1.0 - d) * eligible.len() as f64).ceil() as usize).clamp(1, eligible.len());
+            let mut k = order[..m].to_vec();
+            k.sort_unstable();
+            k
+        }
     };
     let mut keep = vec![false; balls.len()];
     for i in by_rule {
@@ -164,20 +242,55 @@ pub fn thin(balls: &[Ball], rule: DeletionRule, d: f64, r_min: f64) -> Thinned {
         }
     }
     keep[0] = true;
+    let r = match connect {
+        ConnectMode::Bridge => reconnect(balls, &mut keep, &index, r_min),
+        ConnectMode::DropDetached => {
+            let comp = components(balls, &keep, &index, balls[0].radius);
+            for i in 0..balls.len() {
+                keep[i] = keep[i] && comp[i] == comp[0];
+            }
+            Thinned {
+                kept: Vec::new(),
+                bridging: 0,
+                bridging_below_r_min: 0,
+                connected: true,
+            }
+        }
+        ConnectMode::Off => {
+            let comp = components(balls, &keep, &index, balls[0].radius);
+            Thinned {
+                kept: Vec::new(),
+                bridging: 0,
+                bridging_below_r_min: 0,
+                connected: (0..balls.len()).all(|i| !keep[i] || comp[i] == comp[0]),
+            }
+        }
+    };
+    Thinned {
+        kept: (0..balls.len()).filter(|&i| keep[i]).collect(),
+        ..r
+    }
+}
+
+/// Re-inserts balls until the union of the balls marked in `keep` is connected: repeatedly the
+/// shortest chain of non-kept balls (first only balls ≥ `r_min`, then any) joining the component
+/// of ball 0 to another component. Returns the counts (`kept` left empty); `index` indexes all
+/// ball centres.
+pub fn reconnect(balls: &[Ball], keep: &mut [bool], index: &PointIndex<3>, r_min: f64) -> Thinned {
     let mut bridging = 0;
     let mut bridging_below = 0;
     let r_max = balls[0].radius;
     let mut connected = false;
     for tier in 0..2 {
         loop {
-            let comp = components(balls, &keep, &index, r_max);
+            let comp = components(balls, keep, index, r_max);
             let main = comp[0];
             if (0..balls.len()).all(|i| !keep[i] || comp[i] == main) {
                 connected = true;
                 break;
             }
             let allowed = |i: usize| keep[i] || tier == 1 || balls[i].radius >= r_min;
-            match bridge_path(balls, &keep, &comp, main, &index, r_max, allowed) {
+            match bridge_path(balls, keep, &comp, main, index, r_max, allowed) {
                 Some(path) => {
                     for i in path {
                         keep[i] = true;
@@ -195,7 +308,7 @@ pub fn thin(balls: &[Ball], rule: DeletionRule, d: f64, r_min: f64) -> Thinned {
         }
     }
     Thinned {
-        kept: (0..balls.len()).filter(|&i| keep[i]).collect(),
+        kept: Vec::new(),
         bridging,
         bridging_below_r_min: bridging_below,
         connected,
@@ -290,10 +403,10 @@ mod tests {
     /// (A deletes B only at 0.7; B would have deleted C and E).
     fn counterexample() -> Vec<Ball> {
         vec![
-            ball(0.0, 0.0, 0.0, 10.0),  // A
-            ball(6.0, 0.0, 0.0, 9.9),   // B: 6 from A
-            ball(6.0, 4.9, 0.0, 9.5),   // C: 4.9 from B, 7.75 from A
-            ball(6.0, -4.9, 0.0, 9.4),  // E: 4.9 from B, 9.8 from C
+            ball(0.0, 0.0, 0.0, 10.0), // A
+            ball(6.0, 0.0, 0.0, 9.9),  // B: 6 from A
+            ball(6.0, 4.9, 0.0, 9.5),  // C: 4.9 from B, 7.75 from A
+            ball(6.0, -4.9, 0.0, 9.4), // E: 4.9 from B, 9.8 from C
         ]
     }
 
@@ -318,7 +431,9 @@ mod tests {
     fn nested_rule_is_nested_and_covers_on_random_balls() {
         let mut s = 7u64;
         let mut rnd = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (s >> 11) as f64 / (1u64 << 53) as f64
         };
         let mut balls: Vec<Ball> = (0..400)
@@ -354,10 +469,28 @@ mod tests {
             .collect();
         balls.sort_by(|a, b| b.radius.total_cmp(&a.radius));
         // R_min = 2 removes the small ones; the two ends then do not overlap (gap ≥ 6 - 6).
-        let t = thin(&balls, DeletionRule::Nested, 0.0, 2.0);
+        let labels = ndarray::Array3::<u32>::from_elem((3, 3, 3), 1);
+        let patch = GrainPatch::new(
+            labels.view(),
+            1,
+            crate::medial::BBox {
+                lo: [0; 3],
+                hi: [2; 3],
+            },
+        );
+        let t = thin(
+            &balls,
+            DeletionRule::Nested,
+            0.0,
+            2.0,
+            ConnectMode::Bridge,
+            &patch,
+        );
         assert!(t.connected);
         assert!(t.bridging_below_r_min >= 1);
-        let no_bridge: Vec<usize> = (0..balls.len()).filter(|&i| balls[i].radius >= 2.0).collect();
+        let no_bridge: Vec<usize> = (0..balls.len())
+            .filter(|&i| balls[i].radius >= 2.0)
+            .collect();
         assert!(t.kept.len() > no_bridge.len());
     }
 }

@@ -6,7 +6,7 @@ use crate::medial::{label_boxes, Ball, GrainPatch};
 use crate::metrics::{shape_counts, ShapeCounts};
 use crate::params::{PackingParams, ValidPackingParams};
 use crate::rigid::clump_from_grain;
-use crate::select::thin;
+use crate::select::{reconnect, thin};
 use crate::PackingError;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -53,10 +53,23 @@ pub struct GrainReport {
     pub bridging_spheres: usize,
     /// Of those, spheres below R_min.
     pub bridging_below_r_min: usize,
+    /// Spheres re-inserted to keep a bond ([`PackingParams::keep_bonds`]).
+    pub bond_spheres: usize,
     /// Whether the union of the kept spheres is connected.
     pub connected: bool,
     /// Voxel comparison of the union of spheres with the grain (if metrics were computed).
     pub shape: Option<ShapeCounts>,
+}
+
+/// Wall time of the phases of [`run`] [s].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct PhaseTimings {
+    /// Validation, per-grain distance maps, medial balls and thinning.
+    pub medial_and_thinning: f64,
+    /// Interface voxels, sphere pairs, bond re-insertion.
+    pub bonds: f64,
+    /// Accuracy metrics.
+    pub metrics: f64,
 }
 
 /// Report of one packing run (serde: written next to the artifact).
@@ -102,8 +115,14 @@ pub struct PackingReport {
     pub bridging_spheres: usize,
     /// Of those, spheres below R_min.
     pub bridging_below_r_min: usize,
+    /// Bonds that the thinning alone lost (before [`PackingParams::keep_bonds`] re-inserted pairs).
+    pub lost_bonds_by_thinning: Vec<(u32, u32)>,
+    /// Spheres re-inserted to keep bonds, all grains.
+    pub bond_spheres_added: usize,
     /// Wall time of the stage [s] (not deterministic; everything else is).
     pub runtime_s: f64,
+    /// Wall time per phase [s] (not deterministic).
+    pub timings_s: PhaseTimings,
     /// Per-grain figures, by grain id.
     pub grains: Vec<GrainReport>,
 }
@@ -159,51 +178,133 @@ pub fn run(
     }
 
     progress.begin("packing", grains.len() as u64);
-    let per_grain: Vec<(Vec<Ball>, GrainReport)> = grains
+    let mut work: Vec<GrainWork> = grains
         .par_iter()
         .map(|g| {
             let bbox = boxes[g.id as usize].expect("checked above");
-            let out = pack_grain(labels, g.id, bbox, p, voxel_m);
+            let w = thin_grain(labels, g.id, bbox, p);
             progress.advance(1);
-            out
+            w
         })
         .collect();
+    let t_thin = t0.elapsed().as_secs_f64();
 
-    // Spheres in metres, grouped by grain id.
-    let mut spheres = Vec::new();
-    let mut ranges = BTreeMap::new();
-    for (g, (balls, _)) in grains.iter().zip(&per_grain) {
-        let start = spheres.len();
-        for b in balls {
-            spheres.push(Sphere {
-                center_m: [
-                    labels.origin_m[0] + b.center[0] * voxel_m,
-                    labels.origin_m[1] + b.center[1] * voxel_m,
-                    labels.origin_m[2] + b.center[2] * voxel_m,
-                ],
-                radius_m: b.radius * voxel_m,
-                clump: g.id,
-            });
-        }
-        ranges.insert(g.id, start..spheres.len());
-    }
-    let clumps = grains.iter().map(|g| clump_from_grain(g)).collect();
-
+    // Bonds, in voxel units (centres [x, y, z] of voxel (k, j, i) at (i + ½, j + ½, k + ½)).
+    let t1 = Instant::now();
     let interfaces = if input.bonds.is_empty() {
         BTreeMap::new()
     } else {
-        interface_voxels(labels.data.view(), |k, j, i| labels.voxel_center_m(k, j, i))
+        interface_voxels(labels.data.view(), |k, j, i| {
+            [i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5]
+        })
     };
-    let (bonds, lost) = find_bond_pairs(
-        &spheres,
+    let bond_list: Vec<(u32, u32, f64)> =
+        input.bonds.iter().map(|b| (b.a, b.b, b.area_m2)).collect();
+    let check = Some((&interfaces, 1.0 + p.bond_tolerance_vox));
+    let (spheres_vox, ranges) = assemble(&work);
+    let (mut bonds, mut lost) = find_bond_pairs(
+        &spheres_vox,
         &ranges,
-        input.bonds.iter().map(|b| (b.a, b.b, b.area_m2)),
-        p.bond_tolerance_vox * voxel_m,
-        Some((&interfaces, (1.0 + p.bond_tolerance_vox) * voxel_m)),
+        bond_list.iter().copied(),
+        p.bond_tolerance_vox,
+        check,
     );
+    let lost_by_thinning = lost.clone();
+    let mut bond_spheres_added = 0;
+    let mut spheres_vox = spheres_vox;
+    if p.keep_bonds && !lost.is_empty() {
+        let pos: BTreeMap<u32, usize> = work.iter().enumerate().map(|(i, w)| (w.id, i)).collect();
+        for &(a, b) in &lost {
+            let (wa, wb) = (&work[pos[&a]], &work[pos[&b]]);
+            if let Some((i, j)) = best_medial_pair(wa, wb, p.bond_tolerance_vox, &interfaces) {
+                for (g, m) in [(pos[&a], i), (pos[&b], j)] {
+                    if !work[g].keep[m] {
+                        work[g].keep[m] = true;
+                        work[g].report.bond_spheres += 1;
+                        bond_spheres_added += 1;
+                    }
+                }
+            }
+        }
+        // The added spheres may leave a union disconnected: repair those grains again.
+        work.par_iter_mut()
+            .filter(|w| w.report.bond_spheres > 0)
+            .for_each(|w| {
+                let centers: Vec<[f64; 3]> = w.medial.iter().map(|b| b.center).collect();
+                let index = PointIndex::new(&centers);
+                let t = reconnect(&w.medial, &mut w.keep, &index, p.r_min_vox);
+                w.report.bridging_spheres += t.bridging;
+                w.report.bridging_below_r_min += t.bridging_below_r_min;
+                w.report.connected = t.connected;
+            });
+        let ranges;
+        (spheres_vox, ranges) = assemble(&work);
+        (bonds, lost) = find_bond_pairs(
+            &spheres_vox,
+            &ranges,
+            bond_list.iter().copied(),
+            p.bond_tolerance_vox,
+            check,
+        );
+    }
+    drop(interfaces);
+    let t_bonds = t1.elapsed().as_secs_f64();
 
-    let reports: Vec<GrainReport> = per_grain.into_iter().map(|(_, r)| r).collect();
-    let report = summarise(p, voxel_m, &spheres, reports, input.bonds.len(), &bonds, &lost, t0);
+    // Metrics on the final sphere sets.
+    let t2 = Instant::now();
+    work.par_iter_mut().for_each(|w| {
+        let balls: Vec<Ball> = w.kept_balls();
+        w.report.spheres = balls.len();
+        w.report.smallest_radius_vox = balls.iter().map(|b| b.radius).fold(f64::INFINITY, f64::min);
+        w.report.largest_radius_vox = balls.iter().map(|b| b.radius).fold(0.0, f64::max);
+        if p.compute_metrics {
+            let bbox = boxes[w.id as usize].expect("checked above");
+            let patch = GrainPatch::new(labels.data.view(), w.id, bbox);
+            w.report.shape = Some(shape_counts(
+                &patch,
+                &balls,
+                p.metrics_supersampling,
+                voxel_m,
+            ));
+        }
+    });
+    let t_metrics = t2.elapsed().as_secs_f64();
+
+    // To metres.
+    let to_m = |v: [f64; 3]| {
+        [
+            labels.origin_m[0] + v[0] * voxel_m,
+            labels.origin_m[1] + v[1] * voxel_m,
+            labels.origin_m[2] + v[2] * voxel_m,
+        ]
+    };
+    let spheres: Vec<Sphere> = spheres_vox
+        .iter()
+        .map(|s| Sphere {
+            center_m: to_m(s.center_m),
+            radius_m: s.radius_m * voxel_m,
+            clump: s.clump,
+        })
+        .collect();
+    let clumps = grains.iter().map(|g| clump_from_grain(g)).collect();
+    let reports: Vec<GrainReport> = work.into_iter().map(|w| w.report).collect();
+    let mut report = summarise(
+        p,
+        voxel_m,
+        &spheres,
+        reports,
+        input.bonds.len(),
+        &bonds,
+        &lost,
+        t0,
+    );
+    report.lost_bonds_by_thinning = lost_by_thinning;
+    report.bond_spheres_added = bond_spheres_added;
+    report.timings_s = PhaseTimings {
+        medial_and_thinning: t_thin,
+        bonds: t_bonds,
+        metrics: t_metrics,
+    };
     Ok(PackingOutput {
         packing: Packing {
             spheres,
@@ -213,6 +314,104 @@ pub fn run(
         },
         report,
     })
+}
+
+/// One grain between the phases of [`run`].
+struct GrainWork {
+    id: u32,
+    /// Medial balls (voxel units), sorted by decreasing radius.
+    medial: Vec<Ball>,
+    /// Which medial balls are kept.
+    keep: Vec<bool>,
+    report: GrainReport,
+}
+
+impl GrainWork {
+    fn kept_balls(&self) -> Vec<Ball> {
+        self.medial
+            .iter()
+            .zip(&self.keep)
+            .filter(|(_, &k)| k)
+            .map(|(b, _)| *b)
+            .collect()
+    }
+}
+
+/// Spheres (voxel units) of all grains, grouped by grain, and each grain's index range.
+fn assemble(work: &[GrainWork]) -> (Vec<Sphere>, BTreeMap<u32, std::ops::Range<usize>>) {
+    let mut spheres = Vec::new();
+    let mut ranges = BTreeMap::new();
+    for w in work {
+        let start = spheres.len();
+        for b in w.kept_balls() {
+            spheres.push(Sphere {
+                center_m: b.center,
+                radius_m: b.radius,
+                clump: w.id,
+            });
+        }
+        ranges.insert(w.id, start..spheres.len());
+    }
+    (spheres, ranges)
+}
+
+/// The medial pair across bond (a, b) with the largest smaller radius (ties: larger sum, then
+/// lower indices), as indices into the two medial lists.
+fn best_medial_pair(
+    wa: &GrainWork,
+    wb: &GrainWork,
+    tolerance_vox: f64,
+    interfaces: &BTreeMap<(u32, u32), Vec<[f64; 3]>>,
+) -> Option<(usize, usize)> {
+    let as_spheres = |w: &GrainWork| -> Vec<(u32, Sphere)> {
+        w.medial
+            .iter()
+            .enumerate()
+            .map(|(i, b)| {
+                (
+                    i as u32,
+                    Sphere {
+                        center_m: b.center,
+                        radius_m: b.radius,
+                        clump: w.id,
+                    },
+                )
+            })
+            .collect()
+    };
+    let (sa, sb) = (as_spheres(wa), as_spheres(wb));
+    let centres: Vec<[f64; 3]> = sb.iter().map(|s| s.1.center_m).collect();
+    let index_b = PointIndex::new(&centres);
+    let r_max_b = wb.medial.first().map(|b| b.radius).unwrap_or(0.0);
+    let pts = interfaces
+        .get(&(wa.id, wb.id))
+        .map(|v| v.as_slice())
+        .unwrap_or(&[]);
+    let iface = PointIndex::new(pts);
+    let pairs = bond_pairs(
+        &sa,
+        &sb,
+        &index_b,
+        r_max_b,
+        tolerance_vox,
+        Some((&iface, pts)),
+        1.0 + tolerance_vox,
+    );
+    pairs
+        .into_iter()
+        .map(|(i, j)| (i as usize, j as usize))
+        .max_by(|&(i, j), &(k, l)| {
+            let (ri, rj, rk, rl) = (
+                wa.medial[i].radius,
+                wb.medial[j].radius,
+                wa.medial[k].radius,
+                wb.medial[l].radius,
+            );
+            ri.min(rj)
+                .total_cmp(&rk.min(rl))
+                .then((ri + rj).total_cmp(&(rk + rl)))
+                .then((k, l).cmp(&(i, j)))
+        })
 }
 
 fn check_bonds(bonds: &[Bond], ids: &BTreeSet<u32>) -> Result<(), PackingError> {
@@ -252,32 +451,38 @@ fn check_bonds(bonds: &[Bond], ids: &BTreeSet<u32>) -> Result<(), PackingError> 
     Ok(())
 }
 
-fn pack_grain(
+fn thin_grain(
     labels: &Volume<u32>,
     id: u32,
     bbox: crate::medial::BBox,
     p: &PackingParams,
-    voxel_m: f64,
-) -> (Vec<Ball>, GrainReport) {
+) -> GrainWork {
     let patch = GrainPatch::new(labels.data.view(), id, bbox);
     let medial = patch.medial_balls(p.medial_margin_vox, p.radius_shrink_vox);
-    let t = thin(&medial, p.rule, p.d, p.r_min_vox);
-    let balls: Vec<Ball> = t.kept.iter().map(|&i| medial[i]).collect();
-    let shape = (p.compute_metrics && !balls.is_empty())
-        .then(|| shape_counts(&patch, &balls, p.metrics_supersampling, voxel_m));
+    let t = thin(&medial, p.rule, p.d, p.r_min_vox, p.connect, &patch);
+    let mut keep = vec![false; medial.len()];
+    for &i in &t.kept {
+        keep[i] = true;
+    }
     let report = GrainReport {
         id,
         voxel_count: patch.voxel_count(),
         medial_spheres: medial.len(),
-        spheres: balls.len(),
-        smallest_radius_vox: balls.iter().map(|b| b.radius).fold(f64::INFINITY, f64::min),
-        largest_radius_vox: balls.iter().map(|b| b.radius).fold(0.0, f64::max),
+        spheres: t.kept.len(),
+        smallest_radius_vox: f64::NAN,
+        largest_radius_vox: f64::NAN,
         bridging_spheres: t.bridging,
         bridging_below_r_min: t.bridging_below_r_min,
+        bond_spheres: 0,
         connected: t.connected,
-        shape,
+        shape: None,
     };
-    (balls, report)
+    GrainWork {
+        id,
+        medial,
+        keep,
+        report,
+    }
 }
 
 /// Interface voxel centres per label pair and the reach [m] a contact point may have from them.
@@ -299,7 +504,8 @@ pub(crate) fn find_bond_pairs(
             .map(|i| (i as u32, spheres[i]))
             .collect()
     };
-    let results: Vec<(u32, u32, f64, Vec<(u32, u32)>)> = bonds
+    type Found = (u32, u32, f64, Vec<(u32, u32)>);
+    let results: Vec<Found> = bonds
         .par_iter()
         .map(|&(a, b, area)| {
             let sa = members(a);
@@ -311,7 +517,15 @@ pub(crate) fn find_bond_pairs(
                 Some((map, reach)) => {
                     let pts = map.get(&(a, b)).map(|v| v.as_slice()).unwrap_or(&[]);
                     let iface = PointIndex::new(pts);
-                    bond_pairs(&sa, &sb, &index_b, r_max_b, tolerance_m, Some((&iface, pts)), reach)
+                    bond_pairs(
+                        &sa,
+                        &sb,
+                        &index_b,
+                        r_max_b,
+                        tolerance_m,
+                        Some((&iface, pts)),
+                        reach,
+                    )
                 }
                 None => bond_pairs(&sa, &sb, &index_b, r_max_b, tolerance_m, None, 0.0),
             };
@@ -362,13 +576,16 @@ fn summarise(
         grain_count: n,
         medial_spheres: grains.iter().map(|g| g.medial_spheres).sum(),
         sphere_count: spheres.len(),
-        spheres_per_grain_mean: if n > 0 { spheres.len() as f64 / n as f64 } else { 0.0 },
+        spheres_per_grain_mean: if n > 0 {
+            spheres.len() as f64 / n as f64
+        } else {
+            0.0
+        },
         spheres_per_grain_max: grains.iter().map(|g| g.spheres).max().unwrap_or(0),
         smallest_radius_vox: smallest_vox,
         smallest_radius_um: smallest_vox * voxel_m * 1e6,
         volume_error: metrics.then(|| sum(&|s| s.missed_vox) / g_vox),
-        symmetric_difference_error: metrics
-            .then(|| sum(&|s| s.missed_vox + s.excess_vox) / g_vox),
+        symmetric_difference_error: metrics.then(|| sum(&|s| s.missed_vox + s.excess_vox) / g_vox),
         surface_error: metrics
             .then(|| sum(&|s| (s.union_area_m2 - s.grain_area_m2).abs()) / g_area),
         bond_count,
@@ -380,10 +597,17 @@ fn summarise(
         },
         sphere_pairs: bonds.iter().map(|b| b.sphere_pairs.len()).sum(),
         lost_bonds: lost.to_vec(),
-        disconnected_grains: grains.iter().filter(|g| !g.connected).map(|g| g.id).collect(),
+        disconnected_grains: grains
+            .iter()
+            .filter(|g| !g.connected)
+            .map(|g| g.id)
+            .collect(),
         bridging_spheres: grains.iter().map(|g| g.bridging_spheres).sum(),
         bridging_below_r_min: grains.iter().map(|g| g.bridging_below_r_min).sum(),
+        lost_bonds_by_thinning: Vec::new(),
+        bond_spheres_added: 0,
         runtime_s: t0.elapsed().as_secs_f64(),
+        timings_s: PhaseTimings::default(),
         grains,
     }
 }
