@@ -381,9 +381,9 @@ impl<L: ContactLaw> Solver<L> {
             let (ri, rj) = (sp.radius_m[i], sp.radius_m[j]);
             let kn = 2.0 * e * ri * rj / (ri + rj);
             let ks = p.stiffness_ratio * kn;
-            let c = sp.position_m[i] + ri * n;
-            add(i, &n, kn, ks, &c);
-            add(j, &n, kn, ks, &c);
+            // Lever arms to each sphere's own surface point (a stretched bond keeps them short).
+            add(i, &n, kn, ks, &(sp.position_m[i] + ri * n));
+            add(j, &n, kn, ks, &(sp.position_m[j] - rj * n));
         }
         for k in 0..state.boundary_contacts.len() {
             let s = state.boundary_contacts.body1[k] as usize;
