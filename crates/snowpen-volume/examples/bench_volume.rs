@@ -29,9 +29,21 @@ fn status_kb(field: &str) -> u64 {
         .unwrap_or(0)
 }
 
-/// Child mode: read one volume, print `secs rss_before_kb hwm_kb checksum`.
+/// CPU time (user + system) of this process [s], from /proc/self/stat (clock ticks of 10 ms).
+fn cpu_secs() -> f64 {
+    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // After the parenthesised command name come fields 3.. (state first, not numeric);
+    // utime and stime are fields 14 and 15.
+    let rest = s.rsplit_once(')').map(|r| r.1).unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let tick = |i: usize| f.get(i).and_then(|x| x.parse::<u64>().ok()).unwrap_or(0);
+    (tick(11) + tick(12)) as f64 / 100.0
+}
+
+/// Child mode: read one volume, print `secs rss_before_kb hwm_kb checksum cpu_secs`.
 fn child(path: &Path) {
     let rss_before = status_kb("VmRSS:");
+    let cpu0 = cpu_secs();
     let t = Instant::now();
     let im = read_volume(
         path,
@@ -39,10 +51,11 @@ fn child(path: &Path) {
     )
     .expect("read");
     let secs = t.elapsed().as_secs_f64();
+    let cpu = cpu_secs() - cpu0;
     let hwm = status_kb("VmHWM:");
     let v = im.volume.as_u16().expect("u16");
     let checksum: u64 = v.data.iter().map(|&x| x as u64).sum();
-    println!("{secs} {rss_before} {hwm} {checksum}");
+    println!("{secs} {rss_before} {hwm} {checksum} {cpu}");
 }
 
 fn files_of(path: &Path) -> Vec<PathBuf> {
@@ -103,6 +116,7 @@ struct ChildResult {
     rss_before_kb: u64,
     hwm_kb: u64,
     checksum: u64,
+    cpu_secs: f64,
 }
 
 fn time_read(path: &Path) -> ChildResult {
@@ -123,6 +137,7 @@ fn time_read(path: &Path) -> ChildResult {
         rss_before_kb: v[1].parse().unwrap(),
         hwm_kb: v[2].parse().unwrap(),
         checksum: v[3].parse().unwrap(),
+        cpu_secs: v[4].parse().unwrap(),
     }
 }
 
@@ -193,10 +208,18 @@ fn main() {
             .unwrap_or(0),
         base.display()
     );
-    println!("MB = 10^6 bytes. Throughput = bytes of the file(s) / wall time. Peak = child VmHWM; Δ = VmHWM − VmRSS before the read.");
+    println!("MB = 10^6 bytes. Throughput = bytes of the file(s) / wall time. CPU = user+system time of the read (10 ms ticks). Peak = child VmHWM; Δ = VmHWM − VmRSS before the read.");
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!(
+        "Load average at start: {}",
+        load.split_whitespace()
+            .take(3)
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
     println!();
-    println!("| size | format | file(s) | MB on disk | cat cold MB/s | read cold MB/s | cat warm MB/s | read warm MB/s | voxel MB/s (warm) | peak RSS MiB | peak / data | Δ peak / data |");
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("| size | format | file(s) | MB on disk | cat cold MB/s | read cold MB/s | cat warm MB/s | read warm MB/s | voxel MB/s (warm) | read CPU s (warm) | peak RSS MiB | peak / data | Δ peak / data |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
 
     type Writer = fn(&Path, &Volume<u16>);
     let mut formats: Vec<(&str, &str, Writer)> = vec![
@@ -242,13 +265,14 @@ fn main() {
                 as f64
                 * 1024.0;
             println!(
-                "| {n}³ u16 | {name} | {} | {mb:.1} | {:.0} | {:.0} | {:.0} | {:.0} | {:.0} | {:.1} | {:.3} | {:.3} |",
+                "| {n}³ u16 | {name} | {} | {mb:.1} | {:.0} | {:.0} | {:.0} | {:.0} | {:.0} | {:.2} | {:.1} | {:.3} | {:.3} |",
                 files.len(),
                 mb / cat_cold,
                 mb / cold.secs,
                 mb / cat_warm,
                 mb / warm.secs,
                 data_bytes as f64 / 1e6 / warm.secs,
+                warm.cpu_secs,
                 cold.hwm_kb.max(warm.hwm_kb) as f64 / 1024.0,
                 cold.hwm_kb.max(warm.hwm_kb) as f64 * 1024.0 / data_bytes as f64,
                 delta / data_bytes as f64,

@@ -212,3 +212,36 @@ fn round_trip_u16_every_format() {
 fn round_trip_f32_every_format() {
     all_formats(vol_f32());
 }
+
+#[test]
+fn write_volume_dispatches_every_format() {
+    use snowpen_volume::write_volume;
+    let dir = tempfile::tempdir().unwrap();
+    let any = AnyVolume::from(vol_u16());
+    let header = VoxelSizeChoice::from_header();
+    let user = VoxelSizeChoice::User {
+        voxel_size_m: VOXEL,
+    };
+    let cases: Vec<(&str, Format, bool, VoxelSizeChoice)> = vec![
+        ("a.tif", Format::Tiff, false, user),
+        ("tdir", Format::Tiff, true, user),
+        ("pdir", Format::Png, true, user),
+        ("a.mhd", Format::Mhd, false, header),
+        ("a.nhdr", Format::Nrrd, false, header),
+        ("a.npy", Format::Npy, false, header),
+    ];
+    for (name, format, slice_dir, choice) in cases {
+        let p = dir.path().join(name);
+        write_volume(&p, &any, format, slice_dir).unwrap();
+        let im = read_volume(&p, &ReadOptions::new(choice)).unwrap();
+        assert_eq!(im.format, format);
+        assert_eq!(
+            im.volume.as_u16().unwrap().data,
+            any.as_u16().unwrap().data,
+            "{name}"
+        );
+    }
+    // Combinations that do not exist are refused, not silently mapped.
+    assert!(write_volume(dir.path().join("x.npy"), &any, Format::Npy, true).is_err());
+    assert!(write_volume(dir.path().join("x.png"), &any, Format::Png, false).is_err());
+}
