@@ -130,6 +130,14 @@ fn main() {
                 };
                 let out = run(&input, &params.check().expect("params"), &NoProgress).expect("run");
                 let r = &out.report;
+                eprintln!(
+                    "{} D={d} R_min={r_min}: {:.2} s (medial+thinning {:.2}, bonds {:.2}, metrics {:.2})",
+                    preset.name(),
+                    r.runtime_s,
+                    r.timings_s.medial_and_thinning,
+                    r.timings_s.bonds,
+                    r.timings_s.metrics
+                );
                 rows.push(Row {
                     preset: preset.name(),
                     d,

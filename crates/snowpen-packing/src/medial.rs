@@ -36,6 +36,13 @@ pub struct BBox {
 impl GrainPatch {
     /// Cuts grain `id` (bounding box `bbox`) out of `labels`.
     pub fn new(labels: ArrayView3<u32>, id: u32, bbox: BBox) -> Self {
+        let mut p = Self::mask_only(labels, id, bbox);
+        p.dist2 = edt_squared(p.mask.view());
+        p
+    }
+
+    /// Like [`GrainPatch::new`] without the distance map (`dist2` left empty).
+    pub fn mask_only(labels: ArrayView3<u32>, id: u32, bbox: BBox) -> Self {
         let size = [
             bbox.hi[0] - bbox.lo[0] + 3,
             bbox.hi[1] - bbox.lo[1] + 3,
@@ -49,7 +56,6 @@ impl GrainPatch {
         ]);
         mask.slice_mut(s![1..size[0] - 1, 1..size[1] - 1, 1..size[2] - 1])
             .zip_mut_with(&src, |m, &l| *m = l == id);
-        let dist2 = edt_squared(mask.view());
         Self {
             corner: [
                 bbox.lo[0] as isize - 1,
@@ -57,7 +63,7 @@ impl GrainPatch {
                 bbox.lo[2] as isize - 1,
             ],
             mask,
-            dist2,
+            dist2: Array3::zeros((0, 0, 0)),
         }
     }
 

@@ -1,7 +1,6 @@
 //! Accuracy of a grain's sphere set against its voxels (science.md §3.3).
 
 use crate::geom::boundary_area_m2;
-use crate::index::PointIndex;
 use crate::medial::{Ball, GrainPatch};
 use ndarray::Array3;
 use serde::{Deserialize, Serialize};
@@ -38,58 +37,52 @@ impl ShapeCounts {
 
 /// Voxelises the union of `balls` (voxel units) on the patch's box refined `s` times per axis
 /// (a sub-voxel is in U if its centre lies strictly inside a ball) and compares it with the grain.
-/// Balls must be centred in the grain with radius ≤ their distance-map value (as the packing's).
+/// Balls reaching outside the patch box are clipped to it (the packing's cannot: r ≤ EDT).
 pub fn shape_counts(patch: &GrainPatch, balls: &[Ball], s: u32, voxel_m: f64) -> ShapeCounts {
     let (nz, ny, nx) = patch.mask.dim();
     let s = s as usize;
-    let r_max = balls.iter().map(|b| b.radius).fold(0.0, f64::max);
-    let lifted: Vec<[f64; 4]> = balls
-        .iter()
-        .map(|b| {
-            let w = (r_max * r_max - b.radius * b.radius).max(0.0).sqrt();
-            [b.center[0], b.center[1], b.center[2], w]
-        })
-        .collect();
-    let index = PointIndex::new(&lifted);
+    // Rasterise every ball on the (refined) patch grid: sub-voxel (k, j, i) has its centre at
+    // corner + (idx + ½)/s in voxel units.
     let mut union = Array3::from_elem((nz * s, ny * s, nx * s), false);
+    let sf = s as f64;
     let base = [
         patch.corner[2] as f64,
         patch.corner[1] as f64,
         patch.corner[0] as f64,
     ];
-    // Only sub-voxels of the grain and of its one-voxel shell are tested: a ball centred in
-    // the grain with r ≤ d(centre) cannot reach farther.
-    let mut shell = patch.mask.clone();
-    for ((k, j, i), &m) in patch.mask.indexed_iter() {
-        if m {
-            for dk in 0..3 {
-                for dj in 0..3 {
-                    for di in 0..3 {
-                        shell[[k + dk - 1, j + dj - 1, i + di - 1]] = true;
+    let dims = [nx * s, ny * s, nz * s];
+    for b in balls {
+        // Relative slack: a voxel centre exactly on the sphere (r = EDT) is outside.
+        let r2 = b.radius * b.radius * (1.0 - 1e-9);
+        let range = |a: usize| {
+            let lo = ((b.center[a] - b.radius - base[a]) * sf - 0.5)
+                .floor()
+                .max(0.0) as usize;
+            let hi = (((b.center[a] + b.radius - base[a]) * sf - 0.5)
+                .ceil()
+                .max(0.0) as usize)
+                .min(dims[a] - 1);
+            lo..=hi
+        };
+        let q = |idx: usize, a: usize| base[a] + (idx as f64 + 0.5) / sf - b.center[a];
+        for k in range(2) {
+            let dz2 = q(k, 2).powi(2);
+            for j in range(1) {
+                let dzy2 = dz2 + q(j, 1).powi(2);
+                if dzy2 >= r2 {
+                    continue;
+                }
+                for i in range(0) {
+                    if dzy2 + q(i, 0).powi(2) < r2 {
+                        union[[k, j, i]] = true;
                     }
                 }
             }
         }
     }
     let (mut missed, mut excess) = (0u64, 0u64);
-    for ((k, j, i), u) in union.indexed_iter_mut() {
-        if !shell[[k / s, j / s, i / s]] {
-            continue;
-        }
-        let q = [
-            base[0] + (i as f64 + 0.5) / s as f64,
-            base[1] + (j as f64 + 0.5) / s as f64,
-            base[2] + (k as f64 + 0.5) / s as f64,
-        ];
-        let inside = index.nearest(&[q[0], q[1], q[2], 0.0]).is_some_and(|b| {
-            let b = &balls[b as usize];
-            let d2: f64 = (0..3).map(|a| (q[a] - b.center[a]).powi(2)).sum();
-            // Relative slack: a voxel centre exactly on the sphere (r = EDT) is outside.
-            d2 < b.radius * b.radius * (1.0 - 1e-9)
-        });
-        *u = inside;
-        let in_grain = patch.mask[[k / s, j / s, i / s]];
-        match (in_grain, inside) {
+    for ((k, j, i), &u) in union.indexed_iter() {
+        match (patch.mask[[k / s, j / s, i / s]], u) {
             (true, false) => missed += 1,
             (false, true) => excess += 1,
             _ => {}

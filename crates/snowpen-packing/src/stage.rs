@@ -259,7 +259,7 @@ pub fn run(
         w.report.largest_radius_vox = balls.iter().map(|b| b.radius).fold(0.0, f64::max);
         if p.compute_metrics {
             let bbox = boxes[w.id as usize].expect("checked above");
-            let patch = GrainPatch::new(labels.data.view(), w.id, bbox);
+            let patch = GrainPatch::mask_only(labels.data.view(), w.id, bbox);
             w.report.shape = Some(shape_counts(
                 &patch,
                 &balls,
