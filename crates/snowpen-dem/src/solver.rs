@@ -629,6 +629,9 @@ impl<L: ContactLaw> Solver<L> {
     pub fn step(&mut self, state: &mut State) -> Result<(), DemError> {
         if state.time_step_s <= 0.0 {
             self.prepare(state)?;
+        } else if self.seen_generation != state.contacts_generation {
+            // First step of this solver on a restored or modified state.
+            Self::check_state(state)?;
         }
         if !self.max_speed_m_s.is_finite() {
             self.max_speed_m_s = self.watchdog_speed(state);
