@@ -305,8 +305,10 @@ pub fn write_npy<T: Sample + WritableElement>(
     volume: &Volume<T>,
 ) -> Result<()> {
     let path = path.as_ref();
+    // ndarray-npy writes Fortran order for transposed arrays; we always write C order.
+    let data = volume.data.as_standard_layout();
     write_file_atomic(path, |w| {
-        volume.data.write_npy(w).map_err(|e| VolumeIoError::Header {
+        data.write_npy(w).map_err(|e| VolumeIoError::Header {
             path: path.to_path_buf(),
             detail: format!("cannot write NPY: {e}"),
         })

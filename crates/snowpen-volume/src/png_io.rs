@@ -20,8 +20,9 @@ pub(crate) const PNG_EXTENSIONS: &[&str] = &["png"];
 enum PngKind {
     Grey8,
     Grey16,
-    /// 8-bit palette indices with a grey lookup table (index → grey value).
-    GreyPalette(Box<[u8; 256]>),
+    /// 8-bit palette indices with a grey lookup table (index → grey value) and the number of
+    /// palette entries (larger indices are invalid).
+    GreyPalette(Box<[u8; 256]>, usize),
 }
 
 #[derive(Debug, Clone)]
@@ -85,7 +86,7 @@ fn classify(path: &Path, reader: &png::Reader<BufReader<File>>) -> Result<PngInf
                 }
                 lut[i] = rgb[0];
             }
-            PngKind::GreyPalette(lut)
+            PngKind::GreyPalette(lut, pal.len() / 3)
         }
         (ct, bd) => {
             return Err(unsupported(format!(
@@ -141,7 +142,7 @@ pub(crate) fn read_png(path: &Path, progress: &dyn Progress) -> Result<RawImport
     let mut notes = numbering_notes(&files);
     if infos
         .iter()
-        .any(|i| matches!(i.kind, PngKind::GreyPalette(_)))
+        .any(|i| matches!(i.kind, PngKind::GreyPalette(..)))
     {
         notes.push(
             "palette PNG slices with a grey palette: indices mapped to their grey values".into(),
@@ -235,7 +236,13 @@ fn decode_all<T: Sample>(
                     T::swap_bytes_in_place(page);
                 }
             }
-            PngKind::GreyPalette(lut) => {
+            PngKind::GreyPalette(lut, entries) => {
+                if let Some(bad) = bytes.iter().find(|&&b| b as usize >= *entries) {
+                    return Err(VolumeIoError::Png {
+                        path: f.clone(),
+                        detail: format!("pixel index {bad} beyond the {entries}-entry palette"),
+                    });
+                }
                 for b in bytes.iter_mut() {
                     *b = lut[*b as usize];
                 }

@@ -304,7 +304,7 @@ pub(crate) fn read_mhd(path: &Path, progress: &dyn Progress) -> Result<RawImport
     let edf = get("elementdatafile").ok_or_else(|| header_err(path, "missing ElementDataFile"))?;
     let (data_file, base) = if edf.eq_ignore_ascii_case("LOCAL") {
         (path.to_path_buf(), header_end)
-    } else if edf.eq_ignore_ascii_case("LIST") || edf.contains('%') || edf.contains(' ') {
+    } else if edf.eq_ignore_ascii_case("LIST") || edf.contains('%') {
         return Err(VolumeIoError::Unsupported {
             path: path.to_path_buf(),
             detail: format!("ElementDataFile = {edf}: multi-file MetaImage is not supported"),

@@ -430,3 +430,79 @@ fn progress_counts_one_unit_per_slice() {
         assert_eq!(c.done.load(Ordering::SeqCst), 6, "{}", p.display());
     }
 }
+
+/// A hand-made little-endian tiled TIFF (u8, 16×16 tiles, padded edge tiles filled with 0xEE).
+fn write_tiled_tiff(path: &Path, want: &Array3<u8>) {
+    let (nz, h, w) = want.dim();
+    let t = 16usize;
+    let (across, down) = (w.div_ceil(t), h.div_ceil(t));
+    let ntiles = across * down;
+    let mut b: Vec<u8> = b"II\x2a\x00\0\0\0\0".to_vec();
+    let mut prev_next_ptr = 4usize;
+    for k in 0..nz {
+        let mut offsets = Vec::new();
+        for ty in 0..down {
+            for tx in 0..across {
+                offsets.push(b.len() as u32);
+                for r in 0..t {
+                    for c in 0..t {
+                        let (y, x) = (ty * t + r, tx * t + c);
+                        b.push(if y < h && x < w {
+                            want[[k, y, x]]
+                        } else {
+                            0xEE
+                        });
+                    }
+                }
+            }
+        }
+        let arrays = b.len();
+        for o in &offsets {
+            b.extend(o.to_le_bytes());
+        }
+        for _ in 0..ntiles {
+            b.extend(((t * t) as u32).to_le_bytes());
+        }
+        let ifd = b.len();
+        b[prev_next_ptr..prev_next_ptr + 4].copy_from_slice(&(ifd as u32).to_le_bytes());
+        // (tag, type, count, value): 3 SHORT, 4 LONG.
+        let entries: [(u16, u16, u32, u32); 11] = [
+            (256, 4, 1, w as u32),
+            (257, 4, 1, h as u32),
+            (258, 3, 1, 8),
+            (259, 3, 1, 1),
+            (262, 3, 1, 1),
+            (277, 3, 1, 1),
+            (322, 4, 1, t as u32),
+            (323, 4, 1, t as u32),
+            (324, 4, ntiles as u32, arrays as u32),
+            (325, 4, ntiles as u32, (arrays + 4 * ntiles) as u32),
+            (339, 3, 1, 1),
+        ];
+        b.extend((entries.len() as u16).to_le_bytes());
+        for (tag, typ, count, value) in entries {
+            b.extend(tag.to_le_bytes());
+            b.extend(typ.to_le_bytes());
+            b.extend(count.to_le_bytes());
+            if typ == 3 {
+                b.extend((value as u16).to_le_bytes());
+                b.extend([0, 0]);
+            } else {
+                b.extend(value.to_le_bytes());
+            }
+        }
+        prev_next_ptr = b.len();
+        b.extend([0u8; 4]);
+    }
+    fs::write(path, b).unwrap();
+}
+
+#[test]
+fn tiled_tiff_with_padded_edge_tiles() {
+    let dir = tempfile::tempdir().unwrap();
+    let want = Array3::from_shape_fn((3, 18, 20), |(k, j, i)| ((k * 53 + j * 7 + i) % 200) as u8);
+    let p = dir.path().join("tiled.tif");
+    write_tiled_tiff(&p, &want);
+    let im = read_volume(&p, &user()).unwrap();
+    assert_eq!(im.volume.as_u8().unwrap().data, want);
+}
