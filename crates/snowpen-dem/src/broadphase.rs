@@ -219,24 +219,30 @@ pub fn merge_contacts(old: &ContactList, candidates: &[(u32, u32)], out: &mut Co
         let kb = candidates.get(b).copied();
         match (ka, kb) {
             (Some(x), Some(y)) if x == y => {
-                out.push(x.0, x.1, old.state[a], old.output[a]);
+                out.push(x.0, x.1, old.state[a], old.output[a], old.moment(a));
                 a += 1;
                 b += 1;
             }
             (Some(x), Some(y)) if x < y => {
                 if old.state[a].flags & FLAG_ACTIVE != 0 {
-                    out.push(x.0, x.1, old.state[a], old.output[a]);
+                    out.push(x.0, x.1, old.state[a], old.output[a], old.moment(a));
                 }
                 a += 1;
             }
             (Some(x), None) => {
                 if old.state[a].flags & FLAG_ACTIVE != 0 {
-                    out.push(x.0, x.1, old.state[a], old.output[a]);
+                    out.push(x.0, x.1, old.state[a], old.output[a], old.moment(a));
                 }
                 a += 1;
             }
             (_, Some(y)) => {
-                out.push(y.0, y.1, ContactState::default(), ContactOutput::default());
+                out.push(
+                    y.0,
+                    y.1,
+                    ContactState::default(),
+                    ContactOutput::default(),
+                    [0.0; 3],
+                );
                 b += 1;
             }
             (None, None) => unreachable!(),

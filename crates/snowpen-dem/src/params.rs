@@ -49,6 +49,13 @@ pub struct DemParams {
     /// pushes only beyond the bonded state (default true; false = strict Yade 2019, where a bond
     /// created with an overlap repels with kn·u_n right after breaking).
     pub broken_bonds_keep_reference_overlap: bool,
+    /// Bending and twisting moments on intact bonds (Yade `momentRotationLaw`, incremental form,
+    /// elastic: no plastic caps) (default false, as in Yade).
+    pub moment_law: bool,
+    /// αKr: rolling stiffness kr = αKr·R1·R2·ks (default 2.0, Yade's CohFrictMat default).
+    pub rolling_stiffness_factor: f64,
+    /// αKtw: twisting stiffness ktw = αKtw·R1·R2·ks (default 2.0).
+    pub twisting_stiffness_factor: f64,
 }
 
 impl Default for DemParams {
@@ -69,6 +76,9 @@ impl Default for DemParams {
             watchdog_max_speed_m_s: None,
             avoid_granular_ratcheting: true,
             broken_bonds_keep_reference_overlap: true,
+            moment_law: false,
+            rolling_stiffness_factor: 2.0,
+            twisting_stiffness_factor: 2.0,
         }
     }
 }
@@ -155,6 +165,14 @@ impl DemParams {
                 "finite and > 0",
                 p.verlet_skin_fraction,
             ));
+        }
+        for (name, v) in [
+            ("rolling_stiffness_factor", p.rolling_stiffness_factor),
+            ("twisting_stiffness_factor", p.twisting_stiffness_factor),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(name, "finite and >= 0", v));
+            }
         }
         if let Some(v) = p.watchdog_max_speed_m_s {
             if !(v.is_finite() && v > 0.0) {

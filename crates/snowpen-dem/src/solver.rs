@@ -14,7 +14,7 @@ use crate::law::{CohesiveFrictional, ContactEvent, ContactKinematics, ContactLaw
 use crate::params::ValidDemParams;
 use crate::state::{
     BondBreak, BoundaryBody, BreakMode, ContactList, ContactOutput, ContactState, ProbeSample,
-    State, FLAG_ACTIVE, V3,
+    State, FLAG_ACTIVE, FLAG_BONDED, V3,
 };
 
 /// Contacts per parallel work item (fixed: reductions are summed chunk by chunk in order, so
@@ -358,6 +358,7 @@ impl<L: ContactLaw> Solver<L> {
         let nc = cl.len();
         let mut kt = vec![V3::zeros(); nc];
         let mut kr = vec![V3::zeros(); nc];
+        let mut kr_extra = vec![V3::zeros(); nc];
         let mut add = |s: usize, n: &V3, kn: f64, ks: f64, contact: &V3| {
             let c = sp.clump[s] as usize;
             kt[c] += V3::repeat(ks) + (kn - ks) * n.component_mul(n);
@@ -384,6 +385,13 @@ impl<L: ContactLaw> Solver<L> {
             // Lever arms to each sphere's own surface point (a stretched bond keeps them short).
             add(i, &n, kn, ks, &(sp.position_m[i] + ri * n));
             add(j, &n, kn, ks, &(sp.position_m[j] - rj * n));
+            if p.moment_law && state.contacts.state[k].flags & FLAG_BONDED != 0 {
+                let kr = p.rolling_stiffness_factor * ri * rj * ks;
+                let ktw = p.twisting_stiffness_factor * ri * rj * ks;
+                let km = V3::repeat(kr) + (ktw - kr) * n.component_mul(&n);
+                kr_extra[sp.clump[i] as usize] += km;
+                kr_extra[sp.clump[j] as usize] += km;
+            }
         }
         for k in 0..state.boundary_contacts.len() {
             let s = state.boundary_contacts.body1[k] as usize;
@@ -412,6 +420,9 @@ impl<L: ContactLaw> Solver<L> {
                 kt[c] += V3::repeat(kn);
                 kr[c] += V3::repeat(kn * arm * arm);
             }
+        }
+        for (a, b) in kr.iter_mut().zip(&kr_extra) {
+            *a += b;
         }
         let mut best = f64::INFINITY;
         let mut who = None;
@@ -638,6 +649,11 @@ impl<L: ContactLaw> Solver<L> {
         }
         let t0 = self.profiling.then(Instant::now);
         self.broad_phase(state)?;
+        for list in [&mut state.contacts, &mut state.boundary_contacts] {
+            if list.moment_n_m.len() != list.len() {
+                list.moment_n_m.resize(list.len(), [0.0; 3]);
+            }
+        }
         self.refresh_indices(state);
         let t1 = self.profiling.then(Instant::now);
         self.contact_forces(state);
@@ -701,14 +717,17 @@ impl<L: ContactLaw> Solver<L> {
             let c = &mut state.contacts;
             let (b1, b2) = (&c.body1, &c.body2);
             let sc = &mut self.pair_scratch;
+            let moments = p.moment_law;
+            let (akr, aktw) = (p.rolling_stiffness_factor, p.twisting_stiffness_factor);
             c.state
                 .par_chunks_mut(CONTACT_CHUNK)
                 .zip(c.output.par_chunks_mut(CONTACT_CHUNK))
+                .zip(c.moment_n_m.par_chunks_mut(CONTACT_CHUNK))
                 .zip(sc.event.par_chunks_mut(CONTACT_CHUNK))
                 .zip(sc.event_forces.par_chunks_mut(CONTACT_CHUNK))
                 .zip(sc.stats.par_iter_mut())
                 .enumerate()
-                .for_each(|(ch, ((((st, out), ev), evf), stat))| {
+                .for_each(|(ch, (((((st, out), mom), ev), evf), stat))| {
                     let base = ch * CONTACT_CHUNK;
                     let mut acc = ChunkStats::default();
                     for k in 0..st.len() {
@@ -774,6 +793,42 @@ impl<L: ContactLaw> Solver<L> {
                         if r.event != ContactEvent::None {
                             evf[k] = [r.event_normal_force_n, r.event_shear_force_n];
                             acc.events += 1;
+                        }
+                        if moments {
+                            // Incremental Yade moment law on intact bonds: rotate the stored
+                            // moment with the contact frame, then M ← M − kr Δθ_b − ktw Δθ_tw.
+                            let ks = ratio * kn;
+                            let kr = akr * ri * rj * ks;
+                            let ktw = aktw * ri * rj * ks;
+                            let mut m = v3(mom[k]);
+                            let split = |m: &V3| {
+                                let tw = n.dot(m) * n;
+                                (*m - tw, tw)
+                            };
+                            if s.flags & FLAG_BONDED != 0 {
+                                m -= m.cross(&kin.frame_rotation);
+                                m -= m.cross(&kin.twist_rotation);
+                                let dth = (wj - wi) * dt;
+                                let (db, dtw) = split(&dth);
+                                m -= kr * db + ktw * dtw;
+                                let (mb, mt) = split(&m);
+                                if kr > 0.0 {
+                                    acc.elastic_j += 0.5 * mb.norm_squared() / kr;
+                                }
+                                if ktw > 0.0 {
+                                    acc.elastic_j += 0.5 * mt.norm_squared() / ktw;
+                                }
+                                mom[k] = m.into();
+                            } else if mom[k] != [0.0; 3] {
+                                let (mb, mt) = split(&m);
+                                if kr > 0.0 {
+                                    acc.released_j += 0.5 * mb.norm_squared() / kr;
+                                }
+                                if ktw > 0.0 {
+                                    acc.released_j += 0.5 * mt.norm_squared() / ktw;
+                                }
+                                mom[k] = [0.0; 3];
+                            }
                         }
                         acc.elastic_j += r.elastic_j;
                         acc.friction_j += r.friction_dissipated_j;
@@ -866,6 +921,7 @@ impl<L: ContactLaw> Solver<L> {
     }
 
     fn accumulate(&mut self, state: &mut State) {
+        let moments = self.params.moment_law;
         let sp = &state.spheres;
         let c = &state.contacts;
         let b = &state.boundary_contacts;
@@ -895,6 +951,15 @@ impl<L: ContactLaw> Solver<L> {
                         // Force +F at arm −(r − u_n/2) n.
                         f += v3(o.force_n);
                         t -= (r - 0.5 * o.overlap_m) * v3(o.normal_cross_force_n);
+                    }
+                    if moments {
+                        // Bond moments: −M on body 1, +M on body 2.
+                        for m in &c.moment_n_m[by_i[s] as usize..by_i[s + 1] as usize] {
+                            t -= v3(*m);
+                        }
+                        for &idx in &by_j_list[by_j[s] as usize..by_j[s + 1] as usize] {
+                            t += v3(c.moment_n_m[idx as usize]);
+                        }
                     }
                     for o in &b.output[bnd[s] as usize..bnd[s + 1] as usize] {
                         f += v3(o.force_n);

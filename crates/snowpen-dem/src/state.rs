@@ -128,6 +128,10 @@ pub struct ContactList {
     pub state: Vec<ContactState>,
     /// Last evaluation.
     pub output: Vec<ContactOutput>,
+    /// Bending + twisting moment on body 2 of intact bonds, world frame [N m] (incremental
+    /// Yade moment law; zero unless [`crate::DemParams::moment_law`] is on).
+    #[serde(default)]
+    pub moment_n_m: Vec<[f64; 3]>,
 }
 
 impl ContactList {
@@ -178,12 +182,25 @@ impl ContactList {
         self.body2.clear();
         self.state.clear();
         self.output.clear();
+        self.moment_n_m.clear();
     }
-    pub(crate) fn push(&mut self, b1: u32, b2: u32, s: ContactState, o: ContactOutput) {
+    pub(crate) fn push(
+        &mut self,
+        b1: u32,
+        b2: u32,
+        s: ContactState,
+        o: ContactOutput,
+        m: [f64; 3],
+    ) {
         self.body1.push(b1);
         self.body2.push(b2);
         self.state.push(s);
         self.output.push(o);
+        self.moment_n_m.push(m);
+    }
+    /// Moment of entry k (zero if the list predates moments).
+    pub(crate) fn moment(&self, k: usize) -> [f64; 3] {
+        self.moment_n_m.get(k).copied().unwrap_or([0.0; 3])
     }
 }
 
@@ -653,20 +670,20 @@ impl State {
                             problem: format!("pair ({}, {}) is already bonded", x.0, x.1),
                         });
                     }
-                    merged.push(y.0, y.1, new[b].2, new[b].3);
+                    merged.push(y.0, y.1, new[b].2, new[b].3, [0.0; 3]);
                     a += 1;
                     b += 1;
                 }
                 (Some(x), Some(y)) if x < y => {
-                    merged.push(x.0, x.1, old.state[a], old.output[a]);
+                    merged.push(x.0, x.1, old.state[a], old.output[a], old.moment(a));
                     a += 1;
                 }
                 (Some(x), None) => {
-                    merged.push(x.0, x.1, old.state[a], old.output[a]);
+                    merged.push(x.0, x.1, old.state[a], old.output[a], old.moment(a));
                     a += 1;
                 }
                 (_, Some(y)) => {
-                    merged.push(y.0, y.1, new[b].2, new[b].3);
+                    merged.push(y.0, y.1, new[b].2, new[b].3, [0.0; 3]);
                     b += 1;
                 }
                 (None, None) => unreachable!(),

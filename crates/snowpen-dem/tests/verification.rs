@@ -640,3 +640,101 @@ fn case11_torque_free_asymmetric_top_tennis_racket() {
         assert!(min_w > 0.99, "axis {axis} not stable: {min_w}");
     }
 }
+
+/// Bonded kinematic pair along x; sphere 1 spins at `w` for `n` steps; returns the bond moment.
+fn spun_bond_moment(w: [f64; 3], n: usize, moments: bool) -> (V3, f64) {
+    let mut st = State::new();
+    st.add_clump(&ClumpSpec::sphere([0.0; 3], R, RHO).kinematic())
+        .unwrap();
+    st.add_clump(
+        &ClumpSpec::sphere([2.0 * R, 0.0, 0.0], R, RHO)
+            .with_velocity([0.0; 3], w)
+            .kinematic(),
+    )
+    .unwrap();
+    st.add_bonds(&[BondSpec {
+        sphere_a: 0,
+        sphere_b: 1,
+        normal_strength_n: 1e9,
+        shear_strength_n: 1e9,
+    }])
+    .unwrap();
+    let dt = 1e-7;
+    let p = DemParams {
+        time_step_s: Some(dt),
+        moment_law: moments,
+        ..params(0.0)
+    }
+    .check()
+    .unwrap();
+    let mut s = Solver::new(&p);
+    s.run(&mut st, n as u64).unwrap();
+    (V3::from(st.contacts.moment_n_m[0]), dt)
+}
+
+#[test]
+fn bond_bending_and_twisting_moments_are_linear_in_relative_rotation() {
+    let ks = 0.3 * E * R;
+    let kr = 2.0 * R * R * ks;
+    let n = 1000;
+    // Bending: relative rotation about z (⊥ n = x).
+    let w = 0.5;
+    let (m, dt) = spun_bond_moment([0.0, 0.0, w], n, true);
+    let theta = w * dt * n as f64;
+    eprintln!("moments: bending M {m:?} (exact [0, 0, {:e}])", -kr * theta);
+    assert!((m - V3::new(0.0, 0.0, -kr * theta)).norm() < 1e-9 * kr * theta);
+    // Twisting about n.
+    let (m, _) = spun_bond_moment([w, 0.0, 0.0], n, true);
+    let ktw = 2.0 * R * R * ks;
+    eprintln!(
+        "moments: twisting M {m:?} (exact [{:e}, 0, 0])",
+        -ktw * theta
+    );
+    assert!((m - V3::new(-ktw * theta, 0.0, 0.0)).norm() < 1e-9 * ktw * theta);
+    // Off by default: no moment.
+    let (m, _) = spun_bond_moment([0.0, 0.0, w], n, false);
+    assert_eq!(m, V3::zeros());
+}
+
+#[test]
+fn energy_conserved_with_bond_moments() {
+    // Free bonded pair with opposite spins about z and x: moments exchange energy with rotation.
+    let mut st = State::new();
+    st.add_clump(
+        &ClumpSpec::sphere([0.0; 3], R, RHO).with_velocity([0.0, 0.001, 0.0], [3.0, 0.0, 2.0]),
+    )
+    .unwrap();
+    st.add_clump(
+        &ClumpSpec::sphere([2.0 * R, 0.0, 0.0], R, RHO)
+            .with_velocity([0.0, -0.001, 0.0], [-3.0, 0.0, -2.0]),
+    )
+    .unwrap();
+    st.add_bonds(&[BondSpec {
+        sphere_a: 0,
+        sphere_b: 1,
+        normal_strength_n: 1e9,
+        shear_strength_n: 1e9,
+    }])
+    .unwrap();
+    let p = DemParams {
+        moment_law: true,
+        time_step_safety: 0.05,
+        ..params(0.0)
+    }
+    .check()
+    .unwrap();
+    let mut s = Solver::new(&p);
+    let mut e = Vec::new();
+    for _ in 0..40_000 {
+        s.step(&mut st).unwrap();
+        e.push(st.energy.kinetic_j + st.energy.elastic_j);
+    }
+    let e0 = e[0];
+    let max_dev = e.iter().map(|x| (x - e0).abs()).fold(0.0, f64::max) / e0;
+    let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
+    let drift = (mean(&e[36_000..]) - mean(&e[..4_000])).abs() / e0;
+    let m = V3::from(st.contacts.moment_n_m[0]).norm();
+    eprintln!("moments: energy max dev {max_dev:e}, drift {drift:e}, |M| {m:e}");
+    assert!(m > 0.0);
+    assert!(max_dev < 2e-2 && drift < 1e-3, "{max_dev} {drift}");
+}
