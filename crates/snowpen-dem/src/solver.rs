@@ -130,15 +130,10 @@ fn v3(a: [f64; 3]) -> V3 {
     V3::new(a[0], a[1], a[2])
 }
 
+/// sign(x) ∈ {−1, 0, 1} (0 for ±0 and NaN), branch-free.
 #[inline]
 fn sign(x: f64) -> f64 {
-    if x > 0.0 {
-        1.0
-    } else if x < 0.0 {
-        -1.0
-    } else {
-        0.0
-    }
+    ((x > 0.0) as i32 - (x < 0.0) as i32) as f64
 }
 
 /// sin and cos; Taylor series for small angles (exact to rounding for |θ| < 1e-3: the first
