@@ -178,6 +178,17 @@ pub enum VolumeIoError {
     /// Volumes to combine do not fit together, or a geometry is invalid.
     #[error("{0}")]
     Geometry(String),
+    /// The volume a header describes cannot be allocated (shape overflow, more than the memory
+    /// available, or allocation failure), typically because the header is corrupt.
+    #[error("{path}: cannot allocate {bytes} bytes for the volume: {detail}")]
+    OutOfMemory {
+        /// File concerned.
+        path: PathBuf,
+        /// Bytes requested.
+        bytes: u64,
+        /// Why it was refused.
+        detail: String,
+    },
     /// A geometry error from `snowpen-core`.
     #[error(transparent)]
     Volume(#[from] snowpen_core::VolumeError),

@@ -104,6 +104,12 @@ pub(crate) fn read_hdf5(
         });
     }
     let shape3 = [shape[0], shape[1], shape[2]];
+    let elem = ds.dtype().map(|t| t.size() as u64).unwrap_or(1);
+    let bytes = shape3
+        .iter()
+        .try_fold(elem, |a, &b| a.checked_mul(b as u64))
+        .unwrap_or(u64::MAX);
+    crate::sample::ensure_available(path, bytes)?;
     use hdf5::types::{FloatSize, IntSize, TypeDescriptor};
     let td = ds
         .dtype()

@@ -58,6 +58,8 @@ pub fn sidecar_path(npy: &Path) -> PathBuf {
 /// The parsed NPY header fields we need.
 #[derive(Debug)]
 struct NpyHeader {
+    /// Offset of the data in the file [bytes].
+    data_offset: u64,
     descr: String,
     fortran_order: bool,
     shape: Vec<usize>,
@@ -79,13 +81,16 @@ fn read_npy_header(path: &Path) -> Result<NpyHeader> {
     if &pre[..6] != b"\x93NUMPY" {
         return Err(bad("not an NPY file (magic \\x93NUMPY missing)".into()));
     }
-    let len = match pre[6] {
-        1 => u16::from_le_bytes([pre[8], pre[9]]) as usize,
+    let (len, pre_len) = match pre[6] {
+        1 => (u16::from_le_bytes([pre[8], pre[9]]) as usize, 10),
         2 | 3 => {
             let mut more = [0u8; 2];
             f.read_exact(&mut more)
                 .map_err(io_err(path, "read NPY header"))?;
-            u32::from_le_bytes([pre[8], pre[9], more[0], more[1]]) as usize
+            (
+                u32::from_le_bytes([pre[8], pre[9], more[0], more[1]]) as usize,
+                12,
+            )
         }
         v => return Err(bad(format!("unsupported NPY format version {v}"))),
     };
@@ -110,6 +115,7 @@ fn read_npy_header(path: &Path) -> Result<NpyHeader> {
         .collect::<std::result::Result<Vec<_>, _>>()
         .map_err(|_| bad(format!("cannot parse shape {shape_txt:?}")))?;
     Ok(NpyHeader {
+        data_offset: (pre_len + len) as u64,
         descr,
         fortran_order,
         shape,
@@ -196,6 +202,34 @@ pub(crate) fn read_npy_volume(path: &Path, progress: &dyn Progress) -> Result<Ra
                 detail: format!(
                     "NPY array has {n} dimensions (shape {:?}); a 3-D (z, y, x) array is required",
                     h.shape
+                ),
+            })
+        }
+    }
+    // Check the data size against the file before anything is allocated (corrupt shapes).
+    let file_len = std::fs::metadata(path).map_err(io_err(path, "stat"))?.len();
+    let expected = h
+        .shape
+        .iter()
+        .try_fold(sample.bytes() as u64, |a, &b| a.checked_mul(b as u64));
+    let found = file_len.saturating_sub(h.data_offset);
+    match expected {
+        Some(e) if e == found => {}
+        Some(e) if e > found => {
+            return Err(VolumeIoError::Truncated {
+                path: path.to_path_buf(),
+                detail: format!(
+                    "shape {:?} needs {e} data bytes, the file has {found}",
+                    h.shape
+                ),
+            })
+        }
+        _ => {
+            return Err(VolumeIoError::Header {
+                path: path.to_path_buf(),
+                detail: format!(
+                    "shape {:?} of {} does not match the {found} data bytes in the file",
+                    h.shape, h.descr
                 ),
             })
         }

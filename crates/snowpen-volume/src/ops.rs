@@ -33,7 +33,7 @@ pub fn stack_z<T: Sample>(parts: &[&Volume<T>]) -> Result<Volume<T>> {
         }
         nz += pz;
     }
-    let mut data = alloc_zeroed::<T>([nz, ny, nx]);
+    let mut data = alloc_zeroed::<T>(std::path::Path::new("stack_z"), [nz, ny, nx])?;
     let mut z = 0;
     for p in parts {
         let pz = p.shape()[0];

@@ -209,7 +209,7 @@ fn decode_all<T: Sample>(
     progress: &dyn Progress,
 ) -> Result<Volume<T>> {
     progress.begin("read PNG slices", shape[0] as u64);
-    let mut data = alloc_zeroed::<T>(shape);
+    let mut data = alloc_zeroed::<T>(&files[0], shape)?;
     let page_len = shape[1] * shape[2];
     let buf = data.as_slice_mut().expect("fresh array is contiguous");
     for ((f, info), page) in files.iter().zip(infos).zip(buf.chunks_mut(page_len)) {

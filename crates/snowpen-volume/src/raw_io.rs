@@ -137,7 +137,7 @@ fn read_into<T: Sample>(
     order: ByteOrder,
     progress: &dyn Progress,
 ) -> Result<Volume<T>> {
-    let mut data = alloc_zeroed::<T>(shape);
+    let mut data = alloc_zeroed::<T>(path, shape)?;
     let buf = data.as_slice_mut().expect("fresh array is contiguous");
     progress.begin("read raw slices", shape[0] as u64);
     // Slice by slice straight into the final buffer (progress per slice, no extra copy).

@@ -1,8 +1,12 @@
 //! Sample types a volume file may hold, and the volume of "whatever type was in the file".
 
+use std::path::Path;
+
 use ndarray::Array3;
 use serde::{Deserialize, Serialize};
 use snowpen_core::Volume;
+
+use crate::VolumeIoError;
 
 /// The sample (voxel value) types this crate reads and writes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -164,9 +168,88 @@ pub(crate) fn as_bytes_mut<T: Sample>(values: &mut [T]) -> &mut [u8] {
     unsafe { std::slice::from_raw_parts_mut(values.as_mut_ptr().cast::<u8>(), len) }
 }
 
-/// Allocates the final zeroed array once (the allocator hands out lazily zeroed pages).
-pub(crate) fn alloc_zeroed<T: Sample>(shape_zyx: [usize; 3]) -> Array3<T> {
-    Array3::from_elem((shape_zyx[0], shape_zyx[1], shape_zyx[2]), T::default())
+/// Bytes of memory the kernel says are available (`MemAvailable`), if known.
+fn mem_available_bytes() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let kb: u64 = s
+        .lines()
+        .find(|l| l.starts_with("MemAvailable:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()?;
+    Some(kb * 1024)
+}
+
+/// Fails with [`VolumeIoError::OutOfMemory`] if `bytes` exceed the memory available (for
+/// readers whose library allocates the buffer itself).
+#[cfg_attr(not(feature = "hdf5"), allow(dead_code))]
+pub(crate) fn ensure_available(path: &Path, bytes: u64) -> crate::Result<()> {
+    match mem_available_bytes() {
+        Some(avail) if bytes > avail => Err(VolumeIoError::OutOfMemory {
+            path: path.to_path_buf(),
+            bytes,
+            detail: format!("more than the {} MiB available", avail >> 20),
+        }),
+        _ => Ok(()),
+    }
+}
+
+/// Allocates the final zeroed array once (lazily zeroed pages from the allocator).
+///
+/// Fails with [`VolumeIoError::OutOfMemory`] instead of aborting when the shape (e.g. from a
+/// corrupt header) overflows, exceeds the memory available, or the allocation fails.
+pub(crate) fn alloc_zeroed<T: Sample>(
+    path: &Path,
+    shape_zyx: [usize; 3],
+) -> crate::Result<Array3<T>> {
+    let oom = |detail: String, bytes: u64| VolumeIoError::OutOfMemory {
+        path: path.to_path_buf(),
+        bytes,
+        detail,
+    };
+    let n = shape_zyx
+        .iter()
+        .try_fold(1usize, |a, &b| a.checked_mul(b))
+        .filter(|n| {
+            n.checked_mul(std::mem::size_of::<T>())
+                .is_some_and(|b| b <= isize::MAX as usize)
+        })
+        .ok_or_else(|| {
+            oom(
+                format!("shape (z, y, x) = {shape_zyx:?} overflows"),
+                u64::MAX,
+            )
+        })?;
+    let shape = (shape_zyx[0], shape_zyx[1], shape_zyx[2]);
+    if n == 0 {
+        return Ok(Array3::from_elem(shape, T::default()));
+    }
+    let bytes = (n * std::mem::size_of::<T>()) as u64;
+    if let Some(avail) = mem_available_bytes() {
+        if bytes > avail {
+            return Err(oom(
+                format!(
+                    "shape (z, y, x) = {shape_zyx:?} needs more than the {} MiB available",
+                    avail >> 20
+                ),
+                bytes,
+            ));
+        }
+    }
+    let layout = std::alloc::Layout::array::<T>(n).map_err(|e| oom(e.to_string(), bytes))?;
+    // SAFETY: `layout` has non-zero size (n > 0, T is not zero-sized). The memory is zeroed, and
+    // all-zero bytes are a valid u8, u16 and f32 (the only `Sample` types). `Vec::from_raw_parts`
+    // gets the pointer from the global allocator with exactly the layout a `Vec<T>` of capacity
+    // `n` uses, and length = capacity = n initialised elements.
+    let v = unsafe {
+        let ptr = std::alloc::alloc_zeroed(layout).cast::<T>();
+        if ptr.is_null() {
+            return Err(oom("the allocation failed".into(), bytes));
+        }
+        Vec::from_raw_parts(ptr, n, n)
+    };
+    Ok(Array3::from_shape_vec(shape, v).expect("length matches shape"))
 }
 
 /// A volume of whatever sample type the file held.

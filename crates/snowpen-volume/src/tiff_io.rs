@@ -86,7 +86,13 @@ fn open_decoder(path: &Path) -> Result<Dec> {
     let f = File::open(path).map_err(io_err(path, "open"))?;
     let dec =
         Decoder::new(BufReader::with_capacity(1 << 16, f)).map_err(|e| tiff_err(path, 0, e))?;
-    Ok(dec.with_limits(Limits::unlimited()))
+    // Default limits guard against corrupt IFD counts (a value list larger than the limit is
+    // an error, not a huge allocation); strips/tiles may be large (we decode chunk by chunk).
+    let mut limits = Limits::default();
+    limits.ifd_value_size = 64 << 20;
+    limits.intermediate_buffer_size = 1 << 30;
+    limits.decoding_buffer_size = 1 << 30;
+    Ok(dec.with_limits(limits))
 }
 
 fn tag_u64(dec: &mut Dec, path: &Path, page: usize, tag: Tag) -> Result<Option<u64>> {
@@ -379,7 +385,7 @@ fn decode_pages<T: TiffSample>(
     progress: &dyn Progress,
 ) -> Result<Volume<T>> {
     progress.begin("read TIFF pages", shape[0] as u64);
-    let mut data = alloc_zeroed::<T>(shape);
+    let mut data = alloc_zeroed::<T>(path, shape)?;
     let page_len = shape[1] * shape[2];
     let buf = data.as_slice_mut().expect("fresh array is contiguous");
     for (k, page) in buf.chunks_mut(page_len).enumerate() {
@@ -472,7 +478,7 @@ fn decode_files<T: TiffSample>(
     progress: &dyn Progress,
 ) -> Result<Volume<T>> {
     progress.begin("read TIFF slices", shape[0] as u64);
-    let mut data = alloc_zeroed::<T>(shape);
+    let mut data = alloc_zeroed::<T>(&files[0], shape)?;
     let page_len = shape[1] * shape[2];
     let buf = data.as_slice_mut().expect("fresh array is contiguous");
     for (f, page) in files.iter().zip(buf.chunks_mut(page_len)) {
