@@ -6,7 +6,7 @@
 //!     --d 0.7 --rmin 2 --threads 2                                         # runtime at 256³
 //! ```
 //! Options: `--size N` (cube edge, voxels), `--preset rg|df|fc|all`, `--d a,b,..`,
-//! `--rmin a,b,..`, `--threads N`, `--rule nested|sweep`, `--margin VOX` (medial margin),
+//! `--rmin a,b,..`, `--threads N`, `--rule coverage,sweep,nested` (list), `--margin VOX` (medial margin),
 //! `--supersampling S` (metrics grid), `--out DIR` (CSV + SVG figure).
 //! Prints a Markdown table (machine, command, date first).
 
@@ -19,6 +19,7 @@ use std::time::Instant;
 
 struct Row {
     preset: &'static str,
+    rule: &'static str,
     d: f64,
     r_min: f64,
     spheres_per_grain: f64,
@@ -67,11 +68,15 @@ fn main() {
     let ds = list(&get("--d").unwrap_or("0,0.3,0.5,0.7,0.8,0.9".into()));
     let rmins = list(&get("--rmin").unwrap_or("1,2,4,8".into()));
     let threads: usize = get("--threads").map(|s| s.parse().unwrap()).unwrap_or(2);
-    let rule = match get("--rule").as_deref() {
-        Some("sweep") => DeletionRule::RadiusSweep,
-        Some("coverage") => DeletionRule::Coverage,
-        _ => DeletionRule::Nested,
-    };
+    let rules: Vec<(DeletionRule, &'static str)> = get("--rule")
+        .unwrap_or("coverage".into())
+        .split(',')
+        .map(|r| match r {
+            "sweep" => (DeletionRule::RadiusSweep, "sweep"),
+            "nested" => (DeletionRule::Nested, "nested"),
+            _ => (DeletionRule::Coverage, "coverage"),
+        })
+        .collect();
     let out_dir = get("--out");
     let margin: Option<f64> = get("--margin").map(|s| s.parse().unwrap());
     let supersampling: u32 = get("--supersampling")
@@ -95,7 +100,8 @@ fn main() {
     println!("command: {}", args[1..].join(" ").trim());
     println!("date: {}", sh("date", &["-u", "+%Y-%m-%d %H:%M UTC"]));
     println!(
-        "rule: {rule:?}; sample: snowpen-synth preset defaults, {size}³ voxels of 10 µm, seed 1\n"
+        "rules: {:?}; sample: snowpen-synth preset defaults, {size}³ voxels of 10 µm, seed 1; other parameters at their defaults\n",
+        rules.iter().map(|r| r.1).collect::<Vec<_>>()
     );
 
     let mut rows = Vec::new();
@@ -118,19 +124,22 @@ fn main() {
             grains: &grains,
             bonds: &micro.bonds,
         };
-        for &r_min in &rmins {
-            for &d in &ds {
-                let params = PackingParams {
-                    d,
-                    r_min_vox: r_min,
-                    rule,
-                    metrics_supersampling: supersampling,
-                    medial_margin_vox: margin.unwrap_or(PackingParams::default().medial_margin_vox),
-                    ..PackingParams::default()
-                };
-                let out = run(&input, &params.check().expect("params"), &NoProgress).expect("run");
-                let r = &out.report;
-                eprintln!(
+        for &(rule, rule_name) in &rules {
+            for &r_min in &rmins {
+                for &d in &ds {
+                    let params = PackingParams {
+                        d,
+                        r_min_vox: r_min,
+                        rule,
+                        metrics_supersampling: supersampling,
+                        medial_margin_vox: margin
+                            .unwrap_or(PackingParams::default().medial_margin_vox),
+                        ..PackingParams::default()
+                    };
+                    let out =
+                        run(&input, &params.check().expect("params"), &NoProgress).expect("run");
+                    let r = &out.report;
+                    eprintln!(
                     "{} D={d} R_min={r_min}: {:.2} s (medial+thinning {:.2}, bonds {:.2}, metrics {:.2})",
                     preset.name(),
                     r.runtime_s,
@@ -138,34 +147,36 @@ fn main() {
                     r.timings_s.bonds,
                     r.timings_s.metrics
                 );
-                rows.push(Row {
-                    preset: preset.name(),
-                    d,
-                    r_min,
-                    spheres_per_grain: r.spheres_per_grain_mean,
-                    smallest_vox: r.smallest_radius_vox,
-                    smallest_um: r.smallest_radius_um,
-                    volume_error: r.volume_error.unwrap_or(f64::NAN),
-                    symdiff_error: r.symmetric_difference_error.unwrap_or(f64::NAN),
-                    surface_error: r.surface_error.unwrap_or(f64::NAN),
-                    coverage: r.bond_coverage,
-                    lost: r.lost_bonds.len(),
-                    lost_by_thinning: r.lost_bonds_by_thinning.len(),
-                    bond_spheres: r.bond_spheres_added,
-                    bonds: r.bond_count,
-                    runtime_s: r.runtime_s,
-                });
+                    rows.push(Row {
+                        preset: preset.name(),
+                        rule: rule_name,
+                        d,
+                        r_min,
+                        spheres_per_grain: r.spheres_per_grain_mean,
+                        smallest_vox: r.smallest_radius_vox,
+                        smallest_um: r.smallest_radius_um,
+                        volume_error: r.volume_error.unwrap_or(f64::NAN),
+                        symdiff_error: r.symmetric_difference_error.unwrap_or(f64::NAN),
+                        surface_error: r.surface_error.unwrap_or(f64::NAN),
+                        coverage: r.bond_coverage,
+                        lost: r.lost_bonds.len(),
+                        lost_by_thinning: r.lost_bonds_by_thinning.len(),
+                        bond_spheres: r.bond_spheres_added,
+                        bonds: r.bond_count,
+                        runtime_s: r.runtime_s,
+                    });
+                }
             }
         }
     }
     println!();
-    println!("| preset | D | R_min [vox] | spheres/grain | smallest r [vox] (µm) | volume err | sym-diff err | surface err | bond coverage (lost) | lost by thinning (spheres re-inserted) | runtime [s] |");
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
-    let mut csv = String::from("preset,d,r_min_vox,spheres_per_grain,smallest_radius_vox,volume_error,symdiff_error,surface_error,bond_coverage,lost_bonds,lost_by_thinning,bond_spheres_added,runtime_s\n");
+    println!("| preset | rule | D | R_min [vox] | spheres/grain | smallest r [vox] (µm) | volume err | sym-diff err | surface err | bond coverage (lost) | lost by thinning (spheres re-inserted) | runtime [s] |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let mut csv = String::from("preset,rule,d,r_min_vox,spheres_per_grain,smallest_radius_vox,volume_error,symdiff_error,surface_error,bond_coverage,lost_bonds,lost_by_thinning,bond_spheres_added,runtime_s\n");
     for r in &rows {
         println!(
-            "| {} | {} | {} | {:.1} | {:.2} ({:.1}) | {:.2} % | {:.2} % | {:.2} % | {:.2} % ({}/{}) | {} ({}) | {:.2} |",
-            r.preset, r.d, r.r_min, r.spheres_per_grain, r.smallest_vox, r.smallest_um,
+            "| {} | {} | {} | {} | {:.1} | {:.2} ({:.1}) | {:.2} % | {:.2} % | {:.2} % | {:.2} % ({}/{}) | {} ({}) | {:.2} |",
+            r.preset, r.rule, r.d, r.r_min, r.spheres_per_grain, r.smallest_vox, r.smallest_um,
             100.0 * r.volume_error, 100.0 * r.symdiff_error, 100.0 * r.surface_error,
             100.0 * r.coverage, r.lost, r.bonds, r.lost_by_thinning, r.bond_spheres, r.runtime_s
         );
@@ -254,8 +265,15 @@ fn svg(rows: &[Row]) -> String {
         );
         let c = colour(r.preset);
         let sz = 2.0 + r.r_min.log2() * 1.2;
-        let _ = writeln!(s, "<circle cx='{x:.1}' cy='{y:.1}' r='{sz:.1}' fill='{c}' fill-opacity='0.7'><title>{} D={} Rmin={}</title></circle>", r.preset, r.d, r.r_min);
-        if (r.d - 0.8).abs() < 1e-9 && (r.r_min - 8.0).abs() < 1e-9 {
+        if r.rule == "coverage" {
+            let _ = writeln!(s, "<circle cx='{x:.1}' cy='{y:.1}' r='{sz:.1}' fill='{c}' fill-opacity='0.7'><title>{} {} D={} Rmin={}</title></circle>", r.preset, r.rule, r.d, r.r_min);
+        } else {
+            let _ = writeln!(s, "<rect x='{:.1}' y='{:.1}' width='{:.1}' height='{:.1}' fill='none' stroke='{c}' stroke-width='1.2'><title>{} {} D={} Rmin={}</title></rect>", x - sz, y - sz, 2.0 * sz, 2.0 * sz, r.preset, r.rule, r.d, r.r_min);
+        }
+        if r.rule == "coverage" && (r.d - 0.75).abs() < 1e-9 && (r.r_min - 1.0).abs() < 1e-9 {
+            let _ = writeln!(s, "<circle cx='{x:.1}' cy='{y:.1}' r='{:.1}' fill='none' stroke='orange' stroke-width='2'/>", sz + 4.0);
+        }
+        if r.rule == "sweep" && (r.d - 0.8).abs() < 1e-9 && (r.r_min - 8.0).abs() < 1e-9 {
             let _ = writeln!(s, "<circle cx='{x:.1}' cy='{y:.1}' r='{:.1}' fill='none' stroke='black' stroke-width='1.5'/>", sz + 4.0);
         }
     }
@@ -279,7 +297,8 @@ fn svg(rows: &[Row]) -> String {
         w - mr + 14.0,
         ly + 8.0
     );
-    let _ = writeln!(s, "<circle cx='{}' cy='{}' r='9' fill='none' stroke='black' stroke-width='1.5'/><text x='{}' y='{}'>D=0.8, R_min=8</text>", w - mr + 20.0, ly + 30.0, w - mr + 32.0, ly + 34.0);
+    let _ = writeln!(s, "<circle cx='{}' cy='{}' r='9' fill='none' stroke='black' stroke-width='1.5'/><text x='{}' y='{}'>sweep 0.8, 8 (ref.)</text>", w - mr + 20.0, ly + 30.0, w - mr + 32.0, ly + 34.0);
+    let _ = writeln!(s, "<circle cx='{}' cy='{}' r='9' fill='none' stroke='orange' stroke-width='2'/><text x='{}' y='{}'>default 0.75, 1</text>", w - mr + 20.0, ly + 96.0, w - mr + 32.0, ly + 100.0);
     s.push_str("</svg>\n");
     s
 }

@@ -244,27 +244,17 @@ pub fn thin(
     keep[0] = true;
     let r = match connect {
         ConnectMode::Bridge => reconnect(balls, &mut keep, &index, r_min),
-        ConnectMode::DropDetached => {
-            let comp = components(balls, &keep, &index, balls[0].radius);
-            for i in 0..balls.len() {
-                keep[i] = keep[i] && comp[i] == comp[0];
-            }
-            Thinned {
-                kept: Vec::new(),
-                bridging: 0,
-                bridging_below_r_min: 0,
-                connected: true,
-            }
-        }
-        ConnectMode::Off => {
-            let comp = components(balls, &keep, &index, balls[0].radius);
-            Thinned {
-                kept: Vec::new(),
-                bridging: 0,
-                bridging_below_r_min: 0,
-                connected: (0..balls.len()).all(|i| !keep[i] || comp[i] == comp[0]),
-            }
-        }
+        ConnectMode::DropDetached | ConnectMode::Off => Thinned {
+            kept: Vec::new(),
+            bridging: 0,
+            bridging_below_r_min: 0,
+            connected: check_or_drop(
+                balls,
+                &mut keep,
+                &index,
+                connect == ConnectMode::DropDetached,
+            ),
+        },
     };
     Thinned {
         kept: (0..balls.len()).filter(|&i| keep[i]).collect(),
@@ -272,38 +262,100 @@ pub fn thin(
     }
 }
 
-/// Re-inserts balls until the union of the balls marked in `keep` is connected: repeatedly the
-/// shortest chain of non-kept balls (first only balls ≥ `r_min`, then any) joining the component
-/// of ball 0 to another component. Returns the counts (`kept` left empty); `index` indexes all
-/// ball centres.
-pub fn reconnect(balls: &[Ball], keep: &mut [bool], index: &PointIndex<3>, r_min: f64) -> Thinned {
-    let mut bridging = 0;
-    let mut bridging_below = 0;
-    let r_max = balls[0].radius;
-    let mut connected = false;
-    for tier in 0..2 {
-        loop {
-            let comp = components(balls, keep, index, r_max);
-            let main = comp[0];
-            if (0..balls.len()).all(|i| !keep[i] || comp[i] == main) {
-                connected = true;
-                break;
-            }
-            let allowed = |i: usize| keep[i] || tier == 1 || balls[i].radius >= r_min;
-            match bridge_path(balls, keep, &comp, main, index, r_max, allowed) {
-                Some(path) => {
-                    for i in path {
-                        keep[i] = true;
-                        bridging += 1;
-                        if balls[i].radius < r_min {
-                            bridging_below += 1;
-                        }
-                    }
-                }
-                None => break,
+/// Overlap graph of all balls: `adj[i]` = balls j ≠ i with |c_i − c_j| < r_i + r_j, ascending.
+fn overlap_adjacency(balls: &[Ball], index: &PointIndex<3>) -> Vec<Vec<u32>> {
+    let r_max = balls.iter().map(|b| b.radius).fold(0.0, f64::max);
+    balls
+        .iter()
+        .enumerate()
+        .map(|(i, b)| {
+            index
+                .within(&b.center, b.radius + r_max)
+                .into_iter()
+                .filter(|&j| j as usize != i && overlap(b, &balls[j as usize]))
+                .collect()
+        })
+        .collect()
+}
+
+/// Marks the kept balls connected to ball 0 through kept balls.
+fn main_component(adj: &[Vec<u32>], keep: &[bool]) -> Vec<bool> {
+    let mut in_main = vec![false; keep.len()];
+    in_main[0] = true;
+    let mut stack = vec![0usize];
+    while let Some(i) = stack.pop() {
+        for &j in &adj[i] {
+            let j = j as usize;
+            if keep[j] && !in_main[j] {
+                in_main[j] = true;
+                stack.push(j);
             }
         }
-        if connected {
+    }
+    in_main
+}
+
+/// Re-inserts balls until the union of the balls marked in `keep` is connected. One
+/// breadth-first search grows the component of ball 0 through non-kept balls (first only balls
+/// ≥ `r_min`, then any); whenever it reaches a kept ball of another component, the chain of
+/// non-kept balls that led there is re-inserted and that component joins the search. Returns the
+/// counts (`kept` left empty); `index` indexes all ball centres.
+pub fn reconnect(balls: &[Ball], keep: &mut [bool], index: &PointIndex<3>, r_min: f64) -> Thinned {
+    let n = balls.len();
+    let adj = overlap_adjacency(balls, index);
+    let mut bridging = 0;
+    let mut bridging_below = 0;
+    let mut connected = false;
+    for tier in 0..2 {
+        let mut seen = main_component(&adj, keep);
+        if (0..n).all(|i| !keep[i] || seen[i]) {
+            connected = true;
+            break;
+        }
+        let mut parent = vec![usize::MAX; n];
+        let mut queue: VecDeque<usize> = (0..n).filter(|&i| seen[i]).collect();
+        while let Some(i) = queue.pop_front() {
+            for &j in &adj[i] {
+                let j = j as usize;
+                if seen[j] {
+                    continue;
+                }
+                if keep[j] {
+                    // Another component: re-insert the chain from i back to a kept ball …
+                    let mut p = i;
+                    while !keep[p] {
+                        keep[p] = true;
+                        bridging += 1;
+                        if balls[p].radius < r_min {
+                            bridging_below += 1;
+                        }
+                        p = parent[p];
+                    }
+                    // … and let that whole component join the search.
+                    seen[j] = true;
+                    let mut stack = vec![j];
+                    while let Some(x) = stack.pop() {
+                        queue.push_back(x);
+                        for &y in &adj[x] {
+                            let y = y as usize;
+                            if keep[y] && !seen[y] {
+                                seen[y] = true;
+                                stack.push(y);
+                            }
+                        }
+                    }
+                    continue;
+                }
+                if tier == 0 && balls[j].radius < r_min {
+                    continue;
+                }
+                seen[j] = true;
+                parent[j] = i;
+                queue.push_back(j);
+            }
+        }
+        if (0..n).all(|i| !keep[i] || seen[i]) {
+            connected = true;
             break;
         }
     }
@@ -319,73 +371,17 @@ fn overlap(a: &Ball, b: &Ball) -> bool {
     dist(&a.center, &b.center) < a.radius + b.radius
 }
 
-/// Component id of every kept ball (overlap graph); non-kept balls get `usize::MAX`.
-fn components(balls: &[Ball], keep: &[bool], index: &PointIndex<3>, r_max: f64) -> Vec<usize> {
-    let n = balls.len();
-    let mut comp = vec![usize::MAX; n];
-    let mut queue = VecDeque::new();
-    for s in 0..n {
-        if !keep[s] || comp[s] != usize::MAX {
-            continue;
-        }
-        comp[s] = s;
-        queue.push_back(s);
-        while let Some(i) = queue.pop_front() {
-            for j in index.within(&balls[i].center, balls[i].radius + r_max) {
-                let j = j as usize;
-                if keep[j] && comp[j] == usize::MAX && overlap(&balls[i], &balls[j]) {
-                    comp[j] = s;
-                    queue.push_back(j);
-                }
-            }
+/// True if the kept balls form one connected union; with `drop`, first removes every kept ball
+/// not connected to ball 0.
+fn check_or_drop(balls: &[Ball], keep: &mut [bool], index: &PointIndex<3>, drop: bool) -> bool {
+    let adj = overlap_adjacency(balls, index);
+    let main = main_component(&adj, keep);
+    if drop {
+        for (k, m) in keep.iter_mut().zip(&main) {
+            *k = *k && *m;
         }
     }
-    comp
-}
-
-/// Shortest chain (fewest added balls) of allowed, not-kept balls joining the main component to
-/// another component; returns the balls to add.
-fn bridge_path(
-    balls: &[Ball],
-    keep: &[bool],
-    comp: &[usize],
-    main: usize,
-    index: &PointIndex<3>,
-    r_max: f64,
-    allowed: impl Fn(usize) -> bool,
-) -> Option<Vec<usize>> {
-    let n = balls.len();
-    let mut parent = vec![usize::MAX; n];
-    let mut seen = vec![false; n];
-    let mut queue = VecDeque::new();
-    for i in 0..n {
-        if keep[i] && comp[i] == main {
-            seen[i] = true;
-            queue.push_back(i);
-        }
-    }
-    while let Some(i) = queue.pop_front() {
-        for j in index.within(&balls[i].center, balls[i].radius + r_max) {
-            let j = j as usize;
-            if seen[j] || !allowed(j) || !overlap(&balls[i], &balls[j]) {
-                continue;
-            }
-            seen[j] = true;
-            parent[j] = i;
-            if keep[j] {
-                // Reached another component (main members were all seen at the start).
-                let mut path = Vec::new();
-                let mut p = i;
-                while !keep[p] {
-                    path.push(p);
-                    p = parent[p];
-                }
-                return Some(path);
-            }
-            queue.push_back(j);
-        }
-    }
-    None
+    (0..balls.len()).all(|i| !keep[i] || main[i])
 }
 
 #[cfg(test)]
