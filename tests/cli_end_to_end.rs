@@ -17,11 +17,11 @@ fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-/// The fixture's CT volume and the arguments giving its voxel size (from `params.json`; the
-/// NPY has no sidecar, and the voxel size is never guessed).
+/// The fixture's CT volume and the arguments giving its voxel size (from `params.json`: the
+/// TIFF states none we trust, and the voxel size is never guessed).
 fn fixture() -> (PathBuf, Vec<String>) {
     let dir = repo_root().join("fixtures/synth64");
-    let input = dir.join("ct.npy");
+    let input = dir.join("ct.tif");
     assert!(input.exists(), "fixture {} missing", input.display());
     let meta: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("params.json")).unwrap()).unwrap();
@@ -268,7 +268,8 @@ fn killed_run_resumes_to_the_same_result() {
         names.last().unwrap().as_str()
     };
 
-    // Interrupted run: kill -9 once the victim stage has started writing.
+    // Interrupted run: kill -9 once the victim stage has started, and for the DEM once it has
+    // written a checkpoint (so that the rerun resumes from it).
     let r = Run::new();
     let mut child = r
         .command(&[])
@@ -278,18 +279,28 @@ fn killed_run_resumes_to_the_same_result() {
     let stage_dir = r.workdir().join("stages").join(victim);
     let t0 = std::time::Instant::now();
     let mut killed_mid_stage = false;
+    let has_entry = |prefix: &str, sub: &str| {
+        std::fs::read_dir(&stage_dir)
+            .map(|rd| {
+                rd.filter_map(|e| e.ok()).any(|e| {
+                    e.file_name().to_string_lossy().starts_with(prefix)
+                        && (sub.is_empty()
+                            || std::fs::read_dir(e.path().join(sub))
+                                .is_ok_and(|mut d| d.next().is_some()))
+                })
+            })
+            .unwrap_or(false)
+    };
     loop {
-        if let Some(_status) = child.try_wait().unwrap() {
+        if child.try_wait().unwrap().is_some() {
             break; // finished before we caught it: still a valid (if weaker) test
         }
-        let started = std::fs::read_dir(&stage_dir)
-            .map(|rd| {
-                rd.filter_map(|e| e.ok())
-                    .any(|e| e.file_name().to_string_lossy().starts_with(".tmp-"))
-            })
-            .unwrap_or(false);
-        if started {
-            std::thread::sleep(std::time::Duration::from_millis(150));
+        let ready = if victim == "dem" {
+            has_entry(".partial-", "checkpoint")
+        } else {
+            has_entry(".tmp-", "")
+        };
+        if ready {
             child.kill().unwrap();
             child.wait().unwrap();
             killed_mid_stage = true;
@@ -299,8 +310,9 @@ fn killed_run_resumes_to_the_same_result() {
             t0.elapsed().as_secs() < 120,
             "run did not reach stage {victim}"
         );
-        std::thread::sleep(std::time::Duration::from_millis(5));
+        std::thread::sleep(std::time::Duration::from_millis(2));
     }
+    eprintln!("killed mid-stage {victim}: {killed_mid_stage}");
     if killed_mid_stage {
         // The killed stage left no committed output.
         let committed: Vec<_> = std::fs::read_dir(&stage_dir)
@@ -317,6 +329,13 @@ fn killed_run_resumes_to_the_same_result() {
     let resumed = r.run(&[]);
     if killed_mid_stage {
         assert_eq!(stage(&resumed, victim)["action"], "computed");
+        if victim == "dem" {
+            assert_eq!(
+                stage(&resumed, "dem")["info"]["resumed"],
+                true,
+                "the DEM resumed from its checkpoint"
+            );
+        }
         let cleaned = resumed["cleaned_leftovers"].as_array().unwrap();
         assert!(
             !cleaned.is_empty(),
@@ -380,11 +399,11 @@ fn bad_input_gives_a_clear_error_not_a_panic() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("import.voxel_size") && err.contains("voxel_size_um"),
+        err.contains("[import]") && err.contains("`voxel_size`") && err.contains("voxel_size_um"),
         "{err}"
     );
 
-    // A missing voxel size is refused, not guessed (the fixture's NPY has no sidecar).
+    // A missing voxel size is refused, not guessed (the fixture's TIFF has no calibration).
     let out = Command::new(BIN)
         .arg("--workdir")
         .arg(dir.path().join("run3"))

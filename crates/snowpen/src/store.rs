@@ -79,7 +79,7 @@ pub fn write_json<T: Serialize + ?Sized>(path: &Path, value: &T) -> Result<()> {
 }
 
 /// Writes a stage report as JSON without its wall-clock fields (`runtime_s`, `elapsed_s`,
-/// `wall_time_s`, at any depth), so that a report is a deterministic artifact like the others
+/// `wall_time_s`, `timings_s`, at any depth), so that a report is a deterministic artifact like the others
 /// (the manifest keeps the wall time). Returns the value written.
 pub fn write_report<T: Serialize + ?Sized>(path: &Path, report: &T) -> Result<serde_json::Value> {
     let mut v = serde_json::to_value(report)?;
@@ -88,14 +88,23 @@ pub fn write_report<T: Serialize + ?Sized>(path: &Path, report: &T) -> Result<se
     Ok(v)
 }
 
+/// Keys holding wall-clock measurements.
+fn is_timing_key(k: &str) -> bool {
+    [
+        "runtime_s",
+        "elapsed_s",
+        "wall_time_s",
+        "timings_s",
+        "wall_s",
+    ]
+    .iter()
+    .any(|t| k.ends_with(t))
+}
+
 fn strip_timings(v: &mut serde_json::Value) {
     match v {
         serde_json::Value::Object(m) => {
-            m.retain(|k, _| {
-                !(k.ends_with("runtime_s")
-                    || k.ends_with("elapsed_s")
-                    || k.ends_with("wall_time_s"))
-            });
+            m.retain(|k, _| !is_timing_key(k));
             m.values_mut().for_each(strip_timings);
         }
         serde_json::Value::Array(a) => a.iter_mut().for_each(strip_timings),

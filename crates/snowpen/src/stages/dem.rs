@@ -55,6 +55,13 @@ pub fn penetrate(packing: &Packing, valid: &ValidSceneParams, ctx: &StageContext
         );
     }
     move_outputs(work, ctx.out_dir)?;
+    let mut summary = summary;
+    // The files moved: record their names, not their scratch paths.
+    for f in &mut summary.files {
+        if let Ok(rel) = f.strip_prefix(work) {
+            *f = rel.to_path_buf();
+        }
+    }
     store::write_report(&ctx.out_dir.join(scene::run::files::SUMMARY), &summary)
 }
 
