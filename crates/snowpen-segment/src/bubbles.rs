@@ -17,7 +17,7 @@
 //! 3. **Bubble phase.** After the ice/pore minimisation, pore voxels within
 //!    `bubble_dilation_vox` of a bubble core are bubble (phase 2); other pore voxels are liquid.
 
-use ndarray::{Array3, ArrayView3, Axis, Zip};
+use ndarray::{Array3, Axis, Zip};
 use rayon::prelude::*;
 use snowpen_core::voxel::{edt, label_components, Connectivity, Outside};
 
@@ -34,8 +34,9 @@ pub(crate) struct Cores {
 }
 
 /// Rule 1 on a pre-smoothed volume.
+/// Consumes `smoothed` so that it is freed before the component labelling (peak memory).
 pub(crate) fn find_cores(
-    smoothed: ArrayView3<f32>,
+    smoothed: Array3<f32>,
     model: &GreyModel,
     min_voxels: u32,
     threshold_std: f64,
@@ -46,7 +47,7 @@ pub(crate) fn find_cores(
     let dark = (ice_mean - threshold_std * model.smoothed_std) as f32;
     Zip::from(&mut bubble)
         .and(&mut liquid)
-        .and(smoothed)
+        .and(&smoothed)
         .par_for_each(|b, l, &s| {
             if s < dark {
                 *b = true;
@@ -54,6 +55,7 @@ pub(crate) fn find_cores(
                 *l = true;
             }
         });
+    drop(smoothed);
     let (labels, n) = label_components(bubble.view(), Connectivity::TwentySix);
     let mut sizes = vec![0u64; n as usize + 1];
     for &l in labels.iter() {

@@ -174,12 +174,11 @@ pub fn run<T: GreyValue>(
     if let Some(smoothed) = smoothed {
         progress.begin("segment: bubbles", 0);
         let cores = bubbles::find_cores(
-            smoothed.view(),
+            smoothed,
             &model,
             p.bubble_min_voxels,
             p.bubble_core_threshold_std,
         );
-        drop(smoothed);
         n_bubbles = cores.n_bubbles;
         if n_bubbles > 0 {
             let pore_cost = contrast as f32;

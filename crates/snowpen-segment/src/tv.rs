@@ -60,7 +60,7 @@ pub struct TvOptions {
     /// Certified energy excess allowed, per voxel, in units of β (nats per δ² of area).
     /// Default 1e-4. 0 runs `max_iterations`.
     pub gap_tolerance: f64,
-    /// Edge length [voxels] of the core of a block. Default 128.
+    /// Edge length [voxels] of the core of a block. Default 256.
     pub block_core_vox: usize,
     /// Context voxels added on each inner side of a block. Default 12.
     pub block_halo_vox: usize,
@@ -72,7 +72,7 @@ impl Default for TvOptions {
             max_iterations: 1500,
             check_every: 10,
             gap_tolerance: 1e-4,
-            block_core_vox: 128,
+            block_core_vox: 256,
             block_halo_vox: 12,
         }
     }
