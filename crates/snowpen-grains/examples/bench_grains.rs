@@ -12,7 +12,7 @@ use ndarray::{s, Array3};
 use snowpen_core::voxel::{label_components, Connectivity};
 use snowpen_core::{NoProgress, Volume};
 use snowpen_grains::eval::{score, BondArea, Scores};
-use snowpen_grains::{measure_bonds, run, Border, GrainsOutput, GrainsParams};
+use snowpen_grains::{measure_bonds, run, BondAreaEstimator, Border, GrainsOutput, GrainsParams};
 use snowpen_synth::{generate_microstructure, Preset, SynthParams};
 
 fn status_kb(field: &str) -> f64 {
@@ -140,7 +140,8 @@ fn hue_rgb(label: u32) -> [u8; 3] {
 }
 
 /// PNG of slice z = k: truth (left) and result (right); pore black, grain boundaries dark,
-/// bond centroids within ±2 voxels of the slice marked by white crosses.
+/// bond centroids within ±2 voxels of the slice marked by white crosses; each result grain in
+/// the colour of its best-overlapping true grain.
 fn write_png(path: &str, truth: &Volume<u32>, out: &GrainsOutput, k: usize) {
     let (_, ny, nx) = truth.data.dim();
     let scale = 2usize;
@@ -152,16 +153,36 @@ fn write_png(path: &str, truth: &Volume<u32>, out: &GrainsOutput, k: usize) {
             img[o..o + 3].copy_from_slice(&c);
         }
     };
+    // A predicted grain takes the colour of the true grain it overlaps most, so that correct
+    // grains look the same in both panels.
+    let mut overlap: std::collections::HashMap<(u32, u32), u64> = Default::default();
+    for (t, p) in truth.data.iter().zip(out.labels.data.iter()) {
+        if *t > 0 && *p > 0 {
+            *overlap.entry((*p, *t)).or_default() += 1;
+        }
+    }
+    let mut best: std::collections::HashMap<u32, (u64, u32)> = Default::default();
+    for (&(p, t), &n) in &overlap {
+        let e = best.entry(p).or_insert((0, u32::MAX));
+        if n > e.0 || (n == e.0 && t < e.1) {
+            *e = (n, t);
+        }
+    }
     for (panel, lab) in [(0usize, &truth.data), (1, &out.labels.data)] {
         let sl = lab.slice(s![k, .., ..]);
         let x0 = panel * (nx * scale + 8);
         for j in 0..ny {
             for i in 0..nx {
                 let l = sl[[j, i]];
+                let colour_id = if panel == 0 {
+                    l
+                } else {
+                    best.get(&l).map_or(l, |b| b.1)
+                };
                 let mut c = if l == 0 {
                     [0, 0, 0]
                 } else {
-                    hue_rgb(l + 7919 * panel as u32)
+                    hue_rgb(colour_id)
                 };
                 let edge = l != 0
                     && [(0isize, 1isize), (1, 0), (0, -1), (-1, 0)]
@@ -303,10 +324,6 @@ fn main() {
     println!(
         "- synthetic samples: snowpen-synth presets at {size}³, seed {seed}, default parameters\n"
     );
-    if !presets.is_empty() {
-        println!("| sample | method | ARI | grains (pred / true) | bond recall | bond precision | bonds | median area error vs synth truth (signed) | same estimator on truth labels |");
-        println!("|---|---|---|---|---|---|---|---|---|");
-    }
     let mut params = GrainsParams::default();
     if let Some(h) = get("--h") {
         params.h_maxima_vox = h.parse().expect("--h X");
@@ -314,7 +331,20 @@ fn main() {
     if let Some(c) = get("--ct") {
         params.max_constriction_ratio = c.parse().expect("--ct X");
     }
+    if let Some(a) = get("--area") {
+        params.bond_area = match a.as_str() {
+            "crofton" => BondAreaEstimator::Crofton,
+            "crofton_rim" => BondAreaEstimator::CroftonRim,
+            "face_vector" => BondAreaEstimator::FaceVector,
+            other => panic!("--area crofton|crofton_rim|face_vector, got {other}"),
+        };
+    }
     println!("- grains parameters: {params:?}\n");
+    if !presets.is_empty() {
+        println!("| sample | method | ARI | grains (pred / true) | bond recall | bond precision | bonds | median area error vs synth truth (signed) | same estimator on truth labels |");
+        println!("|---|---|---|---|---|---|---|---|---|");
+    }
+
     let valid = params.check().expect("defaults");
     let mut timings: Vec<(&str, usize, f64, f64, f64, f64)> = Vec::new();
     for &preset in &presets {

@@ -94,7 +94,9 @@ impl RankTable {
     }
 }
 
-/// A bucket priority queue: pops the highest level first, FIFO within a level.
+/// A bucket priority queue of voxels: pops the highest level first, FIFO within a level.
+/// (Carrying the label in the entry would save a read per pop but doubles the front, which holds
+/// a large share of the ice at its peak.)
 struct BucketQueue {
     buckets: Vec<VecDeque<u32>>,
     top: usize,
@@ -148,8 +150,10 @@ pub struct Watershed {
 
 /// Label of pore voxels during the flood.
 const PORE: u32 = u32::MAX;
-/// Label of ice voxels that were visited as part of a non-maximal plateau (unlabelled ice).
+/// Label of unlabelled ice voxels that are known not to belong to a regional maximum.
 const NOT_MAX: u32 = u32::MAX - 1;
+/// Label of the voxels of the plateau being examined.
+const VISITING: u32 = u32::MAX - 2;
 
 /// Marker-controlled watershed of a squared distance map (see the module docs).
 ///
@@ -157,7 +161,7 @@ const NOT_MAX: u32 = u32::MAX - 1;
 /// (the output of `snowpen_core::voxel::edt_squared`). `h`: h-maxima height in the units of the
 /// distance (not squared). Every voxel with `d2 > 0` is labelled 1..=`regions` (numbered in
 /// raster order of each region's first voxel); each region is 26-connected.
-/// Panics if `d2` has `u32::MAX − 2` voxels or more (the stage checks this first).
+/// Panics if `d2` has `u32::MAX − 3` voxels or more (the stage checks this first).
 pub fn watershed(d2: ArrayView3<f32>, h: f64) -> Watershed {
     let shape = {
         let s = d2.shape();
@@ -173,7 +177,7 @@ pub fn watershed(d2: ArrayView3<f32>, h: f64) -> Watershed {
         }
     };
     assert!(
-        flat.len() < NOT_MAX as usize,
+        flat.len() < VISITING as usize,
         "watershed: too many voxels for u32 indices"
     );
     let mut labels = Array3::<u32>::zeros(shape);
@@ -186,7 +190,27 @@ pub fn watershed(d2: ArrayView3<f32>, h: f64) -> Watershed {
         .zip(flat.par_iter())
         .for_each(|(l, &v)| *l = if v > 0.0 { 0 } else { PORE });
 
-    // --- 1. regional maxima plateaus seed the basins.
+    // --- 1. regional maxima plateaus seed the basins. First (in parallel, per z-slice) every
+    // ice voxel with a strictly higher neighbour is marked NOT_MAX; the remaining candidates are
+    // grouped into plateaus of equal value in raster order; a plateau touching a NOT_MAX voxel of
+    // its own value is not a maximum.
+    let plane = shape[1] * shape[2];
+    lab.par_chunks_mut(plane.max(1))
+        .enumerate()
+        .for_each(|(k, slice)| {
+            for (o, l) in slice.iter_mut().enumerate() {
+                if *l != 0 {
+                    continue;
+                }
+                let p = k * plane + o;
+                let v = flat[p];
+                let mut higher = false;
+                grid.for_each_neighbour(p, |q| higher |= flat[q] > v);
+                if higher {
+                    *l = NOT_MAX;
+                }
+            }
+        });
     let mut queue = BucketQueue::new(levels);
     let mut parent: Vec<u32> = Vec::new();
     let mut peak: Vec<f32> = Vec::new();
@@ -196,29 +220,25 @@ pub fn watershed(d2: ArrayView3<f32>, h: f64) -> Watershed {
             continue;
         }
         let v = flat[p];
-        let mut higher = false;
-        grid.for_each_neighbour(p, |q| higher |= flat[q] > v);
-        if higher {
-            continue;
-        }
-        // Plateau of equal value around p; it is a maximum iff no voxel of it has a higher
-        // neighbour.
         let bits = v.to_bits();
         plateau.clear();
         plateau.push(p as u32);
-        lab[p] = NOT_MAX;
+        lab[p] = VISITING;
         let mut head = 0;
         let mut is_max = true;
         while head < plateau.len() {
             let x = plateau[head] as usize;
             head += 1;
             grid.for_each_neighbour(x, |q| {
-                let fq = flat[q];
-                if fq > v {
-                    is_max = false;
-                } else if lab[q] == 0 && fq.to_bits() == bits {
-                    lab[q] = NOT_MAX;
-                    plateau.push(q as u32);
+                if flat[q].to_bits() == bits {
+                    match lab[q] {
+                        0 => {
+                            lab[q] = VISITING;
+                            plateau.push(q as u32);
+                        }
+                        NOT_MAX => is_max = false,
+                        _ => {}
+                    }
                 }
             });
         }
@@ -231,6 +251,10 @@ pub fn watershed(d2: ArrayView3<f32>, h: f64) -> Watershed {
                 lab[x as usize] = basin + 1;
                 queue.push(level, x);
             }
+        } else {
+            for &x in &plateau {
+                lab[x as usize] = NOT_MAX;
+            }
         }
     }
     drop(plateau);
@@ -238,7 +262,6 @@ pub fn watershed(d2: ArrayView3<f32>, h: f64) -> Watershed {
     // --- 2. priority flood, uniting basins of dynamic ≤ h where they meet.
     while let Some(p) = queue.pop() {
         let label = lab[p as usize];
-        let dp = flat[p as usize];
         grid.for_each_neighbour(p as usize, |q| {
             let l = lab[q];
             if l == 0 || l == NOT_MAX {
@@ -248,7 +271,7 @@ pub fn watershed(d2: ArrayView3<f32>, h: f64) -> Watershed {
                 let ra = find(&mut parent, label - 1);
                 let rb = find(&mut parent, l - 1);
                 if ra != rb {
-                    let saddle = (dp.min(flat[q]) as f64).sqrt();
+                    let saddle = (flat[p as usize].min(flat[q]) as f64).sqrt();
                     let (pa, pb) = (peak[ra as usize], peak[rb as usize]);
                     if pa.min(pb) as f64 - saddle <= h {
                         // The higher peak survives; ties: the basin found first.
