@@ -106,6 +106,7 @@ fn page_info(
     path: &Path,
     page: usize,
     file_len: u64,
+    read_meta: bool,
 ) -> Result<(PageInfo, PageMeta)> {
     let (w, h) = dec.dimensions().map_err(|e| tiff_err(path, page, e))?;
     let photometric = tag_u64(dec, path, page, Tag::PhotometricInterpretation)?.unwrap_or(1);
@@ -177,7 +178,7 @@ fn page_info(
         compression,
         ..Default::default()
     };
-    if page == 0 {
+    if read_meta {
         if let Ok(Some(Value::Ascii(desc))) = dec.find_tag(Tag::ImageDescription) {
             meta.imagej = ImageJInfo::parse(&desc);
         }
@@ -276,40 +277,70 @@ fn file_len(path: &Path) -> Result<u64> {
     Ok(std::fs::metadata(path).map_err(io_err(path, "stat"))?.len())
 }
 
-/// Reads a multi-page TIFF file as a z stack (page 0 = slice 0).
+/// Checks that page `info` matches the reference page (`first`, at IFD `first_ifd`).
+fn check_page(path: &Path, first: &PageInfo, first_ifd: usize, info: &PageInfo) -> Result<()> {
+    if info.sample != first.sample {
+        return Err(VolumeIoError::SliceTypeMismatch {
+            path: path.to_path_buf(),
+            first: format!("page {first_ifd}"),
+            expected: first.sample,
+            found: info.sample,
+        });
+    }
+    if (info.width, info.height) != (first.width, first.height) {
+        return Err(VolumeIoError::SliceSizeMismatch {
+            path: path.to_path_buf(),
+            first: PathBuf::from(format!("{} page {first_ifd}", path.display())),
+            expected_h: first.height,
+            expected_w: first.width,
+            found_h: info.height,
+            found_w: info.width,
+        });
+    }
+    Ok(())
+}
+
+/// Reads a multi-page TIFF file as a z stack (first full-resolution page = slice 0).
 pub(crate) fn read_tiff_file(path: &Path, progress: &dyn Progress) -> Result<RawImport> {
     let order = tiff_byte_order(path)?;
     let len = file_len(path)?;
-    // Pass 1: classify every page (directories only, no pixel data).
+    // Pass 1: classify every page (directories only, no pixel data). Reduced-resolution
+    // pages (NewSubfileType bit 0: thumbnails, pyramid levels) are skipped.
     let mut dec = open_decoder(path)?;
-    let (first, meta) = page_info(&mut dec, path, 0, len)?;
-    let mut pages = 1usize;
+    let mut used = Vec::new();
+    let mut reference: Option<(PageInfo, PageMeta, usize)> = None;
     let mut notes = Vec::new();
-    let mut compression_seen = meta.compression;
-    while dec.more_images() {
-        dec.next_image().map_err(|e| tiff_err(path, pages, e))?;
-        let (info, m) = page_info(&mut dec, path, pages, len)?;
-        if info.sample != first.sample {
-            return Err(VolumeIoError::SliceTypeMismatch {
-                path: path.to_path_buf(),
-                first: "page 0".into(),
-                expected: first.sample,
-                found: info.sample,
-            });
+    let mut compression_seen = 1u16;
+    loop {
+        let ifd = used.len();
+        if ifd > 0 {
+            dec.next_image().map_err(|e| tiff_err(path, ifd, e))?;
         }
-        if (info.width, info.height) != (first.width, first.height) {
-            return Err(VolumeIoError::SliceSizeMismatch {
-                path: path.to_path_buf(),
-                first: PathBuf::from(format!("{} page 0", path.display())),
-                expected_h: first.height,
-                expected_w: first.width,
-                found_h: info.height,
-                found_w: info.width,
-            });
+        let reduced = tag_u64(&mut dec, path, ifd, Tag::NewSubfileType)?.unwrap_or(0) & 1 == 1;
+        used.push(!reduced);
+        if !reduced {
+            let (info, m) = page_info(&mut dec, path, ifd, len, reference.is_none())?;
+            compression_seen = compression_seen.max(m.compression);
+            match &reference {
+                None => reference = Some((info, m, ifd)),
+                Some((first, _, first_ifd)) => check_page(path, first, *first_ifd, &info)?,
+            }
         }
-        compression_seen = compression_seen.max(m.compression);
-        pages += 1;
+        if !dec.more_images() {
+            break;
+        }
     }
+    let skipped = used.iter().filter(|u| !**u).count();
+    if skipped > 0 {
+        notes.push(format!(
+            "{skipped} reduced-resolution page(s) (thumbnails, NewSubfileType=1) skipped"
+        ));
+    }
+    let (first, meta, _) = reference.ok_or_else(|| VolumeIoError::Tiff {
+        path: path.to_path_buf(),
+        detail: "every page is a reduced-resolution page".into(),
+    })?;
+    let pages = used.len() - skipped;
     if pages == 1 {
         return Err(VolumeIoError::NotThreeD {
             path: path.to_path_buf(),
@@ -356,9 +387,15 @@ pub(crate) fn read_tiff_file(path: &Path, progress: &dyn Progress) -> Result<Raw
     // Pass 2: decode straight into the final buffer.
     let mut dec = open_decoder(path)?;
     let volume = match first.sample {
-        SampleType::U8 => AnyVolume::U8(decode_pages::<u8>(&mut dec, path, shape, progress)?),
-        SampleType::U16 => AnyVolume::U16(decode_pages::<u16>(&mut dec, path, shape, progress)?),
-        SampleType::F32 => AnyVolume::F32(decode_pages::<f32>(&mut dec, path, shape, progress)?),
+        SampleType::U8 => {
+            AnyVolume::U8(decode_pages::<u8>(&mut dec, path, shape, &used, progress)?)
+        }
+        SampleType::U16 => {
+            AnyVolume::U16(decode_pages::<u16>(&mut dec, path, shape, &used, progress)?)
+        }
+        SampleType::F32 => {
+            AnyVolume::F32(decode_pages::<f32>(&mut dec, path, shape, &used, progress)?)
+        }
     };
     Ok(RawImport {
         volume,
@@ -382,17 +419,23 @@ fn decode_pages<T: TiffSample>(
     dec: &mut Dec,
     path: &Path,
     shape: [usize; 3],
+    used: &[bool],
     progress: &dyn Progress,
 ) -> Result<Volume<T>> {
     progress.begin("read TIFF pages", shape[0] as u64);
     let mut data = alloc_zeroed::<T>(path, shape)?;
     let page_len = shape[1] * shape[2];
     let buf = data.as_slice_mut().expect("fresh array is contiguous");
-    for (k, page) in buf.chunks_mut(page_len).enumerate() {
-        if k > 0 {
-            dec.next_image().map_err(|e| tiff_err(path, k, e))?;
+    let mut slices = buf.chunks_mut(page_len);
+    for (ifd, &u) in used.iter().enumerate() {
+        if ifd > 0 {
+            dec.next_image().map_err(|e| tiff_err(path, ifd, e))?;
         }
-        decode_page(dec, path, k, page, shape[2])?;
+        if !u {
+            continue;
+        }
+        let page = slices.next().expect("one slice per used page");
+        decode_page(dec, path, ifd, page, shape[2])?;
         progress.advance(1);
     }
     Ok(placeholder(data))
@@ -407,7 +450,7 @@ pub(crate) fn read_tiff_dir(dir: &Path, progress: &dyn Progress) -> Result<RawIm
         let len = file_len(f)?;
         orders.push(tiff_byte_order(f)?);
         let mut dec = open_decoder(f)?;
-        let (info, meta) = page_info(&mut dec, f, 0, len)?;
+        let (info, meta) = page_info(&mut dec, f, 0, len, true)?;
         if dec.more_images() {
             return Err(VolumeIoError::Tiff {
                 path: f.clone(),

@@ -506,3 +506,49 @@ fn tiled_tiff_with_padded_edge_tiles() {
     let im = read_volume(&p, &user()).unwrap();
     assert_eq!(im.volume.as_u8().unwrap().data, want);
 }
+
+#[test]
+fn reduced_resolution_thumbnail_pages_are_skipped() {
+    use tiff::encoder::{colortype, TiffEncoder};
+    use tiff::tags::Tag;
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("thumb.tif");
+    let want = Array3::from_shape_fn((3, 4, 5), |(k, j, i)| (k * 20 + j * 5 + i) as u8);
+    {
+        let mut enc = TiffEncoder::new(fs::File::create(&p).unwrap()).unwrap();
+        for k in 0..3 {
+            let page: Vec<u8> = want
+                .index_axis(ndarray::Axis(0), k)
+                .iter()
+                .copied()
+                .collect();
+            enc.write_image::<colortype::Gray8>(5, 4, &page).unwrap();
+            if k == 0 {
+                // An RGB thumbnail flagged as reduced resolution, as some scanners write.
+                let mut img = enc.new_image::<colortype::RGB8>(2, 2).unwrap();
+                img.encoder().write_tag(Tag::NewSubfileType, 1u32).unwrap();
+                img.write_data(&[200u8; 12]).unwrap();
+            }
+        }
+    }
+    let im = read_volume(&p, &user()).unwrap();
+    assert_eq!(im.volume.as_u8().unwrap().data, want);
+    assert!(
+        im.notes.iter().any(|n| n.contains("reduced-resolution")),
+        "{:?}",
+        im.notes
+    );
+    // Without the flag the RGB page is an error, not silently skipped.
+    let p2 = dir.path().join("rgbpage.tif");
+    {
+        let mut enc = TiffEncoder::new(fs::File::create(&p2).unwrap()).unwrap();
+        enc.write_image::<colortype::Gray8>(5, 4, &[0u8; 20])
+            .unwrap();
+        enc.write_image::<colortype::RGB8>(2, 2, &[0u8; 12])
+            .unwrap();
+    }
+    assert!(matches!(
+        read_volume(&p2, &user()),
+        Err(VolumeIoError::UnsupportedSampleFormat { .. })
+    ));
+}
