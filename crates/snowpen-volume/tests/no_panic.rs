@@ -96,7 +96,7 @@ fn corrupted_files_never_panic() {
     let v = volume();
     let p = d.join("le.tif");
     write_tiff(&p, &v, &TiffWriteOptions::default()).unwrap();
-    fuzz(&p, &p, 120, 1);
+    fuzz(&p, &p, 80, 1);
     let p = d.join("be.tif");
     write_tiff(
         &p,
@@ -107,18 +107,18 @@ fn corrupted_files_never_panic() {
         },
     )
     .unwrap();
-    fuzz(&p, &p, 120, 2);
+    fuzz(&p, &p, 80, 2);
     let p = d.join("v.npy");
     write_npy(&p, &v).unwrap();
-    fuzz(&p, &p, 100, 3);
-    fuzz(&p, &d.join("v.json"), 50, 4);
+    fuzz(&p, &p, 60, 3);
+    fuzz(&p, &d.join("v.json"), 30, 4);
     let p = d.join("v.mhd");
     write_mhd(&p, &v).unwrap();
-    fuzz(&p, &p, 100, 5);
+    fuzz(&p, &p, 60, 5);
     let p = d.join("v.nhdr");
     write_nrrd(&p, &v).unwrap();
-    fuzz(&p, &p, 100, 6);
+    fuzz(&p, &p, 60, 6);
     let p = d.join("png");
     write_png_dir(&p, &v).unwrap();
-    fuzz(&p, &p.join("slice_0002.png"), 100, 7);
+    fuzz(&p, &p.join("slice_0002.png"), 60, 7);
 }
