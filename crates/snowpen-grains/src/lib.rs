@@ -17,7 +17,8 @@
 //! Not implemented: the optional surface-curvature refinement of the neck criterion.
 //!
 //! Memory: input phases (1 byte/voxel) + ice mask (1, freed after the distance map) + distance
-//! map (4) + labels (4) + 4 bytes per ice voxel during marker detection.
+//! map (4) + labels (4) + the flood front (4 bytes per queued voxel); measured peak 10.6
+//! bytes/voxel at 512³ (docs/grains.md).
 #![warn(missing_docs)]
 
 mod crofton;
@@ -170,7 +171,7 @@ fn bond_from_stats(
 
 /// Runs the `grains` stage on a phases grid (codes of [`Phase`]; ice = 1).
 ///
-/// Errors: an unknown phase code (names the voxel), more than `u32::MAX − 1` voxels, an empty
+/// Errors: an unknown phase code (names the voxel), more than `u32::MAX − 4` voxels, an empty
 /// grid. A grid without ice gives an empty grain and bond table.
 pub fn run(
     phases: &Volume<u8>,
@@ -182,7 +183,8 @@ pub fn run(
     if phases.is_empty() {
         return Err(GrainsError::EmptyVolume { shape });
     }
-    let max = u32::MAX as usize - 1;
+    // Three label values are reserved by the flood (pore, not-a-maximum, visiting).
+    let max = u32::MAX as usize - 4;
     if phases.len() > max {
         return Err(GrainsError::VolumeTooLarge {
             voxels: phases.len(),
