@@ -8,9 +8,13 @@
 //! serialises (serde, exact JSON) and a restarted run continues bit for bit.
 //!
 //! Physics (see `docs/dem.md`): Yade's `Law2_ScGeom6D_CohFrictPhys_CohesionMoment` (2019
-//! semantics, moments off), leap-frog with Cundall non-viscous damping, exact-splitting
-//! free rotation of aspherical clumps, Verlet-skin cell-grid broad phase, deterministic
-//! parallel reductions (same bits for any thread count).
+//! semantics; bond moments optional, off by default), leap-frog with Cundall non-viscous
+//! damping, symplectic-splitting free rotation of aspherical clumps, Verlet-skin cell-grid broad
+//! phase, deterministic parallel reductions (same bits for any thread count), critical time step
+//! and a watchdog that stops blow-ups with a diagnosis.
+//!
+//! Modules: [`state`] (the data), [`params`], [`law`] (contact laws), [`geometry`] (walls,
+//! probe), [`broadphase`], [`solver`] (the stepper), [`testbed`] (synthetic scenes).
 //!
 //! # Assembling a scene (what the scene engineer does)
 //! ```
