@@ -291,3 +291,46 @@ fn inertia_of_a_voxelised_ball_and_a_rotated_box() {
         assert!(rel.abs() < 0.03, "moment {k}: {rel}");
     }
 }
+
+/// Anisotropic voxels (δz = 2 δx): the same physical dumbbell (balls of radius 140 µm, neck
+/// radius 50 µm along x) still gives two grains, a bond of area πr² within 15 % and the physical
+/// neck radius.
+#[test]
+fn anisotropic_voxels_give_the_physical_dumbbell() {
+    let (dx, dz) = (1e-5, 2e-5);
+    let (big, neck) = (140e-6, 50e-6);
+    let c = [480e-6, 470e-6, 475e-6];
+    let h = 220e-6;
+    let data = ndarray::Array3::from_shape_fn((48, 96, 96), |(k, j, i)| {
+        let p = [
+            (i as f64 + 0.5) * dx,
+            (j as f64 + 0.5) * dx,
+            (k as f64 + 0.5) * dz,
+        ];
+        let d1 = ((p[0] - c[0] + h).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt();
+        let d2 = ((p[0] - c[0] - h).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt();
+        let axis = ((p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt();
+        let inside_neck = (p[0] - c[0]).abs() <= h && axis <= neck;
+        (d1 <= big || d2 <= big || inside_neck) as u8
+    });
+    let ph = snowpen_core::Volume::with_geometry(data, [dx, dx, dz], [0.0; 3]).unwrap();
+    let out = run(&ph, &GrainsParams::default());
+    assert_eq!(out.summary.grains, 2, "{:?}", out.summary);
+    assert_eq!(out.bonds.len(), 1);
+    let b = &out.bonds[0];
+    let ratio = b.area_m2 / (PI * neck * neck);
+    eprintln!(
+        "anisotropic: area / πr² = {ratio:.3}, neck {:.1} µm",
+        b.neck_radius_m * 1e6
+    );
+    assert!((ratio - 1.0).abs() < 0.15, "area / πr² = {ratio}");
+    assert!(
+        (b.neck_radius_m - neck).abs() < 1.5 * dx,
+        "neck {}",
+        b.neck_radius_m
+    );
+    assert!(b.normal[0] > 0.98, "normal {:?}", b.normal);
+    let v: f64 = out.grains.iter().map(|g| g.volume_m3).sum();
+    let ice = ph.data.iter().filter(|&&c| c == 1).count() as f64 * dx * dx * dz;
+    assert!((v - ice).abs() < 1e-9 * ice);
+}
