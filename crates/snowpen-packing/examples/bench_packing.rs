@@ -34,6 +34,17 @@ struct Row {
     bond_spheres: usize,
     bonds: usize,
     runtime_s: f64,
+    cpu_s: f64,
+}
+
+/// CPU time (user + system) of this process so far [s], from /proc/self/stat (Linux).
+fn cpu_s() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let after = stat.rsplit(')').next().unwrap_or("");
+    let f: Vec<&str> = after.split_whitespace().collect();
+    let tick = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    // Fields 14 and 15 of stat (utime, stime) are at 11 and 12 after the command name.
+    (tick(11) + tick(12)) / 100.0
 }
 
 fn list(s: &str) -> Vec<f64> {
@@ -87,13 +98,13 @@ fn main() {
         .build_global()
         .expect("rayon pool");
 
-    let cpu = sh(
+    let model = sh(
         "sh",
         &["-c", "grep -m1 'model name' /proc/cpuinfo | cut -d: -f2"],
     );
     println!(
         "machine: {} ({} rayon threads of {} cores)",
-        cpu.trim(),
+        model.trim(),
         threads,
         sh("nproc", &[])
     );
@@ -136,11 +147,13 @@ fn main() {
                             .unwrap_or(PackingParams::default().medial_margin_vox),
                         ..PackingParams::default()
                     };
+                    let c0 = cpu_s();
                     let out =
                         run(&input, &params.check().expect("params"), &NoProgress).expect("run");
+                    let cpu = cpu_s() - c0;
                     let r = &out.report;
                     eprintln!(
-                    "{} D={d} R_min={r_min}: {:.2} s (medial+thinning {:.2}, bonds {:.2}, metrics {:.2})",
+                    "{} D={d} R_min={r_min}: {:.2} s wall, {cpu:.2} s CPU (medial+thinning {:.2}, bonds {:.2}, metrics {:.2} s wall)",
                     preset.name(),
                     r.runtime_s,
                     r.timings_s.medial_and_thinning,
@@ -164,21 +177,22 @@ fn main() {
                         bond_spheres: r.bond_spheres_added,
                         bonds: r.bond_count,
                         runtime_s: r.runtime_s,
+                        cpu_s: cpu,
                     });
                 }
             }
         }
     }
     println!();
-    println!("| preset | rule | D | R_min [vox] | spheres/grain | smallest r [vox] (µm) | volume err | sym-diff err | surface err | bond coverage (lost) | lost by thinning (spheres re-inserted) | runtime [s] |");
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
-    let mut csv = String::from("preset,rule,d,r_min_vox,spheres_per_grain,smallest_radius_vox,volume_error,symdiff_error,surface_error,bond_coverage,lost_bonds,lost_by_thinning,bond_spheres_added,runtime_s\n");
+    println!("| preset | rule | D | R_min [vox] | spheres/grain | smallest r [vox] (µm) | volume err | sym-diff err | surface err | bond coverage (lost) | lost by thinning (spheres re-inserted) | wall [s] | CPU [s] |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let mut csv = String::from("preset,rule,d,r_min_vox,spheres_per_grain,smallest_radius_vox,volume_error,symdiff_error,surface_error,bond_coverage,lost_bonds,lost_by_thinning,bond_spheres_added,runtime_s,cpu_s\n");
     for r in &rows {
         println!(
-            "| {} | {} | {} | {} | {:.1} | {:.2} ({:.1}) | {:.2} % | {:.2} % | {:.2} % | {:.2} % ({}/{}) | {} ({}) | {:.2} |",
+            "| {} | {} | {} | {} | {:.1} | {:.2} ({:.1}) | {:.2} % | {:.2} % | {:.2} % | {:.2} % ({}/{}) | {} ({}) | {:.2} | {:.2} |",
             r.preset, r.rule, r.d, r.r_min, r.spheres_per_grain, r.smallest_vox, r.smallest_um,
             100.0 * r.volume_error, 100.0 * r.symdiff_error, 100.0 * r.surface_error,
-            100.0 * r.coverage, r.lost, r.bonds, r.lost_by_thinning, r.bond_spheres, r.runtime_s
+            100.0 * r.coverage, r.lost, r.bonds, r.lost_by_thinning, r.bond_spheres, r.runtime_s, r.cpu_s
         );
         let _ = writeln!(
             csv,
