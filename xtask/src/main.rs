@@ -5,6 +5,8 @@
 //!
 //! - `cargo xtask bench <topic> [args…]`: run `examples/bench_<topic>.rs` of the owning crate.
 //! - `cargo xtask fixtures`: regenerate the committed fixtures in `fixtures/`.
+//! - `cargo xtask study [args…]`: the speed-against-error study (`docs/speed-vs-error.md`),
+//!   an example of the driver crate.
 use std::process::{Command, ExitCode};
 
 /// Benchmark topics and the crate whose `examples/bench_<topic>.rs` implements each.
@@ -38,7 +40,7 @@ fn cargo_run(package: &str, example: &str, args: &[String]) -> ExitCode {
 }
 
 fn usage() -> ExitCode {
-    eprintln!("usage: cargo xtask bench <topic> [args…] | cargo xtask fixtures");
+    eprintln!("usage: cargo xtask bench <topic> [args…] | cargo xtask fixtures | cargo xtask study [args…]");
     eprintln!("bench topics: {}", BENCHES.iter().map(|b| b.0).collect::<Vec<_>>().join(", "));
     ExitCode::FAILURE
 }
@@ -54,6 +56,7 @@ fn main() -> ExitCode {
             }
         }
         Some("fixtures") => cargo_run("snowpen-synth", "make_fixtures", &args[1..]),
+        Some("study") => cargo_run("snowpen", "study", &args[1..]),
         _ => usage(),
     }
 }
