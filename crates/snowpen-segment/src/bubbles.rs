@@ -14,7 +14,10 @@
 //!    angle b–p–l above 135° (p lies between them), is a mixture voxel: its data term is set to
 //!    `+ΔD` (favouring pore). A voxel at a bubble–ice–liquid contact line has `b` and `l` at
 //!    about 90° and keeps its data term.
-//! 3. **Bubble phase.** After the ice/pore minimisation, pore voxels within
+//! 3. **Shell remnants.** After the minimisation, an ice component (26-connected) lying entirely
+//!    within `partial_volume_gap_vox` of a bubble core is a remnant of the partial-volume shell
+//!    (real ice touching a bubble extends far beyond it) and becomes pore.
+//! 4. **Bubble phase.** After the ice/pore minimisation, pore voxels within
 //!    `bubble_dilation_vox` of a bubble core are bubble (phase 2); other pore voxels are liquid.
 
 use ndarray::{Array3, Axis, Zip};
@@ -168,4 +171,30 @@ pub(crate) fn mark_partial_volume(
         })
         .collect();
     counts.iter().sum()
+}
+
+/// Rule 3: removes ice components that lie entirely within `gap` voxels of a bubble core;
+/// returns how many.
+pub(crate) fn remove_shell_remnants(ice: &mut Array3<bool>, dist_b: &Array3<f32>, gap: f64) -> u32 {
+    if gap <= 0.0 {
+        return 0;
+    }
+    let (labels, n) = label_components(ice.view(), Connectivity::TwentySix);
+    let mut far = vec![0.0f32; n as usize + 1];
+    for (&l, &d) in labels.iter().zip(dist_b.iter()) {
+        if l > 0 && d > far[l as usize] {
+            far[l as usize] = d;
+        }
+    }
+    let remove: Vec<bool> = far
+        .iter()
+        .enumerate()
+        .map(|(l, &d)| l > 0 && (d as f64) <= gap)
+        .collect();
+    Zip::from(ice).and(&labels).par_for_each(|x, &l| {
+        if remove[l as usize] {
+            *x = false;
+        }
+    });
+    remove.iter().filter(|&&r| r).count() as u32
 }

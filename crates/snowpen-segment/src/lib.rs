@@ -68,6 +68,9 @@ pub struct SegmentSummary {
     pub bubbles: u32,
     /// Voxels whose data term the partial-volume rule switched to "pore".
     pub partial_volume_voxels: u64,
+    /// Ice components lying entirely within `partial_volume_gap_vox` of a bubble core, removed
+    /// as bubble-shell remnants.
+    pub shell_remnants_removed: u32,
     /// Effective resolution used [µm] (smallest feature radius kept).
     pub min_feature_radius_um: f64,
     /// Same in voxels.
@@ -201,8 +204,12 @@ pub fn run<T: GreyValue>(
         }
     }
 
-    let (ice, stats) = tv::minimise_binary_tv(cost.view(), beta as f32, &p.solver, progress);
+    let (mut ice, stats) = tv::minimise_binary_tv(cost.view(), beta as f32, &p.solver, progress);
     drop(cost);
+    let mut shell_components = 0;
+    if let Some(d) = &bubble_dist {
+        shell_components = bubbles::remove_shell_remnants(&mut ice, d, p.partial_volume_gap_vox);
+    }
     let mut phases = Array3::<u8>::zeros((nz, ny, nx));
     let dil = p.bubble_dilation_vox as f32;
     match &bubble_dist {
@@ -228,9 +235,10 @@ pub fn run<T: GreyValue>(
                 }
             }),
     }
-    let summary = summarise(
+    let mut summary = summarise(
         &phases, &ice, voxel_m, model, stats, n_bubbles, n_pv, r_min_vox, contrast, beta,
     );
+    summary.shell_remnants_removed = shell_components;
     Ok(SegmentOutput {
         phases: volume.map_like(phases)?,
         summary,
@@ -272,6 +280,7 @@ fn summarise(
         ice_components_26: components,
         bubbles,
         partial_volume_voxels,
+        shell_remnants_removed: 0,
         min_feature_radius_um: r_min_vox * voxel_m * 1e6,
         min_feature_radius_vox: r_min_vox,
         typical_contrast_nats: contrast,
