@@ -23,7 +23,15 @@ const BENCHES: &[(&str, &str)] = &[
 fn cargo_run(package: &str, example: &str, args: &[String]) -> ExitCode {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let status = Command::new(cargo)
-        .args(["run", "--release", "-p", package, "--example", example, "--"])
+        .args([
+            "run",
+            "--release",
+            "-p",
+            package,
+            "--example",
+            example,
+            "--",
+        ])
         .args(args)
         .status();
     match status {
@@ -41,7 +49,10 @@ fn cargo_run(package: &str, example: &str, args: &[String]) -> ExitCode {
 
 fn usage() -> ExitCode {
     eprintln!("usage: cargo xtask bench <topic> [args…] | cargo xtask fixtures | cargo xtask study [args…]");
-    eprintln!("bench topics: {}", BENCHES.iter().map(|b| b.0).collect::<Vec<_>>().join(", "));
+    eprintln!(
+        "bench topics: {}",
+        BENCHES.iter().map(|b| b.0).collect::<Vec<_>>().join(", ")
+    );
     ExitCode::FAILURE
 }
 
@@ -49,7 +60,9 @@ fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.first().map(String::as_str) {
         Some("bench") => {
-            let Some(topic) = args.get(1) else { return usage() };
+            let Some(topic) = args.get(1) else {
+                return usage();
+            };
             match BENCHES.iter().find(|(t, _)| t == topic) {
                 Some((t, krate)) => cargo_run(krate, &format!("bench_{t}"), &args[2..]),
                 None => usage(),
