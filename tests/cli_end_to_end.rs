@@ -279,14 +279,13 @@ fn killed_run_resumes_to_the_same_result() {
     let stage_dir = r.workdir().join("stages").join(victim);
     let t0 = std::time::Instant::now();
     let mut killed_mid_stage = false;
-    let has_entry = |prefix: &str, sub: &str| {
+    // An entry of the stage directory starting with `prefix` that holds `file` (if not empty).
+    let has_entry = |prefix: &str, file: &str| {
         std::fs::read_dir(&stage_dir)
             .map(|rd| {
                 rd.filter_map(|e| e.ok()).any(|e| {
                     e.file_name().to_string_lossy().starts_with(prefix)
-                        && (sub.is_empty()
-                            || std::fs::read_dir(e.path().join(sub))
-                                .is_ok_and(|mut d| d.next().is_some()))
+                        && (file.is_empty() || e.path().join(file).is_file())
                 })
             })
             .unwrap_or(false)
@@ -296,7 +295,7 @@ fn killed_run_resumes_to_the_same_result() {
             break; // finished before we caught it: still a valid (if weaker) test
         }
         let ready = if victim == "dem" {
-            has_entry(".partial-", "checkpoint")
+            has_entry(".partial-", "checkpoint/progress.json")
         } else {
             has_entry(".tmp-", "")
         };
@@ -417,4 +416,87 @@ fn bad_input_gives_a_clear_error_not_a_panic() {
         err.contains("voxel") && err.contains("--voxel-size-um"),
         "{err}"
     );
+}
+
+#[test]
+fn sweep_reuses_the_cached_packing() {
+    let r = Run::new();
+    let first = r.run(&[]);
+    let packing_key = stage(&first, "packing")["key"].clone();
+    let dem_default = stage(&first, "dem")["key"].clone();
+    let out = Command::new(BIN)
+        .arg("--workdir")
+        .arg(r.workdir())
+        .args(["--json", "sweep", "--set", "dem.cohesion_pa=1e5,1e6"])
+        .stdin(std::process::Stdio::null())
+        .output()
+        .unwrap();
+    let s = parse(&out);
+    let rows = s["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for (row, run) in rows.iter().zip(s["runs"].as_array().unwrap()) {
+        assert_eq!(row["packing_reused"], true, "{row}");
+        assert_eq!(stage(run, "packing")["key"], packing_key);
+        assert!(row["mean_force_n"].as_f64().unwrap().is_finite());
+    }
+    // σ = 1e6 Pa is the default: that variant is the first run's dem, reused from the cache.
+    assert_eq!(rows[1]["dem_reused"], true);
+    assert_eq!(stage(&s["runs"][1], "dem")["key"], dem_default);
+    assert_eq!(rows[0]["dem_reused"], false);
+    let table = std::fs::read_to_string(s["files"][0].as_str().unwrap()).unwrap();
+    assert!(
+        table.starts_with("dem.cohesion_pa,mean_force_N,"),
+        "{table}"
+    );
+    assert_eq!(table.lines().count(), 3);
+}
+
+#[test]
+fn penetrate_external_packing_and_smp_on_its_curve() {
+    let r = Run::new();
+    let first = r.run(&["--until", "packing"]);
+    let pk = PathBuf::from(stage(&first, "packing")["dir"].as_str().unwrap());
+    let out_dir = r.dir.path().join("pen");
+    let out = Command::new(BIN)
+        .arg("--workdir")
+        .arg(r.dir.path().join("pen-work"))
+        .args(["--json", "penetrate", "--spheres"])
+        .arg(pk.join("spheres.csv"))
+        .arg("--bonds")
+        .arg(pk.join("bonds.csv"))
+        .args(["--bond-tolerance-m", "5e-6", "--config"])
+        .arg(&r.config)
+        .arg("--out")
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    let s = parse(&out);
+    assert_eq!(stage_names(&s), ["packing", "dem", "post"]);
+    let curve = out_dir.join("probe_force_binned.csv");
+    let text = std::fs::read_to_string(&curve).unwrap();
+    assert!(text.starts_with("distance_mm,force_N\n"), "{text}");
+    assert!(text.lines().count() > 10);
+
+    // The same curve through `snowpen smp`, plus a bad file: the batch goes on, exit code 1.
+    let smp_out = r.dir.path().join("smp");
+    let bad = r.dir.path().join("bad.pnt");
+    std::fs::write(&bad, b"not an SMP file").unwrap();
+    let out = Command::new(BIN)
+        .args(["--json", "smp"])
+        .arg(&bad)
+        .arg(&curve)
+        .arg("--out")
+        .arg(&smp_out)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let lines: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(lines[0]["ok"], false);
+    assert!(
+        lines[0]["error"].as_str().unwrap().contains("bad.pnt"),
+        "{}",
+        lines[0]
+    );
+    assert_eq!(lines[1]["ok"], true, "{}", lines[1]);
+    assert!(smp_out.join("probe_force_binned_shotnoise.csv").exists());
 }

@@ -9,6 +9,7 @@
 #![warn(missing_docs)]
 
 pub mod cache;
+pub mod commands;
 pub mod config;
 pub mod interrupt;
 pub mod pipeline;

@@ -76,6 +76,43 @@ enum Command {
         #[command(flatten)]
         cfg: ConfigArgs,
     },
+    /// Run variants on the cached packing: `--set dem.cohesion_pa=1e5,1e6,1e7 --set dem.friction=0.1,0.4`
+    /// (cartesian product), with the last run's configuration; writes a summary table and overlay plot.
+    Sweep {
+        /// A swept parameter with its comma-separated values (repeatable).
+        #[arg(long = "set", value_name = "SECTION.KEY=V1,V2,…", required = true)]
+        set: Vec<String>,
+    },
+    /// Run the penetration on an external packing (CSV form: spheres `x_m,y_m,z_m,r_m,clump`,
+    /// bonds `clump_a,clump_b,area_m2`), then the SMP analysis of the simulated curve.
+    Penetrate {
+        /// Spheres CSV.
+        #[arg(long, value_name = "S.csv")]
+        spheres: PathBuf,
+        /// Bonds CSV (optional: no bonds).
+        #[arg(long, value_name = "B.csv")]
+        bonds: Option<PathBuf>,
+        /// Sphere pairs of a bond are those with a gap ≤ this [m].
+        #[arg(long, value_name = "M", default_value_t = 0.0)]
+        bond_tolerance_m: f64,
+        /// Copy the force curve, plots and summaries here.
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        #[command(flatten)]
+        cfg: ConfigArgs,
+    },
+    /// Analyse SMP profiles (`.pnt`, or a `distance_mm,force_N` CSV such as a simulated curve):
+    /// samples, shot-noise, P2015 and CR2020 CSVs and a plot per file.
+    Smp {
+        /// Input files.
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// Output directory.
+        #[arg(long, value_name = "DIR", default_value = "smp-out")]
+        out: PathBuf,
+        #[command(flatten)]
+        cfg: ConfigArgs,
+    },
     /// Print the configuration with every default (a starting `snowpen.toml`).
     Config {
         #[command(flatten)]
@@ -221,6 +258,71 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
                 }
             }
             Ok(ExitCode::SUCCESS)
+        }
+        Command::Sweep { set } => {
+            let wd = workdir(cli, "snowpen-run");
+            let record = RunRecord::load(&wd)?;
+            let config = Config::from_toml_str(&record.config_toml)?;
+            let summary = snowpen::commands::sweep(&config, &record.source, &wd, set, cli.quiet)?;
+            if cli.json {
+                println!("{}", serde_json::to_string_pretty(&summary)?);
+            } else if !cli.quiet {
+                print!("{}", snowpen::commands::format_sweep(&summary));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Penetrate {
+            spheres,
+            bonds,
+            bond_tolerance_m,
+            out,
+            cfg,
+        } => {
+            let config = load_config(cfg)?;
+            let wd = workdir(cli, "snowpen-penetrate");
+            let summary = snowpen::commands::penetrate(
+                &config,
+                spheres,
+                bonds.as_deref(),
+                *bond_tolerance_m,
+                &wd,
+                out.as_deref(),
+                cli.quiet,
+            )?;
+            print_summary(cli, &summary)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Smp { files, out, cfg } => {
+            let config = load_config(cfg)?;
+            let (lines, failures) = snowpen::commands::smp(&config, files, out)?;
+            if cli.json {
+                println!("{}", serde_json::to_string_pretty(&lines)?);
+            } else {
+                for l in &lines {
+                    let input = l["input"].as_str().unwrap_or("?");
+                    if l["ok"] == true {
+                        if !cli.quiet {
+                            let r = &l["report"];
+                            println!(
+                                "{input}: {} samples, {:.2} mm, {} shot-noise windows → {}",
+                                r["sample_count"],
+                                r["length_mm"].as_f64().unwrap_or(f64::NAN),
+                                r["shot_noise_windows"],
+                                out.display()
+                            );
+                        }
+                    } else {
+                        // The post crate's errors name the file already.
+                        let _ = input;
+                        eprintln!("error: {}", l["error"].as_str().unwrap_or("?"));
+                    }
+                }
+            }
+            Ok(if failures > 0 {
+                ExitCode::FAILURE
+            } else {
+                ExitCode::SUCCESS
+            })
         }
         Command::Config { cfg } => {
             let config = load_config(cfg)?;

@@ -126,7 +126,8 @@ pub struct StageReport {
 }
 
 impl StageReport {
-    fn from_outcome(o: &Outcome) -> Self {
+    /// The report of one cache outcome.
+    pub fn from_outcome(o: &Outcome) -> Self {
         let m = &o.resolved.manifest;
         Self {
             stage: o.resolved.stage.clone(),
@@ -252,7 +253,7 @@ impl Pipeline {
             let force = opts.force.as_deref() == Some(step.name);
             let outcome = self.cache.ensure(stage.as_ref(), &inputs, &bar, force)?;
             bar.finish();
-            self.link_result(&outcome.resolved)?;
+            link_result(&self.workdir, &outcome.resolved)?;
             reports.push(StageReport::from_outcome(&outcome));
             done.insert(step.name, outcome.resolved);
             if opts.until.as_deref() == Some(step.name) {
@@ -322,29 +323,29 @@ impl Pipeline {
         }
         Ok(lines)
     }
+}
 
-    /// Points `<workdir>/results/<stage>` at the stage output used by this run.
-    fn link_result(&self, r: &Resolved) -> Result<()> {
-        let results = self.workdir.join("results");
-        std::fs::create_dir_all(&results)
-            .with_context(|| format!("cannot create {}", results.display()))?;
-        let link = results.join(&r.stage);
-        let target = Path::new("..").join("stages").join(&r.stage).join(&r.key);
-        #[cfg(unix)]
-        {
-            let tmp = results.join(format!(".{}-{}", r.stage, std::process::id()));
-            let _ = std::fs::remove_file(&tmp);
-            std::os::unix::fs::symlink(&target, &tmp)
-                .with_context(|| format!("cannot create link {}", tmp.display()))?;
-            crate::interrupt::critical(|| std::fs::rename(&tmp, &link))
-                .with_context(|| format!("cannot update {}", link.display()))?;
-        }
-        #[cfg(not(unix))]
-        {
-            let _ = (link, target);
-        }
-        Ok(())
+/// Points `<workdir>/results/<stage>` at the stage output used by this run.
+pub fn link_result(workdir: &Path, r: &Resolved) -> Result<()> {
+    let results = workdir.join("results");
+    std::fs::create_dir_all(&results)
+        .with_context(|| format!("cannot create {}", results.display()))?;
+    let link = results.join(&r.stage);
+    let target = Path::new("..").join("stages").join(&r.stage).join(&r.key);
+    #[cfg(unix)]
+    {
+        let tmp = results.join(format!(".{}-{}", r.stage, std::process::id()));
+        let _ = std::fs::remove_file(&tmp);
+        std::os::unix::fs::symlink(&target, &tmp)
+            .with_context(|| format!("cannot create link {}", tmp.display()))?;
+        crate::interrupt::critical(|| std::fs::rename(&tmp, &link))
+            .with_context(|| format!("cannot update {}", link.display()))?;
     }
+    #[cfg(not(unix))]
+    {
+        let _ = (link, target);
+    }
+    Ok(())
 }
 
 fn resolve_inputs(
@@ -421,10 +422,32 @@ pub fn format_summary(s: &RunSummary) -> String {
             s.not_available.join(", ")
         );
     }
+    for r in &s.stages {
+        let key: Vec<&String> = r
+            .outputs
+            .iter()
+            .filter(|f| match r.stage.as_str() {
+                "dem" => f.ends_with(".csv") || f.ends_with(".pvd") || f.ends_with("force.png"),
+                "post" => f.ends_with(".csv") || f.ends_with(".png"),
+                _ => false,
+            })
+            .collect();
+        if !key.is_empty() {
+            let _ = writeln!(out, "{} outputs in {}:", r.stage, r.dir.display());
+            for f in key {
+                let _ = writeln!(out, "  {f}");
+            }
+        }
+    }
     if let Some(last) = s.stages.last() {
-        let _ = writeln!(out, "outputs of {} in {}:", last.stage, last.dir.display());
-        for f in &last.outputs {
-            let _ = writeln!(out, "  {f}");
+        if !matches!(last.stage.as_str(), "dem" | "post") {
+            let _ = writeln!(
+                out,
+                "outputs of {} in {}: {}",
+                last.stage,
+                last.dir.display(),
+                last.outputs.join(", ")
+            );
         }
     }
     let _ = writeln!(

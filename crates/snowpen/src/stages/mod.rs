@@ -87,8 +87,25 @@ pub fn chain_steps() -> &'static [StepDef] {
     CHAIN_STEPS
 }
 
-/// Parameters `snowpen demo` uses unless the user sets them (small and fast).
-pub fn apply_demo_defaults(_config: &mut Config) -> Result<()> {
+/// Parameters `snowpen demo` uses unless the user sets them: a 64³ sample of rounded grains and
+/// a short, speed-scaled push, so that the whole chain runs in well under 2 minutes on 2 cores.
+pub const DEMO_DEFAULTS: &[(&str, &str)] = &[
+    ("synth.shape_zyx_vox", "[64, 64, 64]"),
+    ("synth.mean_grain_radius_um", "60.0"),
+    ("synth.seed", "2026"),
+    ("packing.r_min_vox", "3.0"),
+    ("dem.probe_speed_m_per_s", "0.5"),
+    ("dem.target_depth_m", "3.0e-4"),
+    ("dem.snapshot_count", "4"),
+];
+
+/// Applies [`DEMO_DEFAULTS`] where the user has not set a value.
+pub fn apply_demo_defaults(config: &mut Config) -> Result<()> {
+    for (key, value) in DEMO_DEFAULTS {
+        if config.get(key).is_none() {
+            config.set_value(key, crate::config::parse_value(value))?;
+        }
+    }
     Ok(())
 }
 
