@@ -5,7 +5,8 @@
 //!
 //! Environment: `SNOWPEN_EXP_OUT` (output directory, default `/tmp/snowpen-exp`),
 //! `SNOWPEN_EXP_VOX` (grid edge in voxels, default 80), `SNOWPEN_EXP_DEPTH_MM` (push depth,
-//! default 0.8), `SNOWPEN_EXP_SPEED` (probe speed m/s, default 0.1). E = 1e8 Pa, no gravity.
+//! default 0.8), `SNOWPEN_EXP_SPEED` (probe speed m/s, default 0.1), `SNOWPEN_EXP_E_PA`
+//! (Young's modulus, default 1e8 Pa). No gravity.
 
 use super::*;
 use snowpen_core::{NoProgress, Packing};
@@ -23,8 +24,10 @@ fn out_dir() -> PathBuf {
     PathBuf::from(std::env::var("SNOWPEN_EXP_OUT").unwrap_or_else(|_| "/tmp/snowpen-exp".into()))
 }
 
-/// Synthetic RG sample (20 µm voxels, 300 kg/m³, mean grain radius 100 µm) → packing
-/// (default D and R_min of the packing stage).
+/// Synthetic RG sample (20 µm voxels, 300 kg/m³, mean grain radius 100 µm) → packing with
+/// the nested rule, D = 0.8, R_min = 3 voxels (env `SNOWPEN_EXP_D`, `SNOWPEN_EXP_RMIN_VOX`),
+/// medial margin 0, lost bonds re-inserted (pinned, so the figures do not move with the packing
+/// defaults, and coarse enough for minutes-long runs).
 fn rg_packing(n_vox: usize, seed: u64) -> Packing {
     let mut sp = snowpen_synth::SynthParams::preset(snowpen_synth::Preset::Rg);
     sp.shape_zyx_vox = [n_vox; 3];
@@ -39,9 +42,16 @@ fn rg_packing(n_vox: usize, seed: u64) -> Packing {
         grains: &grains,
         bonds: &micro.bonds,
     };
-    let pp = snowpen_packing::PackingParams::default()
-        .check()
-        .expect("valid packing parameters");
+    let pp = snowpen_packing::PackingParams {
+        d: env_f64("SNOWPEN_EXP_D", 0.8),
+        r_min_vox: env_f64("SNOWPEN_EXP_RMIN_VOX", 3.0),
+        rule: snowpen_packing::DeletionRule::Nested,
+        medial_margin_vox: 0.0,
+        keep_bonds: true,
+        ..Default::default()
+    }
+    .check()
+    .expect("valid packing parameters");
     snowpen_packing::run(&input, &pp, &NoProgress)
         .expect("packing")
         .packing
@@ -49,7 +59,7 @@ fn rg_packing(n_vox: usize, seed: u64) -> Packing {
 
 fn base_params() -> SceneParams {
     SceneParams {
-        young_modulus_pa: 1e8,
+        young_modulus_pa: env_f64("SNOWPEN_EXP_E_PA", 1e8),
         // No gravity: unbonded fragments would fall during the short push and blur the
         // displacement field the probe causes (the synthetic sample is not settled).
         gravity_m_s2: 0.0,
@@ -192,4 +202,81 @@ fn rg_baseline_and_trends() {
         )
         .unwrap();
     }
+}
+
+/// Control run: the same RG scene without contact with the probe (it stays 1 mm above the
+/// top). Any bond breaking or grain motion here comes from the initial state (overlaps of
+/// non-bonded sphere pairs), not from the penetration.
+#[test]
+#[ignore = "experiment: cargo test -p snowpen --lib scene::experiments -- --ignored"]
+fn rg_control_without_probe_contact() {
+    let n = env_f64("SNOWPEN_EXP_VOX", 80.0) as usize;
+    let steps = env_f64("SNOWPEN_EXP_STEPS", 50_000.0) as u64;
+    let packing = rg_packing(n, 7);
+    let params = SceneParams {
+        start_gap_m: Some(1e-3),
+        ..base_params()
+    }
+    .check()
+    .unwrap();
+    let mut scene = assemble(&packing, &params).unwrap();
+    let mut solver = snowpen_dem::Solver::new(params.dem());
+    solver.prepare(&mut scene.state).unwrap();
+    let x0: Vec<_> = scene.state.clumps.position_m.clone();
+    // Initial overlaps of sphere pairs from different clumps that are not bonded.
+    let st = &scene.state;
+    let mut overlapping = 0;
+    let mut max_overlap: f64 = 0.0;
+    for k in 0..st.contacts.len() {
+        let (i, j) = (st.contacts.body1[k] as usize, st.contacts.body2[k] as usize);
+        if st.contacts.state[k].flags & snowpen_dem::FLAG_BONDED != 0 {
+            continue;
+        }
+        let d = (st.spheres.position_m[i] - st.spheres.position_m[j]).norm();
+        let ov = st.spheres.radius_m[i] + st.spheres.radius_m[j] - d;
+        if ov > 0.0 {
+            overlapping += 1;
+            max_overlap = max_overlap.max(ov / st.spheres.radius_m[i].min(st.spheres.radius_m[j]));
+        }
+    }
+    solver.run(&mut scene.state, steps).unwrap();
+    let moved = scene
+        .state
+        .clumps
+        .position_m
+        .iter()
+        .zip(&x0)
+        .map(|(a, b)| (a - b).norm())
+        .fold(0.0, f64::max);
+    println!(
+        "control: {} non-bonded overlapping pairs at t=0 (max overlap {:.3} of the smaller radius); after {steps} steps: {} of {} bonds broken, max grain displacement {:.2} µm, probe force {:?}",
+        overlapping,
+        max_overlap,
+        scene.state.bond_breaks.len(),
+        scene.bond_pairs.len(),
+        moved * 1e6,
+        scene.state.probe.unwrap().force_n
+    );
+}
+
+/// One baseline run (σ = 1 MPa, μ = 0.2) for the displacement field and the figures.
+#[test]
+#[ignore = "experiment: cargo test -p snowpen --lib scene::experiments -- --ignored"]
+fn rg_single_run() {
+    let n = env_f64("SNOWPEN_EXP_VOX", 80.0) as usize;
+    let packing = rg_packing(n, 7);
+    let dir = out_dir().join("single");
+    let p = base_params().check().unwrap();
+    let s = run_penetration(&packing, &p, &dir, &NoProgress).unwrap();
+    println!(
+        "{HEADER}\n{}",
+        row(
+            &format!("E = {:e} Pa, σ = 1e6 Pa, μ = 0.2", p.get().young_modulus_pa),
+            &s
+        )
+    );
+    println!(
+        "dt = {:e} s, probe radius {:e} m",
+        s.time_step_s, s.probe_radius_m
+    );
 }
