@@ -500,3 +500,62 @@ fn penetrate_external_packing_and_smp_on_its_curve() {
     assert_eq!(lines[1]["ok"], true, "{}", lines[1]);
     assert!(smp_out.join("probe_force_binned_shotnoise.csv").exists());
 }
+
+#[test]
+fn ctrl_c_exits_130_and_keeps_finished_stages() {
+    let r = Run::new();
+    let mut child = r
+        .command(&[])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let dem_dir = r.workdir().join("stages").join("dem");
+    let t0 = std::time::Instant::now();
+    let mut interrupted = false;
+    while child.try_wait().unwrap().is_none() {
+        let started = std::fs::read_dir(&dem_dir)
+            .map(|rd| {
+                rd.filter_map(|e| e.ok())
+                    .any(|e| e.file_name().to_string_lossy().starts_with(".tmp-"))
+            })
+            .unwrap_or(false);
+        if started {
+            let ok = Command::new("kill")
+                .args(["-INT", &child.id().to_string()])
+                .status()
+                .unwrap();
+            assert!(ok.success());
+            interrupted = true;
+            break;
+        }
+        assert!(
+            t0.elapsed().as_secs() < 120,
+            "run did not reach the dem stage"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    let status = child.wait().unwrap();
+    if !interrupted {
+        eprintln!("the run finished before it could be interrupted");
+        return;
+    }
+    assert_eq!(status.code(), Some(130), "{status}");
+    // Nothing half-written is committed, and every stage before dem is committed and reused.
+    let committed: Vec<_> = std::fs::read_dir(&dem_dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| !n.starts_with('.'))
+        .collect();
+    assert!(committed.is_empty(), "{committed:?}");
+    let resumed = r.run(&[]);
+    for (s, a) in actions(&resumed) {
+        let expected = if matches!(s.as_str(), "dem" | "post") {
+            "computed"
+        } else {
+            "reused"
+        };
+        assert_eq!(a, expected, "stage {s} after Ctrl-C");
+    }
+}
