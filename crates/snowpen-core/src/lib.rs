@@ -5,7 +5,9 @@
 //!   image stages);
 //! - the artifact types the stages hand to each other ([`artifacts`]);
 //! - voxel geometry used by several stages ([`voxel`]): exact Euclidean distance transform,
-//!   connected-component labelling, unbiased (Cauchy–Crofton) surface area.
+//!   connected-component labelling, unbiased (Cauchy–Crofton) surface area;
+//! - interfaces between labelled regions ([`interfaces`]): per-pair cut and rim pair counts,
+//!   the one bond-area, normal, centroid and neck measurement used by all stages.
 //!
 //! # Conventions (all crates follow them)
 //! - Arrays are indexed `(z, y, x)` (C order, x fastest), like numpy and most µCT stacks.
@@ -17,6 +19,7 @@
 #![warn(missing_docs)]
 
 pub mod artifacts;
+pub mod interfaces;
 pub mod progress;
 pub mod volume;
 pub mod voxel;

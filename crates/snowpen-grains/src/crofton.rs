@@ -6,13 +6,12 @@
 //! (used as is); on an anisotropic grid the solid angles are integrated here with a fixed
 //! Fibonacci-sphere quadrature (deterministic, ≈ 1e-3 relative accuracy).
 
+use snowpen_core::interfaces::direction_units;
 use snowpen_core::voxel::CROFTON_26;
 
 /// Per-direction geometry on a given voxel grid, in the order of [`CROFTON_26`].
 #[derive(Debug, Clone)]
 pub(crate) struct Directions {
-    /// Offsets `(dz, dy, dx)`.
-    pub offsets: [[isize; 3]; 13],
     /// Crofton area weight [m²] of one cut pair of each direction.
     pub weight_m2: [f64; 13],
     /// Unit vector `[x, y, z]` of each direction (from `p` to `p + offset`).
@@ -81,24 +80,16 @@ impl Directions {
             Some(solid_angles(voxel_m, 400_000))
         };
         let cell = a * b * c;
-        let mut offsets = [[0isize; 3]; 13];
         let mut weight_m2 = [0.0; 13];
-        let mut unit = [[0.0; 3]; 13];
+        let unit = direction_units(voxel_m);
         for (k, (o, w)) in CROFTON_26.iter().enumerate() {
-            offsets[k] = *o;
-            let v = physical(*o, voxel_m);
-            let n = norm(v);
-            unit[k] = [v[0] / n, v[1] / n, v[2] / n];
+            let n = norm(physical(*o, voxel_m));
             weight_m2[k] = match omega {
                 None => w * a * a,
                 Some(om) => cell * om[k] / (std::f64::consts::PI * n),
             };
         }
-        Self {
-            offsets,
-            weight_m2,
-            unit,
-        }
+        Self { weight_m2, unit }
     }
 }
 
@@ -131,7 +122,7 @@ mod tests {
             n[axis] = 1.0;
             let s: f64 = (0..13)
                 .map(|k| {
-                    let e = physical(d.offsets[k], vox);
+                    let e = physical(CROFTON_26[k].0, vox);
                     d.weight_m2[k] * (e[0] * n[0] + e[1] * n[1] + e[2] * n[2]).abs() / cell
                 })
                 .sum();

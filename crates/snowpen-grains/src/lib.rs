@@ -5,9 +5,10 @@
 //! 1. exact Euclidean distance map of the ice (`snowpen_core::voxel::edt_squared`);
 //! 2. over-segmentation by a marker-controlled watershed of the distance map, markers = maxima of
 //!    dynamic > h (h-maxima), priority flood with a FIFO tie-break ([`watershed`]);
-//! 3. region adjacency graph (petgraph) with per-pair interface statistics: Crofton area over the
-//!    26-neighbour pairs, neck radius (saddle of the distance map), each region's largest
-//!    inscribed radius;
+//! 3. region adjacency graph (petgraph) with per-pair interface statistics measured by
+//!    `snowpen_core::interfaces` (the code the synthetic ground truth uses too): cut and rim pair
+//!    counts per direction for the Crofton area, neck radius (saddle of the distance map), each
+//!    region's largest inscribed radius;
 //! 4. neck criterion: the boundary between two regions is kept only where the ice constricts,
 //!    `neck radius / min(R_a, R_b) < c_t`; other pairs merge greedily, most convex first;
 //! 5. bond table (a < b, area, centroid, normal a → b, neck radius) and grain table (volume,
@@ -118,7 +119,7 @@ pub fn measure_bonds(
     drop(phases);
     let regions = labels.data.iter().copied().max().unwrap_or(0);
     let dirs = crofton::Directions::new(labels.voxel_size_m);
-    let adj = rag::adjacency(labels.data.view(), d2.view(), regions, &dirs);
+    let adj = rag::adjacency(labels.data.view(), d2.view(), regions);
     let mut keys: Vec<(u32, u32)> = adj.pairs.keys().copied().collect();
     keys.sort_unstable();
     keys.iter()
@@ -154,18 +155,13 @@ fn bond_from_stats(
         BondAreaEstimator::Crofton => st.crofton_area_m2(dirs),
         BondAreaEstimator::FaceVector => st.face_vector_area_m2(voxel),
     };
-    let c = st.centroid_index();
     Bond {
         a: lo,
         b: hi,
         area_m2,
-        centroid_m: [
-            origin[0] + (c[0] + 0.5) * voxel[0],
-            origin[1] + (c[1] + 0.5) * voxel[1],
-            origin[2] + (c[2] + 0.5) * voxel[2],
-        ],
+        centroid_m: st.iface.centroid_m(voxel, origin),
         normal: st.normal(dirs),
-        neck_radius_m: (st.saddle_d2 as f64).sqrt() * unit_m,
+        neck_radius_m: (st.saddle_d2() as f64).sqrt() * unit_m,
     }
 }
 
@@ -210,7 +206,7 @@ pub fn run(
 
     progress.begin("grains: adjacency and merging", 1);
     let dirs = crofton::Directions::new(phases.voxel_size_m);
-    let adj = rag::adjacency(labels.view(), d2.view(), regions, &dirs);
+    let adj = rag::adjacency(labels.view(), d2.view(), regions);
     let merged = rag::merge_regions(adj, p.max_constriction_ratio);
     progress.advance(1);
 

@@ -11,87 +11,67 @@ use ndarray::ArrayView3;
 use petgraph::graphmap::UnGraphMap;
 use rayon::prelude::*;
 
+use snowpen_core::interfaces::{label_interfaces, InterfaceStats};
+
 use crate::crofton::Directions;
 
-/// Statistics of the interface between two regions `lo < hi`.
+/// Statistics of the interface between two regions `lo < hi` for the merging.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct PairStats {
-    /// Number of 26-neighbour pairs (one voxel in each region) per direction of `CROFTON_26`.
-    pub cut: [u64; 13],
-    /// Same, signed: +1 when the voxel of `lo` is at `p` and that of `hi` at `p + offset`.
-    pub signed: [i64; 13],
-    /// Rim pairs per direction: one end in one region, the other in the pore, with a voxel of
-    /// the other region on a lattice path between them (counted with weight ½ by `CroftonRim`).
-    pub rim: [u64; 13],
-    /// Same, signed like `signed` (the rim pair's ice end on the `lo` side → +1).
-    pub rim_signed: [i64; 13],
-    /// Σ over pairs of `(p + q)` voxel indices `[x, y, z]` (twice the midpoint).
-    pub mid2: [i64; 3],
-    /// Neck (saddle): max over pairs of min(d²(p), d²(q)), squared distance units.
-    pub saddle_d2: f32,
+    /// Cut and rim pair counts, centroid sums and neck (`neck` = saddle: max over cut pairs of
+    /// min(d²(p), d²(q)), squared distance units), measured by `snowpen_core::interfaces`.
+    pub iface: InterfaceStats,
     /// Bumped whenever the pair changes (lazy invalidation of merge candidates).
     pub version: u32,
 }
 
 impl PairStats {
     fn add(&mut self, other: &PairStats, flip: bool) {
-        let s = if flip { -1 } else { 1 };
-        for k in 0..13 {
-            self.cut[k] += other.cut[k];
-            self.signed[k] += s * other.signed[k];
-            self.rim[k] += other.rim[k];
-            self.rim_signed[k] += s * other.rim_signed[k];
-        }
-        for a in 0..3 {
-            self.mid2[a] += other.mid2[a];
-        }
-        self.saddle_d2 = self.saddle_d2.max(other.saddle_d2);
+        self.iface.add(&other.iface, flip);
     }
 
     fn flipped(&self) -> PairStats {
-        let mut p = self.clone();
-        p.signed.iter_mut().for_each(|s| *s = -*s);
-        p.rim_signed.iter_mut().for_each(|s| *s = -*s);
-        p
+        PairStats {
+            iface: self.iface.flipped(),
+            version: self.version,
+        }
+    }
+
+    /// Saddle of the distance map: max over cut pairs of min(d²(p), d²(q)).
+    pub fn saddle_d2(&self) -> f32 {
+        self.iface.neck
     }
 
     /// Number of neighbour pairs.
+    #[cfg(test)]
     pub fn pairs(&self) -> u64 {
-        self.cut.iter().sum()
+        self.iface.cut_pairs()
     }
 
     /// Crofton area [m²].
     pub fn crofton_area_m2(&self, dirs: &Directions) -> f64 {
-        (0..13)
-            .map(|k| self.cut[k] as f64 * dirs.weight_m2[k])
-            .sum()
+        self.iface.crofton_area(&dirs.weight_m2)
     }
 
     /// Crofton area with half-weighted rim pairs [m²].
     pub fn crofton_rim_area_m2(&self, dirs: &Directions) -> f64 {
-        (0..13)
-            .map(|k| (self.cut[k] as f64 + 0.5 * self.rim[k] as f64) * dirs.weight_m2[k])
-            .sum()
+        self.iface.crofton_rim_area(&dirs.weight_m2)
     }
 
     /// Norm of the signed face-pair area vector [m²] (face directions are k = 0, 1, 2: x, y, z).
     pub fn face_vector_area_m2(&self, voxel_m: [f64; 3]) -> f64 {
         let [dx, dy, dz] = voxel_m;
-        let ax = self.signed[0] as f64 * dy * dz;
-        let ay = self.signed[1] as f64 * dx * dz;
-        let az = self.signed[2] as f64 * dx * dy;
+        let signed = &self.iface.cut_signed;
+        let ax = signed[0] as f64 * dy * dz;
+        let ay = signed[1] as f64 * dx * dz;
+        let az = signed[2] as f64 * dx * dy;
         (ax * ax + ay * ay + az * az).sqrt()
     }
 
-    /// Unit normal `[x, y, z]` from `lo` to `hi`: Crofton-weighted sum of oriented directions.
+    /// Unit normal `[x, y, z]` from `lo` to `hi`: Crofton-weighted sum of oriented directions
+    /// (cut pairs and half-weighted rim pairs).
     pub fn normal(&self, dirs: &Directions) -> [f64; 3] {
-        let mut n = [0.0; 3];
-        for k in 0..13 {
-            for (a, na) in n.iter_mut().enumerate() {
-                let s = self.signed[k] as f64 + 0.5 * self.rim_signed[k] as f64;
-                *na += s * dirs.weight_m2[k] * dirs.unit[k][a];
-            }
-        }
+        let n = self.iface.area_vector(&dirs.weight_m2, &dirs.unit);
         let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
         if len > 0.0 {
             [n[0] / len, n[1] / len, n[2] / len]
@@ -102,13 +82,9 @@ impl PairStats {
     }
 
     /// Centroid in voxel index coordinates `[x, y, z]` (voxel (0,0,0) centre at 0).
+    #[cfg(test)]
     pub fn centroid_index(&self) -> [f64; 3] {
-        let n = 2.0 * self.pairs() as f64;
-        [
-            self.mid2[0] as f64 / n,
-            self.mid2[1] as f64 / n,
-            self.mid2[2] as f64 / n,
-        ]
+        self.iface.centroid_index()
     }
 }
 
@@ -120,152 +96,35 @@ pub(crate) struct Adjacency {
     pub peak_d2: Vec<f32>,
 }
 
-/// A diagonal step of the 26-neighbourhood with the voxels on lattice paths between its ends.
-struct RimStep {
-    offset: [isize; 3],
-    /// Index of the undirected direction in `CROFTON_26` order.
-    dir: usize,
-    /// +1 if `offset` is that direction, −1 if its opposite.
-    sign: i64,
-    /// Linear index offset of `offset`.
-    lin: isize,
-    /// Linear offsets of the voxels `m` with every component 0 or equal to `offset`'s,
-    /// `m ≠ 0`, `m ≠ offset` (the voxels on lattice paths from `p` to `p + offset`).
-    between_lin: Vec<isize>,
-}
-
-fn rim_steps(dirs: &Directions, ny: usize, nx: usize) -> Vec<RimStep> {
-    let lin = |o: [isize; 3]| (o[0] * ny as isize + o[1]) * nx as isize + o[2];
-    let mut out = Vec::new();
-    for (dir, e) in dirs.offsets.iter().enumerate() {
-        for sign in [1isize, -1] {
-            let offset = e.map(|c| c * sign);
-            let mut between = Vec::new();
-            for mask in 1..7u8 {
-                let m: [isize; 3] =
-                    std::array::from_fn(|a| if mask >> a & 1 == 1 { offset[a] } else { 0 });
-                if m != [0; 3] && m != offset && !between.contains(&m) {
-                    between.push(m);
-                }
-            }
-            if !between.is_empty() {
-                out.push(RimStep {
-                    offset,
-                    dir,
-                    sign: sign as i64,
-                    lin: lin(offset),
-                    between_lin: between.into_iter().map(lin).collect(),
-                });
-            }
-        }
-    }
-    out
-}
-
-/// Scans all 26-neighbour pairs of `labels` (0 = not ice) once, in parallel over z-slices.
-pub(crate) fn adjacency(
-    labels: ArrayView3<u32>,
-    d2: ArrayView3<f32>,
-    regions: u32,
-    dirs: &Directions,
-) -> Adjacency {
-    let (nz, ny, nx) = labels.dim();
+/// Interfaces of all touching region pairs of `labels` (0 = not ice; shared scan of
+/// `snowpen_core::interfaces::label_interfaces`) and each region's largest `d2`.
+pub(crate) fn adjacency(labels: ArrayView3<u32>, d2: ArrayView3<f32>, regions: u32) -> Adjacency {
+    let pairs = label_interfaces(labels.view(), d2.view())
+        .into_iter()
+        .map(|(key, iface)| (key, PairStats { iface, version: 0 }))
+        .collect();
+    let n = regions as usize + 1;
+    let empty = || vec![0f32; n];
     let labels = labels.as_standard_layout();
     let d2 = d2.as_standard_layout();
     let lab = labels.as_slice().expect("standard layout");
     let dist = d2.as_slice().expect("standard layout");
-    let n = regions as usize + 1;
-    let rim_steps = rim_steps(dirs, ny, nx);
-    let lin = |o: &[isize; 3]| (o[0] * ny as isize + o[1]) * nx as isize + o[2];
-    let fwd: Vec<isize> = dirs.offsets.iter().map(lin).collect();
-    let all26: Vec<([isize; 3], isize)> = snowpen_core::voxel::Connectivity::TwentySix
-        .offsets()
-        .into_iter()
-        .map(|o| (o, lin(&o)))
-        .collect();
-    let inside = |k: usize, j: usize, i: usize, o: &[isize; 3]| {
-        let (kk, jj, ii) = (k as isize + o[0], j as isize + o[1], i as isize + o[2]);
-        kk >= 0 && jj >= 0 && ii >= 0 && kk < nz as isize && jj < ny as isize && ii < nx as isize
-    };
-    let empty = || (HashMap::<(u32, u32), PairStats>::new(), vec![0f32; n]);
-    let (pairs, peak_d2) = (0..nz)
-        .into_par_iter()
-        .fold(empty, |(mut pairs, mut peak), k| {
-            for j in 0..ny {
-                for i in 0..nx {
-                    let p = (k * ny + j) * nx + i;
-                    let a = lab[p];
-                    if a == 0 {
-                        continue;
-                    }
-                    let da = dist[p];
+    let slice = labels.dim().1 * labels.dim().2;
+    let peak_d2 = lab
+        .par_chunks(slice.max(1))
+        .zip(dist.par_chunks(slice.max(1)))
+        .fold(empty, |mut peak, (lab, dist)| {
+            for (&a, &da) in lab.iter().zip(dist) {
+                if a != 0 {
                     let pk = &mut peak[a as usize];
                     *pk = pk.max(da);
-                    let interior =
-                        k > 0 && j > 0 && i > 0 && k + 1 < nz && j + 1 < ny && i + 1 < nx;
-                    let (mut near_other, mut near_pore) = (false, false);
-                    for (o, l) in &all26 {
-                        if interior || inside(k, j, i, o) {
-                            let b = lab[(p as isize + l) as usize];
-                            near_pore |= b == 0;
-                            near_other |= b != 0 && b != a;
-                        }
-                    }
-                    if !near_other {
-                        continue;
-                    }
-                    for (dir, o) in dirs.offsets.iter().enumerate() {
-                        if !(interior || inside(k, j, i, o)) {
-                            continue;
-                        }
-                        let q = (p as isize + fwd[dir]) as usize;
-                        let b = lab[q];
-                        if b == 0 || b == a {
-                            continue;
-                        }
-                        let key = (a.min(b), a.max(b));
-                        let st = pairs.entry(key).or_default();
-                        st.cut[dir] += 1;
-                        st.signed[dir] += if a < b { 1 } else { -1 };
-                        st.mid2[0] += (2 * i as isize + o[2]) as i64;
-                        st.mid2[1] += (2 * j as isize + o[1]) as i64;
-                        st.mid2[2] += (2 * k as isize + o[0]) as i64;
-                        st.saddle_d2 = st.saddle_d2.max(da.min(dist[q]));
-                    }
-                    if !near_pore {
-                        continue;
-                    }
-                    // Rim pairs: diagonal steps from this ice voxel into the pore that pass a
-                    // voxel of another region.
-                    for step in &rim_steps {
-                        if !(interior || inside(k, j, i, &step.offset)) {
-                            continue;
-                        }
-                        if lab[(p as isize + step.lin) as usize] != 0 {
-                            continue;
-                        }
-                        // The intermediates lie inside the box spanned by p and q: in bounds.
-                        let other = step.between_lin.iter().find_map(|m| {
-                            let b = lab[(p as isize + m) as usize];
-                            (b != 0 && b != a).then_some(b)
-                        });
-                        if let Some(b) = other {
-                            let st = pairs.entry((a.min(b), a.max(b))).or_default();
-                            st.rim[step.dir] += 1;
-                            let lo_first = if a < b { 1 } else { -1 };
-                            st.rim_signed[step.dir] += lo_first * step.sign;
-                        }
-                    }
                 }
             }
-            (pairs, peak)
+            peak
         })
-        .reduce(empty, |(mut pa, mut ka), (pb, kb)| {
-            for (key, st) in pb {
-                pa.entry(key).or_default().add(&st, false);
-            }
+        .reduce(empty, |mut ka, kb| {
             ka.iter_mut().zip(kb).for_each(|(x, y)| *x = x.max(y));
-            (pa, ka)
+            ka
         });
     Adjacency { pairs, peak_d2 }
 }
@@ -334,7 +193,7 @@ pub(crate) fn merge_regions(adj: Adjacency, max_ratio: f64) -> Merged {
     let mut heap = BinaryHeap::new();
     for &(lo, hi) in &keys {
         let st = &stats[*graph.edge_weight(lo, hi).expect("edge")];
-        let ratio = constriction(st.saddle_d2, peak_d2[lo as usize], peak_d2[hi as usize]);
+        let ratio = constriction(st.saddle_d2(), peak_d2[lo as usize], peak_d2[hi as usize]);
         if ratio >= max_ratio {
             heap.push(Candidate {
                 ratio,
@@ -385,7 +244,7 @@ pub(crate) fn merge_regions(adj: Adjacency, max_ratio: f64) -> Merged {
             stats[ek].version += 1;
             let (lo, hi) = (keep.min(m), keep.max(m));
             let ratio = constriction(
-                stats[ek].saddle_d2,
+                stats[ek].saddle_d2(),
                 peak_d2[lo as usize],
                 peak_d2[hi as usize],
             );
@@ -445,8 +304,7 @@ mod tests {
 
     fn stats(lab: &Array3<u32>) -> PairStats {
         let d2 = lab.mapv(|l| if l > 0 { 1.0f32 } else { 0.0 });
-        let dirs = Directions::new([1.0; 3]);
-        adjacency(lab.view(), d2.view(), 2, &dirs).pairs[&(1, 2)].clone()
+        adjacency(lab.view(), d2.view(), 2).pairs[&(1, 2)].clone()
     }
 
     #[test]
@@ -499,15 +357,22 @@ mod tests {
     fn merging_keeps_a_neck_and_merges_a_convex_split() {
         // Three regions in a row: 1–2 meet at a wide saddle (ratio 0.95), 2–3 at a narrow one.
         let mut pairs = HashMap::new();
-        let wide = PairStats {
+        let wide_iface = InterfaceStats {
             cut: [10, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0],
-            signed: [10, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0],
-            saddle_d2: 0.95f32 * 0.95 * 100.0,
+            cut_signed: [10, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0],
+            neck: 0.95f32 * 0.95 * 100.0,
             ..Default::default()
         };
         let narrow = PairStats {
-            saddle_d2: 0.3f32 * 0.3 * 100.0,
-            ..wide.clone()
+            iface: InterfaceStats {
+                neck: 0.3f32 * 0.3 * 100.0,
+                ..wide_iface.clone()
+            },
+            version: 0,
+        };
+        let wide = PairStats {
+            iface: wide_iface,
+            version: 0,
         };
         pairs.insert((1, 2), wide);
         pairs.insert((2, 3), narrow);
@@ -522,6 +387,6 @@ mod tests {
         assert_eq!(m.pairs[0].0, (1, 3));
         // The surviving interface is the 2–3 one, re-oriented for (1, 3): 2 < 3 and 1 < 3, so
         // no flip.
-        assert_eq!(m.pairs[0].1.signed[0], 10);
+        assert_eq!(m.pairs[0].1.iface.cut_signed[0], 10);
     }
 }

@@ -3,129 +3,48 @@
 use std::collections::HashMap;
 
 use ndarray::Array3;
-use rayon::prelude::*;
-use snowpen_core::voxel::{edt, Outside, CROFTON_26};
+use snowpen_core::interfaces::{direction_units, isotropic_weights_m2, label_interfaces};
+use snowpen_core::voxel::{edt, Outside};
 use snowpen_core::{Bond, Volume};
-
-#[derive(Default, Clone)]
-struct Acc {
-    /// Cut pairs per direction where the step `e` goes from grain `a` to grain `b`.
-    forward: [u64; 13],
-    /// … and where it goes from `b` to `a`.
-    backward: [u64; 13],
-    /// Σ (p + q) over cut pairs, `[x, y, z]` voxel indices (twice the midpoint).
-    mid2: [i64; 3],
-    /// max over cut pairs of min(d(p), d(q)) \[voxels\].
-    neck: f32,
-}
 
 /// Bonds of a label grid: one per pair of labels ≥ 1 that have 26-neighbour voxel pairs.
 ///
-/// - `area_m2`: Σ over those pairs of the Cauchy–Crofton weight of their direction
-///   ([`CROFTON_26`]) × δ² (isotropic voxel δ = `voxel_size_m[0]`).
-/// - `centroid_m`: mean of the midpoints of the pairs.
-/// - `normal`: Crofton-weighted mean of the unit pair directions oriented from `a` to `b`,
-///   normalised (if that cancels out, the direction between the two grains' voxel centroids).
-/// - `neck_radius_m`: max over the pairs of min(d(p), d(q)), with d the Euclidean distance from a
-///   voxel centre to the nearest non-ice voxel centre (outside the array counts as non-ice).
+/// The interface of each pair is measured by [`label_interfaces`] (the same scan the grains
+/// stage uses):
+/// - `area_m2`: rim-corrected Cauchy–Crofton area ([`InterfaceStats::crofton_rim_area`](snowpen_core::interfaces::InterfaceStats::crofton_rim_area)): cut
+///   pairs with their [`CROFTON_26`](snowpen_core::voxel::CROFTON_26) weight, plus rim pairs
+///   (one end in one grain, the other in the pore, a voxel of the other grain between them) at
+///   half weight, × δ² (isotropic voxel δ = `voxel_size_m[0]`). Plain cut-pair counting reads
+///   0.74–0.94 of πr² for disc-shaped necks of radius 3–6 voxels; this reads 0.92–1.03.
+/// - `centroid_m`: mean of the midpoints of the cut pairs.
+/// - `normal`: oriented area vector from `a` to `b` ([`InterfaceStats::area_vector`](snowpen_core::interfaces::InterfaceStats::area_vector), cut and
+///   half-weighted rim pairs), normalised (if that cancels out, the direction between the two
+///   grains' voxel centroids).
+/// - `neck_radius_m`: max over the cut pairs of min(d(p), d(q)), with d the Euclidean distance
+///   from a voxel centre to the nearest non-ice voxel centre (outside the array counts as
+///   non-ice).
 ///
 /// Counts are integers per direction, so the result does not depend on the thread count.
 /// Bonds are sorted by `(a, b)`.
 pub fn measure_bonds(labels: &Volume<u32>) -> Vec<Bond> {
     let lab = &labels.data;
-    let (nz, ny, nx) = lab.dim();
     let voxel_m = labels.voxel_size_m[0];
     let ice = lab.mapv(|l| l > 0);
     let dist: Array3<f32> = edt(ice.view(), [1.0; 3], Outside::Background);
-    let lab_std = lab.as_standard_layout();
-    let flat = lab_std.as_slice().expect("standard layout is contiguous");
-    let dflat = dist.as_slice().expect("fresh array is contiguous");
-    let offs: Vec<isize> = CROFTON_26
-        .iter()
-        .map(|(o, _)| (o[0] * ny as isize + o[1]) * nx as isize + o[2])
-        .collect();
-    let per_slice: Vec<HashMap<(u32, u32), Acc>> = (0..nz)
-        .into_par_iter()
-        .map(|k| {
-            let mut m: HashMap<(u32, u32), Acc> = HashMap::new();
-            for j in 0..ny {
-                let row = (k * ny + j) * nx;
-                for i in 0..nx {
-                    let p = row + i;
-                    let la = flat[p];
-                    if la == 0 {
-                        continue;
-                    }
-                    for (d, (o, _)) in CROFTON_26.iter().enumerate() {
-                        let (kk, jj, ii) =
-                            (k as isize + o[0], j as isize + o[1], i as isize + o[2]);
-                        if kk < 0
-                            || kk >= nz as isize
-                            || jj < 0
-                            || ii < 0
-                            || jj >= ny as isize
-                            || ii >= nx as isize
-                        {
-                            continue;
-                        }
-                        let q = (p as isize + offs[d]) as usize;
-                        let lb = flat[q];
-                        if lb == 0 || lb == la {
-                            continue;
-                        }
-                        let key = (la.min(lb), la.max(lb));
-                        let acc = m.entry(key).or_default();
-                        if la < lb {
-                            acc.forward[d] += 1;
-                        } else {
-                            acc.backward[d] += 1;
-                        }
-                        acc.mid2[0] += (i as isize + ii) as i64;
-                        acc.mid2[1] += (j as isize + jj) as i64;
-                        acc.mid2[2] += (k as isize + kk) as i64;
-                        acc.neck = acc.neck.max(dflat[p].min(dflat[q]));
-                    }
-                }
-            }
-            m
-        })
-        .collect();
-    let mut total: HashMap<(u32, u32), Acc> = HashMap::new();
-    for m in per_slice {
-        for (key, a) in m {
-            let t = total.entry(key).or_default();
-            for d in 0..13 {
-                t.forward[d] += a.forward[d];
-                t.backward[d] += a.backward[d];
-            }
-            for c in 0..3 {
-                t.mid2[c] += a.mid2[c];
-            }
-            t.neck = t.neck.max(a.neck);
-        }
-    }
-    let mut keys: Vec<(u32, u32)> = total.keys().copied().collect();
+    drop(ice);
+    let interfaces = label_interfaces(lab.view(), dist.view());
+    let weight_m2 = isotropic_weights_m2(voxel_m);
+    let unit = direction_units([1.0; 3]);
+    let mut keys: Vec<(u32, u32)> = interfaces.keys().copied().collect();
     keys.sort_unstable();
     let mut centroids: Option<HashMap<u32, [f64; 3]>> = None;
     let mut bonds = Vec::with_capacity(keys.len());
     for key in keys {
-        let acc = &total[&key];
-        let mut area = 0.0;
-        let mut pairs = 0u64;
-        let mut nrm = [0.0f64; 3];
-        for (d, (o, w)) in CROFTON_26.iter().enumerate() {
-            let c = acc.forward[d] + acc.backward[d];
-            pairs += c;
-            area += c as f64 * w;
-            let len = ((o[0] * o[0] + o[1] * o[1] + o[2] * o[2]) as f64).sqrt();
-            let signed = (acc.forward[d] as f64 - acc.backward[d] as f64) * w / len;
-            // o is (dz, dy, dx); the normal is [x, y, z].
-            nrm[0] += signed * o[2] as f64;
-            nrm[1] += signed * o[1] as f64;
-            nrm[2] += signed * o[0] as f64;
-        }
+        let st = &interfaces[&key];
+        let area_m2 = st.crofton_rim_area(&weight_m2);
+        let mut nrm = st.area_vector(&weight_m2, &unit);
         let mut len = (nrm[0] * nrm[0] + nrm[1] * nrm[1] + nrm[2] * nrm[2]).sqrt();
-        if len < 1e-9 {
+        if len <= 1e-9 * area_m2 {
             let cs = centroids.get_or_insert_with(|| label_centroids(lab));
             let (ca, cb) = (cs[&key.0], cs[&key.1]);
             nrm = [cb[0] - ca[0], cb[1] - ca[1], cb[2] - ca[2]];
@@ -133,17 +52,13 @@ pub fn measure_bonds(labels: &Volume<u32>) -> Vec<Bond> {
                 .sqrt()
                 .max(1e-300);
         }
-        let centroid = [0, 1, 2].map(|c| {
-            labels.origin_m[c]
-                + (acc.mid2[c] as f64 / (2.0 * pairs as f64) + 0.5) * labels.voxel_size_m[c]
-        });
         bonds.push(Bond {
             a: key.0,
             b: key.1,
-            area_m2: area * voxel_m * voxel_m,
-            centroid_m: centroid,
+            area_m2,
+            centroid_m: st.centroid_m(labels.voxel_size_m, labels.origin_m),
             normal: nrm.map(|c| c / len),
-            neck_radius_m: acc.neck as f64 * voxel_m,
+            neck_radius_m: st.neck as f64 * voxel_m,
         });
     }
     bonds
@@ -169,6 +84,7 @@ fn label_centroids(lab: &Array3<u32>) -> HashMap<u32, [f64; 3]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use snowpen_core::voxel::CROFTON_26;
 
     #[test]
     fn plane_interface_area_and_normal() {

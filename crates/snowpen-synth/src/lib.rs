@@ -4,7 +4,8 @@
 //! `demo` command runs on its samples. One call, [`generate`], gives:
 //! - the **microstructure** ([`Microstructure`]): ice mask, grain labels (every ice voxel
 //!   labelled, each grain one 26-connected component), the true bonds (grain pairs with their
-//!   neck area measured with the Cauchy–Crofton weights on the label interface);
+//!   neck area measured on the label interface with the rim-corrected Cauchy–Crofton estimator
+//!   of `snowpen_core::interfaces`, the same one the grains stage uses);
 //! - a **CT scan** ([`CtScan`]): the true phase grid (0 pore liquid, 1 ice, 2 air bubble) and a
 //!   u16 grey image with Gaussian PSF blur and Gaussian noise at a chosen SNR.
 //!
@@ -46,7 +47,7 @@ pub use stats::SampleStats;
 use snowpen_core::Progress;
 
 /// Version of the generator's output; bump whenever the same parameters give different bytes.
-pub const STAGE_VERSION: u32 = 1;
+pub const STAGE_VERSION: u32 = 2;
 
 /// A synthetic sample: ground-truth microstructure and its simulated CT scan.
 #[derive(Debug, Clone)]

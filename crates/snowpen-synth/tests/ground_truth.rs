@@ -129,34 +129,49 @@ fn every_ice_voxel_labelled_and_every_grain_one_26_component() {
     }
 }
 
-/// All 26-neighbour label pairs and their Crofton area [δ²], by brute force over both directions.
+/// All 26-neighbour label pairs and their rim-corrected Crofton area [δ²], by brute force over
+/// every voxel and both signs of each direction: a cut pair (labels a ≠ b, both ≥ 1) counts its
+/// weight (half from each end); a rim pair (a voxel of grain a, a pore voxel at a diagonal step,
+/// and a voxel of another grain b on a lattice path between them, the first in the order of the
+/// axis masks z, y, zy, x, zx, yx) counts half its weight for (a, b).
 fn brute_force_bonds(lab: &Array3<u32>) -> BTreeMap<(u32, u32), f64> {
     let (nz, ny, nx) = lab.dim();
+    let at = |k: isize, j: isize, i: isize| {
+        let inside =
+            k >= 0 && j >= 0 && i >= 0 && k < nz as isize && j < ny as isize && i < nx as isize;
+        inside.then(|| lab[[k as usize, j as usize, i as usize]])
+    };
     let mut out = BTreeMap::new();
     for ((k, j, i), &a) in lab.indexed_iter() {
         if a == 0 {
             continue;
         }
+        let (k, j, i) = (k as isize, j as isize, i as isize);
         for (o, w) in CROFTON_26 {
             for sign in [1isize, -1] {
-                let (kk, jj, ii) = (
-                    k as isize + sign * o[0],
-                    j as isize + sign * o[1],
-                    i as isize + sign * o[2],
-                );
-                if kk < 0
-                    || jj < 0
-                    || ii < 0
-                    || kk >= nz as isize
-                    || jj >= ny as isize
-                    || ii >= nx as isize
-                {
+                let s = o.map(|c| sign * c);
+                let Some(b) = at(k + s[0], j + s[1], i + s[2]) else {
                     continue;
-                }
-                let b = lab[[kk as usize, jj as usize, ii as usize]];
+                };
                 if b != 0 && b != a {
                     // Each pair is visited from both ends.
                     *out.entry((a.min(b), a.max(b))).or_insert(0.0) += 0.5 * w;
+                }
+                if b != 0 {
+                    continue;
+                }
+                for mask in 1..7usize {
+                    let m: Vec<isize> = (0..3)
+                        .map(|x| if mask & (1 << x) != 0 { s[x] } else { 0 })
+                        .collect();
+                    if m == s || m == [0, 0, 0] {
+                        continue;
+                    }
+                    let c = at(k + m[0], j + m[1], i + m[2]).unwrap();
+                    if c != 0 && c != a {
+                        *out.entry((a.min(c), a.max(c))).or_insert(0.0) += 0.5 * w;
+                        break;
+                    }
                 }
             }
         }
