@@ -3,6 +3,10 @@
 //! contact-step, steps/s, share of time per phase) and the memory-bandwidth bound of the loop.
 //!
 //! `cargo run --release -p snowpen-dem --example bench_dem [-- --quick]`
+//!
+//! `-- --active-zone [STEPS] [SITES_X SITES_Y SITES_Z]`: the same bonded-bed penetration with the full model and
+//! with the active zone (sleeping far, resting clumps) at several zone radii; prints the error of
+//! the probe force curve against the full model and the CPU-time speed-up.
 
 use std::time::Instant;
 
@@ -123,7 +127,108 @@ fn run(sites: [usize; 3], threads: usize, steps: u64) -> Row {
     })
 }
 
+/// Full model against the active zone on the bonded-bed penetration (1 thread), with gravity
+/// (the benchmark scene) and without (force-free bed at rest, sleep force threshold 1 µN).
+fn active_zone_comparison(steps: u64, sites: [usize; 3]) {
+    let gravity = DemParams::default();
+    active_zone_case(steps, sites, "gravity (benchmark scene)", gravity, None);
+    let no_gravity = DemParams {
+        gravity_m_s2: [0.0; 3],
+        ..DemParams::default()
+    };
+    active_zone_case(steps, sites, "no gravity", no_gravity, Some(1e-6));
+}
+
+fn active_zone_case(
+    steps: u64,
+    sites: [usize; 3],
+    label: &str,
+    base: DemParams,
+    sleep_force_n: Option<f64>,
+) {
+    let one = |p: &DemParams| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let (mut st, _) = bed(sites);
+            let mut s = Solver::new(&p.check().unwrap());
+            let c0 = cpu_time_s();
+            let t = Instant::now();
+            let mut max_asleep = 0usize;
+            let mut asleep_sum = 0usize;
+            for _ in 0..steps {
+                s.step(&mut st).unwrap();
+                max_asleep = max_asleep.max(st.sleep.asleep_count);
+                asleep_sum += st.sleep.asleep_count;
+            }
+            (
+                st,
+                cpu_time_s() - c0,
+                t.elapsed().as_secs_f64(),
+                max_asleep,
+                asleep_sum as f64 / steps as f64,
+            )
+        })
+    };
+    let (full, full_cpu, full_wall, _, _) = one(&base);
+    let probe_r = full.probe.as_ref().map(|p| p.base_radius_m).unwrap_or(0.0);
+    let e = &full.energy;
+    println!(
+        "## active zone vs full model, {label}\n\nbed {sites:?}: {} spheres, {} clumps, {steps} steps, 1 thread, probe radius {probe_r:e} m; full model: CPU {full_cpu:.2} s, wall {full_wall:.2} s, energy imbalance {:.2e} of probe work\n",
+        full.spheres.len(),
+        full.clumps.len(),
+        (e.residual_j() - e.initial_residual_j).abs() / e.probe_work_j.abs().max(1e-300)
+    );
+    println!("Force error = active-zone probe Fz − full-model Fz over all steps, relative to the mean full-model |Fz| over the steps where it is non-zero.\n");
+    println!("sleep force threshold: {sleep_force_n:?} (None = 0.1 × clump weight)\n");
+    println!("| zone radius / probe radius | mean asleep clumps | max asleep | mean err / mean F | std err / mean F | max abs err / mean F | energy imbalance / probe work | frozen kinetic [J] | CPU [s] | CPU speed-up | wall speed-up |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    let ff: Vec<f64> = full.probe_log.iter().map(|s| s.force_n[2]).collect();
+    let nz: Vec<f64> = ff.iter().filter(|f| **f != 0.0).map(|f| f.abs()).collect();
+    let mean_f = nz.iter().sum::<f64>() / nz.len().max(1) as f64;
+    for factor in [1.5, 2.0, 3.0, 4.0] {
+        let p = DemParams {
+            active_zone: true,
+            active_zone_radius_m: Some(factor * probe_r),
+            sleep_force_n,
+            ..base.clone()
+        };
+        let (st, cpu, wall, max_asleep, mean_asleep) = one(&p);
+        let fz: Vec<f64> = st.probe_log.iter().map(|s| s.force_n[2]).collect();
+        let d: Vec<f64> = fz.iter().zip(&ff).map(|(a, b)| a - b).collect();
+        let n = d.len().max(1) as f64;
+        let mean = d.iter().sum::<f64>() / n;
+        let std = (d.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n).sqrt();
+        let max = d.iter().map(|x| x.abs()).fold(0.0, f64::max);
+        let e = &st.energy;
+        println!(
+            "| {factor} | {mean_asleep:.0} | {max_asleep} | {:.2e} | {:.2e} | {:.2e} | {:.2e} | {:.2e} | {cpu:.2} | {:.2} | {:.2} |",
+            mean / mean_f,
+            std / mean_f,
+            max / mean_f,
+            (e.residual_j() - e.initial_residual_j).abs() / e.probe_work_j.abs().max(1e-300),
+            e.frozen_kinetic_j,
+            full_cpu / cpu,
+            full_wall / wall
+        );
+    }
+}
+
 fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(k) = args.iter().position(|a| a == "--active-zone") {
+        let num = |i: usize, d: u64| args.get(k + i).and_then(|x| x.parse().ok()).unwrap_or(d);
+        let steps = num(1, 3000);
+        let sites = [
+            num(2, 26) as usize,
+            num(3, 26) as usize,
+            num(4, 15) as usize,
+        ];
+        active_zone_comparison(steps, sites);
+        return;
+    }
     let quick = std::env::args().any(|a| a == "--quick");
     let cases: Vec<([usize; 3], u64)> = if quick {
         vec![([26, 26, 15], 100)]

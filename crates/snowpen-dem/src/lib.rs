@@ -71,8 +71,9 @@ pub use params::{DemParams, ValidDemParams};
 pub use solver::{free_rotation, PhaseTimes, Solver, TimeStepEstimate};
 pub use state::{
     BondBreak, BondSpec, BoundaryBody, BreakMode, ClumpSpec, Clumps, ContactList, ContactOutput,
-    ContactState, EnergyBudget, ProbeSample, Spheres, State, FLAG_ACTIVE, FLAG_BONDED, V3,
+    ContactState, EnergyBudget, ProbeSample, SleepState, Spheres, State, FLAG_ACTIVE, FLAG_BONDED,
+    V3,
 };
 
 /// Version of the DEM stage outputs; bump when results change.
-pub const STAGE_VERSION: u32 = 1;
+pub const STAGE_VERSION: u32 = 2;

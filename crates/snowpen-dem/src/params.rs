@@ -56,6 +56,28 @@ pub struct DemParams {
     pub rolling_stiffness_factor: f64,
     /// αKtw: twisting stiffness ktw = αKtw·R1·R2·ks (default 2.0).
     pub twisting_stiffness_factor: f64,
+    /// Active zone: stop integrating dynamic clumps that are far from the probe and at rest, and
+    /// stop re-evaluating contacts between two such sleeping clumps (or a sleeping clump and a
+    /// fixed wall), whose forces stay frozen (default false; see `docs/dem.md`). A clump falls
+    /// asleep when, for `sleep_steps` consecutive steps, it is farther than
+    /// `active_zone_radius_m` from the probe, its fastest member point moves slower than
+    /// `sleep_speed_m_s`, and its net force (contacts + gravity) is below the force threshold
+    /// (torque below threshold × clump extent). It wakes when its net force or torque exceeds
+    /// twice the threshold (a contact with an awake body changed) or the probe comes within
+    /// the radius. Off → bit-identical to the model without the option.
+    pub active_zone: bool,
+    /// Radius of the active zone around the probe (axis above the tip, and the tip) [m];
+    /// measured from the clump's bounding sphere. None (default) → 4 × the probe base radius.
+    pub active_zone_radius_m: Option<f64>,
+    /// Speed below which a clump may sleep [m s⁻¹] (|v| + |ω|·extent). None (default) → 1e-3 ×
+    /// the fastest prescribed speed (probe, walls, kinematic clumps), or 1e-6 m/s if nothing moves.
+    /// 0 → no clump ever sleeps (the full model, bit for bit).
+    pub sleep_speed_m_s: Option<f64>,
+    /// Net force (contacts + gravity) below which a clump may sleep [N]. None (default) →
+    /// 0.1 × the clump's weight. 0 → no clump ever sleeps.
+    pub sleep_force_n: Option<f64>,
+    /// Consecutive calm steps before a clump sleeps (default 50).
+    pub sleep_steps: u32,
 }
 
 impl Default for DemParams {
@@ -79,6 +101,11 @@ impl Default for DemParams {
             moment_law: false,
             rolling_stiffness_factor: 2.0,
             twisting_stiffness_factor: 2.0,
+            active_zone: false,
+            active_zone_radius_m: None,
+            sleep_speed_m_s: None,
+            sleep_force_n: None,
+            sleep_steps: 50,
         }
     }
 }
@@ -178,6 +205,20 @@ impl DemParams {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad("watchdog_max_speed_m_s", "finite and > 0", v));
             }
+        }
+        for (name, v) in [
+            ("active_zone_radius_m", p.active_zone_radius_m),
+            ("sleep_speed_m_s", p.sleep_speed_m_s),
+            ("sleep_force_n", p.sleep_force_n),
+        ] {
+            if let Some(v) = v {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(bad(name, "finite and >= 0", v));
+                }
+            }
+        }
+        if p.sleep_steps == 0 {
+            return Err(bad("sleep_steps", ">= 1", 0.0));
         }
         Ok(ValidDemParams(p.clone()))
     }

@@ -69,6 +69,35 @@ struct ClumpChunkStats {
     kinematic_j: f64,
     max_speed2: f64,
     non_finite: bool,
+    frozen_kinetic_j: f64,
+    asleep: usize,
+    sleeps: u64,
+    wakes: u64,
+}
+
+/// Active-zone settings resolved for a state (see [`crate::DemParams::active_zone`]).
+#[derive(Debug, Clone, Copy)]
+struct ZoneSettings {
+    /// Probe tip at time t, if there is a probe.
+    tip: Option<V3>,
+    radius_m: f64,
+    speed_m_s: f64,
+    /// None → 0.1 × weight per clump.
+    force_n: Option<f64>,
+    steps: u32,
+}
+
+/// Distance from `x` to the probe: to the axis (vertical through the tip) above the tip, to the
+/// tip below it.
+#[inline]
+fn probe_distance(x: &V3, tip: &V3) -> f64 {
+    let d = x - tip;
+    let h2 = d.x * d.x + d.y * d.y;
+    if d.z >= 0.0 {
+        h2.sqrt()
+    } else {
+        (h2 + d.z * d.z).sqrt()
+    }
 }
 
 /// Scratch buffers for contact evaluation.
@@ -111,6 +140,11 @@ pub struct Solver<L: ContactLaw = CohesiveFrictional> {
     profiling: bool,
     times: PhaseTimes,
     max_speed_m_s: f64,
+    /// Per-clump flags used when the active zone is off (all false, never written).
+    off_asleep: Vec<bool>,
+    off_calm: Vec<u32>,
+    /// Per clump: skipped (asleep) during the current step's integration.
+    clump_skipped: Vec<bool>,
 }
 
 impl Solver<CohesiveFrictional> {
@@ -226,6 +260,9 @@ impl<L: ContactLaw> Solver<L> {
             profiling: false,
             times: PhaseTimes::default(),
             max_speed_m_s: f64::INFINITY,
+            off_asleep: Vec::new(),
+            off_calm: Vec::new(),
+            clump_skipped: Vec::new(),
         }
     }
 
@@ -328,6 +365,11 @@ impl<L: ContactLaw> Solver<L> {
         if let Some(v) = self.params.watchdog_max_speed_m_s {
             return v;
         }
+        (100.0 * Self::prescribed_speed(state)).max(1.0)
+    }
+
+    /// Fastest prescribed speed (probe, walls, kinematic clumps) [m s⁻¹].
+    fn prescribed_speed(state: &State) -> f64 {
         let mut vmax: f64 = 0.0;
         if let Some(p) = &state.probe {
             vmax = vmax.max(p.velocity_m_s.norm());
@@ -340,7 +382,34 @@ impl<L: ContactLaw> Solver<L> {
                 vmax = vmax.max(state.clumps.velocity_m_s[c].norm());
             }
         }
-        (100.0 * vmax).max(1.0)
+        vmax
+    }
+
+    fn zone_settings(&self, state: &State) -> ZoneSettings {
+        let p = &self.params;
+        let tip = state.probe.as_ref().map(|pr| pr.tip_position_m);
+        let radius_m = p.active_zone_radius_m.unwrap_or_else(|| {
+            4.0 * state
+                .probe
+                .as_ref()
+                .map(|pr| pr.base_radius_m)
+                .unwrap_or(0.0)
+        });
+        let speed_m_s = p.sleep_speed_m_s.unwrap_or_else(|| {
+            let v = Self::prescribed_speed(state);
+            if v > 0.0 {
+                1e-3 * v
+            } else {
+                1e-6
+            }
+        });
+        ZoneSettings {
+            tip,
+            radius_m,
+            speed_m_s,
+            force_n: p.sleep_force_n,
+            steps: p.sleep_steps,
+        }
     }
 
     /// Critical time step from the clump masses and the stiffnesses of all current Verlet
@@ -650,6 +719,15 @@ impl<L: ContactLaw> Solver<L> {
             }
         }
         self.refresh_indices(state);
+        let nc = state.clumps.len();
+        if self.params.active_zone {
+            state.sleep.asleep.resize(nc, false);
+            state.sleep.calm_steps.resize(nc, 0);
+        } else if self.off_asleep.len() != nc {
+            self.off_asleep = vec![false; nc];
+            self.off_calm = vec![0; nc];
+        }
+        self.clump_skipped.resize(nc, false);
         let t1 = self.profiling.then(Instant::now);
         self.contact_forces(state);
         let t2 = self.profiling.then(Instant::now);
@@ -708,6 +786,25 @@ impl<L: ContactLaw> Solver<L> {
         let law = &self.law;
         let sp = &state.spheres;
         let w_clump = &state.clumps.angular_velocity_rad_s;
+        // Active zone: contacts between two sleeping clumps (or a sleeping clump and a fixed
+        // wall) are frozen: both bodies are at rest, so the overlap, normal and forces do not
+        // change; only their elastic energy is re-counted.
+        let zone_on = p.active_zone;
+        let asleep: &[bool] = &state.sleep.asleep;
+        let frozen_elastic = |s: &ContactState, o: &ContactOutput, kn: f64| -> f64 {
+            if s.flags & FLAG_ACTIVE == 0 {
+                return 0.0;
+            }
+            let fs = v3(s.shear_force_n);
+            let fnorm = (v3(o.force_n) - fs).dot(&v3(s.normal));
+            let ks = ratio * kn;
+            let shear = if ks > 0.0 {
+                0.5 * fs.norm_squared() / ks
+            } else {
+                0.0
+            };
+            0.5 * fnorm * fnorm / kn + shear
+        };
         {
             let c = &mut state.contacts;
             let (b1, b2) = (&c.body1, &c.body2);
@@ -727,6 +824,28 @@ impl<L: ContactLaw> Solver<L> {
                     let mut acc = ChunkStats::default();
                     for k in 0..st.len() {
                         let (i, j) = (b1[base + k] as usize, b2[base + k] as usize);
+                        if zone_on && asleep[sp.clump[i] as usize] && asleep[sp.clump[j] as usize] {
+                            let (ri, rj) = (sp.radius_m[i], sp.radius_m[j]);
+                            let kn = 2.0 * e * ri * rj / (ri + rj);
+                            acc.elastic_j += frozen_elastic(&st[k], &out[k], kn);
+                            if moments && st[k].flags & FLAG_BONDED != 0 {
+                                let ks = ratio * kn;
+                                let kr = akr * ri * rj * ks;
+                                let ktw = aktw * ri * rj * ks;
+                                let n = v3(st[k].normal);
+                                let m = v3(mom[k]);
+                                let mt = n.dot(&m) * n;
+                                let mb = m - mt;
+                                if kr > 0.0 {
+                                    acc.elastic_j += 0.5 * mb.norm_squared() / kr;
+                                }
+                                if ktw > 0.0 {
+                                    acc.elastic_j += 0.5 * mt.norm_squared() / ktw;
+                                }
+                            }
+                            ev[k] = 0;
+                            continue;
+                        }
                         let xi = sp.position_m[i];
                         let xj = sp.position_m[j];
                         let (ri, rj) = (sp.radius_m[i], sp.radius_m[j]);
@@ -852,6 +971,18 @@ impl<L: ContactLaw> Solver<L> {
                         let s_idx = b1[base + k] as usize;
                         let x = sp.position_m[s_idx];
                         let r = sp.radius_m[s_idx];
+                        if zone_on && asleep[sp.clump[s_idx] as usize] {
+                            if let BoundaryBody::Wall(w) = BoundaryBody::from_code(b2[base + k]) {
+                                if walls
+                                    .get(w as usize)
+                                    .is_some_and(|wall| wall.velocity_m_s == V3::zeros())
+                                {
+                                    acc.elastic_j += frozen_elastic(&st[k], &out[k], e * r);
+                                    ev[k] = 0;
+                                    continue;
+                                }
+                            }
+                        }
                         // A body removed by the caller since the last rebuild: no force.
                         let geom = match BoundaryBody::from_code(b2[base + k]) {
                             BoundaryBody::Wall(w) => walls.get(w as usize).map(|wall| {
@@ -985,11 +1116,27 @@ impl<L: ContactLaw> Solver<L> {
     }
 
     fn integrate(&mut self, state: &mut State) -> ClumpChunkStats {
+        let zone_on = self.params.active_zone;
+        let zs = self.zone_settings(state);
         let p = &self.params;
         let dt = state.time_step_s;
         let lambda = p.damping;
         let g = v3(p.gravity_m_s2);
+        let g_norm = g.norm();
+        let (asleep, calm) = if zone_on {
+            (&mut state.sleep.asleep, &mut state.sleep.calm_steps)
+        } else {
+            (&mut self.off_asleep, &mut self.off_calm)
+        };
+        let spheres = &state.spheres;
         let cl = &mut state.clumps;
+        // Radius of the clump's bounding sphere about its centre of mass [m].
+        let extent = |c: usize| -> f64 {
+            let (a, b) = (cl.first_sphere[c] as usize, cl.first_sphere[c + 1] as usize);
+            (a..b)
+                .map(|s| spheres.offset_body_m[s].norm() + spheres.radius_m[s])
+                .fold(0.0, f64::max)
+        };
         cl.position_m
             .par_chunks_mut(BODY_CHUNK)
             .zip(cl.orientation.par_chunks_mut(BODY_CHUNK))
@@ -998,78 +1145,134 @@ impl<L: ContactLaw> Solver<L> {
             .zip(cl.angular_velocity_rad_s.par_chunks_mut(BODY_CHUNK))
             .zip(self.clump_rot.par_chunks_mut(BODY_CHUNK))
             .zip(self.clump_stats.par_iter_mut())
+            .zip(asleep.par_chunks_mut(BODY_CHUNK))
+            .zip(calm.par_chunks_mut(BODY_CHUNK))
+            .zip(self.clump_skipped.par_chunks_mut(BODY_CHUNK))
             .enumerate()
-            .for_each(|(ch, ((((((x, q), v), l), w), rot), stat))| {
-                let mut acc = ClumpChunkStats::default();
-                for k in 0..x.len() {
-                    let c = ch * BODY_CHUNK + k;
-                    let f = cl.force_n[c];
-                    let t = cl.torque_n_m[c];
-                    if cl.kinematic[c] {
-                        acc.kinematic_j -= (f.dot(&v[k]) + t.dot(&w[k])) * dt;
-                        x[k] += v[k] * dt;
-                        q[k] = UnitQuaternion::from_scaled_axis(w[k] * dt) * q[k];
-                        rot[k] = *q[k].to_rotation_matrix().matrix();
-                        continue;
-                    }
-                    let m = cl.mass_kg[c];
-                    let inertia = cl.principal_inertia_kg_m2[c];
-                    // Translation: a = F/m + g, Cundall damping per component.
-                    let a0 = f / m + g;
-                    let mut a = a0;
-                    for d in 0..3 {
-                        a[d] *= 1.0 - lambda * sign(a[d] * (v[k][d] + 0.5 * dt * a[d]));
-                    }
-                    let v_new = v[k] + dt * a;
-                    let vbar = 0.5 * (v[k] + v_new);
-                    acc.damping_j -= m * (a - a0).dot(&vbar) * dt;
-                    acc.gravity_j += m * g.dot(&vbar) * dt;
-                    acc.kinetic_j += 0.5 * m * vbar.norm_squared();
-                    acc.max_speed2 = acc.max_speed2.max(v_new.norm_squared());
-                    v[k] = v_new;
-                    x[k] += dt * v_new;
-                    // Rotation.
-                    let imax = inertia.max();
-                    let isotropic = imax - inertia.min() <= 1e-12 * imax;
-                    let w_old = w[k];
-                    let mut td = t;
-                    if isotropic {
-                        let alpha = t / imax;
-                        for d in 0..3 {
-                            td[d] *=
-                                1.0 - lambda * sign(alpha[d] * (w_old[d] + 0.5 * dt * alpha[d]));
+            .for_each(
+                |(ch, (((((((((x, q), v), l), w), rot), stat), sleeping), calm), skipped))| {
+                    let mut acc = ClumpChunkStats::default();
+                    for k in 0..x.len() {
+                        let c = ch * BODY_CHUNK + k;
+                        let f = cl.force_n[c];
+                        let t = cl.torque_n_m[c];
+                        skipped[k] = false;
+                        if cl.kinematic[c] {
+                            acc.kinematic_j -= (f.dot(&v[k]) + t.dot(&w[k])) * dt;
+                            x[k] += v[k] * dt;
+                            q[k] = UnitQuaternion::from_scaled_axis(w[k] * dt) * q[k];
+                            rot[k] = *q[k].to_rotation_matrix().matrix();
+                            continue;
                         }
-                    } else {
+                        let m = cl.mass_kg[c];
+                        let inertia = cl.principal_inertia_kg_m2[c];
+                        // Active zone: extent, force threshold, wake check of a sleeping clump.
+                        let (ext, thr) = if zone_on {
+                            (extent(c), zs.force_n.unwrap_or(0.1 * m * g_norm))
+                        } else {
+                            (0.0, 0.0)
+                        };
+                        if zone_on && sleeping[k] {
+                            let near = zs.tip.is_some_and(|tip| {
+                                probe_distance(&x[k], &tip) - ext <= zs.radius_m
+                            });
+                            let f_net = f + m * g;
+                            if near || f_net.norm() > 2.0 * thr || t.norm() > 2.0 * thr * ext {
+                                sleeping[k] = false;
+                                calm[k] = 0;
+                                acc.wakes += 1;
+                            } else {
+                                skipped[k] = true;
+                                acc.asleep += 1;
+                                continue;
+                            }
+                        }
+                        // Translation: a = F/m + g, Cundall damping per component.
+                        let a0 = f / m + g;
+                        let mut a = a0;
                         for d in 0..3 {
-                            td[d] *= 1.0 - lambda * sign(t[d] * w_old[d]);
+                            a[d] *= 1.0 - lambda * sign(a[d] * (v[k][d] + 0.5 * dt * a[d]));
+                        }
+                        let v_new = v[k] + dt * a;
+                        let vbar = 0.5 * (v[k] + v_new);
+                        acc.damping_j -= m * (a - a0).dot(&vbar) * dt;
+                        acc.gravity_j += m * g.dot(&vbar) * dt;
+                        let kinetic_translation_j = 0.5 * m * vbar.norm_squared();
+                        acc.kinetic_j += kinetic_translation_j;
+                        acc.max_speed2 = acc.max_speed2.max(v_new.norm_squared());
+                        v[k] = v_new;
+                        x[k] += dt * v_new;
+                        // Rotation.
+                        let imax = inertia.max();
+                        let isotropic = imax - inertia.min() <= 1e-12 * imax;
+                        let w_old = w[k];
+                        let mut td = t;
+                        if isotropic {
+                            let alpha = t / imax;
+                            for d in 0..3 {
+                                td[d] *= 1.0
+                                    - lambda * sign(alpha[d] * (w_old[d] + 0.5 * dt * alpha[d]));
+                            }
+                        } else {
+                            for d in 0..3 {
+                                td[d] *= 1.0 - lambda * sign(t[d] * w_old[d]);
+                            }
+                        }
+                        let l_old = l[k];
+                        let l_new = l_old + dt * td;
+                        let (q_new, w_new) = if isotropic {
+                            let w_new = l_new / imax;
+                            (UnitQuaternion::from_scaled_axis(w_new * dt) * q[k], w_new)
+                        } else {
+                            free_rotation(&q[k], &l_new, &inertia, dt)
+                        };
+                        let wbar = 0.5 * (w_old + w_new);
+                        acc.damping_j -= (td - t).dot(&wbar) * dt;
+                        let kinetic_rotation_j = 0.25 * (l_old + l_new).dot(&wbar);
+                        acc.kinetic_j += kinetic_rotation_j;
+                        l[k] = l_new;
+                        w[k] = w_new;
+                        q[k] = q_new;
+                        rot[k] = *q_new.to_rotation_matrix().matrix();
+                        if zone_on {
+                            let far = zs
+                                .tip
+                                .is_none_or(|tip| probe_distance(&x[k], &tip) - ext > zs.radius_m);
+                            let f_net = f + m * g;
+                            let calm_now = far
+                                && v_new.norm() + w_new.norm() * ext < zs.speed_m_s
+                                && f_net.norm() < thr
+                                && t.norm() < thr * ext;
+                            if !calm_now {
+                                calm[k] = 0;
+                            } else if calm[k] + 1 >= zs.steps {
+                                // Fall asleep: stop the remaining slow motion; its kinetic energy
+                                // is booked as frozen.
+                                calm[k] = 0;
+                                sleeping[k] = true;
+                                acc.sleeps += 1;
+                                acc.asleep += 1;
+                                acc.frozen_kinetic_j += kinetic_translation_j + kinetic_rotation_j;
+                                v[k] = V3::zeros();
+                                l[k] = V3::zeros();
+                                w[k] = V3::zeros();
+                            } else {
+                                calm[k] += 1;
+                            }
+                        }
+                        if !(x[k].iter().all(|z| z.is_finite())
+                            && v_new.iter().all(|z| z.is_finite())
+                            && w_new.iter().all(|z| z.is_finite()))
+                        {
+                            acc.non_finite = true;
                         }
                     }
-                    let l_old = l[k];
-                    let l_new = l_old + dt * td;
-                    let (q_new, w_new) = if isotropic {
-                        let w_new = l_new / imax;
-                        (UnitQuaternion::from_scaled_axis(w_new * dt) * q[k], w_new)
-                    } else {
-                        free_rotation(&q[k], &l_new, &inertia, dt)
-                    };
-                    let wbar = 0.5 * (w_old + w_new);
-                    acc.damping_j -= (td - t).dot(&wbar) * dt;
-                    acc.kinetic_j += 0.25 * (l_old + l_new).dot(&wbar);
-                    l[k] = l_new;
-                    w[k] = w_new;
-                    q[k] = q_new;
-                    rot[k] = *q_new.to_rotation_matrix().matrix();
-                    if !(x[k].iter().all(|z| z.is_finite())
-                        && v_new.iter().all(|z| z.is_finite())
-                        && w_new.iter().all(|z| z.is_finite()))
-                    {
-                        acc.non_finite = true;
-                    }
-                }
-                *stat = acc;
-            });
+                    *stat = acc;
+                },
+            );
         // Members.
         let rot = &self.clump_rot;
+        let skipped = &self.clump_skipped;
         let (cpos, cvel, cw) = (&cl.position_m, &cl.velocity_m_s, &cl.angular_velocity_rad_s);
         let sp = &mut state.spheres;
         let (clump, off) = (&sp.clump, &sp.offset_body_m);
@@ -1079,6 +1282,10 @@ impl<L: ContactLaw> Solver<L> {
             .enumerate()
             .for_each(|(s, (x, v))| {
                 let c = clump[s] as usize;
+                if zone_on && skipped[c] {
+                    // Asleep: at rest where it fell asleep (velocity zero).
+                    return;
+                }
                 let arm = rot[c] * off[s];
                 *x = cpos[c] + arm;
                 *v = cvel[c] + cw[c].cross(&arm);
@@ -1091,6 +1298,16 @@ impl<L: ContactLaw> Solver<L> {
             tot.kinematic_j += s.kinematic_j;
             tot.max_speed2 = tot.max_speed2.max(s.max_speed2);
             tot.non_finite |= s.non_finite;
+            tot.frozen_kinetic_j += s.frozen_kinetic_j;
+            tot.asleep += s.asleep;
+            tot.sleeps += s.sleeps;
+            tot.wakes += s.wakes;
+        }
+        if zone_on {
+            state.energy.frozen_kinetic_j += tot.frozen_kinetic_j;
+            state.sleep.asleep_count = tot.asleep;
+            state.sleep.sleep_events += tot.sleeps;
+            state.sleep.wake_events += tot.wakes;
         }
         tot
     }

@@ -285,6 +285,10 @@ pub struct EnergyBudget {
     pub kinematic_work_j: f64,
     /// Value of the residual at step 0 (set by the first step) [J].
     pub initial_residual_j: f64,
+    /// Kinetic energy of clumps when they were put to sleep (active zone; their remaining
+    /// slow motion is stopped, counted here like a dissipation) [J].
+    #[serde(default)]
+    pub frozen_kinetic_j: f64,
 }
 
 impl EnergyBudget {
@@ -299,6 +303,7 @@ impl EnergyBudget {
             - self.probe_work_j
             - self.wall_work_j
             - self.kinematic_work_j
+            + self.frozen_kinetic_j
     }
     /// Sum of the work inputs (gravity, probe, walls, kinematic clumps) [J].
     pub fn input_work_j(&self) -> f64 {
@@ -453,6 +458,24 @@ pub struct State {
     pub probe_log_interval_steps: u64,
     /// Probe force history.
     pub probe_log: Vec<ProbeSample>,
+    /// Sleeping clumps of the active zone (empty unless [`crate::DemParams::active_zone`]).
+    #[serde(default)]
+    pub sleep: SleepState,
+}
+
+/// Active-zone bookkeeping (see [`crate::DemParams::active_zone`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct SleepState {
+    /// Per clump: asleep (not integrated; its contacts with other sleepers are frozen).
+    pub asleep: Vec<bool>,
+    /// Per clump: consecutive calm steps so far.
+    pub calm_steps: Vec<u32>,
+    /// Clumps asleep after the last step.
+    pub asleep_count: usize,
+    /// Times a clump fell asleep, since the start.
+    pub sleep_events: u64,
+    /// Times a clump was woken, since the start.
+    pub wake_events: u64,
 }
 
 /// One probe force sample.

@@ -1,0 +1,272 @@
+//! Active zone (sleeping far, resting clumps): off → same bits as before the option existed,
+//! exact limit, sleeping counted and small force error on a wide bed, waking on impact,
+//! thread-count independence.
+
+use snowpen_dem::testbed::{bonded_bed, BedSpec};
+use snowpen_dem::{DemParams, Solver, State};
+
+/// FNV-1a digest over the bits of the probe force history, clump poses and velocities, contact
+/// forces and the energy budget fields that existed before the active zone.
+fn digest(st: &State) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |x: f64| {
+        for b in x.to_bits().to_le_bytes() {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    for s in &st.probe_log {
+        eat(s.time_s);
+        eat(s.tip_z_m);
+        s.force_n.iter().for_each(|x| eat(*x));
+    }
+    let c = &st.clumps;
+    for k in 0..c.len() {
+        c.position_m[k].iter().for_each(|x| eat(*x));
+        c.velocity_m_s[k].iter().for_each(|x| eat(*x));
+        c.angular_momentum_kg_m2_s[k].iter().for_each(|x| eat(*x));
+        c.orientation[k].coords.iter().for_each(|x| eat(*x));
+    }
+    for o in st
+        .contacts
+        .output
+        .iter()
+        .chain(&st.boundary_contacts.output)
+    {
+        o.force_n.iter().for_each(|x| eat(*x));
+    }
+    let e = &st.energy;
+    for x in [
+        e.kinetic_j,
+        e.elastic_j,
+        e.friction_dissipated_j,
+        e.damping_dissipated_j,
+        e.released_at_deletion_j,
+        e.gravity_work_j,
+        e.probe_work_j,
+        e.wall_work_j,
+    ] {
+        eat(x);
+    }
+    eat(st.bond_breaks.len() as f64);
+    h
+}
+
+fn small_bed(sites: [usize; 3]) -> State {
+    let spec = BedSpec {
+        sites,
+        ..BedSpec::default()
+    };
+    let (mut st, _) = bonded_bed(&spec).unwrap();
+    let a = 2.0 * spec.radius_m * spec.spacing_fraction;
+    if let Some(p) = st.probe.as_mut() {
+        p.tip_position_m.x -= 0.5 * a;
+        p.tip_position_m.y -= 0.5 * a;
+        p.velocity_m_s.z = -2.0;
+    }
+    st
+}
+
+fn run(mut st: State, p: &DemParams, steps: u64) -> State {
+    let mut s = Solver::new(&p.check().unwrap());
+    s.run(&mut st, steps).unwrap();
+    st
+}
+
+/// Digest of the 12×12×6 bed, 400 steps, default parameters, recorded with the code before the
+/// active zone existed (commit 4067097).
+const BASELINE_DIGEST: u64 = 0xa13d_cd54_746d_996d;
+
+#[test]
+fn option_off_matches_pre_change_baseline() {
+    let st = run(small_bed([12, 12, 6]), &DemParams::default(), 400);
+    let d = digest(&st);
+    eprintln!("digest {d:#018x}");
+    assert_eq!(d, BASELINE_DIGEST);
+}
+
+#[test]
+fn option_off_ignores_the_other_zone_fields() {
+    let p = DemParams {
+        active_zone: false,
+        active_zone_radius_m: Some(1e-6),
+        sleep_speed_m_s: Some(1.0),
+        sleep_force_n: Some(1.0),
+        sleep_steps: 1,
+        ..DemParams::default()
+    };
+    let st = run(small_bed([12, 12, 6]), &p, 400);
+    assert_eq!(digest(&st), BASELINE_DIGEST);
+    assert_eq!(st.sleep, Default::default());
+}
+
+/// Wide shallow bed, probe in the middle. Without gravity the force-free bonded bed is exactly
+/// at rest until the probe's disturbance reaches it (with gravity the synthetic bed starts
+/// 0.5–1.5 µm above the bottom wall and falls during the whole run: nothing is at rest).
+fn wide_bed() -> State {
+    small_bed([24, 24, 4])
+}
+
+fn no_gravity() -> DemParams {
+    DemParams {
+        gravity_m_s2: [0.0; 3],
+        ..DemParams::default()
+    }
+}
+
+fn zone_params() -> DemParams {
+    DemParams {
+        active_zone: true,
+        // 1.5 × the probe base radius (0.3 mm).
+        active_zone_radius_m: Some(4.5e-4),
+        // No weight to scale with: 1 µN (bond strength 2 mN, probe force ~0.1 N).
+        sleep_force_n: Some(1e-6),
+        ..no_gravity()
+    }
+}
+
+const WIDE_STEPS: u64 = 1500;
+
+#[test]
+fn zero_thresholds_or_infinite_radius_give_the_full_model_bit_for_bit() {
+    let full = run(wide_bed(), &no_gravity(), WIDE_STEPS);
+    let reference = digest(&full);
+    // The same scene with the default zone settings does put clumps to sleep ...
+    let zoned = run(wide_bed(), &zone_params(), WIDE_STEPS);
+    assert!(zoned.sleep.sleep_events > 0);
+    assert_ne!(digest(&zoned), reference);
+    // ... and in the limits nobody sleeps and every bit equals the full model.
+    for p in [
+        DemParams {
+            sleep_speed_m_s: Some(0.0),
+            ..zone_params()
+        },
+        DemParams {
+            sleep_force_n: Some(0.0),
+            ..zone_params()
+        },
+        DemParams {
+            active_zone_radius_m: Some(1e9),
+            ..zone_params()
+        },
+    ] {
+        let st = run(wide_bed(), &p, WIDE_STEPS);
+        assert_eq!(st.sleep.sleep_events, 0);
+        assert_eq!(digest(&st), reference);
+        assert_eq!(st.energy, full.energy);
+    }
+}
+
+/// Probe force error of the active zone on the wide bed, relative to the mean |Fz| of the full
+/// model, and the energy budget. Measured (2026-12-13): mean −0.9 %, std 5.3 %, max 35 %
+/// (ruptures of the bonded bed are chaotic: see docs/dem.md for the sensitivity floor);
+/// tolerances 3 %, 10 %, 50 %.
+#[test]
+fn far_bed_sleeps_and_probe_force_stays_close_to_the_full_model() {
+    let full = run(wide_bed(), &no_gravity(), WIDE_STEPS);
+    let mut zoned = wide_bed();
+    let mut solver = Solver::new(&zone_params().check().unwrap());
+    let mut asleep_steps = 0usize;
+    for _ in 0..WIDE_STEPS {
+        solver.step(&mut zoned).unwrap();
+        asleep_steps += zoned.sleep.asleep_count;
+    }
+    let nc = zoned.clumps.len();
+    let mean_asleep = asleep_steps as f64 / WIDE_STEPS as f64;
+    let ff: Vec<f64> = full.probe_log.iter().map(|s| s.force_n[2]).collect();
+    let fz: Vec<f64> = zoned.probe_log.iter().map(|s| s.force_n[2]).collect();
+    let nz: Vec<f64> = ff.iter().filter(|f| **f != 0.0).map(|f| f.abs()).collect();
+    assert!(
+        nz.len() > WIDE_STEPS as usize / 2,
+        "probe barely touched the bed"
+    );
+    let mean_f = nz.iter().sum::<f64>() / nz.len() as f64;
+    let d: Vec<f64> = fz.iter().zip(&ff).map(|(a, b)| a - b).collect();
+    let n = d.len() as f64;
+    let mean = d.iter().sum::<f64>() / n;
+    let std = (d.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n).sqrt();
+    let max = d.iter().map(|x| x.abs()).fold(0.0, f64::max);
+    let e = &zoned.energy;
+    let imbalance = (e.residual_j() - e.initial_residual_j).abs();
+    eprintln!(
+        "mean asleep {mean_asleep:.0}, at the end {} of {nc} (events {} sleeps, {} wakes); force error mean {:.2e} std {:.2e} max {:.2e} of mean |F| {mean_f:.3e} N; energy imbalance {:.2e} of probe work, frozen kinetic {:.2e} J",
+        zoned.sleep.asleep_count,
+        zoned.sleep.sleep_events,
+        zoned.sleep.wake_events,
+        mean / mean_f,
+        std / mean_f,
+        max / mean_f,
+        imbalance / e.probe_work_j,
+        e.frozen_kinetic_j
+    );
+    // The probe's stress wave crosses the bed in ~100 steps and wakes it; clumps fall asleep
+    // before it arrives and again once calm (measured: 485 sleeps, mean 12 of 576 asleep).
+    assert!(zoned.sleep.sleep_events > 100 && mean_asleep > 1.0);
+    assert!(mean.abs() < 0.03 * mean_f);
+    assert!(std < 0.1 * mean_f);
+    assert!(max < 0.5 * mean_f);
+    assert!(imbalance < 0.02 * e.probe_work_j);
+}
+
+#[test]
+fn a_sleeping_bed_is_woken_by_a_dropped_sphere() {
+    let mut st = small_bed([12, 12, 4]);
+    st.probe = None;
+    let nc = st.clumps.len();
+    // A sphere moving down at 0.5 m/s, 2 µm above the middle of the bed (arrives after ~200
+    // steps of 2e-8 s, once the bed sleeps).
+    let top = st
+        .spheres
+        .position_m
+        .iter()
+        .map(|x| x.z)
+        .fold(f64::MIN, f64::max);
+    let r = 5e-5;
+    let x0 = st.spheres.position_m[0].x + 5.0 * 2.0 * r;
+    let spec = snowpen_dem::ClumpSpec::sphere([x0, x0, top + 2.0 * r + 2e-6], r, 917.0)
+        .with_velocity([0.0, 0.0, -0.5], [0.0; 3]);
+    let drop = st.add_clump(&spec).unwrap() as usize;
+    let p = DemParams {
+        sleep_speed_m_s: Some(1e-3),
+        time_step_s: Some(2e-8),
+        ..zone_params()
+    };
+    let mut s = Solver::new(&p.check().unwrap());
+    s.run(&mut st, 100).unwrap();
+    // The whole bed sleeps; the falling sphere does not.
+    assert_eq!(st.sleep.asleep_count, nc);
+    assert!(!st.sleep.asleep[drop]);
+    assert_eq!(st.sleep.wake_events, 0);
+    let z_at_sleep: Vec<f64> = st.clumps.position_m.iter().map(|x| x.z).collect();
+    s.run(&mut st, 600).unwrap();
+    assert!(st.sleep.wake_events > 0, "nobody woke up");
+    // The clumps under the impact moved, and the bed stopped the sphere (it did not pass
+    // through sleeping grains).
+    let moved = (0..nc)
+        .filter(|&c| (st.clumps.position_m[c].z - z_at_sleep[c]).abs() > 1e-12)
+        .count();
+    eprintln!(
+        "after the drop: {} wakes, {moved} clumps moved, sphere vz {:e} m/s, z − top {:e} m",
+        st.sleep.wake_events,
+        st.clumps.velocity_m_s[drop].z,
+        st.clumps.position_m[drop].z - top
+    );
+    assert!(moved > 0);
+    assert!(st.clumps.velocity_m_s[drop].z > -0.25);
+    assert!(st.clumps.position_m[drop].z > top + r);
+}
+
+#[test]
+fn same_bits_with_one_and_two_threads_with_the_zone_on() {
+    let go = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| run(wide_bed(), &zone_params(), 800))
+    };
+    let a = go(1);
+    let b = go(2);
+    assert!(a.sleep.sleep_events > 0);
+    assert!(a == b);
+}
