@@ -83,6 +83,9 @@ pub struct PenetrationSummary {
 struct CheckpointProgress {
     scene_version: u32,
     key: String,
+    /// File (in the checkpoint directory) holding the DEM state this progress belongs to.
+    #[serde(default)]
+    state_file: String,
     settle_steps: u64,
     push_steps: u64,
     records: u64,
@@ -205,23 +208,39 @@ fn write_snapshot_files(
     Ok(())
 }
 
+/// Writes a checkpoint so that a kill at any moment leaves a consistent (state, progress) pair:
+/// the state goes to a step-numbered file first, then `progress.json` (which names that file) is
+/// replaced atomically, and only then are older state files removed.
 fn save_checkpoint(dir: &Path, state: &State, prog: &CheckpointProgress) -> Result<(), SceneError> {
     std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
-    state.save_checkpoint(&dir.join("state.json"))?;
+    let state_file = format!("state-{:012}.json", state.step_count);
+    state.save_checkpoint(&dir.join(&state_file))?;
+    let mut prog = prog.clone();
+    prog.state_file = state_file.clone();
     let tmp = dir.join("progress.json.tmp");
-    let text = serde_json::to_string(prog).map_err(|e| SceneError::Resume(e.to_string()))?;
+    let text = serde_json::to_string(&prog).map_err(|e| SceneError::Resume(e.to_string()))?;
     std::fs::write(&tmp, text).map_err(|e| io(&tmp, e))?;
     let dst = dir.join("progress.json");
-    std::fs::rename(&tmp, &dst).map_err(|e| io(&dst, e))
+    std::fs::rename(&tmp, &dst).map_err(|e| io(&dst, e))?;
+    // Older states are no longer referenced; removing them is best-effort.
+    if let Ok(entries) = std::fs::read_dir(dir) {
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if name.starts_with("state") && name.ends_with(".json") && name != state_file {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+    Ok(())
 }
 
 fn load_checkpoint(dir: &Path, key: &str) -> Option<(State, CheckpointProgress)> {
     let text = std::fs::read_to_string(dir.join("progress.json")).ok()?;
     let prog: CheckpointProgress = serde_json::from_str(&text).ok()?;
-    if prog.key != key || prog.scene_version != SCENE_VERSION {
+    if prog.key != key || prog.scene_version != SCENE_VERSION || prog.state_file.is_empty() {
         return None;
     }
-    let state = State::load_checkpoint(&dir.join("state.json")).ok()?;
+    let state = State::load_checkpoint(&dir.join(&prog.state_file)).ok()?;
     Some((state, prog))
 }
 
@@ -286,6 +305,7 @@ pub fn run_penetration(
             let prog = CheckpointProgress {
                 scene_version: SCENE_VERSION,
                 key: key.clone(),
+                state_file: String::new(),
                 settle_steps,
                 push_steps: 0,
                 records: 0,
@@ -562,4 +582,60 @@ pub fn run_penetration(
     std::fs::write(&sum_path, text).map_err(|e| io(&sum_path, e))?;
     let _ = std::fs::remove_dir_all(&ck_dir);
     Ok(summary)
+}
+
+#[cfg(test)]
+mod checkpoint_tests {
+    use super::*;
+
+    fn progress(push_steps: u64) -> CheckpointProgress {
+        CheckpointProgress {
+            scene_version: SCENE_VERSION,
+            key: "k".into(),
+            state_file: String::new(),
+            settle_steps: 0,
+            push_steps,
+            records: push_steps,
+            next_snapshot: 0,
+            pvd: Vec::new(),
+            initial_clump_m: Vec::new(),
+            initial_spheres: Vec::new(),
+            top_z_m: 0.0,
+            push_start_time_s: 0.0,
+            critical_time_step_s: 1e-8,
+            first_contact_depth_m: None,
+            wall_time_s: 0.0,
+        }
+    }
+
+    /// Regression: a kill between writing the new state and replacing `progress.json` used to
+    /// pair the old progress with the new state (both had fixed names).
+    #[test]
+    fn kill_between_state_and_progress_resumes_a_consistent_pair() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut state = State::default();
+        state.step_count = 100;
+        save_checkpoint(dir.path(), &state, &progress(100)).unwrap();
+        // Simulate the next checkpoint dying after its state file was written.
+        let mut later = State::default();
+        later.step_count = 200;
+        later
+            .save_checkpoint(&dir.path().join("state-000000000200.json"))
+            .unwrap();
+        let (loaded, prog) = load_checkpoint(dir.path(), "k").unwrap();
+        assert_eq!(prog.push_steps, 100);
+        assert_eq!(loaded.step_count, 100);
+        // A completed checkpoint replaces the pair and removes unreferenced states.
+        save_checkpoint(dir.path(), &later, &progress(200)).unwrap();
+        let (loaded, prog) = load_checkpoint(dir.path(), "k").unwrap();
+        assert_eq!((loaded.step_count, prog.push_steps), (200, 200));
+        let states: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with("state"))
+            .collect();
+        assert_eq!(states.len(), 1);
+        // A different key is not resumed.
+        assert!(load_checkpoint(dir.path(), "other").is_none());
+    }
 }
