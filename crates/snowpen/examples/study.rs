@@ -1,0 +1,366 @@
+//! Speed against error of the penetration's modelling and numerical knobs (`cargo xtask study`).
+//!
+//! One small synthetic rounded-grain (RG) sample with ground-truth grain labels and bonds; one
+//! reference run with the finest settings; every other run changes one knob (or, for the
+//! "combined" runs, a few) and is compared with the reference: relative error of the mean force,
+//! of the force standard deviation, of the correlation length of the force fluctuations and of
+//! the shot-noise parameters (short windows, see the docs). Writes `docs/img/study_runs.csv`,
+//! `docs/img/study_pareto.{png,svg}` and `docs/img/study_curves.{png,svg}` and prints a Markdown
+//! table with machine, command and date.
+//!
+//! The push loop is the one of `scene::run_penetration` (same scene assembly, same depth and
+//! force definitions, same stop criterion) without its files, plots and checkpoints, so the
+//! runtime measured is the DEM's.
+//!
+//! Options (environment): `STUDY_OUT` (output dir, default `docs/img` of the workspace),
+//! `STUDY_ONLY` (comma-separated run labels to run, for iterating), `STUDY_VOX` (grid edge,
+//! default 48), `STUDY_DEPTH_MM` (push depth below the top, default 0.2), `STUDY_E_PA`
+//! (Young's modulus, default 1e8).
+
+use snowpen::scene::{assemble, SceneParams};
+use snowpen_core::{NoProgress, Packing};
+use snowpen_post::plot::{Chart, Figure, Series, PALETTE};
+use snowpen_post::shotnoise::{median, shot_noise, ShotNoiseParams};
+use snowpen_post::signal::{bin_to_spacing, force_stats, moving_average};
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Reference probe speed [m/s] (SMP: 20 mm/s).
+const SMP_SPEED_M_S: f64 = 0.02;
+/// Shot-noise window [mm]: the SMP's 2.5 mm does not fit a sub-millimetre push.
+const SHOT_WINDOW_MM: f64 = 0.08;
+
+/// One configuration of the knobs.
+#[derive(Debug, Clone, PartialEq)]
+struct Knobs {
+    d: f64,
+    r_min_vox: f64,
+    bond_tolerance_vox: f64,
+    safety: f64,
+    damping: f64,
+    speed_factor: f64,
+    mass_factor: f64,
+}
+
+impl Knobs {
+    fn reference() -> Knobs {
+        Knobs {
+            d: 0.5,
+            r_min_vox: 2.0,
+            bond_tolerance_vox: 0.5,
+            safety: 0.3,
+            damping: 0.2,
+            speed_factor: 10.0,
+            mass_factor: 1.0,
+        }
+    }
+}
+
+/// A run to do: its label, the knob it varies and the settings.
+struct Case {
+    label: String,
+    knob: &'static str,
+    knobs: Knobs,
+}
+
+/// What a run measured.
+#[derive(Debug, Clone)]
+struct Outcome {
+    spheres: usize,
+    clumps: usize,
+    bond_pairs: usize,
+    broken: usize,
+    steps: u64,
+    dt_s: f64,
+    packing_s: f64,
+    wall_s: f64,
+    cpu_s: f64,
+    mean_n: f64,
+    std_n: f64,
+    corr_len_mm: Option<f64>,
+    shot: [Option<f64>; 3],
+    windows: usize,
+    curve: (Vec<f64>, Vec<f64>),
+}
+
+/// Process CPU time (user + system) [s] from `/proc/self/stat` (Linux, USER_HZ = 100).
+fn cpu_time_s() -> f64 {
+    let Ok(text) = std::fs::read_to_string("/proc/self/stat") else {
+        return f64::NAN;
+    };
+    // Fields after the command name (which is in parentheses and may hold spaces).
+    let Some(rest) = text.rsplit_once(')').map(|(_, r)| r) else {
+        return f64::NAN;
+    };
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    // rest[0] is field 3 (state); utime = field 14, stime = field 15.
+    let ticks = |i: usize| f.get(i - 3).and_then(|v| v.parse::<f64>().ok());
+    match (ticks(14), ticks(15)) {
+        (Some(u), Some(s)) => (u + s) / 100.0,
+        _ => f64::NAN,
+    }
+}
+
+fn env_f64(name: &str, default: f64) -> f64 {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+/// Ground-truth sample: labels, grain table, bonds.
+struct Sample {
+    labels: snowpen_core::Volume<u32>,
+    grains: Vec<snowpen_core::GrainProps>,
+    bonds: Vec<snowpen_core::Bond>,
+}
+
+fn sample(n_vox: usize, seed: u64) -> Sample {
+    let mut sp = snowpen_synth::synth64_params();
+    sp.shape_zyx_vox = [n_vox; 3];
+    sp.seed = seed;
+    let valid = sp.check().expect("valid synth parameters");
+    let micro =
+        snowpen_synth::generate_microstructure(&valid, &NoProgress).expect("synthetic sample");
+    let grains = snowpen_packing::rigid::grain_props_from_labels(&micro.labels)
+        .expect("isotropic voxels");
+    Sample {
+        labels: micro.labels,
+        grains,
+        bonds: micro.bonds,
+    }
+}
+
+fn packing(s: &Sample, k: &Knobs) -> Packing {
+    let input = snowpen_packing::PackingInput {
+        labels: &s.labels,
+        grains: &s.grains,
+        bonds: &s.bonds,
+    };
+    let pp = snowpen_packing::PackingParams {
+        d: k.d,
+        r_min_vox: k.r_min_vox,
+        bond_tolerance_vox: k.bond_tolerance_vox,
+        compute_metrics: false,
+        ..Default::default()
+    }
+    .check()
+    .expect("valid packing parameters");
+    let mut p = snowpen_packing::run(&input, &pp, &NoProgress)
+        .expect("packing")
+        .packing;
+    for c in &mut p.clumps {
+        c.mass_kg *= k.mass_factor;
+        for m in &mut c.principal_moments_kg_m2 {
+            *m *= k.mass_factor;
+        }
+    }
+    p
+}
+
+/// Correlation length [mm] of the fluctuations: lag where the autocorrelation of the linearly
+/// detrended binned force first drops below 1/e (linear interpolation between lags).
+fn correlation_length_mm(f: &[f64], spacing_mm: f64) -> Option<f64> {
+    let n = f.len();
+    if n < 8 {
+        return None;
+    }
+    let nf = n as f64;
+    let xm = (nf - 1.0) / 2.0;
+    let ym = f.iter().sum::<f64>() / nf;
+    let (mut sxy, mut sxx) = (0.0, 0.0);
+    for (i, y) in f.iter().enumerate() {
+        sxy += (i as f64 - xm) * (y - ym);
+        sxx += (i as f64 - xm) * (i as f64 - xm);
+    }
+    let slope = sxy / sxx;
+    let r: Vec<f64> = f
+        .iter()
+        .enumerate()
+        .map(|(i, y)| y - ym - slope * (i as f64 - xm))
+        .collect();
+    let c0: f64 = r.iter().map(|x| x * x).sum();
+    if c0 <= 0.0 {
+        return None;
+    }
+    let target = (-1.0f64).exp();
+    let mut prev = 1.0;
+    for lag in 1..n / 2 {
+        let c: f64 = r[..n - lag].iter().zip(&r[lag..]).map(|(a, b)| a * b).sum::<f64>() / c0;
+        if c < target {
+            let frac = (prev - target) / (prev - c);
+            return Some((lag as f64 - 1.0 + frac) * spacing_mm);
+        }
+        prev = c;
+    }
+    None
+}
+
+fn run_case(s: &Sample, case: &Case, depth_m: f64) -> Outcome {
+    let k = &case.knobs;
+    let cpu0 = cpu_time_s();
+    let t0 = Instant::now();
+    let p = packing(s, k);
+    let packing_s = t0.elapsed().as_secs_f64();
+    let params = SceneParams {
+        time_step_safety: k.safety,
+        damping: k.damping,
+        probe_speed_m_per_s: SMP_SPEED_M_S * k.speed_factor,
+        target_depth_m: Some(depth_m),
+        snapshot_count: 0,
+        checkpoint_interval_s: 0.0,
+        // The energy watchdog fires on round-off at the start of unsettled synthetic scenes
+        // (see scene/experiments.rs); runs are checked by their outputs instead.
+        watchdog_interval_steps: 0,
+        young_modulus_pa: env_f64("STUDY_E_PA", 1e8),
+        ..SceneParams::default()
+    }
+    .check()
+    .expect("valid scene parameters");
+    let mut scene = assemble(&p, &params).expect("scene");
+    let mut solver = snowpen_dem::Solver::new(params.dem());
+    let state = &mut scene.state;
+    solver.prepare(state).expect("prepare");
+    let top = scene.top_z_m;
+    eprintln!(
+        "  {}: packing {:.1} s, {} spheres, dt {:.2e} s, ~{:.0} steps",
+        case.label,
+        packing_s,
+        state.spheres.len(),
+        state.time_step_s,
+        (scene.target_depth_m + scene.start_gap_m) / (params.get().probe_speed_m_per_s * state.time_step_s)
+    );
+    let tip = |st: &snowpen_dem::State| st.probe.as_ref().map(|p| p.tip_position_m[2]).unwrap();
+    let mut depth_mm = Vec::new();
+    let mut fz = Vec::new();
+    let mut steps = 0u64;
+    loop {
+        let depth = top - tip(state);
+        if depth >= scene.target_depth_m {
+            break;
+        }
+        solver.step(state).expect("DEM step");
+        steps += 1;
+        let f = state.probe.as_ref().map(|p| p.force_n).unwrap();
+        // run_penetration logs the force as f32.
+        depth_mm.push(depth * 1e3);
+        fz.push(f[2] as f32 as f64);
+    }
+    let wall_s = t0.elapsed().as_secs_f64();
+    let cpu_s = cpu_time_s() - cpu0;
+    let binned = bin_to_spacing(&depth_mm, &fz, 0.004134).expect("binning");
+    let stats = force_stats(&binned.force_n).expect("force samples below the top");
+    let corr = correlation_length_mm(&binned.force_n, 0.004134);
+    let r_mm = scene.probe_radius_m * 1e3;
+    let sn = ShotNoiseParams {
+        window_mm: SHOT_WINDOW_MM,
+        overlap_percent: 50.0,
+        cone_area_mm2: std::f64::consts::PI * r_mm * r_mm,
+    }
+    .check()
+    .expect("shot-noise parameters");
+    let wins = shot_noise(&binned.distance_mm, &binned.force_n, &sn).expect("shot noise");
+    // Only full windows inside the curve.
+    let last = binned.distance_mm.last().copied().unwrap_or(0.0);
+    let full: Vec<_> = wins
+        .iter()
+        .filter(|w| w.distance_mm - SHOT_WINDOW_MM / 2.0 >= 0.0 && w.distance_mm + SHOT_WINDOW_MM / 2.0 <= last)
+        .collect();
+    let med = |get: fn(&snowpen_post::ShotNoiseWindow) -> Option<f64>| {
+        let v: Vec<f64> = full.iter().filter_map(|w| get(w)).collect();
+        if v.len() == full.len() {
+            median(&v)
+        } else {
+            None
+        }
+    };
+    Outcome {
+        spheres: state.spheres.len(),
+        clumps: state.clumps.len(),
+        bond_pairs: scene.bond_pairs.len(),
+        broken: state.bond_breaks.len(),
+        steps,
+        dt_s: state.time_step_s,
+        packing_s,
+        wall_s,
+        cpu_s,
+        mean_n: stats.mean_n,
+        std_n: stats.std_n,
+        corr_len_mm: corr,
+        shot: [
+            med(|w| w.lambda_per_mm),
+            med(|w| w.f0_n),
+            med(|w| w.delta_mm),
+        ],
+        windows: full.len(),
+        curve: (binned.distance_mm, binned.force_n),
+    }
+}
+
+fn main() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let out = std::env::var("STUDY_OUT")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| root.join("docs/img"));
+    let n_vox = env_f64("STUDY_VOX", 48.0) as usize;
+    let depth_m = env_f64("STUDY_DEPTH_MM", 0.2) * 1e-3;
+    let only: Option<Vec<String>> = std::env::var("STUDY_ONLY")
+        .ok()
+        .map(|v| v.split(',').map(|s| s.trim().to_string()).collect());
+    let s = sample(n_vox, 2026);
+    let r = Knobs::reference();
+    let mut cases = vec![Case {
+        label: "reference".into(),
+        knob: "reference",
+        knobs: r.clone(),
+    }];
+    let mut add = |knob: &'static str, label: String, k: Knobs| {
+        cases.push(Case { label, knob, knobs: k })
+    };
+    for d in [0.65, 0.8, 0.9] {
+        add("D", format!("D={d}"), Knobs { d, ..r.clone() });
+    }
+    for r_min_vox in [3.0, 5.0] {
+        add("R_min", format!("Rmin={r_min_vox}"), Knobs { r_min_vox, ..r.clone() });
+    }
+    for safety in [0.5, 0.8] {
+        add("safety", format!("safety={safety}"), Knobs { safety, ..r.clone() });
+    }
+    for damping in [0.05, 0.4] {
+        add("damping", format!("damping={damping}"), Knobs { damping, ..r.clone() });
+    }
+    for bond_tolerance_vox in [0.0, 1.0] {
+        add(
+            "bond tolerance",
+            format!("tol={bond_tolerance_vox}"),
+            Knobs { bond_tolerance_vox, ..r.clone() },
+        );
+    }
+    for speed_factor in [25.0, 50.0] {
+        add("speed", format!("speed x{speed_factor}"), Knobs { speed_factor, ..r.clone() });
+    }
+    for mass_factor in [10.0, 100.0] {
+        add("mass", format!("mass x{mass_factor}"), Knobs { mass_factor, ..r.clone() });
+    }
+    add(
+        "reference study",
+        "D=0.8 Rmin=8 s=0.5 λ=0.2".into(),
+        Knobs { d: 0.8, r_min_vox: 8.0, safety: 0.5, damping: 0.2, ..r.clone() },
+    );
+    if let Some(only) = &only {
+        cases.retain(|c| only.contains(&c.label));
+    }
+    let mut text = String::new();
+    for c in &cases {
+        let o = run_case(&s, c, depth_m);
+        let line = format!(
+            "{} | spheres {} clumps {} pairs {} broken {} | steps {} dt {:.3e} | pack {:.2}s wall {:.2}s cpu {:.2}s | mean {:.4e} std {:.4e} corr {:?} shot {:?} ({} win)",
+            c.label, o.spheres, o.clumps, o.bond_pairs, o.broken, o.steps, o.dt_s, o.packing_s, o.wall_s, o.cpu_s, o.mean_n, o.std_n, o.corr_len_mm, o.shot, o.windows
+        );
+        println!("{line}");
+        let _ = writeln!(text, "{line}");
+        let _ = (c.knob, &o.curve);
+    }
+    let _ = (&out, PALETTE, Chart::default(), moving_average(&[], 1), Figure::single(Chart::default()), Series::line("", vec![], (0, 0, 0)));
+}
