@@ -67,8 +67,12 @@ pub struct DemParams {
     /// the radius. Off → bit-identical to the model without the option.
     pub active_zone: bool,
     /// Radius of the active zone around the probe (axis above the tip, and the tip) [m];
-    /// measured from the clump's bounding sphere. None (default) → 4 × the probe base radius.
+    /// measured from the clump's bounding sphere. None (default) → `active_zone_radius_factor`
+    /// × the probe base radius.
     pub active_zone_radius_m: Option<f64>,
+    /// Active-zone radius in probe base radii, used when `active_zone_radius_m` is None
+    /// (default 4).
+    pub active_zone_radius_factor: f64,
     /// Speed below which a clump may sleep [m s⁻¹] (|v| + |ω|·extent). None (default) → 1e-3 ×
     /// the fastest prescribed speed (probe, walls, kinematic clumps), or 1e-6 m/s if nothing moves.
     /// 0 → no clump ever sleeps (the full model, bit for bit).
@@ -103,6 +107,7 @@ impl Default for DemParams {
             twisting_stiffness_factor: 2.0,
             active_zone: false,
             active_zone_radius_m: None,
+            active_zone_radius_factor: 4.0,
             sleep_speed_m_s: None,
             sleep_force_n: None,
             sleep_steps: 50,
@@ -216,6 +221,13 @@ impl DemParams {
                     return Err(bad(name, "finite and >= 0", v));
                 }
             }
+        }
+        if !(p.active_zone_radius_factor.is_finite() && p.active_zone_radius_factor >= 0.0) {
+            return Err(bad(
+                "active_zone_radius_factor",
+                "finite and >= 0",
+                p.active_zone_radius_factor,
+            ));
         }
         if p.sleep_steps == 0 {
             return Err(bad("sleep_steps", ">= 1", 0.0));

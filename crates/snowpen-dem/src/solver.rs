@@ -389,11 +389,12 @@ impl<L: ContactLaw> Solver<L> {
         let p = &self.params;
         let tip = state.probe.as_ref().map(|pr| pr.tip_position_m);
         let radius_m = p.active_zone_radius_m.unwrap_or_else(|| {
-            4.0 * state
-                .probe
-                .as_ref()
-                .map(|pr| pr.base_radius_m)
-                .unwrap_or(0.0)
+            p.active_zone_radius_factor
+                * state
+                    .probe
+                    .as_ref()
+                    .map(|pr| pr.base_radius_m)
+                    .unwrap_or(0.0)
         });
         let speed_m_s = p.sleep_speed_m_s.unwrap_or_else(|| {
             let v = Self::prescribed_speed(state);

@@ -73,6 +73,11 @@ pub struct SceneParams {
     /// Stop after this many steps of the push and return an unfinished summary (with a
     /// checkpoint), as if interrupted. Default `None`. For tests and time-boxed batches.
     pub stop_after_steps: Option<u64>,
+    /// DEM active zone: far, resting clumps sleep (see `docs/dem.md`). Default false (measured:
+    /// no speed-up on the bonded-bed benchmark, probe-force error up to a few % of the mean).
+    pub active_zone: bool,
+    /// Active-zone radius in probe radii (around the probe axis and tip). Default 4.
+    pub active_zone_radius_factor: f64,
 }
 
 impl Default for SceneParams {
@@ -104,6 +109,8 @@ impl Default for SceneParams {
             checkpoint_interval_s: 300.0,
             watchdog_interval_steps: 100,
             stop_after_steps: None,
+            active_zone: false,
+            active_zone_radius_factor: 4.0,
         }
     }
 }
@@ -162,6 +169,8 @@ impl SceneParams {
             gravity_m_s2: [0.0, 0.0, -self.gravity_m_s2],
             time_step_safety: self.time_step_safety,
             watchdog_interval_steps: self.watchdog_interval_steps,
+            active_zone: self.active_zone,
+            active_zone_radius_factor: self.active_zone_radius_factor,
             ..DemParams::default()
         }
     }
