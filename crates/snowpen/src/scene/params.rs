@@ -74,7 +74,7 @@ pub struct SceneParams {
     /// checkpoint), as if interrupted. Default `None`. For tests and time-boxed batches.
     pub stop_after_steps: Option<u64>,
     /// DEM active zone: far, resting clumps sleep (see `docs/dem.md`). Default false (measured:
-    /// no speed-up on the bonded-bed benchmark, probe-force error up to a few % of the mean).
+    /// no speed-up on the bonded-bed benchmark, probe-force error up to 5–14 % of the mean).
     pub active_zone: bool,
     /// Active-zone radius in probe radii (around the probe axis and tip). Default 4.
     pub active_zone_radius_factor: f64,
