@@ -117,6 +117,14 @@ impl ContactScratch {
     }
 }
 
+/// The watchdog stops a run when the energy residual (mechanical energy + dissipation − work
+/// in) has grown by more than this factor × (initial mechanical energy + work put in). The
+/// factor is large because leap-frog's *measured* energy (half-step velocities) oscillates far
+/// from the conserved shadow energy near the stability limit: a stable two-body run at 0.99 of
+/// the critical step exceeds 2× (test `case4_stability_limit_below_and_above`). A real blow-up
+/// grows exponentially and passes any factor within a few checks.
+const ENERGY_GROWTH_FACTOR: f64 = 100.0;
+
 /// The DEM time stepper, generic over the contact law (static dispatch).
 #[derive(Debug)]
 pub struct Solver<L: ContactLaw = CohesiveFrictional> {
@@ -1448,7 +1456,15 @@ impl<L: ContactLaw> Solver<L> {
                 + en.probe_work_j.abs()
                 + en.wall_work_j.abs()
                 + en.kinematic_work_j.abs();
-            if growth > 100.0 * legit && growth > 0.0 {
+            // Absolute floor: round-off when almost no energy has entered yet (a sample at rest,
+            // no gravity, probe not in contact) must not count as a blow-up. 1e-9 of the kinetic
+            // energy of all clumps moving at the watchdog speed is far below any real blow-up.
+            let dynamic_mass_kg: f64 = (0..state.clumps.len())
+                .filter(|&c| !state.clumps.kinematic[c])
+                .map(|c| state.clumps.mass_kg[c])
+                .sum();
+            let floor_j = 1e-9 * 0.5 * dynamic_mass_kg * self.max_speed_m_s * self.max_speed_m_s;
+            if growth > floor_j && growth > ENERGY_GROWTH_FACTOR * legit {
                 return Err(self.blow_up(
                     state,
                     format!(
