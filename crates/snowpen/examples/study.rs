@@ -351,16 +351,138 @@ fn main() {
     if let Some(only) = &only {
         cases.retain(|c| only.contains(&c.label));
     }
-    let mut text = String::new();
+    let mut results: Vec<(&Case, Outcome)> = Vec::new();
     for c in &cases {
         let o = run_case(&s, c, depth_m);
-        let line = format!(
-            "{} | spheres {} clumps {} pairs {} broken {} | steps {} dt {:.3e} | pack {:.2}s wall {:.2}s cpu {:.2}s | mean {:.4e} std {:.4e} corr {:?} shot {:?} ({} win)",
-            c.label, o.spheres, o.clumps, o.bond_pairs, o.broken, o.steps, o.dt_s, o.packing_s, o.wall_s, o.cpu_s, o.mean_n, o.std_n, o.corr_len_mm, o.shot, o.windows
+        eprintln!(
+            "  {} | {} spheres, {} steps, wall {:.2} s, cpu {:.2} s, mean {:.4e} N, std {:.4e} N",
+            c.label, o.spheres, o.steps, o.wall_s, o.cpu_s, o.mean_n, o.std_n
         );
-        println!("{line}");
-        let _ = writeln!(text, "{line}");
-        let _ = (c.knob, &o.curve);
+        results.push((c, o));
     }
-    let _ = (&out, PALETTE, Chart::default(), moving_average(&[], 1), Figure::single(Chart::default()), Series::line("", vec![], (0, 0, 0)));
+    let Some(reference) = results
+        .iter()
+        .find(|(c, _)| c.label == "reference")
+        .map(|(_, o)| o.clone())
+    else {
+        eprintln!("no reference run selected: nothing to compare");
+        return;
+    };
+    let rel = |a: Option<f64>, b: Option<f64>| match (a, b) {
+        (Some(a), Some(b)) if b != 0.0 => Some((a - b) / b),
+        _ => None,
+    };
+    let fmt = |v: Option<f64>| v.map(|x| format!("{:+.1}", 100.0 * x)).unwrap_or_else(|| "–".into());
+    let csvf = |v: Option<f64>| v.map(|x| format!("{x:.6e}")).unwrap_or_default();
+    let mut csv = String::from("label,knob,d,r_min_vox,bond_tolerance_vox,time_step_safety,damping,probe_speed_m_s,mass_factor,spheres,clumps,bond_pairs,broken_bonds,steps,time_step_s,packing_s,wall_s,cpu_s,mean_force_n,std_force_n,corr_length_mm,shot_lambda_per_mm,shot_f0_n,shot_delta_mm,shot_windows,err_mean,err_std,err_corr,err_lambda,err_f0,err_delta,err_max_mean_std\n");
+    let mut table = String::from("| run | knob | spheres | steps | dt [ns] | wall [s] | CPU [s] | mean F [mN] | std F [mN] | corr. length [µm] | err mean [%] | err std [%] | err corr [%] | err λ [%] | err f₀ [%] | err δ [%] |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut points: Vec<(String, &'static str, f64, f64, f64)> = Vec::new();
+    for (c, o) in &results {
+        let k = &c.knobs;
+        let e_mean = rel(Some(o.mean_n), Some(reference.mean_n));
+        let e_std = rel(Some(o.std_n), Some(reference.std_n));
+        let e_corr = rel(o.corr_len_mm, reference.corr_len_mm);
+        let e_shot: Vec<Option<f64>> = (0..3).map(|i| rel(o.shot[i], reference.shot[i])).collect();
+        let e_max = match (e_mean, e_std) {
+            (Some(a), Some(b)) => Some(a.abs().max(b.abs())),
+            _ => None,
+        };
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.6e},{:.3},{:.3},{:.3},{:.6e},{:.6e},{},{},{},{},{},{},{},{},{},{},{},{}",
+            c.label.replace(',', ";"), c.knob, k.d, k.r_min_vox, k.bond_tolerance_vox, k.safety, k.damping,
+            SMP_SPEED_M_S * k.speed_factor, k.mass_factor, o.spheres, o.clumps, o.bond_pairs, o.broken,
+            o.steps, o.dt_s, o.packing_s, o.wall_s, o.cpu_s, o.mean_n, o.std_n, csvf(o.corr_len_mm),
+            csvf(o.shot[0]), csvf(o.shot[1]), csvf(o.shot[2]), o.windows, csvf(e_mean), csvf(e_std),
+            csvf(e_corr), csvf(e_shot[0]), csvf(e_shot[1]), csvf(e_shot[2]), csvf(e_max)
+        );
+        let _ = writeln!(
+            table,
+            "| {} | {} | {} | {} | {:.2} | {:.1} | {:.1} | {:.3} | {:.3} | {} | {} | {} | {} | {} | {} | {} |",
+            c.label, c.knob, o.spheres, o.steps, o.dt_s * 1e9, o.wall_s, o.cpu_s, o.mean_n * 1e3,
+            o.std_n * 1e3, o.corr_len_mm.map(|v| format!("{:.1}", v * 1e3)).unwrap_or_else(|| "–".into()),
+            fmt(e_mean), fmt(e_std), fmt(e_corr), fmt(e_shot[0]), fmt(e_shot[1]), fmt(e_shot[2])
+        );
+        if c.label != "reference" {
+            if let Some(e) = e_max {
+                points.push((c.label.clone(), c.knob, o.cpu_s, e, o.wall_s));
+            }
+        }
+    }
+    std::fs::create_dir_all(&out).expect("output directory");
+    std::fs::write(out.join("study_runs.csv"), &csv).expect("write CSV");
+    // Pareto figure: log10 CPU time against log10 of max(|err mean|, |err std|).
+    let knobs_order = ["D", "R_min", "safety", "damping", "bond tolerance", "speed", "mass", "reference study"];
+    let floor = 1e-2;
+    let mut chart = Chart {
+        title: format!(
+            "speed against error (reference run: {:.1} s CPU, log10 = {:.2})",
+            reference.cpu_s,
+            reference.cpu_s.log10()
+        ),
+        x_label: "log10 CPU time of the run [s]".into(),
+        y_label: "log10 max(|rel. err. mean F|, |rel. err. std F|)".into(),
+        ..Default::default()
+    };
+    for (i, knob) in knobs_order.iter().enumerate() {
+        let pts: Vec<(f64, f64)> = points
+            .iter()
+            .filter(|p| p.1 == *knob)
+            .map(|p| (p.2.log10(), p.3.max(floor).log10()))
+            .collect();
+        if !pts.is_empty() {
+            let color = match i {
+                6 => (23, 190, 207),
+                7 => (188, 120, 0),
+                _ => PALETTE[i % PALETTE.len()],
+            };
+            let size = if *knob == "reference study" { 9 } else { 5 };
+            chart.series.push(Series::points(knob, pts, color, size));
+        }
+    }
+    let mut sorted = points.clone();
+    sorted.sort_by(|a, b| a.2.total_cmp(&b.2));
+    let mut front = Vec::new();
+    let mut best = f64::INFINITY;
+    for p in &sorted {
+        if p.3 < best {
+            best = p.3;
+            front.push((p.2.log10(), p.3.max(floor).log10()));
+        }
+    }
+    chart.series.push(Series::line("Pareto front", front, (0, 0, 0)));
+    chart.y_range = Some((-2.0, 0.3));
+    Figure::single(chart).render(&out.join("study_pareto")).expect("Pareto figure");
+    // Force curves (moving average over 10 bins = 41 µm) of a few runs.
+    let mut curves = Chart {
+        title: "probe force, moving average over 10 bins (41 µm)".into(),
+        x_label: "depth below the top [mm]".into(),
+        y_label: "force [N]".into(),
+        ..Default::default()
+    };
+    let shown = ["reference", "speed x50", "mass x100", "D=0.9", "D=0.8 Rmin=8 s=0.5 λ=0.2", "safety=0.8"];
+    for (i, label) in shown.iter().enumerate() {
+        if let Some((_, o)) = results.iter().find(|(c, _)| c.label == *label) {
+            let ma = moving_average(&o.curve.1, 10);
+            curves.series.push(Series::line(
+                label,
+                o.curve.0.iter().copied().zip(ma).collect(),
+                PALETTE[i % PALETTE.len()],
+            ));
+        }
+    }
+    Figure::single(curves).render(&out.join("study_curves")).expect("curves figure");
+    let date = std::process::Command::new("date")
+        .arg("-u")
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_default();
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| t.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .unwrap_or_default();
+    println!("Sample: synthetic RG (snowpen_synth::synth64_params, seed 2026) at {n_vox}³ × 10 µm, ground-truth labels and bonds; push {:.0} µm.", depth_m * 1e6);
+    println!("Machine: {cpu}, {} logical CPUs (shared); date {date}; command `cargo xtask study` (= cargo run --release -p snowpen --example study).\n", std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0));
+    println!("Shot-noise windows: {SHOT_WINDOW_MM} mm, 50 % overlap, full windows only (reference: {} windows).\n", reference.windows);
+    print!("{table}");
 }
