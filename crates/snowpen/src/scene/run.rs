@@ -613,12 +613,16 @@ mod checkpoint_tests {
     #[test]
     fn kill_between_state_and_progress_resumes_a_consistent_pair() {
         let dir = tempfile::tempdir().unwrap();
-        let mut state = State::default();
-        state.step_count = 100;
+        let state = State {
+            step_count: 100,
+            ..State::default()
+        };
         save_checkpoint(dir.path(), &state, &progress(100)).unwrap();
         // Simulate the next checkpoint dying after its state file was written.
-        let mut later = State::default();
-        later.step_count = 200;
+        let later = State {
+            step_count: 200,
+            ..State::default()
+        };
         later
             .save_checkpoint(&dir.path().join("state-000000000200.json"))
             .unwrap();
