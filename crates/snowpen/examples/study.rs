@@ -41,6 +41,7 @@ struct Knobs {
     damping: f64,
     speed_factor: f64,
     mass_factor: f64,
+    active_zone: bool,
 }
 
 impl Knobs {
@@ -53,6 +54,7 @@ impl Knobs {
             damping: 0.2,
             speed_factor: 10.0,
             mass_factor: 1.0,
+            active_zone: false,
         }
     }
 }
@@ -123,8 +125,8 @@ fn sample(n_vox: usize, seed: u64) -> Sample {
     let valid = sp.check().expect("valid synth parameters");
     let micro =
         snowpen_synth::generate_microstructure(&valid, &NoProgress).expect("synthetic sample");
-    let grains = snowpen_packing::rigid::grain_props_from_labels(&micro.labels)
-        .expect("isotropic voxels");
+    let grains =
+        snowpen_packing::rigid::grain_props_from_labels(&micro.labels).expect("isotropic voxels");
     Sample {
         labels: micro.labels,
         grains,
@@ -187,7 +189,12 @@ fn correlation_length_mm(f: &[f64], spacing_mm: f64) -> Option<f64> {
     let target = (-1.0f64).exp();
     let mut prev = 1.0;
     for lag in 1..n / 2 {
-        let c: f64 = r[..n - lag].iter().zip(&r[lag..]).map(|(a, b)| a * b).sum::<f64>() / c0;
+        let c: f64 = r[..n - lag]
+            .iter()
+            .zip(&r[lag..])
+            .map(|(a, b)| a * b)
+            .sum::<f64>()
+            / c0;
         if c < target {
             let frac = (prev - target) / (prev - c);
             return Some((lag as f64 - 1.0 + frac) * spacing_mm);
@@ -214,6 +221,7 @@ fn run_case(s: &Sample, case: &Case, depth_m: f64) -> Outcome {
         // (see scene/experiments.rs); runs are checked by their outputs instead.
         watchdog_interval_steps: 0,
         young_modulus_pa: env_f64("STUDY_E_PA", 1e8),
+        active_zone: k.active_zone,
         ..SceneParams::default()
     }
     .check()
@@ -229,7 +237,8 @@ fn run_case(s: &Sample, case: &Case, depth_m: f64) -> Outcome {
         packing_s,
         state.spheres.len(),
         state.time_step_s,
-        (scene.target_depth_m + scene.start_gap_m) / (params.get().probe_speed_m_per_s * state.time_step_s)
+        (scene.target_depth_m + scene.start_gap_m)
+            / (params.get().probe_speed_m_per_s * state.time_step_s)
     );
     let tip = |st: &snowpen_dem::State| st.probe.as_ref().map(|p| p.tip_position_m[2]).unwrap();
     let mut depth_mm = Vec::new();
@@ -265,7 +274,10 @@ fn run_case(s: &Sample, case: &Case, depth_m: f64) -> Outcome {
     let last = binned.distance_mm.last().copied().unwrap_or(0.0);
     let full: Vec<_> = wins
         .iter()
-        .filter(|w| w.distance_mm - SHOT_WINDOW_MM / 2.0 >= 0.0 && w.distance_mm + SHOT_WINDOW_MM / 2.0 <= last)
+        .filter(|w| {
+            w.distance_mm - SHOT_WINDOW_MM / 2.0 >= 0.0
+                && w.distance_mm + SHOT_WINDOW_MM / 2.0 <= last
+        })
         .collect();
     let med = |get: fn(&snowpen_post::ShotNoiseWindow) -> Option<f64>| {
         let v: Vec<f64> = full.iter().filter_map(|w| get(w)).collect();
@@ -316,37 +328,93 @@ fn main() {
         knobs: r.clone(),
     }];
     let mut add = |knob: &'static str, label: String, k: Knobs| {
-        cases.push(Case { label, knob, knobs: k })
+        cases.push(Case {
+            label,
+            knob,
+            knobs: k,
+        })
     };
     for d in [0.65, 0.8, 0.9] {
         add("D", format!("D={d}"), Knobs { d, ..r.clone() });
     }
     for r_min_vox in [3.0, 5.0] {
-        add("R_min", format!("Rmin={r_min_vox}"), Knobs { r_min_vox, ..r.clone() });
+        add(
+            "R_min",
+            format!("Rmin={r_min_vox}"),
+            Knobs {
+                r_min_vox,
+                ..r.clone()
+            },
+        );
     }
     for safety in [0.5, 0.8] {
-        add("safety", format!("safety={safety}"), Knobs { safety, ..r.clone() });
+        add(
+            "safety",
+            format!("safety={safety}"),
+            Knobs {
+                safety,
+                ..r.clone()
+            },
+        );
     }
     for damping in [0.05, 0.4] {
-        add("damping", format!("damping={damping}"), Knobs { damping, ..r.clone() });
+        add(
+            "damping",
+            format!("damping={damping}"),
+            Knobs {
+                damping,
+                ..r.clone()
+            },
+        );
     }
     for bond_tolerance_vox in [0.0, 1.0] {
         add(
             "bond tolerance",
             format!("tol={bond_tolerance_vox}"),
-            Knobs { bond_tolerance_vox, ..r.clone() },
+            Knobs {
+                bond_tolerance_vox,
+                ..r.clone()
+            },
         );
     }
     for speed_factor in [25.0, 50.0] {
-        add("speed", format!("speed x{speed_factor}"), Knobs { speed_factor, ..r.clone() });
+        add(
+            "speed",
+            format!("speed x{speed_factor}"),
+            Knobs {
+                speed_factor,
+                ..r.clone()
+            },
+        );
     }
     for mass_factor in [10.0, 100.0] {
-        add("mass", format!("mass x{mass_factor}"), Knobs { mass_factor, ..r.clone() });
+        add(
+            "mass",
+            format!("mass x{mass_factor}"),
+            Knobs {
+                mass_factor,
+                ..r.clone()
+            },
+        );
     }
+    add(
+        "active zone",
+        "active zone 4 r_p".into(),
+        Knobs {
+            active_zone: true,
+            ..r.clone()
+        },
+    );
     add(
         "reference study",
         "D=0.8 Rmin=8 s=0.5 λ=0.2".into(),
-        Knobs { d: 0.8, r_min_vox: 8.0, safety: 0.5, damping: 0.2, ..r.clone() },
+        Knobs {
+            d: 0.8,
+            r_min_vox: 8.0,
+            safety: 0.5,
+            damping: 0.2,
+            ..r.clone()
+        },
     );
     if let Some(only) = &only {
         cases.retain(|c| only.contains(&c.label));
@@ -372,7 +440,10 @@ fn main() {
         (Some(a), Some(b)) if b != 0.0 => Some((a - b) / b),
         _ => None,
     };
-    let fmt = |v: Option<f64>| v.map(|x| format!("{:+.1}", 100.0 * x)).unwrap_or_else(|| "–".into());
+    let fmt = |v: Option<f64>| {
+        v.map(|x| format!("{:+.1}", 100.0 * x))
+            .unwrap_or_else(|| "–".into())
+    };
     let csvf = |v: Option<f64>| v.map(|x| format!("{x:.6e}")).unwrap_or_default();
     let mut csv = String::from("label,knob,d,r_min_vox,bond_tolerance_vox,time_step_safety,damping,probe_speed_m_s,mass_factor,spheres,clumps,bond_pairs,broken_bonds,steps,time_step_s,packing_s,wall_s,cpu_s,mean_force_n,std_force_n,corr_length_mm,shot_lambda_per_mm,shot_f0_n,shot_delta_mm,shot_windows,err_mean,err_std,err_corr,err_lambda,err_f0,err_delta,err_max_mean_std\n");
     let mut table = String::from("| run | knob | spheres | steps | dt [ns] | wall [s] | CPU [s] | mean F [mN] | std F [mN] | corr. length [µm] | err mean [%] | err std [%] | err corr [%] | err λ [%] | err f₀ [%] | err δ [%] |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
@@ -412,7 +483,17 @@ fn main() {
     std::fs::create_dir_all(&out).expect("output directory");
     std::fs::write(out.join("study_runs.csv"), &csv).expect("write CSV");
     // Pareto figure: log10 CPU time against log10 of max(|err mean|, |err std|).
-    let knobs_order = ["D", "R_min", "safety", "damping", "bond tolerance", "speed", "mass", "reference study"];
+    let knobs_order = [
+        "D",
+        "R_min",
+        "safety",
+        "damping",
+        "bond tolerance",
+        "speed",
+        "mass",
+        "reference study",
+        "active zone",
+    ];
     let floor = 1e-2;
     let mut chart = Chart {
         title: format!(
@@ -434,6 +515,7 @@ fn main() {
             let color = match i {
                 6 => (23, 190, 207),
                 7 => (188, 120, 0),
+                8 => (0, 0, 0),
                 _ => PALETTE[i % PALETTE.len()],
             };
             let size = if *knob == "reference study" { 9 } else { 5 };
@@ -450,9 +532,13 @@ fn main() {
             front.push((p.2.log10(), p.3.max(floor).log10()));
         }
     }
-    chart.series.push(Series::line("Pareto front", front, (0, 0, 0)));
+    chart
+        .series
+        .push(Series::line("Pareto front", front, (0, 0, 0)));
     chart.y_range = Some((-2.0, 0.3));
-    Figure::single(chart).render(&out.join("study_pareto")).expect("Pareto figure");
+    Figure::single(chart)
+        .render(&out.join("study_pareto"))
+        .expect("Pareto figure");
     // Force curves (moving average over 10 bins = 41 µm) of a few runs.
     let mut curves = Chart {
         title: "probe force, moving average over 10 bins (41 µm)".into(),
@@ -460,7 +546,14 @@ fn main() {
         y_label: "force [N]".into(),
         ..Default::default()
     };
-    let shown = ["reference", "speed x50", "mass x100", "D=0.9", "D=0.8 Rmin=8 s=0.5 λ=0.2", "safety=0.8"];
+    let shown = [
+        "reference",
+        "speed x50",
+        "mass x100",
+        "D=0.9",
+        "D=0.8 Rmin=8 s=0.5 λ=0.2",
+        "safety=0.8",
+    ];
     for (i, label) in shown.iter().enumerate() {
         if let Some((_, o)) = results.iter().find(|(c, _)| c.label == *label) {
             let ma = moving_average(&o.curve.1, 10);
@@ -471,7 +564,9 @@ fn main() {
             ));
         }
     }
-    Figure::single(curves).render(&out.join("study_curves")).expect("curves figure");
+    Figure::single(curves)
+        .render(&out.join("study_curves"))
+        .expect("curves figure");
     let date = std::process::Command::new("date")
         .arg("-u")
         .output()
@@ -479,7 +574,11 @@ fn main() {
         .unwrap_or_default();
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
-        .and_then(|t| t.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
         .unwrap_or_default();
     println!("Sample: synthetic RG (snowpen_synth::synth64_params, seed 2026) at {n_vox}³ × 10 µm, ground-truth labels and bonds; push {:.0} µm.", depth_m * 1e6);
     println!("Machine: {cpu}, {} logical CPUs (shared); date {date}; command `cargo xtask study` (= cargo run --release -p snowpen --example study).\n", std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0));
