@@ -44,6 +44,54 @@ fn header_err(path: &Path, detail: impl Into<String>) -> VolumeIoError {
     }
 }
 
+/// The dimension-count and sizes fields of a MetaImage or NRRD header, with the names and
+/// wording used in that format's error messages.
+struct HeaderFields<'a> {
+    count_key: &'static str,
+    count: Option<&'a str>,
+    sizes_key: &'static str,
+    sizes: Option<&'a str>,
+    format_name: &'static str,
+    separator: &'static str,
+    noun: &'static str,
+}
+
+/// Parses the dimension count and sizes (x fastest) and requires a 3-D volume: a 2-D image (or
+/// one slice thick) is [`VolumeIoError::NotThreeD`], any other count a header error.
+fn three_d_sizes(path: &Path, f: HeaderFields) -> Result<[usize; 3]> {
+    let (ck, sk, sep) = (f.count_key, f.sizes_key, f.separator);
+    let n: usize = f
+        .count
+        .ok_or_else(|| header_err(path, format!("missing {ck}")))?
+        .parse()
+        .map_err(|_| header_err(path, format!("{ck} is not an integer")))?;
+    let sizes: Vec<usize> = parse_numbers(
+        path,
+        sk,
+        f.sizes
+            .ok_or_else(|| header_err(path, format!("missing {sk}")))?,
+    )?;
+    if sizes.len() != n {
+        return Err(header_err(
+            path,
+            format!("{ck}{sep}{n} but {sk} has {} values", sizes.len()),
+        ));
+    }
+    if n == 2 || (n == 3 && sizes[2] == 1) {
+        return Err(VolumeIoError::NotThreeD {
+            path: path.to_path_buf(),
+            detail: format!("{} with {sk}{sep}{sizes:?}", f.format_name),
+        });
+    }
+    if n != 3 {
+        return Err(header_err(
+            path,
+            format!("{ck}{sep}{n}: only 3-D {} are supported", f.noun),
+        ));
+    }
+    Ok([sizes[0], sizes[1], sizes[2]])
+}
+
 fn parse_numbers<T: std::str::FromStr>(path: &Path, key: &str, v: &str) -> Result<Vec<T>> {
     v.split(|c: char| c.is_whitespace() || c == ',')
         .filter(|s| !s.is_empty())
@@ -230,34 +278,18 @@ pub(crate) fn read_mhd(path: &Path, progress: &dyn Progress) -> Result<RawImport
             ));
         }
     }
-    let ndims: usize = get("ndims")
-        .ok_or_else(|| header_err(path, "missing NDims"))?
-        .parse()
-        .map_err(|_| header_err(path, "NDims is not an integer"))?;
-    let dims: Vec<usize> = parse_numbers(
+    let dims_xyz = three_d_sizes(
         path,
-        "DimSize",
-        get("dimsize").ok_or_else(|| header_err(path, "missing DimSize"))?,
+        HeaderFields {
+            count_key: "NDims",
+            count: get("ndims"),
+            sizes_key: "DimSize",
+            sizes: get("dimsize"),
+            format_name: "MetaImage",
+            separator: " = ",
+            noun: "images",
+        },
     )?;
-    if dims.len() != ndims {
-        return Err(header_err(
-            path,
-            format!("NDims = {ndims} but DimSize has {} values", dims.len()),
-        ));
-    }
-    if ndims == 2 || (ndims == 3 && dims[2] == 1) {
-        return Err(VolumeIoError::NotThreeD {
-            path: path.to_path_buf(),
-            detail: format!("MetaImage with DimSize = {dims:?}"),
-        });
-    }
-    if ndims != 3 {
-        return Err(header_err(
-            path,
-            format!("NDims = {ndims}: only 3-D images are supported"),
-        ));
-    }
-    let dims_xyz = [dims[0], dims[1], dims[2]];
     if let Some(c) = get("elementnumberofchannels") {
         if c.trim() != "1" {
             return Err(VolumeIoError::UnsupportedSampleFormat {
@@ -461,33 +493,18 @@ pub(crate) fn read_nrrd(path: &Path, progress: &dyn Progress) -> Result<RawImpor
     }
     let get = |k: &str| fields.iter().find(|f| f.0 == k).map(|f| f.1.as_str());
     let mut notes = Vec::new();
-    let dim: usize = get("dimension")
-        .ok_or_else(|| header_err(path, "missing dimension"))?
-        .parse()
-        .map_err(|_| header_err(path, "dimension is not an integer"))?;
-    let sizes: Vec<usize> = parse_numbers(
+    let sizes = three_d_sizes(
         path,
-        "sizes",
-        get("sizes").ok_or_else(|| header_err(path, "missing sizes"))?,
+        HeaderFields {
+            count_key: "dimension",
+            count: get("dimension"),
+            sizes_key: "sizes",
+            sizes: get("sizes"),
+            format_name: "NRRD",
+            separator: ": ",
+            noun: "volumes",
+        },
     )?;
-    if sizes.len() != dim {
-        return Err(header_err(
-            path,
-            format!("dimension: {dim} but sizes has {} values", sizes.len()),
-        ));
-    }
-    if dim == 2 || (dim == 3 && sizes[2] == 1) {
-        return Err(VolumeIoError::NotThreeD {
-            path: path.to_path_buf(),
-            detail: format!("NRRD with sizes {sizes:?}"),
-        });
-    }
-    if dim != 3 {
-        return Err(header_err(
-            path,
-            format!("dimension: {dim}: only 3-D volumes are supported"),
-        ));
-    }
     let sample = nrrd_type(
         path,
         get("type").ok_or_else(|| header_err(path, "missing type"))?,
@@ -635,7 +652,7 @@ pub(crate) fn read_nrrd(path: &Path, progress: &dyn Progress) -> Result<RawImpor
     let spec = RawSpec {
         data_file,
         offset,
-        dims_xyz: [sizes[0], sizes[1], sizes[2]],
+        dims_xyz: sizes,
         sample,
         order,
     };
