@@ -402,29 +402,32 @@ pub fn run_penetration(
     prog.wall_time_s = wall_before + started.elapsed().as_secs_f64();
     let mut written = vec![log_path.clone()];
 
+    // The summary as far as the push goes; the post-processed fields are filled in below.
+    let mut summary = PenetrationSummary {
+        completed,
+        resumed,
+        settle_steps: prog.settle_steps,
+        push_steps: prog.push_steps,
+        time_step_s: dt,
+        critical_time_step_s: prog.critical_time_step_s,
+        simulated_time_s: state.time_s,
+        wall_time_s: prog.wall_time_s,
+        spheres: state.spheres.len(),
+        clumps: state.clumps.len(),
+        bonds: scene.bond_pairs.len(),
+        broken_bonds: state.bond_breaks.len(),
+        probe_radius_m: scene.probe_radius_m,
+        target_depth_m: target,
+        reached_depth_m: top - tip_z(&state),
+        first_contact_depth_m: prog.first_contact_depth_m,
+        force: None,
+        mean_lateral_force_n: 0.0,
+        displacement_decay_radius_probe_radii: None,
+        files: Vec::new(),
+    };
     if !completed {
-        return Ok(PenetrationSummary {
-            completed: false,
-            resumed,
-            settle_steps: prog.settle_steps,
-            push_steps: prog.push_steps,
-            time_step_s: dt,
-            critical_time_step_s: prog.critical_time_step_s,
-            simulated_time_s: state.time_s,
-            wall_time_s: prog.wall_time_s,
-            spheres: state.spheres.len(),
-            clumps: state.clumps.len(),
-            bonds: scene.bond_pairs.len(),
-            broken_bonds: state.bond_breaks.len(),
-            probe_radius_m: scene.probe_radius_m,
-            target_depth_m: target,
-            reached_depth_m: top - tip_z(&state),
-            first_contact_depth_m: prog.first_contact_depth_m,
-            force: None,
-            mean_lateral_force_n: 0.0,
-            displacement_decay_radius_probe_radii: None,
-            files: written,
-        });
+        summary.files = written;
+        return Ok(summary);
     }
 
     // --- outputs -------------------------------------------------------------------------
@@ -554,28 +557,10 @@ pub fn run_penetration(
     written.push(pvd_path);
     written.extend(entries.iter().map(|e| out_dir.join(&e.file)));
 
-    let summary = PenetrationSummary {
-        completed: true,
-        resumed,
-        settle_steps: prog.settle_steps,
-        push_steps: prog.push_steps,
-        time_step_s: dt,
-        critical_time_step_s: prog.critical_time_step_s,
-        simulated_time_s: state.time_s,
-        wall_time_s: prog.wall_time_s,
-        spheres: state.spheres.len(),
-        clumps: state.clumps.len(),
-        bonds: scene.bond_pairs.len(),
-        broken_bonds: state.bond_breaks.len(),
-        probe_radius_m: scene.probe_radius_m,
-        target_depth_m: target,
-        reached_depth_m: top - tip_z(&state),
-        first_contact_depth_m: prog.first_contact_depth_m,
-        force: force_stats(&binned.force_n),
-        mean_lateral_force_n: mean_lateral,
-        displacement_decay_radius_probe_radii: decay,
-        files: written,
-    };
+    summary.force = force_stats(&binned.force_n);
+    summary.mean_lateral_force_n = mean_lateral;
+    summary.displacement_decay_radius_probe_radii = decay;
+    summary.files = written;
     let sum_path = out_dir.join(files::SUMMARY);
     let text =
         serde_json::to_string_pretty(&summary).map_err(|e| SceneError::Resume(e.to_string()))?;
