@@ -7,6 +7,10 @@
 //! `-- --active-zone [STEPS] [SITES_X SITES_Y SITES_Z]`: the same bonded-bed penetration with the full model and
 //! with the active zone (sleeping far, resting clumps) at several zone radii; prints the error of
 //! the probe force curve against the full model and the CPU-time speed-up.
+//!
+//! `-- --periodic [STEPS]`: the 10⁴-sphere bed with side walls against the same bed with a
+//! lateral periodic cell (no side walls, seam pairs bonded), 1 and 2 threads, repeated
+//! alternately; prints CPU ns per sphere-step and per contact-step.
 
 use std::time::Instant;
 
@@ -14,8 +18,13 @@ use snowpen_dem::testbed::{bonded_bed, BedSpec};
 use snowpen_dem::{ContactOutput, ContactState, DemParams, Solver, State};
 
 fn bed(sites: [usize; 3]) -> (State, usize) {
+    bed_with(sites, false)
+}
+
+fn bed_with(sites: [usize; 3], periodic_xy: bool) -> (State, usize) {
     let spec = BedSpec {
         sites,
+        periodic_xy,
         ..BedSpec::default()
     };
     let a = 2.0 * spec.radius_m * spec.spacing_fraction;
@@ -92,12 +101,16 @@ struct Row {
 }
 
 fn run(sites: [usize; 3], threads: usize, steps: u64) -> Row {
+    run_with(sites, threads, steps, false)
+}
+
+fn run_with(sites: [usize; 3], threads: usize, steps: u64, periodic: bool) -> Row {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .unwrap();
     pool.install(|| {
-        let (mut st, nb) = bed(sites);
+        let (mut st, nb) = bed_with(sites, periodic);
         let p = DemParams::default().check().unwrap();
         let mut s = Solver::new(&p);
         s.prepare(&mut st).unwrap();
@@ -216,8 +229,53 @@ fn active_zone_case(
     }
 }
 
+/// Side walls against the lateral periodic cell on the same bed, alternating runs.
+fn periodic_comparison(steps: u64) {
+    let sites = [26, 26, 15];
+    println!("## periodic cell vs side walls\n");
+    println!("bed {sites:?}, {steps} timed steps after 20 warm-up steps, 3 alternating repetitions per configuration; CPU = process CPU time (all threads).\n");
+    println!("| boundaries | threads | spheres | active contacts | CPU ns/sphere-step (min of 3) | CPU ns/contact-step (min of 3) | wall ns/sphere-step (min of 3) | broad % | contacts % | load avg |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for threads in [1, 2] {
+        let mut best: [Option<(f64, f64, f64, Row)>; 2] = [None, None];
+        for _ in 0..3 {
+            for (k, periodic) in [false, true].into_iter().enumerate() {
+                let r = run_with(sites, threads, steps, periodic);
+                let n = r.steps as f64;
+                let cpu = 1e9 * r.cpu_s / (n * r.spheres as f64);
+                let cpu_c = 1e9 * r.cpu_s / (n * r.contacts as f64);
+                let wall = 1e9 * r.wall_s / (n * r.spheres as f64);
+                let better = best[k].as_ref().is_none_or(|b| cpu < b.0);
+                if better {
+                    best[k] = Some((cpu, cpu_c, wall, r));
+                }
+            }
+        }
+        for (k, b) in best.iter().enumerate() {
+            let (cpu, cpu_c, wall, r) = b.as_ref().unwrap();
+            let t = r.times;
+            let tot =
+                t.broad_phase_s + t.contacts_s + t.accumulation_s + t.integration_s + t.other_s;
+            println!(
+                "| {} | {threads} | {} | {} | {cpu:.1} | {cpu_c:.1} | {wall:.1} | {:.1} | {:.1} | {} |",
+                ["side walls", "periodic x, y"][k],
+                r.spheres,
+                r.contacts,
+                100.0 * t.broad_phase_s / tot,
+                100.0 * t.contacts_s / tot,
+                r.load
+            );
+        }
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
+    if let Some(k) = args.iter().position(|a| a == "--periodic") {
+        let steps = args.get(k + 1).and_then(|x| x.parse().ok()).unwrap_or(1000);
+        periodic_comparison(steps);
+        return;
+    }
     if let Some(k) = args.iter().position(|a| a == "--active-zone") {
         let num = |i: usize, d: u64| args.get(k + i).and_then(|x| x.parse().ok()).unwrap_or(d);
         let steps = num(1, 3000);

@@ -4,34 +4,43 @@
 use rayon::prelude::*;
 
 use crate::geometry::{Probe, Wall};
+use crate::periodic::{Imager, PeriodicCell};
 use crate::state::{ContactList, ContactOutput, ContactState, FLAG_ACTIVE, V3};
 
 /// Spheres per parallel work item in the candidate search.
 const CHUNK: usize = 1024;
 
-/// Reusable cell grid.
+/// Reusable cell grid (optionally periodic along x and y, see [`crate::PeriodicCell`]).
 #[derive(Debug, Default, Clone)]
 pub struct CellGrid {
     origin: V3,
-    cell_m: f64,
+    /// Cell edge per axis [m] (= the requested size along non-periodic axes, period / cells
+    /// along periodic ones).
+    edge_m: [f64; 3],
     dims: [usize; 3],
+    periodic: [bool; 2],
+    image: Imager,
     cell_start: Vec<u32>,
     sorted: Vec<u32>,
     cell_of: Vec<u32>,
 }
 
 impl CellGrid {
+    #[inline]
     fn cell_coords(&self, x: &V3) -> [usize; 3] {
-        let mut c = [0usize; 3];
-        for a in 0..3 {
-            let f = ((x[a] - self.origin[a]) / self.cell_m).floor();
-            c[a] = (f.max(0.0) as usize).min(self.dims[a] - 1);
-        }
-        c
+        cell_coords_of(x, &self.origin, &self.edge_m, &self.dims, &self.periodic)
     }
 
-    /// Bin the spheres into cells of edge ≥ `min_cell_m`.
+    /// Bin the spheres into cells of edge ≥ `min_cell_m` (no periodic cell).
     pub fn build(&mut self, pos: &[V3], min_cell_m: f64) {
+        self.build_periodic(pos, min_cell_m, None);
+    }
+
+    /// Bin the spheres into cells of edge ≥ `min_cell_m`; with a periodic cell the x and y
+    /// cells tile the period (cell index = floor(x / edge) modulo the cells per period, so
+    /// unwrapped positions are fine). The caller ensures the period exceeds 2 × `min_cell_m`
+    /// (the [`crate::Solver`] refuses a smaller cell) so the minimum image is unique.
+    pub fn build_periodic(&mut self, pos: &[V3], min_cell_m: f64, cell: Option<&PeriodicCell>) {
         let n = pos.len();
         let mut lo = V3::repeat(f64::INFINITY);
         let mut hi = V3::repeat(f64::NEG_INFINITY);
@@ -43,32 +52,43 @@ impl CellGrid {
             lo = V3::zeros();
             hi = V3::zeros();
         }
-        let mut cell = min_cell_m.max(1e-300);
+        let periodic = [cell.is_some(), cell.is_some()];
+        let mut size = min_cell_m.max(1e-300);
         let ext = hi - lo;
         // Cap the number of cells at ~2 per sphere (sparse or exploded scenes).
         loop {
             let d: Vec<usize> = (0..3)
-                .map(|a| ((ext[a] / cell).floor() as usize + 1).max(1))
+                .map(|a| match cell {
+                    // A hair of margin: a pair closer than `min_cell_m` never lands two
+                    // cells apart through the rounding of x / edge.
+                    Some(c) if a < 2 => {
+                        ((c.length_m[a] / (size * (1.0 + 1e-9))).floor() as usize).max(1)
+                    }
+                    _ => ((ext[a] / size).floor() as usize + 1).max(1),
+                })
                 .collect();
             let total = d[0] as f64 * d[1] as f64 * d[2] as f64;
             if total <= (2 * n + 64) as f64 {
                 self.dims = [d[0], d[1], d[2]];
                 break;
             }
-            cell *= 1.25;
+            size *= 1.25;
         }
         self.origin = lo;
-        self.cell_m = cell;
+        self.edge_m = [size; 3];
+        if let Some(c) = cell {
+            for a in 0..2 {
+                self.origin[a] = 0.0;
+                self.edge_m[a] = c.length_m[a] / self.dims[a] as f64;
+            }
+        }
+        self.periodic = periodic;
+        self.image = Imager::from(cell);
         let ncell = self.dims[0] * self.dims[1] * self.dims[2];
         self.cell_of.resize(n, 0);
-        let dims = self.dims;
-        let (origin, cm) = (self.origin, self.cell_m);
+        let (dims, origin, edge) = (self.dims, self.origin, self.edge_m);
         self.cell_of.par_iter_mut().zip(pos).for_each(|(c, x)| {
-            let mut k = [0usize; 3];
-            for a in 0..3 {
-                let f = ((x[a] - origin[a]) / cm).floor();
-                k[a] = (f.max(0.0) as usize).min(dims[a] - 1);
-            }
+            let k = cell_coords_of(x, &origin, &edge, &dims, &periodic);
             *c = ((k[2] * dims[1] + k[1]) * dims[0] + k[0]) as u32;
         });
         self.cell_start.clear();
@@ -87,7 +107,8 @@ impl CellGrid {
         }
     }
 
-    /// Candidate pairs (i < j, different clumps, |x_i − x_j| < r_i + r_j + skin), sorted.
+    /// Candidate pairs (i < j, different clumps, |x_i − x_j| < r_i + r_j + skin, minimum image
+    /// with a periodic cell), sorted.
     pub fn candidate_pairs(
         &self,
         pos: &[V3],
@@ -97,6 +118,21 @@ impl CellGrid {
         out: &mut Vec<(u32, u32)>,
     ) {
         let n = pos.len();
+        // Neighbour cell offsets per axis: −1, 0, 1, each distinct cell once (a periodic axis
+        // with 1 or 2 cells has fewer distinct neighbours).
+        let offsets = |a: usize| -> &'static [i64] {
+            if a < 2 && self.periodic[a] {
+                match self.dims[a] {
+                    1 => &[0],
+                    2 => &[0, 1],
+                    _ => &[-1, 0, 1],
+                }
+            } else {
+                &[-1, 0, 1]
+            }
+        };
+        let (ox, oy, oz) = (offsets(0), offsets(1), offsets(2));
+        let img = self.image;
         let chunks: Vec<Vec<(u32, u32)>> = (0..n.div_ceil(CHUNK))
             .into_par_iter()
             .map(|ch| {
@@ -106,24 +142,24 @@ impl CellGrid {
                     row.clear();
                     let xi = pos[i];
                     let c = self.cell_coords(&xi);
-                    for dz in -1i64..=1 {
-                        let z = c[2] as i64 + dz;
-                        if z < 0 || z >= self.dims[2] as i64 {
-                            continue;
+                    let wrap = |a: usize, o: i64| -> Option<usize> {
+                        let k = c[a] as i64 + o;
+                        let d = self.dims[a] as i64;
+                        if a < 2 && self.periodic[a] {
+                            Some(k.rem_euclid(d) as usize)
+                        } else if k < 0 || k >= d {
+                            None
+                        } else {
+                            Some(k as usize)
                         }
-                        for dy in -1i64..=1 {
-                            let y = c[1] as i64 + dy;
-                            if y < 0 || y >= self.dims[1] as i64 {
-                                continue;
-                            }
-                            for dx in -1i64..=1 {
-                                let x = c[0] as i64 + dx;
-                                if x < 0 || x >= self.dims[0] as i64 {
-                                    continue;
-                                }
-                                let cell = ((z as usize * self.dims[1] + y as usize)
-                                    * self.dims[0])
-                                    + x as usize;
+                    };
+                    for &dz in oz {
+                        let Some(z) = wrap(2, dz) else { continue };
+                        for &dy in oy {
+                            let Some(y) = wrap(1, dy) else { continue };
+                            for &dx in ox {
+                                let Some(x) = wrap(0, dx) else { continue };
+                                let cell = (z * self.dims[1] + y) * self.dims[0] + x;
                                 let (a, b) = (self.cell_start[cell], self.cell_start[cell + 1]);
                                 for &j in &self.sorted[a as usize..b as usize] {
                                     let j = j as usize;
@@ -131,7 +167,7 @@ impl CellGrid {
                                         continue;
                                     }
                                     let cut = radius[i] + radius[j] + skin_m;
-                                    if (pos[j] - xi).norm_squared() < cut * cut {
+                                    if img.delta(pos[j] - xi).norm_squared() < cut * cut {
                                         row.push(j as u32);
                                     }
                                 }
@@ -149,6 +185,26 @@ impl CellGrid {
             out.extend_from_slice(&c);
         }
     }
+}
+
+#[inline]
+fn cell_coords_of(
+    x: &V3,
+    origin: &V3,
+    edge: &[f64; 3],
+    dims: &[usize; 3],
+    periodic: &[bool; 2],
+) -> [usize; 3] {
+    let mut c = [0usize; 3];
+    for a in 0..3 {
+        let f = ((x[a] - origin[a]) / edge[a]).floor();
+        c[a] = if a < 2 && periodic[a] {
+            ((f as i64).rem_euclid(dims[a] as i64) as usize).min(dims[a] - 1)
+        } else {
+            (f.max(0.0) as usize).min(dims[a] - 1)
+        };
+    }
+    c
 }
 
 /// Brute-force reference for [`CellGrid::candidate_pairs`] (O(n²); for tests).
@@ -173,16 +229,60 @@ pub fn brute_force_pairs(
     out
 }
 
-/// Boundary candidates (sphere, body code) sorted: spheres within r + skin of a wall or the probe.
+/// Brute-force reference for [`CellGrid::candidate_pairs`] with a periodic cell (O(9 n²); for
+/// tests): a pair is a candidate if the nearest of the 3 × 3 lateral images of sphere j is
+/// within reach (independent of the minimum-image formula).
+pub fn brute_force_pairs_periodic(
+    pos: &[V3],
+    radius: &[f64],
+    clump: &[u32],
+    skin_m: f64,
+    cell: &PeriodicCell,
+) -> Vec<(u32, u32)> {
+    let mut out = Vec::new();
+    for i in 0..pos.len() {
+        for j in i + 1..pos.len() {
+            if clump[i] == clump[j] {
+                continue;
+            }
+            // Bring j near i by whole periods, then try the neighbouring images.
+            let mut d = pos[j] - pos[i];
+            for a in 0..2 {
+                d[a] -= cell.length_m[a] * (d[a] / cell.length_m[a]).round();
+            }
+            let mut best = f64::INFINITY;
+            for kx in -1..=1 {
+                for ky in -1..=1 {
+                    let e = d + V3::new(
+                        kx as f64 * cell.length_m[0],
+                        ky as f64 * cell.length_m[1],
+                        0.0,
+                    );
+                    best = best.min(e.norm_squared());
+                }
+            }
+            let cut = radius[i] + radius[j] + skin_m;
+            if best < cut * cut {
+                out.push((i as u32, j as u32));
+            }
+        }
+    }
+    out
+}
+
+/// Boundary candidates (sphere, body code) sorted: spheres within r + skin of a wall or the probe
+/// (with a periodic cell, the sphere's image nearest the probe axis).
 pub fn boundary_candidates(
     pos: &[V3],
     radius: &[f64],
     walls: &[Wall],
     probe: Option<&Probe>,
+    periodic: Option<&PeriodicCell>,
     skin_m: f64,
     out: &mut Vec<(u32, u32)>,
 ) {
     let n = pos.len();
+    let img = Imager::from(periodic);
     let chunks: Vec<Vec<(u32, u32)>> = (0..n.div_ceil(CHUNK))
         .into_par_iter()
         .map(|ch| {
@@ -195,7 +295,8 @@ pub fn boundary_candidates(
                     }
                 }
                 if let Some(p) = probe {
-                    if p.surface_point(&pos[s]).signed_distance_m < cut {
+                    let x = img.near(&pos[s], &p.tip_position_m);
+                    if p.surface_point(&x).signed_distance_m < cut {
                         v.push((s as u32, u32::MAX));
                     }
                 }

@@ -14,7 +14,8 @@
 //! and a watchdog that stops blow-ups with a diagnosis.
 //!
 //! Modules: [`state`] (the data), [`params`], [`law`] (contact laws), [`geometry`] (walls,
-//! probe), [`broadphase`], [`solver`] (the stepper), [`testbed`] (synthetic scenes).
+//! probe), [`periodic`] (lateral periodic cell), [`broadphase`], [`solver`] (the stepper),
+//! [`testbed`] (synthetic scenes).
 //!
 //! # Assembling a scene (what the scene engineer does)
 //! ```
@@ -60,6 +61,7 @@ pub mod error;
 pub mod geometry;
 pub mod law;
 pub mod params;
+pub mod periodic;
 pub mod solver;
 pub mod state;
 pub mod testbed;
@@ -68,6 +70,7 @@ pub use error::DemError;
 pub use geometry::{Probe, SurfacePoint, Wall};
 pub use law::{CohesiveFrictional, ContactEvent, ContactKinematics, ContactLaw, LawOutput};
 pub use params::{DemParams, ValidDemParams};
+pub use periodic::PeriodicCell;
 pub use solver::{free_rotation, PhaseTimes, Solver, TimeStepEstimate};
 pub use state::{
     BondBreak, BondSpec, BoundaryBody, BreakMode, ClumpSpec, Clumps, ContactList, ContactOutput,

@@ -12,6 +12,7 @@ use crate::broadphase::{boundary_candidates, merge_contacts, CellGrid};
 use crate::error::DemError;
 use crate::law::{CohesiveFrictional, ContactEvent, ContactKinematics, ContactLaw, LawOutput};
 use crate::params::ValidDemParams;
+use crate::periodic::Imager;
 use crate::state::{
     BondBreak, BoundaryBody, BreakMode, ContactList, ContactOutput, ContactState, ProbeSample,
     State, FLAG_ACTIVE, FLAG_BONDED, V3,
@@ -324,6 +325,51 @@ impl<L: ContactLaw> Solver<L> {
         Ok(())
     }
 
+    /// With a periodic cell: refuse a period too short for a unique minimum image (sphere pairs
+    /// and the probe) and walls with a lateral normal.
+    fn check_periodic(state: &State) -> Result<(), DemError> {
+        let Some(cell) = state.periodic.as_ref() else {
+            return Ok(());
+        };
+        cell.validate()?;
+        for (k, w) in state.walls.iter().enumerate() {
+            crate::state::check_wall_periodic(w, k)?;
+        }
+        let rmax = state.spheres.radius_m.iter().cloned().fold(0.0, f64::max);
+        let skin = state.verlet.skin_m.max(0.0);
+        let pair_range = 2.0 * rmax + skin;
+        let probe_range = state
+            .probe
+            .as_ref()
+            .map(|p| p.base_radius_m + rmax + skin)
+            .unwrap_or(0.0);
+        for (a, name) in ["x", "y"].iter().enumerate() {
+            let l = cell.length_m[a];
+            let (need, why) = if probe_range > pair_range {
+                (
+                    2.0 * probe_range,
+                    "2 × (probe base radius + largest sphere radius + Verlet skin)",
+                )
+            } else {
+                (
+                    2.0 * pair_range,
+                    "2 × (2 × largest sphere radius + Verlet skin)",
+                )
+            };
+            if l <= need {
+                return Err(DemError::InvalidInput {
+                    what: "periodic cell",
+                    index: a,
+                    problem: format!(
+                        "period along {name} is {l:e} m but must exceed {why} = {need:e} m (largest sphere radius {rmax:e} m, skin {skin:e} m{}) so that every contact has a unique minimum image; use a wider sample or a smaller probe",
+                        state.probe.as_ref().map(|p| format!(", probe base radius {:e} m", p.base_radius_m)).unwrap_or_default()
+                    ),
+                });
+            }
+        }
+        Ok(())
+    }
+
     /// Build the contact lists, fix the time step and check it against the stability limit.
     /// Called automatically by the first [`Solver::step`]; returns the critical-step estimate.
     pub fn prepare(&mut self, state: &mut State) -> Result<TimeStepEstimate, DemError> {
@@ -332,6 +378,7 @@ impl<L: ContactLaw> Solver<L> {
             let mean_r = state.spheres.radius_m.iter().sum::<f64>() / state.spheres.len() as f64;
             state.verlet.skin_m = self.params.verlet_skin_fraction * mean_r;
         }
+        Self::check_periodic(state)?;
         self.rebuild_pairs(state);
         self.rebuild_boundary(state);
         state.verlet.dirty = false;
@@ -429,6 +476,7 @@ impl<L: ContactLaw> Solver<L> {
         let sp = &state.spheres;
         let cl = &state.clumps;
         let nc = cl.len();
+        let img = Imager::from(state.periodic.as_ref());
         let mut kt = vec![V3::zeros(); nc];
         let mut kr = vec![V3::zeros(); nc];
         let mut kr_extra = vec![V3::zeros(); nc];
@@ -446,7 +494,7 @@ impl<L: ContactLaw> Solver<L> {
                 state.contacts.body1[k] as usize,
                 state.contacts.body2[k] as usize,
             );
-            let d = sp.position_m[j] - sp.position_m[i];
+            let d = img.delta(sp.position_m[j] - sp.position_m[i]);
             let dist = d.norm();
             if dist <= 0.0 {
                 continue;
@@ -475,7 +523,10 @@ impl<L: ContactLaw> Solver<L> {
                     None => continue,
                 },
                 BoundaryBody::Probe => match &state.probe {
-                    Some(pr) => pr.surface_point(&sp.position_m[s]).normal,
+                    Some(pr) => {
+                        pr.surface_point(&img.near(&sp.position_m[s], &pr.tip_position_m))
+                            .normal
+                    }
                     None => continue,
                 },
             };
@@ -545,7 +596,8 @@ impl<L: ContactLaw> Solver<L> {
         let skin = state.verlet.skin_m;
         let sp = &state.spheres;
         let rmax = sp.radius_m.iter().cloned().fold(0.0, f64::max);
-        self.grid.build(&sp.position_m, 2.0 * rmax + skin);
+        self.grid
+            .build_periodic(&sp.position_m, 2.0 * rmax + skin, state.periodic.as_ref());
         self.grid.candidate_pairs(
             &sp.position_m,
             &sp.radius_m,
@@ -568,6 +620,7 @@ impl<L: ContactLaw> Solver<L> {
             &sp.radius_m,
             &state.walls,
             state.probe.as_ref(),
+            state.periodic.as_ref(),
             skin,
             &mut self.candidates,
         );
@@ -638,6 +691,10 @@ impl<L: ContactLaw> Solver<L> {
     /// last build, the boundary list when a sphere plus the probe/walls moved more than skin/2.
     fn broad_phase(&mut self, state: &mut State) -> Result<(), DemError> {
         let half = 0.5 * state.verlet.skin_m;
+        if state.verlet.dirty {
+            // The caller may have changed the cell, walls or probe.
+            Self::check_periodic(state)?;
+        }
         let (mut pair_rebuild, mut bnd_rebuild) = (state.verlet.dirty, state.verlet.dirty);
         if !state.verlet.dirty {
             let sp = &state.spheres.position_m;
@@ -716,6 +773,7 @@ impl<L: ContactLaw> Solver<L> {
         } else if self.seen_generation != state.contacts_generation {
             // First step of this solver on a restored or modified state.
             Self::check_state(state)?;
+            Self::check_periodic(state)?;
         }
         if !self.max_speed_m_s.is_finite() {
             self.max_speed_m_s = self.watchdog_speed(state);
@@ -795,6 +853,8 @@ impl<L: ContactLaw> Solver<L> {
         let law = &self.law;
         let sp = &state.spheres;
         let w_clump = &state.clumps.angular_velocity_rad_s;
+        let img = Imager::from(state.periodic.as_ref());
+        let periodic = state.periodic.is_some();
         // Active zone: contacts between two sleeping clumps (or a sleeping clump and a fixed
         // wall) are frozen: both bodies are at rest, so the overlap, normal and forces do not
         // change; only their elastic energy is re-counted.
@@ -856,9 +916,10 @@ impl<L: ContactLaw> Solver<L> {
                             continue;
                         }
                         let xi = sp.position_m[i];
-                        let xj = sp.position_m[j];
                         let (ri, rj) = (sp.radius_m[i], sp.radius_m[j]);
-                        let d = xj - xi;
+                        let d = img.delta(sp.position_m[j] - xi);
+                        // Image of j next to i (j itself without a periodic cell).
+                        let xj = if periodic { xi + d } else { sp.position_m[j] };
                         let dist2 = d.norm_squared();
                         let s = &mut st[k];
                         let active = s.flags & FLAG_ACTIVE != 0;
@@ -1003,7 +1064,7 @@ impl<L: ContactLaw> Solver<L> {
                                 )
                             }),
                             BoundaryBody::Probe => probe.map(|pr| {
-                                let q = pr.surface_point(&x);
+                                let q = pr.surface_point(&img.near(&x, &pr.tip_position_m));
                                 (q.signed_distance_m, q.normal, pr.velocity_m_s, mu_p)
                             }),
                         };
@@ -1127,6 +1188,7 @@ impl<L: ContactLaw> Solver<L> {
     fn integrate(&mut self, state: &mut State) -> ClumpChunkStats {
         let zone_on = self.params.active_zone;
         let zs = self.zone_settings(state);
+        let img = Imager::from(state.periodic.as_ref());
         let p = &self.params;
         let dt = state.time_step_s;
         let lambda = p.damping;
@@ -1183,7 +1245,7 @@ impl<L: ContactLaw> Solver<L> {
                         };
                         if zone_on && sleeping[k] {
                             let near = zs.tip.is_some_and(|tip| {
-                                probe_distance(&x[k], &tip) - ext <= zs.radius_m
+                                probe_distance(&img.near(&x[k], &tip), &tip) - ext <= zs.radius_m
                             });
                             let f_net = f + m * g;
                             if near || f_net.norm() > 2.0 * thr || t.norm() > 2.0 * thr * ext {
@@ -1244,9 +1306,9 @@ impl<L: ContactLaw> Solver<L> {
                         q[k] = q_new;
                         rot[k] = *q_new.to_rotation_matrix().matrix();
                         if zone_on {
-                            let far = zs
-                                .tip
-                                .is_none_or(|tip| probe_distance(&x[k], &tip) - ext > zs.radius_m);
+                            let far = zs.tip.is_none_or(|tip| {
+                                probe_distance(&img.near(&x[k], &tip), &tip) - ext > zs.radius_m
+                            });
                             let f_net = f + m * g;
                             let calm_now = far
                                 && v_new.norm() + w_new.norm() * ext < zs.speed_m_s
@@ -1362,6 +1424,7 @@ impl<L: ContactLaw> Solver<L> {
         let mut probe_t = V3::zeros();
         let mut wall_f = vec![V3::zeros(); state.walls.len()];
         let b = &state.boundary_contacts;
+        let img = Imager::from(state.periodic.as_ref());
         let tip = state
             .probe
             .as_ref()
@@ -1377,7 +1440,7 @@ impl<L: ContactLaw> Solver<L> {
                 BoundaryBody::Probe => {
                     let s = b.body1[k] as usize;
                     let r = state.spheres.radius_m[s];
-                    let cpt = state.spheres.position_m[s]
+                    let cpt = img.near(&state.spheres.position_m[s], &tip)
                         - (r - 0.5 * o.overlap_m) * v3(b.state[k].normal);
                     probe_f += f;
                     probe_t += (cpt - tip).cross(&f);

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::DemError;
 use crate::geometry::{Probe, Wall};
+use crate::periodic::{Imager, PeriodicCell};
 
 /// 3-vector of f64 used throughout.
 pub type V3 = Vector3<f64>;
@@ -461,6 +462,11 @@ pub struct State {
     /// Sleeping clumps of the active zone (empty unless [`crate::DemParams::active_zone`]).
     #[serde(default)]
     pub sleep: SleepState,
+    /// Lateral periodic cell (x and y), None (default) = no periodicity. Set it with
+    /// [`State::set_periodic_cell`] before creating bonds. Absent from the JSON when None, so
+    /// non-periodic checkpoints are unchanged and older checkpoints load.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub periodic: Option<PeriodicCell>,
 }
 
 /// Active-zone bookkeeping (see [`crate::DemParams::active_zone`]).
@@ -487,6 +493,22 @@ pub struct ProbeSample {
     pub tip_z_m: f64,
     /// Force of the spheres on the probe [N].
     pub force_n: [f64; 3],
+}
+
+/// A wall must be parallel to the periodic directions x and y.
+pub(crate) fn check_wall_periodic(w: &Wall, index: usize) -> Result<(), DemError> {
+    let n = w.normal.normalize();
+    if n.x.abs() > 1e-12 || n.y.abs() > 1e-12 {
+        return Err(DemError::InvalidInput {
+            what: "wall",
+            index,
+            problem: format!(
+                "normal {:?} has an x or y component, but x and y are periodic: only walls normal to z are allowed with a periodic cell (remove the side walls)",
+                [w.normal.x, w.normal.y, w.normal.z]
+            ),
+        });
+    }
+    Ok(())
 }
 
 fn finite3(v: &[f64; 3]) -> bool {
@@ -582,15 +604,47 @@ impl State {
         Ok(index as u32)
     }
 
-    /// Add a planar wall; returns its index.
+    /// Add a planar wall; returns its index. With a periodic cell the wall must be parallel to
+    /// x and y (normal along ±z).
     pub fn add_wall(&mut self, wall: Wall) -> Result<u32, DemError> {
         let index = self.walls.len();
         wall.validate(index)?;
         let mut w = wall;
         w.normal = w.normal.normalize();
+        if self.periodic.is_some() {
+            check_wall_periodic(&w, index)?;
+        }
         self.walls.push(w);
         self.verlet.dirty = true;
         Ok(index as u32)
+    }
+
+    /// Make the scene periodic along x and y with the given cell (replaces any previous cell).
+    ///
+    /// Refused if a wall is not parallel to x and y (its normal must be ±z: a side wall cannot
+    /// coexist with periodicity in its direction) or if sphere pairs are already bonded (a bond's
+    /// reference geometry uses the minimum image, so the cell must exist first). Whether the
+    /// cell is long enough for the spheres, skin and probe is checked by
+    /// [`crate::Solver::prepare`] (it must exceed 2·(2·R_max + skin) and
+    /// 2·(probe base radius + R_max + skin) along both axes).
+    pub fn set_periodic_cell(&mut self, cell: PeriodicCell) -> Result<(), DemError> {
+        cell.validate()?;
+        for (k, w) in self.walls.iter().enumerate() {
+            check_wall_periodic(w, k)?;
+        }
+        if self.contacts.bonded_count() > 0 {
+            return Err(DemError::InvalidInput {
+                what: "periodic cell",
+                index: 0,
+                problem: format!(
+                    "{} bonds already exist; set the periodic cell before State::add_bonds (bond reference geometry uses the minimum image)",
+                    self.contacts.bonded_count()
+                ),
+            });
+        }
+        self.periodic = Some(cell);
+        self.verlet.dirty = true;
+        Ok(())
     }
 
     /// Set (or replace) the probe.
@@ -609,6 +663,7 @@ impl State {
     /// different clumps; a pair already bonded is an error. Returns the number of bonds created.
     pub fn add_bonds(&mut self, bonds: &[BondSpec]) -> Result<usize, DemError> {
         let n = self.spheres.len() as u32;
+        let img = Imager::from(self.periodic.as_ref());
         let mut new: Vec<(u32, u32, ContactState, ContactOutput)> = Vec::with_capacity(bonds.len());
         for (index, b) in bonds.iter().enumerate() {
             let err = |problem: String| DemError::InvalidInput {
@@ -639,7 +694,7 @@ impl State {
             }
             let xi = self.spheres.position_m[i as usize];
             let xj = self.spheres.position_m[j as usize];
-            let d = xj - xi;
+            let d = img.delta(xj - xi);
             let dist = d.norm();
             if dist <= 0.0 {
                 return Err(err(format!("spheres {i} and {j} have the same centre")));

@@ -5,6 +5,7 @@ use nalgebra::{Matrix3, SymmetricEigen, UnitQuaternion};
 
 use crate::error::DemError;
 use crate::geometry::{Probe, Wall};
+use crate::periodic::PeriodicCell;
 use crate::state::{BondSpec, ClumpSpec, State, V3};
 
 /// Mass, centre of mass and principal inertia of a union of *disjoint* spheres of density ρ
@@ -63,6 +64,9 @@ pub struct BedSpec {
     pub probe_speed_m_s: f64,
     /// Seed of the jitter.
     pub seed: u64,
+    /// Lateral periodic cell of periods (sites_x · spacing, sites_y · spacing) instead of the
+    /// four side walls, with the seam pairs bonded like interior ones (default false).
+    pub periodic_xy: bool,
 }
 
 impl Default for BedSpec {
@@ -77,6 +81,7 @@ impl Default for BedSpec {
             probe_radius_m: 3e-4,
             probe_speed_m_s: 1.0,
             seed: 1,
+            periodic_xy: false,
         }
     }
 }
@@ -91,8 +96,9 @@ fn splitmix(state: &mut u64) -> f64 {
 }
 
 /// A bed of clumps (2×2 spheres each) on a jittered cubic lattice inside a box (bottom and four
-/// side walls), every touching pair of different clumps bonded force-free, the probe tip just
-/// above the centre of the top surface. Returns the state and the number of bonds.
+/// side walls, or bottom wall and a lateral periodic cell with [`BedSpec::periodic_xy`]), every
+/// touching pair of different clumps bonded force-free, the probe tip just above the centre of
+/// the top surface. Returns the state and the number of bonds.
 pub fn bonded_bed(spec: &BedSpec) -> Result<(State, usize), DemError> {
     let [nx, ny, nz] = spec.sites;
     let r = spec.radius_m;
@@ -128,14 +134,21 @@ pub fn bonded_bed(spec: &BedSpec) -> Result<(State, usize), DemError> {
     let lz = (nz as f64 - 1.0) * a + 2.0 * r;
     let pad = 0.02 * r;
     state.add_wall(Wall::fixed([0.0, 0.0, -pad], [0.0, 0.0, 1.0]))?;
-    state.add_wall(Wall::fixed([-pad, 0.0, 0.0], [1.0, 0.0, 0.0]))?;
-    state.add_wall(Wall::fixed([lx + pad, 0.0, 0.0], [-1.0, 0.0, 0.0]))?;
-    state.add_wall(Wall::fixed([0.0, -pad, 0.0], [0.0, 1.0, 0.0]))?;
-    state.add_wall(Wall::fixed([0.0, ly + pad, 0.0], [0.0, -1.0, 0.0]))?;
+    if spec.periodic_xy {
+        state.set_periodic_cell(PeriodicCell::new(
+            [nx as f64 * a, ny as f64 * a],
+            [r - 0.5 * a, r - 0.5 * a],
+        )?)?;
+    } else {
+        state.add_wall(Wall::fixed([-pad, 0.0, 0.0], [1.0, 0.0, 0.0]))?;
+        state.add_wall(Wall::fixed([lx + pad, 0.0, 0.0], [-1.0, 0.0, 0.0]))?;
+        state.add_wall(Wall::fixed([0.0, -pad, 0.0], [0.0, 1.0, 0.0]))?;
+        state.add_wall(Wall::fixed([0.0, ly + pad, 0.0], [0.0, -1.0, 0.0]))?;
+    }
     // Bonds: all pairs of different clumps closer than 1.01 (R1 + R2), found with the grid.
     let sp = &state.spheres;
     let mut grid = crate::broadphase::CellGrid::default();
-    grid.build(&sp.position_m, 2.0 * r * 1.05);
+    grid.build_periodic(&sp.position_m, 2.0 * r * 1.05, state.periodic.as_ref());
     let mut pairs = Vec::new();
     grid.candidate_pairs(
         &sp.position_m,
