@@ -435,10 +435,17 @@ fn sweep_reuses_the_cached_packing() {
     let rows = s["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 2);
     for (row, run) in rows.iter().zip(s["runs"].as_array().unwrap()) {
+        assert_eq!(row["status"], "ok", "{row}");
         assert_eq!(row["packing_reused"], true, "{row}");
         assert_eq!(stage(run, "packing")["key"], packing_key);
         assert!(row["mean_force_n"].as_f64().unwrap().is_finite());
     }
+    // The shared stages (source → packing) were resolved once, from the cache.
+    let shared = s["shared_stages"].as_array().unwrap();
+    let last_shared = shared.last().unwrap();
+    assert_eq!(last_shared["stage"], "packing");
+    assert_eq!(last_shared["action"], "reused");
+    assert_eq!(last_shared["key"], packing_key);
     // σ = 1e6 Pa is the default: that variant is the first run's dem, reused from the cache.
     assert_eq!(rows[1]["dem_reused"], true);
     assert_eq!(stage(&s["runs"][1], "dem")["key"], dem_default);
@@ -449,6 +456,333 @@ fn sweep_reuses_the_cached_packing() {
         "{table}"
     );
     assert_eq!(table.lines().count(), 3);
+}
+
+/// Runs `snowpen sweep` on `r`'s run directory with rayon's global pool fixed at 2 threads
+/// (so `--jobs 1` runs one variant on 2 threads, `--jobs 2` two variants on 1 thread each).
+fn sweep(r: &Run, args: &[&str]) -> Output {
+    Command::new(BIN)
+        .arg("--workdir")
+        .arg(r.workdir())
+        .args(["--json", "sweep"])
+        .args(args)
+        .env("RAYON_NUM_THREADS", "2")
+        .stdin(std::process::Stdio::null())
+        .output()
+        .unwrap()
+}
+
+const SWEEP_SETS: [&str; 4] = [
+    "--set",
+    "dem.friction=0.1,0.4",
+    "--set",
+    "dem.cohesion_pa=1e5,1e7",
+];
+
+#[test]
+fn parallel_sweep_gives_the_same_bits_as_a_sequential_one() {
+    let mut summaries = Vec::new();
+    let mut runs = Vec::new(); // keeps the run directories until the comparison
+    for jobs in ["1", "2"] {
+        let r = Run::new();
+        let first = r.run(&[]);
+        let mut args = SWEEP_SETS.to_vec();
+        args.extend(["--jobs", jobs]);
+        let s = parse(&sweep(&r, &args));
+        assert_eq!(s["jobs"].as_u64().unwrap().to_string(), jobs);
+        assert_eq!(s["threads_per_job"], if jobs == "1" { 2 } else { 1 });
+        assert_eq!(s["failed"], 0);
+        // The packing of the run is a cache hit, resolved once for all variants.
+        let pk = s["shared_stages"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|x| x["stage"] == "packing")
+            .expect("packing is shared");
+        assert_eq!(pk["action"], "reused");
+        assert_eq!(pk["key"], stage(&first, "packing")["key"]);
+        // The sweep computed each variant's DEM (none was cached) and left no temporaries.
+        let rows = s["rows"].as_array().unwrap();
+        assert_eq!(rows.len(), 4);
+        for row in rows {
+            assert_eq!(
+                (&row["status"], &row["dem_reused"]),
+                (&"ok".into(), &false.into())
+            );
+            assert_eq!(row["packing_reused"], true);
+        }
+        for sub in ["stages/dem", "stages/post", "sweeps"] {
+            let tmp: Vec<_> = std::fs::read_dir(r.workdir().join(sub))
+                .unwrap()
+                .filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(".tmp-") || n.starts_with(".trash-"))
+                .collect();
+            assert!(tmp.is_empty(), "{sub}: {tmp:?}");
+        }
+        // Rows are in variant order (last --set fastest), whatever order they finished in.
+        let order: Vec<(String, String)> = rows
+            .iter()
+            .map(|r| {
+                (
+                    r["overrides"][0][1].as_str().unwrap().to_string(),
+                    r["overrides"][1][1].as_str().unwrap().to_string(),
+                )
+            })
+            .collect();
+        assert_eq!(
+            order,
+            [
+                ("0.1", "100000.0"),
+                ("0.1", "10000000.0"),
+                ("0.4", "100000.0"),
+                ("0.4", "10000000.0")
+            ]
+            .map(|(a, b)| (a.to_string(), b.to_string()))
+        );
+        let table = std::fs::read_to_string(s["files"][0].as_str().unwrap()).unwrap();
+        assert!(
+            table.starts_with("dem.friction,dem.cohesion_pa,mean_force_N,"),
+            "{table}"
+        );
+        assert_eq!(table.lines().count(), 5);
+        summaries.push(s);
+        runs.push(r);
+    }
+    let (seq, par) = (&summaries[0], &summaries[1]);
+    for (a, b) in seq["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(par["rows"].as_array().unwrap())
+    {
+        for k in [
+            "mean_force_n",
+            "std_force_n",
+            "peak_force_n",
+            "broken_bonds",
+        ] {
+            assert_eq!(a[k], b[k], "{k} differs between --jobs 1 and 2: {a} vs {b}");
+        }
+        let (da, db) = (
+            Path::new(a["dem_dir"].as_str().unwrap()),
+            Path::new(b["dem_dir"].as_str().unwrap()),
+        );
+        assert_eq!(da.file_name(), db.file_name(), "same dem key");
+        for f in [
+            "probe_force_binned.csv",
+            "probe_force.bin",
+            "broken_bonds.csv",
+        ] {
+            let (x, y) = (
+                std::fs::read(da.join(f)).unwrap(),
+                std::fs::read(db.join(f)).unwrap(),
+            );
+            assert!(!x.is_empty());
+            assert!(
+                x == y,
+                "{f} differs between --jobs 1 and --jobs 2 ({})",
+                a["overrides"]
+            );
+        }
+    }
+    // The variants differ from each other (the comparison above is not vacuous).
+    let means: Vec<f64> = seq["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["mean_force_n"].as_f64().unwrap())
+        .collect();
+    assert!(means[0] != means[1] && means[0] != means[2], "{means:?}");
+}
+
+#[test]
+fn sweep_reports_an_invalid_variant_and_finishes_the_others() {
+    let r = Run::new();
+    r.run(&[]);
+    let out = sweep(&r, &["--set", "dem.friction=-1,0.3", "--jobs", "2"]);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "a failed variant fails the sweep"
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("sweep variant #1 (dem.friction=-1) failed")
+            && err.contains("friction")
+            && !err.contains("panicked"),
+        "{err}"
+    );
+    assert!(!err.contains("variant #2"), "{err}");
+    let s: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(s["failed"], 1);
+    let rows = s["rows"].as_array().unwrap();
+    assert_eq!(rows[0]["status"], "failed");
+    assert!(
+        rows[0]["error"].as_str().unwrap().contains("friction"),
+        "{}",
+        rows[0]
+    );
+    assert!(s["runs"][0].is_null());
+    assert_eq!(rows[1]["status"], "ok");
+    assert!(rows[1]["mean_force_n"].as_f64().unwrap() > 0.0);
+    let table = std::fs::read_to_string(s["files"][0].as_str().unwrap()).unwrap();
+    let lines: Vec<&str> = table.lines().collect();
+    assert_eq!(lines.len(), 3, "{table}");
+    assert!(
+        lines[1].starts_with("-1,,,,,") && lines[1].contains(",failed,"),
+        "{table}"
+    );
+    assert!(
+        lines[2].starts_with("0.3,") && lines[2].contains(",ok,"),
+        "{table}"
+    );
+
+    // Every variant invalid (a mistyped key): a plain error, nothing run.
+    let out = sweep(&r, &["--set", "dem.fricton=0.1,0.2"]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("no variant of the sweep is valid") && err.contains("`fricton`"),
+        "{err}"
+    );
+}
+
+#[test]
+fn ctrl_c_stops_a_parallel_sweep_with_nothing_half_written() {
+    let r = Run::new();
+    r.run(&[]);
+    let dem_dir = r.workdir().join("stages").join("dem");
+    let committed = || -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(&dem_dir)
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| !n.starts_with('.'))
+            .collect();
+        v.sort();
+        v
+    };
+    let before = committed();
+    let args = ["sweep", "--jobs", "2", "--set", "dem.friction=0.15,0.35"];
+    let mut child = Command::new(BIN)
+        .arg("--workdir")
+        .arg(r.workdir())
+        .args(args)
+        .env("RAYON_NUM_THREADS", "2")
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    let mut interrupted = false;
+    while child.try_wait().unwrap().is_none() {
+        let running = std::fs::read_dir(&dem_dir)
+            .map(|rd| {
+                rd.filter_map(|e| e.ok())
+                    .filter(|e| e.file_name().to_string_lossy().starts_with(".tmp-"))
+                    .count()
+            })
+            .unwrap_or(0);
+        if running == 2 {
+            let ok = Command::new("kill")
+                .args(["-INT", &child.id().to_string()])
+                .status()
+                .unwrap();
+            assert!(ok.success());
+            interrupted = true;
+            break;
+        }
+        assert!(t0.elapsed().as_secs() < 60, "the variants did not start");
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    let status = child.wait().unwrap();
+    if !interrupted {
+        eprintln!("the sweep finished before both variants were seen running");
+        return;
+    }
+    assert_eq!(status.code(), Some(130), "{status}");
+    // Neither variant committed a half-written output, and no sweep summary was published.
+    assert_eq!(committed(), before);
+    let published: Vec<_> = std::fs::read_dir(r.workdir().join("sweeps"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| !e.file_name().to_string_lossy().starts_with('.'))
+        .collect();
+    assert!(published.is_empty(), "{published:?}");
+    // Rerunning completes both variants and cleans the leftovers.
+    let s = parse(&sweep(&r, &args[1..]));
+    assert_eq!(s["failed"], 0);
+    assert_eq!(committed().len(), before.len() + 2);
+    let cleaned = s["runs"][0]["cleaned_leftovers"].as_array().unwrap();
+    assert!(
+        !cleaned.is_empty(),
+        "the interrupted variants' temporaries were removed"
+    );
+    let left: Vec<_> = std::fs::read_dir(&dem_dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with(".tmp-"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}
+
+#[test]
+fn smp_inputs_with_the_same_stem_get_distinct_outputs() {
+    let dir = tempfile::tempdir().unwrap();
+    // Three different profiles named S1 (two directories, two extensions).
+    let inputs = ["a/S1.csv", "b/S1.csv", "S1.txt"];
+    let mut forces = Vec::new();
+    for (k, rel) in inputs.iter().enumerate() {
+        let path = dir.path().join(rel);
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        let mut text = String::from("distance_mm,force_N\n");
+        let mut f = Vec::new();
+        for i in 0..1500 {
+            let x = i as f64 * 0.004;
+            let y = 0.1 * (k + 1) as f64 + 0.05 * ((i * (7 + k)) % 13) as f64;
+            text.push_str(&format!("{x},{y}\n"));
+            f.push(y);
+        }
+        std::fs::write(&path, text).unwrap();
+        forces.push(f);
+    }
+    let out_dir = dir.path().join("out");
+    let out = Command::new(BIN)
+        .args(["--json", "smp"])
+        .args(inputs.iter().map(|r| dir.path().join(r)))
+        .arg("--out")
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    let lines: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!("{e}: {}", String::from_utf8_lossy(&out.stderr));
+    });
+    assert!(out.status.success(), "{lines}");
+    let names: Vec<&str> = lines
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| l["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["S1", "S1-2", "S1-3"]);
+    for (name, f) in names.iter().zip(&forces) {
+        // Each input's samples went to its own file (parse back and compare).
+        let text = std::fs::read_to_string(out_dir.join(format!("{name}_samples.csv"))).unwrap();
+        let back: Vec<f64> = text
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+            .collect();
+        assert_eq!(&back, f, "{name}");
+        for suffix in ["shotnoise.csv", "P2015.csv", "CR2020.csv"] {
+            assert!(
+                out_dir.join(format!("{name}_{suffix}")).exists(),
+                "{name}_{suffix}"
+            );
+        }
+    }
 }
 
 #[test]

@@ -5,12 +5,17 @@
 //! ```text
 //! <workdir>/stages/<stage>/<key>/manifest.json     one finished computation of a stage
 //! <workdir>/stages/<stage>/<key>/<artifact files>
-//! <workdir>/stages/<stage>/.tmp-<key>-<pid>/       being written (ignored, cleaned when stale)
+//! <workdir>/stages/<stage>/.tmp-<key>-<seq>-<pid>/ being written (ignored, cleaned when stale)
 //! <workdir>/stages/<stage>/.partial-<key>/         checkpoints of an unfinished run of <key>
 //! ```
 //! `<key>` = first 16 hex digits of blake3(stage name, [`Stage::version`], canonical parameters,
 //! input stage keys). A stage is reused only if its manifest matches and every output file's
 //! blake3 digest verifies; otherwise it is recomputed and the reasons are returned to the user.
+//!
+//! Concurrency: temporary names carry a per-process sequence number before the pid
+//! ([`unique_suffix`]), so threads of one process (a parallel sweep) never share one; and
+//! [`Cache::ensure`] holds an in-process lock per output directory, so two threads asking for the
+//! same key compute it once (the second one reuses it). Different keys run fully in parallel.
 
 use crate::config::{canonical_string, diff_params};
 use crate::interrupt;
@@ -20,7 +25,47 @@ use serde_json::Value;
 use snowpen_core::Progress;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
+
+static SEQUENCE: AtomicU64 = AtomicU64::new(0);
+
+/// `<seq>-<pid>`: a suffix for temporary names that is unique among the threads of this
+/// process and between processes. The pid comes last, where [`Cache::clean_leftovers`] reads it.
+pub fn unique_suffix() -> String {
+    let seq = SEQUENCE.fetch_add(1, Ordering::Relaxed);
+    format!("{seq}-{}", std::process::id())
+}
+
+/// In-process locks, one per stage output directory (see [`Cache::ensure`]).
+static KEY_LOCKS: Mutex<BTreeMap<PathBuf, Arc<Mutex<()>>>> = Mutex::new(BTreeMap::new());
+
+fn key_lock(dir: &Path) -> Arc<Mutex<()>> {
+    let mut map = KEY_LOCKS.lock().unwrap_or_else(|p| p.into_inner());
+    map.entry(dir.to_path_buf()).or_default().clone()
+}
+
+/// Number of stages being computed right now in this process (for the peak-memory figure).
+static COMPUTING: AtomicUsize = AtomicUsize::new(0);
+
+/// Counts one computing stage while alive; the first one resets the peak-memory counter.
+struct ComputingGuard;
+
+impl ComputingGuard {
+    fn enter() -> Self {
+        if COMPUTING.fetch_add(1, Ordering::SeqCst) == 0 {
+            reset_peak_memory();
+        }
+        ComputingGuard
+    }
+}
+
+impl Drop for ComputingGuard {
+    fn drop(&mut self) {
+        COMPUTING.fetch_sub(1, Ordering::SeqCst);
+    }
+}
 
 /// Version of this tool, recorded in every manifest.
 pub const TOOL_VERSION: &str = env!("CARGO_PKG_VERSION");
@@ -91,6 +136,8 @@ pub struct Manifest {
     /// Wall time of the computation [s].
     pub wall_time_s: f64,
     /// Peak resident memory of the process during the stage [bytes] (Linux VmHWM), if known.
+    /// When stages run concurrently (a parallel sweep) it is the process peak since the first of
+    /// them started, so it includes the others.
     pub peak_memory_bytes: Option<u64>,
     /// Version of snowpen that wrote it.
     pub tool_version: String,
@@ -325,6 +372,9 @@ impl Cache {
 
     /// Returns the cached output of `stage` if fresh, otherwise computes it (atomically) and
     /// returns why. `force` recomputes even a fresh output.
+    ///
+    /// Threads of one process asking for the same key are serialised: the first computes, the
+    /// others then find it fresh.
     pub fn ensure(
         &self,
         stage: &dyn Stage,
@@ -332,6 +382,8 @@ impl Cache {
         progress: &dyn Progress,
         force: bool,
     ) -> Result<Outcome> {
+        let lock = key_lock(&self.stage_dir(stage.name()).join(Self::key(stage, inputs)));
+        let _held = lock.lock().unwrap_or_else(|p| p.into_inner());
         let mut reasons = match self.check(stage, inputs)? {
             Freshness::Fresh(resolved) if !force => {
                 return Ok(Outcome {
@@ -363,8 +415,8 @@ impl Cache {
         let sdir = self.stage_dir(stage.name());
         std::fs::create_dir_all(&sdir)
             .with_context(|| format!("cannot create {}", sdir.display()))?;
-        let pid = std::process::id();
-        let tmp = sdir.join(format!(".tmp-{key}-{pid}"));
+        let suffix = unique_suffix();
+        let tmp = sdir.join(format!(".tmp-{key}-{suffix}"));
         let scratch = sdir.join(format!(".partial-{key}"));
         let final_dir = sdir.join(&key);
         if tmp.exists() {
@@ -376,7 +428,7 @@ impl Cache {
         std::fs::create_dir_all(&scratch)
             .with_context(|| format!("cannot create {}", scratch.display()))?;
 
-        reset_peak_memory();
+        let computing = ComputingGuard::enter();
         let t0 = Instant::now();
         let ctx = StageContext {
             out_dir: &tmp,
@@ -392,6 +444,7 @@ impl Cache {
         };
         let wall_time_s = t0.elapsed().as_secs_f64();
         let peak_memory_bytes = peak_memory_bytes();
+        drop(computing);
 
         let mut outputs = BTreeMap::new();
         for rel in list_files(&tmp)? {
@@ -441,7 +494,7 @@ impl Cache {
 
         interrupt::critical(|| -> Result<()> {
             if final_dir.exists() {
-                let trash = sdir.join(format!(".trash-{key}-{pid}"));
+                let trash = sdir.join(format!(".trash-{key}-{suffix}"));
                 std::fs::rename(&final_dir, &trash).with_context(|| {
                     format!("cannot move stale {} out of the way", final_dir.display())
                 })?;
@@ -552,7 +605,7 @@ fn file_record(path: &Path) -> Result<FileRecord> {
 /// Writes a file atomically (temporary sibling, fsync, rename) so readers see old or new bytes.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     use std::io::Write;
-    let tmp = path.with_extension(format!("part-{}", std::process::id()));
+    let tmp = path.with_extension(format!("part-{}", unique_suffix()));
     {
         let mut f = std::fs::File::create(&tmp)
             .with_context(|| format!("cannot create {}", tmp.display()))?;
@@ -668,6 +721,8 @@ mod tests {
         version: u32,
         value: f64,
         runs: AtomicUsize,
+        /// Time each run takes (to make concurrent runs overlap).
+        delay: std::time::Duration,
     }
 
     impl Toy {
@@ -677,6 +732,7 @@ mod tests {
                 version: 1,
                 value,
                 runs: AtomicUsize::new(0),
+                delay: std::time::Duration::ZERO,
             }
         }
     }
@@ -693,6 +749,7 @@ mod tests {
         }
         fn run(&self, inputs: &[Resolved], ctx: &StageContext) -> Result<Value> {
             self.runs.fetch_add(1, Ordering::SeqCst);
+            std::thread::sleep(self.delay);
             let mut total = self.value * 2.0;
             for r in inputs {
                 let t: f64 = std::fs::read_to_string(r.file("out.txt"))?.trim().parse()?;
@@ -928,6 +985,67 @@ mod tests {
             .filter(|n| !n.starts_with(".partial-"))
             .collect();
         assert!(left.is_empty(), "{left:?}");
+    }
+
+    /// A parallel sweep: threads of one process asking for the same key compute it once; other
+    /// keys are computed concurrently; no temporary name is shared and nothing is left behind.
+    #[test]
+    fn concurrent_ensures_compute_each_key_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let (cache, _) = Cache::open(dir.path()).unwrap();
+        let delay = std::time::Duration::from_millis(50);
+        let same = Toy {
+            delay,
+            ..Toy::new("dem", 3.0)
+        };
+        let others: Vec<Toy> = (0..4)
+            .map(|i| Toy {
+                delay,
+                ..Toy::new("dem", 10.0 + i as f64)
+            })
+            .collect();
+        let (cache, same) = (&cache, &same);
+        let outcomes: Vec<Outcome> = std::thread::scope(|s| {
+            let mut handles = Vec::new();
+            for _ in 0..4 {
+                handles.push(s.spawn(move || cache.ensure(same, &[], &NoProgress, false).unwrap()));
+            }
+            for t in &others {
+                handles.push(s.spawn(move || cache.ensure(t, &[], &NoProgress, false).unwrap()));
+            }
+            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        assert_eq!(runs(same), 1, "one key, four threads: computed once");
+        let computed = outcomes[..4]
+            .iter()
+            .filter(|o| o.action == Action::Computed)
+            .count();
+        assert_eq!(computed, 1, "the other three reused it");
+        for (t, o) in others.iter().zip(&outcomes[4..]) {
+            assert_eq!((runs(t), o.action), (1, Action::Computed));
+            let text = std::fs::read_to_string(o.resolved.file("out.txt")).unwrap();
+            assert_eq!(text, format!("{}\n", t.value * 2.0));
+        }
+        let names: Vec<String> = std::fs::read_dir(cache.stage_dir("dem"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| !n.starts_with(".partial-"))
+            .collect();
+        assert_eq!(names.len(), 5, "{names:?}");
+        assert!(names.iter().all(|n| !n.starts_with('.')), "{names:?}");
+        // Temporary-name suffixes differ between threads and end with the pid.
+        let suffixes: Vec<String> = std::thread::scope(|s| {
+            let hs: Vec<_> = (0..4)
+                .map(|_| s.spawn(|| (0..100).map(|_| unique_suffix()).collect::<Vec<_>>()))
+                .collect();
+            hs.into_iter().flat_map(|h| h.join().unwrap()).collect()
+        });
+        let distinct: std::collections::BTreeSet<&String> = suffixes.iter().collect();
+        assert_eq!(distinct.len(), 400);
+        let pid = std::process::id().to_string();
+        assert!(suffixes
+            .iter()
+            .all(|x| x.rsplit('-').next() == Some(pid.as_str())));
     }
 
     #[test]

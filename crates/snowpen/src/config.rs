@@ -218,13 +218,14 @@ pub fn parse_value(text: &str) -> toml::Value {
     }
 }
 
-/// Splits a sweep assignment `section.key=v1,v2,v3` into one value per variant.
+/// Splits a sweep assignment `section.key=v1,v2,v3` into one value per variant. Commas inside
+/// brackets, braces or quotes do not split (`synth.shape_zyx_vox=[32,32,32],[64,64,64]`).
 pub fn parse_sweep(assignment: &str) -> Result<(String, Vec<toml::Value>)> {
     let (path, values) = assignment.split_once('=').ok_or_else(|| {
         anyhow!("--set `{assignment}`: expected section.key=v1,v2,… (e.g. dem.cohesion_pa=1e5,1e6)")
     })?;
-    let vals: Vec<toml::Value> = values
-        .split(',')
+    let vals: Vec<toml::Value> = split_top_level(values)
+        .into_iter()
         .map(str::trim)
         .filter(|s| !s.is_empty())
         .map(parse_value)
@@ -233,6 +234,28 @@ pub fn parse_sweep(assignment: &str) -> Result<(String, Vec<toml::Value>)> {
         bail!("--set `{assignment}`: no values after `=`");
     }
     Ok((path.trim().to_string(), vals))
+}
+
+/// Splits at commas that are not inside `[…]`, `{…}` or a quoted string.
+fn split_top_level(text: &str) -> Vec<&str> {
+    let mut parts = Vec::new();
+    let (mut depth, mut quote, mut start) = (0i32, None::<char>, 0);
+    for (i, c) in text.char_indices() {
+        match (quote, c) {
+            (Some(q), c) if c == q => quote = None,
+            (Some(_), _) => {}
+            (None, '"' | '\'') => quote = Some(c),
+            (None, '[' | '{') => depth += 1,
+            (None, ']' | '}') => depth -= 1,
+            (None, ',') if depth <= 0 => {
+                parts.push(&text[start..i]);
+                start = i + 1;
+            }
+            _ => {}
+        }
+    }
+    parts.push(&text[start..]);
+    parts
 }
 
 /// Serialises parameters to JSON with object keys sorted recursively (the cache-key form).
@@ -473,6 +496,19 @@ mod tests {
             ]
         );
         assert!(parse_sweep("dem.cohesion_pa=").is_err());
+        // Arrays and quoted strings keep their commas.
+        let (_, v) = parse_sweep("synth.shape_zyx_vox=[32, 32,32],[64,64,64]").unwrap();
+        assert_eq!(v.len(), 2);
+        assert_eq!(v[1], parse_value("[64,64,64]"));
+        assert_eq!(v[0].as_array().unwrap().len(), 3);
+        let (_, v) = parse_sweep(r#"x.s="a,b",c"#).unwrap();
+        assert_eq!(
+            v,
+            vec![
+                toml::Value::String("a,b".into()),
+                toml::Value::String("c".into())
+            ]
+        );
     }
 
     #[test]

@@ -78,10 +78,18 @@ enum Command {
     },
     /// Run variants on the cached packing: `--set dem.cohesion_pa=1e5,1e6,1e7 --set dem.friction=0.1,0.4`
     /// (cartesian product), with the last run's configuration; writes a summary table and overlay plot.
+    ///
+    /// The stages all variants share (a `dem.*` sweep: up to the packing) run once; then the
+    /// variants run `--jobs` at a time, each with cores/jobs threads. Exit status 1 if any
+    /// variant failed (the others still finish).
     Sweep {
         /// A swept parameter with its comma-separated values (repeatable).
         #[arg(long = "set", value_name = "SECTION.KEY=V1,V2,…", required = true)]
         set: Vec<String>,
+        /// Variants run at once (default: min(variants, cores); cores from RAYON_NUM_THREADS or
+        /// the machine). Results do not depend on it.
+        #[arg(long, short, value_name = "N")]
+        jobs: Option<usize>,
     },
     /// Run the penetration on an external packing (CSV form: spheres `x_m,y_m,z_m,r_m,clump`,
     /// bonds `clump_a,clump_b,area_m2`), then the SMP analysis of the simulated curve.
@@ -104,7 +112,8 @@ enum Command {
     /// Analyse SMP profiles (`.pnt`, or a `distance_mm,force_N` CSV such as a simulated curve):
     /// samples, shot-noise, P2015 and CR2020 CSVs and a plot per file.
     Smp {
-        /// Input files.
+        /// Input files. Outputs are named `<stem>_…`; an input whose stem an earlier input
+        /// already took gets `<stem>-2_…`, `<stem>-3_…` (first free number, in order).
         #[arg(required = true)]
         files: Vec<PathBuf>,
         /// Output directory.
@@ -226,6 +235,7 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
                 until: Some(name),
                 force,
                 quiet: cli.quiet,
+                ..Default::default()
             })?;
             print_summary(cli, &summary)?;
             Ok(ExitCode::SUCCESS)
@@ -259,17 +269,39 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Sweep { set } => {
+        Command::Sweep { set, jobs } => {
             let wd = workdir(cli, "snowpen-run");
             let record = RunRecord::load(&wd)?;
             let config = Config::from_toml_str(&record.config_toml)?;
-            let summary = snowpen::commands::sweep(&config, &record.source, &wd, set, cli.quiet)?;
+            let opts = snowpen::commands::SweepOptions {
+                jobs: *jobs,
+                quiet: cli.quiet,
+            };
+            let summary = snowpen::commands::sweep(&config, &record.source, &wd, set, &opts)?;
             if cli.json {
                 println!("{}", serde_json::to_string_pretty(&summary)?);
             } else if !cli.quiet {
                 print!("{}", snowpen::commands::format_sweep(&summary));
             }
-            Ok(ExitCode::SUCCESS)
+            for r in &summary.rows {
+                if let Some(e) = &r.error {
+                    let name: Vec<String> = r
+                        .overrides
+                        .iter()
+                        .map(|(k, v)| format!("{k}={v}"))
+                        .collect();
+                    eprintln!(
+                        "error: sweep variant #{} ({}) failed: {e}",
+                        r.variant,
+                        name.join(" ")
+                    );
+                }
+            }
+            Ok(if summary.failed > 0 {
+                ExitCode::FAILURE
+            } else {
+                ExitCode::SUCCESS
+            })
         }
         Command::Penetrate {
             spheres,
@@ -308,7 +340,8 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
                                 r["sample_count"],
                                 r["length_mm"].as_f64().unwrap_or(f64::NAN),
                                 r["shot_noise_windows"],
-                                out.display()
+                                out.join(format!("{}_*", l["name"].as_str().unwrap_or("?")))
+                                    .display()
                             );
                         }
                     } else {
@@ -369,6 +402,7 @@ fn run_chain(
         until,
         force,
         quiet: cli.quiet,
+        ..Default::default()
     })?;
     print_summary(cli, &summary)?;
     Ok(ExitCode::SUCCESS)

@@ -167,6 +167,19 @@ pub struct RunOptions {
     pub force: Option<String>,
     /// Hide progress bars.
     pub quiet: bool,
+    /// Draw the bars in this shared set (several runs at once), each prefixed with `label`.
+    pub bars: Option<SharedBars>,
+    /// Leave `<workdir>/results/` alone (a sweep's variants are not "the" run of `run.json`).
+    pub skip_result_links: bool,
+}
+
+/// Progress bars shared by concurrent runs (a parallel sweep): one bar per running stage.
+#[derive(Debug, Clone)]
+pub struct SharedBars {
+    /// The set the bars are drawn in.
+    pub multi: indicatif::MultiProgress,
+    /// Prefix naming the run (e.g. `#3`).
+    pub label: String,
 }
 
 /// A configured chain on a run directory.
@@ -230,6 +243,18 @@ impl Pipeline {
 
     /// Runs the chain through the cache.
     pub fn run(&self, opts: &RunOptions) -> Result<RunSummary> {
+        Ok(self.run_with(opts, &[])?.0)
+    }
+
+    /// Runs the chain through the cache, taking any stage whose (name, key) is among `known`
+    /// as already resolved (outcomes of this process, verified moments ago: they are neither
+    /// verified nor computed again, and are reported with their original action). Returns the
+    /// summary and the outcome of every stage of the chain run.
+    pub fn run_with(
+        &self,
+        opts: &RunOptions,
+        known: &[Outcome],
+    ) -> Result<(RunSummary, Vec<Outcome>)> {
         let t0 = std::time::Instant::now();
         let built = self.build()?;
         if let Some(u) = &opts.until {
@@ -246,21 +271,43 @@ impl Pipeline {
         }
         let mut done: BTreeMap<&str, Resolved> = BTreeMap::new();
         let mut reports = Vec::new();
+        let mut outcomes = Vec::new();
         let first = built.first().map(|(s, _)| s.name).unwrap_or("import");
         for (step, stage) in &built {
             let inputs = resolve_inputs(step, first, &done)?;
-            let bar = BarProgress::new(step.name, opts.quiet);
             let force = opts.force.as_deref() == Some(step.name);
-            let outcome = self.cache.ensure(stage.as_ref(), &inputs, &bar, force)?;
-            bar.finish();
-            link_result(&self.workdir, &outcome.resolved)?;
+            let key = Cache::key(stage.as_ref(), &inputs);
+            let seen = known
+                .iter()
+                .find(|o| o.resolved.stage == step.name && o.resolved.key == key);
+            let outcome = match seen {
+                Some(o) if !force => o.clone(),
+                _ => {
+                    let bar = match &opts.bars {
+                        Some(b) => BarProgress::in_set(
+                            &b.multi,
+                            &format!("{} {}", b.label, step.name),
+                            step.name,
+                            opts.quiet,
+                        ),
+                        None => BarProgress::new(step.name, opts.quiet),
+                    };
+                    let outcome = self.cache.ensure(stage.as_ref(), &inputs, &bar, force);
+                    bar.finish();
+                    outcome?
+                }
+            };
+            if !opts.skip_result_links {
+                link_result(&self.workdir, &outcome.resolved)?;
+            }
             reports.push(StageReport::from_outcome(&outcome));
-            done.insert(step.name, outcome.resolved);
+            done.insert(step.name, outcome.resolved.clone());
+            outcomes.push(outcome);
             if opts.until.as_deref() == Some(step.name) {
                 break;
             }
         }
-        Ok(RunSummary {
+        let summary = RunSummary {
             workdir: self.workdir.clone(),
             stages: reports,
             not_available: if opts.until.is_some() {
@@ -270,7 +317,8 @@ impl Pipeline {
             },
             cleaned_leftovers: self.cleaned.clone(),
             total_wall_time_s: t0.elapsed().as_secs_f64(),
-        })
+        };
+        Ok((summary, outcomes))
     }
 
     /// Freshness of every stage of the chain, without computing anything.
@@ -334,7 +382,7 @@ pub fn link_result(workdir: &Path, r: &Resolved) -> Result<()> {
     let target = Path::new("..").join("stages").join(&r.stage).join(&r.key);
     #[cfg(unix)]
     {
-        let tmp = results.join(format!(".{}-{}", r.stage, std::process::id()));
+        let tmp = results.join(format!(".{}-{}", r.stage, crate::cache::unique_suffix()));
         let _ = std::fs::remove_file(&tmp);
         std::os::unix::fs::symlink(&target, &tmp)
             .with_context(|| format!("cannot create link {}", tmp.display()))?;

@@ -3,7 +3,7 @@
 //! Bars draw on stderr and only when it is a terminal (indicatif hides them otherwise), so logs
 //! and pipes stay clean; `--quiet` hides them always.
 
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use snowpen_core::Progress;
 
 /// One progress bar per stage, showing the current phase, position and ETA.
@@ -21,14 +21,30 @@ impl BarProgress {
             ProgressDrawTarget::stderr()
         };
         let bar = ProgressBar::with_draw_target(Some(0), target);
-        bar.set_style(
-            ProgressStyle::with_template(
-                "{prefix:>8} {msg:<24} [{bar:30}] {percent:>3}% {elapsed_precise} ETA {eta}",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
+        Self::styled(bar, stage, stage, 8)
+    }
+
+    /// A bar for `stage` drawn in a shared set (one line per concurrently running stage),
+    /// prefixed with `label`; hidden when `quiet` (or when the set is hidden).
+    pub fn in_set(multi: &MultiProgress, label: &str, stage: &str, quiet: bool) -> Self {
+        let bar = if quiet {
+            ProgressBar::hidden()
+        } else {
+            multi.add(ProgressBar::new(0))
+        };
+        Self::styled(bar, label, stage, 16)
+    }
+
+    fn styled(bar: ProgressBar, label: &str, stage: &str, width: usize) -> Self {
+        let template = format!(
+            "{{prefix:>{width}}} {{msg:<24}} [{{bar:30}}] {{percent:>3}}% {{elapsed_precise}} ETA {{eta}}"
         );
-        bar.set_prefix(stage.to_string());
+        bar.set_style(
+            ProgressStyle::with_template(&template)
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        bar.set_prefix(label.to_string());
         Self {
             bar,
             stage: stage.to_string(),
