@@ -2,7 +2,7 @@
 
 use super::{SceneError, ValidSceneParams};
 use snowpen_core::Packing;
-use snowpen_dem::{BondSpec, ClumpSpec, Probe, State, Wall};
+use snowpen_dem::{BondSpec, ClumpSpec, PeriodicCell, Probe, State, Wall};
 use std::collections::BTreeMap;
 
 /// A scene ready to run, with the bookkeeping the outputs need.
@@ -24,6 +24,8 @@ pub struct Scene {
     pub bottom_z_m: f64,
     /// Lateral extents `[x_min, x_max, y_min, y_max]` of the spheres [m].
     pub lateral_extent_m: [f64; 4],
+    /// Lateral periodic cell (with `lateral_periodic`; origin at `[x_min, y_min]`).
+    pub periodic: Option<PeriodicCell>,
     /// Probe base radius used [m].
     pub probe_radius_m: f64,
     /// Gap between tip and top at the start of the push [m].
@@ -89,6 +91,30 @@ pub fn assemble(packing: &Packing, params: &ValidSceneParams) -> Result<Scene, S
         packing.spheres.iter().map(|s| s.radius_m).sum::<f64>() / packing.spheres.len() as f64;
 
     let mut state = State::new();
+    // The periodic cell must exist before the bonds (their reference geometry uses it).
+    let periodic = if p.lateral_periodic {
+        let extent = [hi[0] - lo[0], hi[1] - lo[1]];
+        let length = p.periodic_cell_m.unwrap_or(extent);
+        for a in 0..2 {
+            // A relative hair of tolerance for the extent's own rounding.
+            if length[a] < extent[a] * (1.0 - 1e-12) {
+                return Err(SceneError::Param {
+                    field: "periodic_cell_m",
+                    message: format!(
+                        "period {:e} m along {} is shorter than the sphere lateral extent {:e} m: spheres would overlap their periodic images",
+                        length[a],
+                        ["x", "y"][a],
+                        extent[a]
+                    ),
+                });
+            }
+        }
+        let cell = PeriodicCell::new(length, [lo[0], lo[1]])?;
+        state.set_periodic_cell(cell)?;
+        Some(cell)
+    } else {
+        None
+    };
     let mut clump_ids = Vec::new();
     let mut clump_copy = Vec::new();
     // DEM sphere index of (copy, packing sphere index).
@@ -168,7 +194,7 @@ pub fn assemble(packing: &Packing, params: &ValidSceneParams) -> Result<Scene, S
     let top = lo[2] + copies as f64 * height;
     let bottom = lo[2];
     state.add_wall(Wall::fixed([0.0, 0.0, bottom], [0.0, 0.0, 1.0]))?;
-    if p.side_walls {
+    if p.side_walls && !p.lateral_periodic {
         state.add_wall(Wall::fixed([lo[0], 0.0, 0.0], [1.0, 0.0, 0.0]))?;
         state.add_wall(Wall::fixed([hi[0], 0.0, 0.0], [-1.0, 0.0, 0.0]))?;
         state.add_wall(Wall::fixed([0.0, lo[1], 0.0], [0.0, 1.0, 0.0]))?;
@@ -204,6 +230,7 @@ pub fn assemble(packing: &Packing, params: &ValidSceneParams) -> Result<Scene, S
         top_z_m: top,
         bottom_z_m: bottom,
         lateral_extent_m: [lo[0], hi[0], lo[1], hi[1]],
+        periodic,
         probe_radius_m: probe_radius,
         start_gap_m: gap,
         target_depth_m: target,

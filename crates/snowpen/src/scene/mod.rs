@@ -11,13 +11,17 @@
 //!   σ·A/N and shear strength ratio·σ·A/N; bonded contacts start force-free (the DEM sets
 //!   u_n^p = current overlap); every other touching pair is frictional only.
 //! - A fixed bottom wall at the lowest sphere bottom; fixed side walls at the lateral sphere
-//!   extents (optional); free top. Lateral periodic boundaries are **not supported** by
-//!   `snowpen-dem` (refused with a clear error). `stack_copies` stacks copies of the sample
-//!   along z (offset by the sphere extent height; no bonds across copies).
+//!   extents (optional); free top. Or `lateral_periodic`: a periodic cell along x and y
+//!   (`snowpen_dem::PeriodicCell`, periods = the sphere lateral extent or `periodic_cell_m`,
+//!   origin at the lower extent), no side walls, bonds as in the packing, contacts across the
+//!   seam frictional; radial distances from the probe axis use the minimum image.
+//!   `stack_copies` stacks copies of the sample along z (offset by the sphere extent height —
+//!   the packing does not carry the volume size; no bonds across copies).
 //! - Probe: cone (apex angle 60° by default) + cylindrical shaft of the same radius + rounded
 //!   apex, axis vertical through the lateral centre, tip `start_gap_m` above the highest sphere
 //!   top, moving down at `probe_speed_m_per_s` until the tip is `target_depth_m` below the top.
-//!   Optional settling under gravity first (probe at rest; it is then re-placed above the new top).
+//!   Optional settling under gravity first (probe at rest; it is then re-placed above the new
+//!   top); settling is checkpointed and resumes bit for bit like the push.
 //!
 //! # Outputs (in `out_dir`)
 //! `probe_force.bin` (every step, [`forcelog`]), `probe_force_binned.csv` (`distance_mm,force_N`,

@@ -50,11 +50,18 @@ pub struct SceneParams {
     /// Push depth below the sample top (highest sphere top) [m]. `None` (default): half the
     /// (stacked) sample height.
     pub target_depth_m: Option<f64>,
-    /// Fixed side walls at the lateral sphere extents. Default true (reference study).
+    /// Fixed side walls at the lateral sphere extents. Default true (reference study). Ignored
+    /// (no side walls) when `lateral_periodic` is true.
     pub side_walls: bool,
-    /// Lateral periodic boundaries instead of side walls. Default false. **Not supported** by
-    /// `snowpen-dem` yet: `true` is refused by [`SceneParams::check`].
+    /// Lateral periodic boundaries (x and y) instead of side walls. Default false. The periods
+    /// are the sphere lateral extents of the packing (x_max − x_min, y_max − y_min of the sphere
+    /// surfaces) unless `periodic_cell_m` is given; bonds stay as in the packing (none across
+    /// the seam), contacts across the seam are frictional.
     pub lateral_periodic: bool,
+    /// Periods `[L_x, L_y]` [m] of the lateral periodic cell, overriding the sphere lateral
+    /// extent; must be at least that extent (spheres must not overlap their own images).
+    /// Default `None`. Only with `lateral_periodic = true`.
+    pub periodic_cell_m: Option<[f64; 2]>,
     /// Number of copies of the sample stacked along z (no bonds between copies). Default 1.
     pub stack_copies: u32,
     /// Settling under gravity before the push [s of simulated time]. Default 0 (off).
@@ -70,8 +77,9 @@ pub struct SceneParams {
     pub checkpoint_interval_s: f64,
     /// Steps between two checks of the DEM watchdog (0 = off). Default 100.
     pub watchdog_interval_steps: u64,
-    /// Stop after this many steps of the push and return an unfinished summary (with a
-    /// checkpoint), as if interrupted. Default `None`. For tests and time-boxed batches.
+    /// Stop after this many DEM steps of this call (settling and push together) and return an
+    /// unfinished summary (with a checkpoint), as if interrupted. Default `None`. For tests and
+    /// time-boxed batches.
     pub stop_after_steps: Option<u64>,
     /// DEM active zone: far, resting clumps sleep (see `docs/dem.md`). Default false (measured:
     /// no speed-up on the bonded-bed benchmark, probe-force error up to 5–14 % of the mean).
@@ -101,6 +109,7 @@ impl Default for SceneParams {
             target_depth_m: None,
             side_walls: true,
             lateral_periodic: false,
+            periodic_cell_m: None,
             stack_copies: 1,
             settle_time_s: 0.0,
             smp_spacing_mm: 0.004134,
@@ -209,11 +218,15 @@ impl SceneParams {
                 message: "must be ≥ 1".into(),
             });
         }
-        if self.lateral_periodic {
-            return Err(SceneError::Param {
-                field: "lateral_periodic",
-                message: "periodic lateral boundaries are not supported by snowpen-dem yet; use side_walls".into(),
-            });
+        if let Some(cell) = self.periodic_cell_m {
+            if !self.lateral_periodic {
+                return Err(SceneError::Param {
+                    field: "periodic_cell_m",
+                    message: "is set but lateral_periodic is false; set lateral_periodic = true or remove periodic_cell_m".into(),
+                });
+            }
+            positive("periodic_cell_m", cell[0])?;
+            positive("periodic_cell_m", cell[1])?;
         }
         let dem = self.dem_params().check()?;
         Ok(ValidSceneParams {

@@ -6,7 +6,7 @@ use super::forcelog::{read_force_log, ForceLogWriter, ForceRecord};
 use super::{SceneError, ValidSceneParams, SCENE_VERSION};
 use serde::{Deserialize, Serialize};
 use snowpen_core::{Packing, Progress};
-use snowpen_dem::{BreakMode, Solver, State, FLAG_ACTIVE, FLAG_BONDED};
+use snowpen_dem::{BreakMode, Solver, State, FLAG_ACTIVE, FLAG_BONDED, V3};
 use snowpen_post::signal::{bin_to_spacing, force_stats, ForceStats};
 use snowpen_post::vtk::{
     probe_surface, write_pvd, write_snapshot, PvdEntry, SnapshotBond, SnapshotSphere,
@@ -86,6 +86,10 @@ struct CheckpointProgress {
     /// File (in the checkpoint directory) holding the DEM state this progress belongs to.
     #[serde(default)]
     state_file: String,
+    /// False while settling (checkpoints taken then resume the settling); absent in
+    /// checkpoints written before settling was resumable, which were all taken during the push.
+    #[serde(default = "settle_done_default")]
+    settle_done: bool,
     settle_steps: u64,
     push_steps: u64,
     records: u64,
@@ -98,6 +102,22 @@ struct CheckpointProgress {
     critical_time_step_s: f64,
     first_contact_depth_m: Option<f64>,
     wall_time_s: f64,
+}
+
+fn settle_done_default() -> bool {
+    true
+}
+
+/// Records the start-of-push reference (positions, top, time) used by the outputs.
+fn record_push_start(prog: &mut CheckpointProgress, state: &State) {
+    prog.initial_clump_m = state
+        .clumps
+        .position_m
+        .iter()
+        .map(|c| [c[0], c[1], c[2]])
+        .collect();
+    prog.initial_spheres = spheres_of(state);
+    prog.push_start_time_s = state.time_s;
 }
 
 fn io(path: &Path, e: std::io::Error) -> SceneError {
@@ -124,6 +144,33 @@ fn spheres_of(state: &State) -> Vec<([f64; 3], f64)> {
         .zip(&s.radius_m)
         .map(|(p, r)| ([p[0], p[1], p[2]], *r))
         .collect()
+}
+
+/// With a periodic cell, shifts each (initial, final) position pair by the whole periods that
+/// bring the initial position nearest the probe axis, so radial distances from the axis are
+/// minimum-image distances. Displacements (final − initial) are unchanged: the DEM never wraps
+/// positions. Without a cell the positions are returned as they are.
+pub(crate) fn near_axis(
+    scene: &Scene,
+    initial_m: &[[f64; 3]],
+    final_m: &[[f64; 3]],
+) -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
+    let Some(cell) = scene.periodic else {
+        return (initial_m.to_vec(), final_m.to_vec());
+    };
+    let axis = V3::new(scene.axis_xy_m[0], scene.axis_xy_m[1], 0.0);
+    initial_m
+        .iter()
+        .zip(final_m)
+        .map(|(a, b)| {
+            let a0 = V3::new(a[0], a[1], 0.0);
+            let shift = cell.image_near(&a0, &axis) - a0;
+            (
+                [a[0] + shift.x, a[1] + shift.y, a[2]],
+                [b[0] + shift.x, b[1] + shift.y, b[2]],
+            )
+        })
+        .unzip()
 }
 
 fn tip_z(state: &State) -> f64 {
@@ -247,8 +294,8 @@ fn load_checkpoint(dir: &Path, key: &str) -> Option<(State, CheckpointProgress)>
 /// Runs the penetration of `packing` with `params`, writing every output into `out_dir`.
 ///
 /// If `out_dir/checkpoint` holds a checkpoint of the same packing and physical parameters, the
-/// push resumes from it (bit for bit: the DEM state round-trips exactly; the force log is cut
-/// back to the checkpoint). Settling is not checkpointed (an interruption there restarts it).
+/// run resumes from it (bit for bit: the DEM state round-trips exactly; the force log is cut
+/// back to the checkpoint), in the settling phase or in the push.
 pub fn run_penetration(
     packing: &Packing,
     params: &ValidSceneParams,
@@ -263,70 +310,125 @@ pub fn run_penetration(
     let mut solver = Solver::new(params.dem());
     let log_path = out_dir.join(files::FORCE_LOG);
 
-    let (mut state, mut prog, mut log, resumed) = match load_checkpoint(&ck_dir, &key) {
-        Some((state, prog)) => {
-            let log = ForceLogWriter::resume(&log_path, prog.records)?;
-            (state, prog, log, true)
-        }
+    let (mut state, mut prog, resumed) = match load_checkpoint(&ck_dir, &key) {
+        Some((state, prog)) => (state, prog, true),
         None => {
             let mut state = std::mem::take(&mut scene.state);
             let est = solver.prepare(&mut state)?;
-            // Settling under gravity with the probe at rest above the sample.
-            let mut settle_steps = 0u64;
-            if p.settle_time_s > 0.0 {
-                let speed = state
-                    .probe
-                    .as_ref()
-                    .map(|pr| pr.velocity_m_s)
-                    .unwrap_or_default();
+            let settle_done = p.settle_time_s <= 0.0;
+            if !settle_done {
+                // Settling under gravity with the probe at rest above the sample.
                 if let Some(pr) = state.probe.as_mut() {
                     pr.velocity_m_s = Default::default();
                 }
-                let n = (p.settle_time_s / state.time_step_s).ceil() as u64;
-                progress.begin("settling", n);
-                for k in 0..n {
-                    solver.step(&mut state)?;
-                    if k % 1000 == 999 {
-                        progress.advance(1000);
-                    }
-                }
-                settle_steps = n;
-                let top = spheres_of(&state)
-                    .iter()
-                    .map(|(c, r)| c[2] + r)
-                    .fold(f64::NEG_INFINITY, f64::max);
-                scene.top_z_m = top;
-                if let Some(pr) = state.probe.as_mut() {
-                    pr.velocity_m_s = speed;
-                    pr.tip_position_m[2] = top + scene.start_gap_m;
-                }
-                state.verlet.dirty = true;
             }
-            let prog = CheckpointProgress {
+            let mut prog = CheckpointProgress {
                 scene_version: SCENE_VERSION,
                 key: key.clone(),
                 state_file: String::new(),
-                settle_steps,
+                settle_done,
+                settle_steps: 0,
                 push_steps: 0,
                 records: 0,
                 next_snapshot: 0,
                 pvd: Vec::new(),
-                initial_clump_m: state
-                    .clumps
-                    .position_m
-                    .iter()
-                    .map(|c| [c[0], c[1], c[2]])
-                    .collect(),
-                initial_spheres: spheres_of(&state),
+                initial_clump_m: Vec::new(),
+                initial_spheres: Vec::new(),
                 top_z_m: scene.top_z_m,
                 push_start_time_s: state.time_s,
                 critical_time_step_s: est.critical_s,
                 first_contact_depth_m: None,
                 wall_time_s: 0.0,
             };
+            if settle_done {
+                record_push_start(&mut prog, &state);
+            }
             let _ = std::fs::remove_dir_all(&ck_dir);
-            (state, prog, ForceLogWriter::create(&log_path)?, false)
+            (state, prog, false)
         }
+    };
+    // A checkpoint taken during the push already has its force log.
+    let resumed_in_push = resumed && prog.settle_done;
+    let mut last_ck = Instant::now();
+    let started = Instant::now();
+    let wall_before = prog.wall_time_s;
+    let mut steps_this_call = 0u64;
+    let mut completed = true;
+    let checkpoint_due = |steps_this_call: u64, last_ck: &Instant| -> (bool, bool) {
+        let stop_now = p.stop_after_steps.is_some_and(|n| steps_this_call >= n);
+        let ck_due = p.checkpoint_interval_s > 0.0
+            && last_ck.elapsed().as_secs_f64() >= p.checkpoint_interval_s;
+        (stop_now, ck_due)
+    };
+
+    // Settling (resumable: the checkpoint records the steps done).
+    if !prog.settle_done {
+        let n = (p.settle_time_s / state.time_step_s).ceil() as u64;
+        progress.begin("settling", n);
+        progress.advance(prog.settle_steps.min(n));
+        while prog.settle_steps < n {
+            let (stop_now, ck_due) = checkpoint_due(steps_this_call, &last_ck);
+            if stop_now || ck_due {
+                prog.wall_time_s = wall_before + started.elapsed().as_secs_f64();
+                save_checkpoint(&ck_dir, &state, &prog)?;
+                last_ck = Instant::now();
+                if stop_now {
+                    completed = false;
+                    break;
+                }
+            }
+            solver.step(&mut state)?;
+            steps_this_call += 1;
+            prog.settle_steps += 1;
+            if prog.settle_steps % 1000 == 0 {
+                progress.advance(1000);
+            }
+        }
+        if completed {
+            // Re-place the probe above the settled top and start the push from there.
+            let top = spheres_of(&state)
+                .iter()
+                .map(|(c, r)| c[2] + r)
+                .fold(f64::NEG_INFINITY, f64::max);
+            prog.top_z_m = top;
+            if let Some(pr) = state.probe.as_mut() {
+                pr.velocity_m_s = [0.0, 0.0, -p.probe_speed_m_per_s].into();
+                pr.tip_position_m[2] = top + scene.start_gap_m;
+            }
+            state.verlet.dirty = true;
+            prog.settle_done = true;
+            record_push_start(&mut prog, &state);
+        }
+    }
+    if !completed {
+        prog.wall_time_s = wall_before + started.elapsed().as_secs_f64();
+        return Ok(PenetrationSummary {
+            completed: false,
+            resumed,
+            settle_steps: prog.settle_steps,
+            push_steps: 0,
+            time_step_s: state.time_step_s,
+            critical_time_step_s: prog.critical_time_step_s,
+            simulated_time_s: state.time_s,
+            wall_time_s: prog.wall_time_s,
+            spheres: state.spheres.len(),
+            clumps: state.clumps.len(),
+            bonds: scene.bond_pairs.len(),
+            broken_bonds: state.bond_breaks.len(),
+            probe_radius_m: scene.probe_radius_m,
+            target_depth_m: scene.target_depth_m,
+            reached_depth_m: 0.0,
+            first_contact_depth_m: None,
+            force: None,
+            mean_lateral_force_n: 0.0,
+            displacement_decay_radius_probe_radii: None,
+            files: Vec::new(),
+        });
+    }
+    let mut log = if resumed_in_push {
+        ForceLogWriter::resume(&log_path, prog.records)?
+    } else {
+        ForceLogWriter::create(&log_path)?
     };
     scene.top_z_m = prog.top_z_m;
     let top = prog.top_z_m;
@@ -346,11 +448,6 @@ pub fn run_penetration(
     let total_steps = ((target + gap) / (p.probe_speed_m_per_s * dt)).ceil() as u64;
     progress.begin("penetration", total_steps);
     progress.advance(prog.push_steps.min(total_steps));
-    let mut last_ck = Instant::now();
-    let started = Instant::now();
-    let wall_before = prog.wall_time_s;
-    let mut steps_this_call = 0u64;
-    let mut completed = true;
     loop {
         let depth = top - tip_z(&state);
         while prog.next_snapshot < n_snap && depth >= snapshot_depth(prog.next_snapshot) {
@@ -360,9 +457,7 @@ pub fn run_penetration(
         if depth >= target {
             break;
         }
-        let stop_now = p.stop_after_steps.is_some_and(|n| steps_this_call >= n);
-        let ck_due = p.checkpoint_interval_s > 0.0
-            && last_ck.elapsed().as_secs_f64() >= p.checkpoint_interval_s;
+        let (stop_now, ck_due) = checkpoint_due(steps_this_call, &last_ck);
         if stop_now || ck_due {
             log.flush()?;
             prog.records = log.records;
@@ -487,11 +582,8 @@ pub fn run_penetration(
         .iter()
         .map(|c| [c[0], c[1], c[2]])
         .collect();
-    let disp = snowpen_post::sim::radial_displacements(
-        &prog.initial_clump_m,
-        &final_clump,
-        scene.axis_xy_m,
-    );
+    let (initial_near, final_near) = near_axis(&scene, &prog.initial_clump_m, &final_clump);
+    let disp = snowpen_post::sim::radial_displacements(&initial_near, &final_near, scene.axis_xy_m);
     let disp_path = out_dir.join(files::DISPLACEMENT);
     {
         let f = std::fs::File::create(&disp_path).map_err(|e| io(&disp_path, e))?;
@@ -535,9 +627,19 @@ pub fn run_penetration(
         scene.probe_radius_m,
         &out_dir.join("penetration_displacement"),
     )?);
+    let final_spheres = spheres_of(&state);
+    let centres = |v: &[([f64; 3], f64)]| v.iter().map(|(c, _)| *c).collect::<Vec<_>>();
+    let (c0, c1) = near_axis(
+        &scene,
+        &centres(&prog.initial_spheres),
+        &centres(&final_spheres),
+    );
+    let with_radius = |c: Vec<[f64; 3]>, v: &[([f64; 3], f64)]| -> Vec<([f64; 3], f64)> {
+        c.into_iter().zip(v).map(|(c, (_, r))| (c, *r)).collect()
+    };
     written.extend(snowpen_post::sim::plot_slice(
-        &prog.initial_spheres,
-        &spheres_of(&state),
+        &with_radius(c0, &prog.initial_spheres),
+        &with_radius(c1, &final_spheres),
         scene.axis_xy_m[1],
         &out_dir.join("penetration_slice"),
     )?);
@@ -578,6 +680,7 @@ mod checkpoint_tests {
             scene_version: SCENE_VERSION,
             key: "k".into(),
             state_file: String::new(),
+            settle_done: true,
             settle_steps: 0,
             push_steps,
             records: push_steps,

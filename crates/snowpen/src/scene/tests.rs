@@ -221,13 +221,16 @@ fn assembly_follows_the_packing() {
     let e = assemble(&bad, &params).unwrap_err().to_string();
     assert!(e.contains("clump 999"), "{e}");
     let e = SceneParams {
-        lateral_periodic: true,
+        periodic_cell_m: Some([1e-3, 1e-3]),
         ..SceneParams::default()
     }
     .check()
     .unwrap_err()
     .to_string();
-    assert!(e.contains("not supported"), "{e}");
+    assert!(
+        e.contains("periodic_cell_m") && e.contains("lateral_periodic"),
+        "{e}"
+    );
     let e = SceneParams {
         probe_speed_m_per_s: 0.0,
         ..SceneParams::default()
@@ -315,4 +318,251 @@ fn penetration_run_writes_consistent_outputs_and_resumes_bit_for_bit() {
     assert_eq!(log2, log);
     assert_eq!(s2.broken_bonds, summary.broken_bonds);
     assert!(!part_dir.join(files::CHECKPOINT_DIR).exists());
+}
+
+/// Active sphere-pair contacts whose spheres are more than half a period apart in raw
+/// coordinates (they touch through the seam), and how many of them carry a force.
+fn seam_contacts(st: &State) -> (usize, usize) {
+    let c = st.periodic.expect("periodic state");
+    let mut n = (0, 0);
+    for k in 0..st.contacts.len() {
+        let d = st.spheres.position_m[st.contacts.body2[k] as usize]
+            - st.spheres.position_m[st.contacts.body1[k] as usize];
+        if d.x.abs() > 0.5 * c.length_m[0] || d.y.abs() > 0.5 * c.length_m[1] {
+            n.0 += 1;
+            if st.contacts.state[k].flags & snowpen_dem::FLAG_ACTIVE != 0
+                && st.contacts.output[k].force_n != [0.0; 3]
+            {
+                n.1 += 1;
+            }
+        }
+    }
+    n
+}
+
+#[test]
+fn periodic_assembly_uses_the_sphere_extent_and_no_side_walls() {
+    let r = 1e-4;
+    let p = lattice(r, 3);
+    let params = SceneParams {
+        lateral_periodic: true,
+        ..small_params()
+    }
+    .check()
+    .unwrap();
+    let s = assemble(&p, &params).unwrap();
+    // Periods = sphere lateral extent 6 r, origin at the lower extent; bottom wall only.
+    let cell = s.periodic.unwrap();
+    assert_eq!(s.state.periodic, Some(cell));
+    assert!(
+        (cell.length_m[0] - 6.0 * r).abs() < 1e-18 && (cell.length_m[1] - 6.0 * r).abs() < 1e-18
+    );
+    assert_eq!(cell.origin_m, [0.0, 0.0]);
+    assert_eq!(s.state.walls.len(), 1);
+    assert_eq!(s.state.walls[0].normal, snowpen_dem::V3::new(0.0, 0.0, 1.0));
+    // Bonds as in the packing (none across the seam), force-free.
+    assert_eq!(s.state.contacts.bonded_count(), 54);
+    // After the first broad phase the seam pairs are candidates: the faces x = 0 / x = 6r and
+    // y = 0 / y = 6r touch through the seam, 9 pairs per direction, unbonded, at distance 2 r.
+    let mut state = s.state.clone();
+    let mut solver = Solver::new(params.dem());
+    solver.prepare(&mut state).unwrap();
+    let mut seam = 0;
+    for k in 0..state.contacts.len() {
+        let (i, j) = (
+            state.contacts.body1[k] as usize,
+            state.contacts.body2[k] as usize,
+        );
+        let d = state.spheres.position_m[j] - state.spheres.position_m[i];
+        if d.x.abs() > 3.0 * r || d.y.abs() > 3.0 * r {
+            seam += 1;
+            assert_eq!(state.contacts.state[k].flags & snowpen_dem::FLAG_BONDED, 0);
+            let img = cell.minimum_image(d);
+            assert!((img.norm() - 2.0 * r).abs() < 1e-15, "{img}");
+        }
+    }
+    assert_eq!(seam, 18);
+    // An override of the periods, and one shorter than the extent refused.
+    let wide = SceneParams {
+        lateral_periodic: true,
+        periodic_cell_m: Some([8.0 * r, 7.0 * r]),
+        ..small_params()
+    }
+    .check()
+    .unwrap();
+    assert_eq!(
+        assemble(&p, &wide).unwrap().periodic.unwrap().length_m,
+        [8.0 * r, 7.0 * r]
+    );
+    let short = SceneParams {
+        lateral_periodic: true,
+        periodic_cell_m: Some([5.0 * r, 7.0 * r]),
+        ..small_params()
+    }
+    .check()
+    .unwrap();
+    let e = assemble(&p, &short).unwrap_err().to_string();
+    assert!(
+        e.contains("periodic_cell_m") && e.contains("along x") && e.contains("extent"),
+        "{e}"
+    );
+}
+
+#[test]
+fn periodic_penetration_is_thread_deterministic_and_loads_the_seam() {
+    let r = 1e-4;
+    let packing = lattice(r, 3);
+    let params = SceneParams {
+        lateral_periodic: true,
+        ..small_params()
+    }
+    .check()
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let out = dir.path().join(format!("t{threads}"));
+        let summary = pool
+            .install(|| run_penetration(&packing, &params, &out, &NoProgress))
+            .unwrap();
+        let log = read_force_log(&out.join(files::FORCE_LOG)).unwrap();
+        let disp = std::fs::read_to_string(out.join(files::DISPLACEMENT)).unwrap();
+        (summary, log, disp)
+    };
+    let (s1, log1, d1) = run(1);
+    let (s2, log2, d2) = run(2);
+    assert!(s1.completed && s1.reached_depth_m >= 1.0e-4);
+    assert!(s1.force.unwrap().peak_n > 0.0);
+    assert_eq!(log1, log2);
+    assert_eq!(d1, d2);
+    assert_eq!(s1.broken_bonds, s2.broken_bonds);
+    // Radial distances are minimum-image distances from the axis (≤ half the cell diagonal).
+    let half_diag = 3.0 * r * std::f64::consts::SQRT_2;
+    for line in d1.lines().skip(1) {
+        let r_m: f64 = line.split(',').nth(2).unwrap().parse().unwrap();
+        assert!(r_m <= half_diag * (1.0 + 1e-12), "{line}");
+    }
+    // The same push stepped by hand: contacts through the seam carry force (frictional,
+    // unbonded), so the periodic images do confine the sample.
+    let scene = assemble(&packing, &params).unwrap();
+    let mut state = scene.state;
+    let mut solver = Solver::new(params.dem());
+    let mut loaded = 0;
+    for _ in 0..s1.push_steps {
+        solver.step(&mut state).unwrap();
+        loaded = loaded.max(seam_contacts(&state).1);
+    }
+    assert!(loaded > 0, "no seam contact ever carried a force");
+}
+
+#[test]
+fn near_axis_uses_the_minimum_image_and_keeps_displacements() {
+    let r = 1e-4;
+    let params = SceneParams {
+        lateral_periodic: true,
+        ..small_params()
+    }
+    .check()
+    .unwrap();
+    let scene = assemble(&lattice(r, 3), &params).unwrap();
+    let l = 6.0 * r;
+    // A grain that drifted one period and a bit beyond the axis along x (unwrapped position).
+    let a = [
+        scene.axis_xy_m[0] + 0.7 * l,
+        scene.axis_xy_m[1] - 1.2 * l,
+        5e-4,
+    ];
+    let b = [a[0] + 1e-6, a[1] - 2e-6, a[2] - 3e-6];
+    let (ai, bi) = super::run::near_axis(&scene, &[a], &[b]);
+    let dx = ai[0][0] - scene.axis_xy_m[0];
+    let dy = ai[0][1] - scene.axis_xy_m[1];
+    assert!(
+        (dx + 0.3 * l).abs() < 1e-15 && (dy + 0.2 * l).abs() < 1e-15,
+        "{dx} {dy}"
+    );
+    for k in 0..3 {
+        assert!(((bi[0][k] - ai[0][k]) - (b[k] - a[k])).abs() < 1e-18);
+    }
+    let d = snowpen_post::sim::radial_displacements(&ai, &bi, scene.axis_xy_m);
+    assert!((d[0].r_m - (0.09f64 + 0.04).sqrt() * l).abs() < 1e-15);
+}
+
+#[test]
+fn settling_resumes_bit_for_bit_after_an_interruption() {
+    let r = 1e-4;
+    let packing = lattice(r, 3);
+    let settle = SceneParams {
+        settle_time_s: 1.5e-4,
+        ..small_params()
+    };
+    let params = settle.clone().check().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let full_dir = dir.path().join("full");
+    let full = run_penetration(&packing, &params, &full_dir, &NoProgress).unwrap();
+    assert!(
+        full.completed && full.settle_steps > 150,
+        "{}",
+        full.settle_steps
+    );
+    // Interrupted in the middle of the settling, resumed: the same run, bit for bit.
+    let part_dir = dir.path().join("part");
+    let stop = SceneParams {
+        stop_after_steps: Some(120),
+        ..settle.clone()
+    }
+    .check()
+    .unwrap();
+    let s1 = run_penetration(&packing, &stop, &part_dir, &NoProgress).unwrap();
+    assert!(!s1.completed && s1.settle_steps == 120 && s1.push_steps == 0);
+    assert!(part_dir
+        .join(files::CHECKPOINT_DIR)
+        .join("progress.json")
+        .exists());
+    let s2 = run_penetration(&packing, &params, &part_dir, &NoProgress).unwrap();
+    assert!(s2.completed && s2.resumed);
+    assert_eq!(
+        (s2.settle_steps, s2.push_steps),
+        (full.settle_steps, full.push_steps)
+    );
+    assert_eq!(
+        s2.simulated_time_s.to_bits(),
+        full.simulated_time_s.to_bits()
+    );
+    assert_eq!(s2.broken_bonds, full.broken_bonds);
+    let log_full = read_force_log(&full_dir.join(files::FORCE_LOG)).unwrap();
+    assert_eq!(
+        read_force_log(&part_dir.join(files::FORCE_LOG)).unwrap(),
+        log_full
+    );
+    for f in [
+        files::DISPLACEMENT,
+        files::BROKEN_BONDS,
+        files::FORCE_BINNED,
+    ] {
+        assert_eq!(
+            std::fs::read(full_dir.join(f)).unwrap(),
+            std::fs::read(part_dir.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    assert!(full.first_contact_depth_m.is_some());
+    // Interrupted exactly at the end of the settling (before the first push step).
+    let edge_dir = dir.path().join("edge");
+    let stop_edge = SceneParams {
+        stop_after_steps: Some(full.settle_steps),
+        ..settle
+    }
+    .check()
+    .unwrap();
+    let e1 = run_penetration(&packing, &stop_edge, &edge_dir, &NoProgress).unwrap();
+    assert!(!e1.completed && e1.settle_steps == full.settle_steps && e1.push_steps == 0);
+    let e2 = run_penetration(&packing, &params, &edge_dir, &NoProgress).unwrap();
+    assert!(e2.completed && e2.resumed);
+    assert_eq!(
+        read_force_log(&edge_dir.join(files::FORCE_LOG)).unwrap(),
+        log_full
+    );
 }
