@@ -138,8 +138,21 @@ pub fn assemble(packing: &Packing, params: &ValidSceneParams) -> Result<Scene, S
                 c.center_of_mass_m[1],
                 c.center_of_mass_m[2] + dz,
             ];
-            let spec = ClumpSpec::new(c.mass_kg, com, c.principal_moments_kg_m2, spheres)
+            // Anchored clumps (frozen to the snow beyond a cut face) are kinematic, at rest.
+            let (ab, as_) = (p.anchor_bottom_layer_m, p.anchor_side_layer_m);
+            let anchored = spheres.iter().any(|&(x, r)| {
+                (ab > 0.0 && copy == 0 && x[2] - r < lo[2] + ab)
+                    || (as_ > 0.0
+                        && (x[0] - r < lo[0] + as_
+                            || x[0] + r > hi[0] - as_
+                            || x[1] - r < lo[1] + as_
+                            || x[1] + r > hi[1] - as_))
+            });
+            let mut spec = ClumpSpec::new(c.mass_kg, com, c.principal_moments_kg_m2, spheres)
                 .with_principal_axes(c.principal_axes);
+            if anchored {
+                spec = spec.kinematic();
+            }
             state
                 .add_clump(&spec)
                 .map_err(|e| bad(format!("clump id {}: {e}", c.id)))?;

@@ -64,6 +64,14 @@ pub struct SceneParams {
     pub periodic_cell_m: Option<[f64; 2]>,
     /// Number of copies of the sample stacked along z (no bonds between copies). Default 1.
     pub stack_copies: u32,
+    /// Anchoring at the bottom [m]: clumps with a sphere reaching within this distance of the
+    /// bottom (lowest sphere bottom) are held fixed (kinematic, at rest), as if the sample were
+    /// frozen to the snow below its cut face. Default 0 (off: the sample rests on the bottom wall).
+    pub anchor_bottom_layer_m: f64,
+    /// Anchoring at the lateral faces [m]: clumps with a sphere reaching within this distance of
+    /// a lateral sphere extent are held fixed, as if the sample continued beyond its cut faces.
+    /// Default 0 (off). Refused with `lateral_periodic` (there are no lateral faces).
+    pub anchor_side_layer_m: f64,
     /// Settling under gravity before the push [s of simulated time]. Default 0 (off).
     pub settle_time_s: f64,
     /// Spacing of the binned output curve [mm]. Default 0.004134 (SMP).
@@ -111,6 +119,8 @@ impl Default for SceneParams {
             lateral_periodic: false,
             periodic_cell_m: None,
             stack_copies: 1,
+            anchor_bottom_layer_m: 0.0,
+            anchor_side_layer_m: 0.0,
             settle_time_s: 0.0,
             smp_spacing_mm: 0.004134,
             moving_average_samples: 300,
@@ -193,6 +203,14 @@ impl SceneParams {
         positive("probe_speed_m_per_s", self.probe_speed_m_per_s)?;
         positive("smp_spacing_mm", self.smp_spacing_mm)?;
         non_negative("settle_time_s", self.settle_time_s)?;
+        non_negative("anchor_bottom_layer_m", self.anchor_bottom_layer_m)?;
+        non_negative("anchor_side_layer_m", self.anchor_side_layer_m)?;
+        if self.lateral_periodic && self.anchor_side_layer_m > 0.0 {
+            return Err(SceneError::Param {
+                field: "anchor_side_layer_m",
+                message: "a periodic sample has no lateral faces to anchor; set it to 0 or turn lateral_periodic off".into(),
+            });
+        }
         non_negative("checkpoint_interval_s", self.checkpoint_interval_s)?;
         if let Some(r) = self.probe_radius_m {
             positive("probe_radius_m", r)?;

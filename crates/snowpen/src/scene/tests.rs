@@ -566,3 +566,60 @@ fn settling_resumes_bit_for_bit_after_an_interruption() {
         log_full
     );
 }
+
+/// Anchored layers: exactly the clumps reaching into a layer are kinematic, they do not move
+/// during a push, and the rest of the lattice does.
+#[test]
+fn anchored_layers_hold_exactly_the_boundary_clumps_fixed() {
+    let r = 1e-4;
+    let packing = lattice(r, 3);
+    // Bottom layer 0.5 r: the 9 grains of the lowest row (sphere bottoms at z = 0).
+    let bottom = SceneParams {
+        anchor_bottom_layer_m: 0.5 * r,
+        ..small_params()
+    }
+    .check()
+    .unwrap();
+    let scene = assemble(&packing, &bottom).unwrap();
+    let kin = &scene.state.clumps.kinematic;
+    assert_eq!(kin.iter().filter(|&&k| k).count(), 9);
+    for (k, &is_kin) in kin.iter().enumerate() {
+        let z = packing.clumps[k].center_of_mass_m[2];
+        assert_eq!(is_kin, z < 2.0 * r, "clump {k} at z = {z}");
+    }
+    // Bottom and sides: everything except the central column above the bottom row.
+    let both = SceneParams {
+        anchor_bottom_layer_m: 0.5 * r,
+        anchor_side_layer_m: 0.5 * r,
+        ..small_params()
+    }
+    .check()
+    .unwrap();
+    let scene = assemble(&packing, &both).unwrap();
+    assert_eq!(scene.state.clumps.kinematic.iter().filter(|&&k| k).count(), 25);
+    // Side anchoring makes no sense in a periodic sample.
+    let err = SceneParams {
+        lateral_periodic: true,
+        anchor_side_layer_m: 0.5 * r,
+        ..small_params()
+    }
+    .check()
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("anchor_side_layer_m"), "{err}");
+    // A push: anchored grains stay exactly in place, the grain under the probe moves.
+    let dir = tempfile::tempdir().unwrap();
+    run_penetration(&packing, &bottom, dir.path(), &NoProgress).unwrap();
+    let text = std::fs::read_to_string(dir.path().join(files::DISPLACEMENT)).unwrap();
+    let mut moved_free = 0;
+    for (k, line) in text.lines().skip(1).enumerate() {
+        let f: Vec<f64> = line.split(',').map(|v| v.parse().unwrap()).collect();
+        let (radial, vertical) = (f[4], f[5]);
+        if packing.clumps[k].center_of_mass_m[2] < 2.0 * r {
+            assert_eq!((radial, vertical), (0.0, 0.0), "anchored clump {k} moved");
+        } else if radial != 0.0 || vertical != 0.0 {
+            moved_free += 1;
+        }
+    }
+    assert!(moved_free > 0, "the push moved no free grain");
+}
