@@ -596,7 +596,10 @@ fn anchored_layers_hold_exactly_the_boundary_clumps_fixed() {
     .check()
     .unwrap();
     let scene = assemble(&packing, &both).unwrap();
-    assert_eq!(scene.state.clumps.kinematic.iter().filter(|&&k| k).count(), 25);
+    assert_eq!(
+        scene.state.clumps.kinematic.iter().filter(|&&k| k).count(),
+        25
+    );
     // Side anchoring makes no sense in a periodic sample.
     let err = SceneParams {
         lateral_periodic: true,
