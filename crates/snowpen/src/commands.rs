@@ -810,7 +810,9 @@ pub fn penetrate(
 
 /// Output names of an `smp` batch, one per input, in order: the file stem; an input whose stem
 /// an earlier input of the batch already took gets the first free `<stem>-2`, `<stem>-3`, …
-/// (so `a/S1.pnt b/S1.pnt S1.csv` → `S1`, `S1-2`, `S1-3`). Outputs are `<name>_samples.csv` etc.
+/// (so `a/S1.pnt b/S1.pnt S1.csv` → `S1`, `S1-2`, `S1-3`). Names are compared without regard to
+/// case, so the outputs stay distinct on case-insensitive file systems. Outputs are
+/// `<name>_samples.csv` etc.
 pub fn smp_output_names(files: &[PathBuf]) -> Vec<String> {
     let mut taken: std::collections::BTreeSet<String> = Default::default();
     files
@@ -822,11 +824,11 @@ pub fn smp_output_names(files: &[PathBuf]) -> Vec<String> {
                 .unwrap_or_else(|| "profile".into());
             let mut name = stem.clone();
             let mut k = 2;
-            while taken.contains(&name) {
+            while taken.contains(&name.to_lowercase()) {
                 name = format!("{stem}-{k}");
                 k += 1;
             }
-            taken.insert(name.clone());
+            taken.insert(name.to_lowercase());
             name
         })
         .collect()
@@ -842,13 +844,21 @@ pub fn smp(config: &Config, files: &[PathBuf], out: &Path) -> Result<(Vec<Value>
     std::fs::create_dir_all(out)
         .with_context(|| format!("cannot create the output directory {}", out.display()))?;
     let names = smp_output_names(files);
+    // Files are independent and write distinct names: analyse them in parallel, report in order.
+    use rayon::prelude::*;
+    let results: Vec<_> = files
+        .par_iter()
+        .zip(&names)
+        .map(|(f, name)| {
+            snowpen_post::Profile::read(f).and_then(|mut p| {
+                p.name = name.clone();
+                snowpen_post::analyse::analyse_loaded(&p, out, &valid)
+            })
+        })
+        .collect();
     let mut failures = 0;
     let mut lines = Vec::new();
-    for (f, name) in files.iter().zip(&names) {
-        let r = snowpen_post::Profile::read(f).and_then(|mut p| {
-            p.name = name.clone();
-            snowpen_post::analyse::analyse_loaded(&p, out, &valid)
-        });
+    for ((f, name), r) in files.iter().zip(&names).zip(results) {
         match r {
             Ok(rep) => lines.push(json!({ "input": f, "name": name, "ok": true, "report": rep })),
             Err(e) => {
@@ -922,6 +932,9 @@ mod tests {
             smp_output_names(&files),
             ["S1", "S1-2", "S1-3", "S1-2-2", "S2"]
         );
+        // Case-insensitive comparison: S1.pnt and s1.pnt cannot overwrite each other.
+        let files: Vec<PathBuf> = ["S1.pnt", "s1.PNT"].iter().map(PathBuf::from).collect();
+        assert_eq!(smp_output_names(&files), ["S1", "s1-2"]);
         // A lone file keeps its stem.
         assert_eq!(
             smp_output_names(&[PathBuf::from("d/S37M0876.pnt")]),
