@@ -24,6 +24,25 @@ fn arg(args: &[String], name: &str) -> Option<String> {
         .and_then(|i| args.get(i + 1).cloned())
 }
 
+/// `SegmentParams::default()` with `key=value;key=value` overrides (JSON values, dotted keys).
+fn params_with(args: &[String]) -> SegmentParams {
+    let Some(spec) = arg(args, "--set") else {
+        return SegmentParams::default();
+    };
+    let mut v = serde_json::to_value(SegmentParams::default()).unwrap();
+    for kv in spec.split(';') {
+        let (k, val) = kv.split_once('=').expect("key=value");
+        let parsed: serde_json::Value =
+            serde_json::from_str(val).unwrap_or(serde_json::Value::String(val.into()));
+        let mut slot = &mut v;
+        for part in k.split('.') {
+            slot = slot.get_mut(part).unwrap_or_else(|| panic!("no field {k}"));
+        }
+        *slot = parsed;
+    }
+    serde_json::from_value(v).expect("params")
+}
+
 fn list_f64(s: &str) -> Vec<f64> {
     s.split(',').map(|x| x.parse().expect("number")).collect()
 }
@@ -138,7 +157,7 @@ fn accuracy(args: &[String]) {
         for &snr in &snrs {
             let smp = sample(preset(p), n, snr, 1);
             let vox = smp.ct.grey.voxel_size_m[0];
-            let mut params = SegmentParams::default();
+            let mut params = params_with(args);
             if let Some(r) = r_min {
                 params.min_feature_radius_um = Some(r * vox * 1e6);
             }
@@ -190,7 +209,7 @@ fn beta_sweep(args: &[String]) {
         for &r in &radii {
             let params = SegmentParams {
                 min_feature_radius_um: Some(r * vox * 1e6),
-                ..SegmentParams::default()
+                ..params_with(args)
             };
             let out = run(&smp.ct.grey, &params.check().unwrap(), &NoProgress).unwrap();
             let a = compare(out.phases.data.view(), smp.ct.phases.data.view(), vox);
@@ -318,6 +337,41 @@ fn mirror_tile(v: &Volume<u16>) -> Volume<u16> {
     Volume::new(data, v.voxel_size_m[0]).unwrap()
 }
 
+/// Progress sink that records the wall time at which each stage begins (stderr at the end).
+struct StageClock {
+    start: Instant,
+    marks: std::sync::Mutex<Vec<(String, f64, f64)>>,
+}
+
+impl snowpen_core::Progress for StageClock {
+    fn begin(&self, stage: &str, _total: u64) {
+        let t = self.start.elapsed().as_secs_f64();
+        self.marks
+            .lock()
+            .unwrap()
+            .push((stage.to_string(), t, cpu_seconds()));
+    }
+    fn advance(&self, _n: u64) {}
+}
+
+impl StageClock {
+    fn report(&self, end: f64) -> String {
+        let m = self.marks.lock().unwrap();
+        let end_cpu = cpu_seconds();
+        let mut out = Vec::new();
+        for (i, (name, t, c)) in m.iter().enumerate() {
+            let next = m.get(i + 1).map(|x| x.1).unwrap_or(end);
+            let next_c = m.get(i + 1).map(|x| x.2).unwrap_or(end_cpu);
+            out.push(format!(
+                "{name}: {:.1} s wall, {:.1} s CPU",
+                next - t,
+                next_c - c
+            ));
+        }
+        out.join("; ")
+    }
+}
+
 fn scale(args: &[String]) {
     let n: usize = arg(args, "--size")
         .map(|s| s.parse().unwrap())
@@ -339,13 +393,17 @@ fn scale(args: &[String]) {
     };
     let before = vm_hwm_mib();
     let (t, c) = (Instant::now(), cpu_seconds());
-    let out = run(
-        &grey,
-        &SegmentParams::default().check().unwrap(),
-        &NoProgress,
-    )
-    .unwrap();
+    let clock = StageClock {
+        start: t,
+        marks: Default::default(),
+    };
+    let out = run(&grey, &params_with(args).check().unwrap(), &clock).unwrap();
     let (secs, cpu) = (t.elapsed().as_secs_f64(), cpu_seconds() - c);
+    eprintln!("stage wall times: {}", clock.report(secs));
+    eprintln!(
+        "psf: {:?}; solver: {:?}",
+        out.summary.psf, out.summary.solver
+    );
     let after = vm_hwm_mib();
     let (t, c) = (Instant::now(), cpu_seconds());
     let _ = otsu_baseline(&grey, &OtsuParams::default()).unwrap();

@@ -48,14 +48,28 @@ pub(crate) fn find_cores(
     let mut liquid = Array3::from_elem(smoothed.dim(), false);
     let ice_mean = model.class(ClassRole::Ice).map(|c| c.mean).unwrap_or(0.0);
     let dark = (ice_mean - threshold_std * model.smoothed_std) as f32;
+    // "Most probable class is liquid" tabulated on 65 536 grey levels over the smoothed range
+    // (exact except within one table step of a decision boundary).
+    let (lo, hi) = smoothed
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    let entries = 1usize << 16;
+    let step = ((hi - lo) as f64).max(1e-6) / (entries - 1) as f64;
+    let is_liquid: Vec<bool> = (0..entries)
+        .map(|i| model.most_probable(lo as f64 + i as f64 * step) == ClassRole::PoreLiquid)
+        .collect();
+    let inv = (1.0 / step) as f32;
     Zip::from(&mut bubble)
         .and(&mut liquid)
         .and(&smoothed)
         .par_for_each(|b, l, &s| {
             if s < dark {
                 *b = true;
-            } else if model.most_probable(s as f64) == ClassRole::PoreLiquid {
-                *l = true;
+            } else {
+                let i = (((s - lo) * inv + 0.5) as usize).min(entries - 1);
+                *l = is_liquid[i];
             }
         });
     drop(smoothed);
@@ -174,12 +188,16 @@ pub(crate) fn mark_partial_volume(
 }
 
 /// Rule 3: removes ice components that lie entirely within `gap` voxels of a bubble core;
-/// returns how many.
-pub(crate) fn remove_shell_remnants(ice: &mut Array3<bool>, dist_b: &Array3<f32>, gap: f64) -> u32 {
-    if gap <= 0.0 {
-        return 0;
-    }
+/// returns how many were removed and how many 26-connected ice components remain.
+pub(crate) fn remove_shell_remnants(
+    ice: &mut Array3<bool>,
+    dist_b: &Array3<f32>,
+    gap: f64,
+) -> (u32, u32) {
     let (labels, n) = label_components(ice.view(), Connectivity::TwentySix);
+    if gap <= 0.0 {
+        return (0, n);
+    }
     let mut far = vec![0.0f32; n as usize + 1];
     for (&l, &d) in labels.iter().zip(dist_b.iter()) {
         if l > 0 && d > far[l as usize] {
@@ -196,5 +214,6 @@ pub(crate) fn remove_shell_remnants(ice: &mut Array3<bool>, dist_b: &Array3<f32>
             *x = false;
         }
     });
-    remove.iter().filter(|&&r| r).count() as u32
+    let removed = remove.iter().filter(|&&r| r).count() as u32;
+    (removed, n - removed)
 }

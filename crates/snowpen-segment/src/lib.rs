@@ -17,6 +17,7 @@
 #![warn(missing_docs)]
 
 pub mod bubbles;
+pub mod deblur;
 pub mod error;
 pub mod eval;
 pub mod filter;
@@ -31,6 +32,7 @@ use serde::{Deserialize, Serialize};
 use snowpen_core::voxel::{boundary_area_m2, label_components, Connectivity};
 use snowpen_core::{Phase, Progress, Volume, ICE_DENSITY_KG_M3};
 
+pub use deblur::PsfSetting;
 pub use error::SegmentError;
 pub use grey::GreyValue;
 pub use mixture::{ClassDecision, ClassRole, GreyClass, GreyModel};
@@ -39,7 +41,7 @@ pub use params::{SampleKind, SegmentParams, ValidSegmentParams};
 pub use tv::{binary_energy, minimise_binary_tv, TvOptions, TvStats};
 
 /// Version of the stage's outputs; bump when the same inputs give different outputs.
-pub const STAGE_VERSION: u32 = 1;
+pub const STAGE_VERSION: u32 = 2;
 
 /// Summary of a segmentation (serde; written next to the `phases` artifact).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -79,8 +81,10 @@ pub struct SegmentSummary {
     pub typical_contrast_nats: f64,
     /// β = r_min·ΔD/2 [nats per δ² of interface].
     pub beta_nats_per_voxel_area: f64,
-    /// The fitted grey-level model.
+    /// The fitted grey-level model (of the image the data term reads).
     pub grey_model: GreyModel,
+    /// The point-spread function the blur-aware data term used (estimated or given).
+    pub psf: PsfUsed,
     /// What the minimiser did.
     pub solver: TvStats,
 }
@@ -94,14 +98,45 @@ pub struct SegmentOutput {
     pub summary: SegmentSummary,
 }
 
-/// The grey-level model and the per-voxel data cost `D(ice) − D(pore)` [nats] (steps 1–2 of the
-/// pipeline), plus the pre-smoothed volume (σ = `bubble_smoothing_sigma_vox`) when the sample is
-/// impregnated (it is needed for the bubble rules). Exposed for benchmarks and tests.
-#[allow(clippy::type_complexity)]
+/// What the blur-aware data term used (reported in the summary).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PsfUsed {
+    /// Gaussian PSF standard deviation the data term deblurred with [voxels]; `None` when no
+    /// deconvolution was done (setting `off`, `deblur_iterations = 0`, or an estimate below
+    /// [`deblur::MIN_PSF_SIGMA_VOX`]).
+    pub sigma_vox: Option<f64>,
+    /// Estimated width [voxels] when the setting is `auto` (even when too small to be used).
+    pub estimated_sigma_vox: Option<f64>,
+    /// RMS residual of the re-blur fit [grey units] (≈ noise level) when estimated.
+    pub fit_rms_residual: Option<f64>,
+    /// Where the width came from: "estimated from the image", "user (voxels)", "user (µm)",
+    /// "off".
+    pub source: String,
+    /// Van Cittert iterations applied.
+    pub deblur_iterations: u32,
+}
+
+/// Output of [`data_term`].
+#[derive(Debug, Clone)]
+pub struct DataTerm {
+    /// The grey-level model of the image the data term reads.
+    pub model: GreyModel,
+    /// Per-voxel cost `D(ice) − D(pore)` [nats].
+    pub cost: Array3<f32>,
+    /// The volume pre-smoothed with σ = `bubble_smoothing_sigma_vox` (impregnated samples only;
+    /// the bubble rules need it).
+    pub smoothed: Option<Array3<f32>>,
+    /// The PSF handling.
+    pub psf: PsfUsed,
+}
+
+/// Steps 1–2 of the pipeline: grey-level model, PSF (estimated or given), deconvolution, and the
+/// per-voxel data cost. Exposed for benchmarks and tests.
 pub fn data_term<T: GreyValue>(
     volume: &Volume<T>,
     params: &ValidSegmentParams,
-) -> Result<(GreyModel, Array3<f32>, Option<Array3<f32>>), SegmentError> {
+    progress: &dyn Progress,
+) -> Result<DataTerm, SegmentError> {
     let p = params.get();
     let (lo, hi) = grey::value_range(volume.data.view())?;
     if lo == hi {
@@ -110,21 +145,69 @@ pub fn data_term<T: GreyValue>(
     let smoothed = filter::gaussian_filter(volume.data.view(), p.bubble_smoothing_sigma_vox);
     let (slo, shi) = grey::value_range(smoothed.view())?;
     let h_smoothed = grey::histogram(smoothed.view(), slo, shi.max(slo + 1e-3), p.histogram_bins);
-    let mut cost = Array3::<f32>::zeros(volume.data.dim());
-    let model = if p.data_smoothing_sigma_vox > 0.0 {
-        // Data term on a lightly smoothed image; its own histogram gives the class widths.
-        let data = filter::gaussian_filter(volume.data.view(), p.data_smoothing_sigma_vox);
+    let h_raw = grey::histogram(volume.data.view(), lo, hi, p.histogram_bins);
+    // PSF width: user value, or estimated with the model of the raw image.
+    let voxel_m = volume.voxel_size_m[0];
+    let iters = p.deblur_iterations;
+    let mut psf = PsfUsed {
+        sigma_vox: None,
+        estimated_sigma_vox: None,
+        fit_rms_residual: None,
+        source: "off".into(),
+        deblur_iterations: 0,
+    };
+    let wanted = match p.psf {
+        deblur::PsfSetting::Off => None,
+        deblur::PsfSetting::SigmaVox(v) => {
+            psf.source = "user (voxels)".into();
+            Some(v)
+        }
+        deblur::PsfSetting::SigmaUm(um) => {
+            psf.source = "user (µm)".into();
+            Some(um * 1e-6 / voxel_m)
+        }
+        deblur::PsfSetting::Auto => {
+            progress.begin("segment: PSF estimate", 0);
+            let raw_model =
+                mixture::fit_grey_model(&h_smoothed, &h_raw, p.sample_kind, &p.class_decision)?;
+            match deblur::estimate_psf_sigma_vox(volume.data.view(), &raw_model) {
+                Some(e) => {
+                    psf.source = "estimated from the image".into();
+                    psf.estimated_sigma_vox = Some(e.sigma_vox);
+                    psf.fit_rms_residual = Some(e.rms_residual);
+                    Some(e.sigma_vox)
+                }
+                None => {
+                    psf.source =
+                        "not estimated (volume smaller than 16 voxels along an axis)".into();
+                    None
+                }
+            }
+        }
+    };
+    let deblur_sigma = wanted.filter(|&s| s >= deblur::MIN_PSF_SIGMA_VOX && iters > 0);
+    if let Some(s) = deblur_sigma {
+        psf.sigma_vox = Some(s);
+        psf.deblur_iterations = iters;
+    }
+    let model;
+    let cost = if deblur_sigma.is_some() || p.data_smoothing_sigma_vox > 0.0 {
+        // Data term on the deblurred (and/or lightly smoothed) image; its own histogram gives
+        // the class widths. The image is turned into the cost in place.
+        progress.begin("segment: deblur and data term", 0);
+        let mut data = match deblur_sigma {
+            Some(s) => deblur::van_cittert(volume.data.view(), s, iters),
+            None => filter::gaussian_filter(volume.data.view(), 0.0),
+        };
+        filter::gaussian_filter_in_place(&mut data, p.data_smoothing_sigma_vox);
         let (dlo, dhi) = grey::value_range(data.view())?;
         let h_data = grey::histogram(data.view(), dlo, dhi.max(dlo + 1e-3), p.histogram_bins);
-        let model =
-            mixture::fit_grey_model(&h_smoothed, &h_data, p.sample_kind, &p.class_decision)?;
-        Zip::from(&mut cost)
-            .and(&data)
-            .par_for_each(|c, &g| *c = model.ice_cost(g as f64) as f32);
-        model
+        model = mixture::fit_grey_model(&h_smoothed, &h_data, p.sample_kind, &p.class_decision)?;
+        apply_cost_table(&mut data, &model, dlo, dhi);
+        data
     } else {
-        let h_raw = grey::histogram(volume.data.view(), lo, hi, p.histogram_bins);
-        let model = mixture::fit_grey_model(&h_smoothed, &h_raw, p.sample_kind, &p.class_decision)?;
+        model = mixture::fit_grey_model(&h_smoothed, &h_raw, p.sample_kind, &p.class_decision)?;
+        let mut cost = Array3::<f32>::zeros(volume.data.dim());
         if T::INTEGER {
             let n = (hi - lo) as usize + 1;
             let lut: Vec<f32> = (0..n)
@@ -138,10 +221,39 @@ pub fn data_term<T: GreyValue>(
                 .and(&volume.data)
                 .par_for_each(|c, &g| *c = model.ice_cost(g.to_f32() as f64) as f32);
         }
-        model
+        cost
     };
     let smoothed = model.impregnated.then_some(smoothed);
-    Ok((model, cost, smoothed))
+    Ok(DataTerm {
+        model,
+        cost,
+        smoothed,
+        psf,
+    })
+}
+
+/// Entries of the tabulated data cost (linear interpolation between them).
+const COST_TABLE_ENTRIES: usize = 1 << 16;
+
+/// Replaces every grey value `g ∈ [lo, hi]` by `model.ice_cost(g)`, tabulated on
+/// [`COST_TABLE_ENTRIES`] points and interpolated linearly (the cost is a smooth function of the
+/// grey value; the interpolation error is below 1e-4 nats for σ ≥ 30 grey units over a 65 536
+/// unit range), instead of one logarithm and exponential per voxel.
+fn apply_cost_table(data: &mut Array3<f32>, model: &GreyModel, lo: f32, hi: f32) {
+    let (lo, hi) = (lo as f64, (hi as f64).max(lo as f64 + 1e-3));
+    let step = (hi - lo) / (COST_TABLE_ENTRIES - 1) as f64;
+    let table: Vec<f32> = (0..COST_TABLE_ENTRIES)
+        .map(|i| model.ice_cost(lo + i as f64 * step) as f32)
+        .collect();
+    let inv = (1.0 / step) as f32;
+    let lo = lo as f32;
+    let last = COST_TABLE_ENTRIES - 2;
+    data.par_mapv_inplace(|g| {
+        let x = ((g - lo) * inv).max(0.0);
+        let i = (x as usize).min(last);
+        let t = (x - i as f32).min(1.0);
+        table[i] + t * (table[i + 1] - table[i])
+    });
 }
 
 /// Runs the `segment` stage on a grey-level volume (u8, u16 or f32; isotropic voxels).
@@ -163,7 +275,12 @@ pub fn run<T: GreyValue>(
         .isotropic_voxel_m()
         .ok_or(SegmentError::AnisotropicVoxels(volume.voxel_size_m))?;
     progress.begin("segment: grey-level model", 0);
-    let (model, mut cost, smoothed) = data_term(volume, params)?;
+    let DataTerm {
+        model,
+        mut cost,
+        smoothed,
+        psf,
+    } = data_term(volume, params, progress)?;
     let r_min_vox = p
         .min_feature_radius_um
         .map(|um| um * 1e-6 / voxel_m)
@@ -206,9 +323,13 @@ pub fn run<T: GreyValue>(
 
     let (mut ice, stats) = tv::minimise_binary_tv(cost.view(), beta as f32, &p.solver, progress);
     drop(cost);
+    progress.begin("segment: phases and summary", 0);
     let mut shell_components = 0;
+    let mut components = None;
     if let Some(d) = &bubble_dist {
-        shell_components = bubbles::remove_shell_remnants(&mut ice, d, p.partial_volume_gap_vox);
+        let (removed, left) = bubbles::remove_shell_remnants(&mut ice, d, p.partial_volume_gap_vox);
+        shell_components = removed;
+        components = Some(left);
     }
     let mut phases = Array3::<u8>::zeros((nz, ny, nx));
     let dil = p.bubble_dilation_vox as f32;
@@ -236,9 +357,11 @@ pub fn run<T: GreyValue>(
             }),
     }
     let mut summary = summarise(
-        &phases, &ice, voxel_m, model, stats, n_bubbles, n_pv, r_min_vox, contrast, beta,
+        &phases, &ice, components, voxel_m, model, stats, n_bubbles, n_pv, r_min_vox, contrast,
+        beta,
     );
     summary.shell_remnants_removed = shell_components;
+    summary.psf = psf;
     Ok(SegmentOutput {
         phases: volume.map_like(phases)?,
         summary,
@@ -249,6 +372,7 @@ pub fn run<T: GreyValue>(
 fn summarise(
     phases: &Array3<u8>,
     ice: &Array3<bool>,
+    components: Option<u32>,
     voxel_m: f64,
     grey_model: GreyModel,
     solver: TvStats,
@@ -265,7 +389,8 @@ fn summarise(
     let n = phases.len() as f64;
     let area = boundary_area_m2(ice.view(), voxel_m);
     let ice_mass = counts[1] as f64 * voxel_m.powi(3) * ICE_DENSITY_KG_M3;
-    let (_, components) = label_components(ice.view(), Connectivity::TwentySix);
+    let components =
+        components.unwrap_or_else(|| label_components(ice.view(), Connectivity::TwentySix).1);
     let s = phases.shape();
     SegmentSummary {
         stage_version: STAGE_VERSION,
@@ -286,6 +411,13 @@ fn summarise(
         typical_contrast_nats: contrast,
         beta_nats_per_voxel_area: beta,
         grey_model,
+        psf: PsfUsed {
+            sigma_vox: None,
+            estimated_sigma_vox: None,
+            fit_rms_residual: None,
+            source: String::new(),
+            deblur_iterations: 0,
+        },
         solver,
     }
 }

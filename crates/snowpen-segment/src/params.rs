@@ -2,12 +2,13 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::deblur::PsfSetting;
 use crate::mixture::ClassDecision;
 use crate::tv::TvOptions;
 use crate::SegmentError;
 
 /// Effective resolution used when `min_feature_radius_um` is not set [voxels].
-pub const DEFAULT_MIN_FEATURE_RADIUS_VOX: f64 = 0.5;
+pub const DEFAULT_MIN_FEATURE_RADIUS_VOX: f64 = 0.25;
 
 /// What fills the pores (decides which main grey class is ice; see [`crate::mixture`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -30,15 +31,22 @@ pub struct SegmentParams {
     /// Effective resolution [µm]: radius of the thinnest ice cylinder (neck, branch) — and of
     /// the thinnest pore channel — the segmentation keeps; smaller ones are removed by the area
     /// prior. Sets β = r_min·ΔD/2 (science.md §1.2; `docs/segmentation.md`). Default `None` =
-    /// [`DEFAULT_MIN_FEATURE_RADIUS_VOX`] (0.5) voxel.
+    /// [`DEFAULT_MIN_FEATURE_RADIUS_VOX`] (0.25) voxel.
     pub min_feature_radius_um: Option<f64>,
     /// What fills the pores (user hint for the class roles). Default `Auto`.
     pub sample_kind: SampleKind,
     /// Class-count decision thresholds and EM cap (defaults in [`ClassDecision`]).
     pub class_decision: ClassDecision,
     /// Gaussian σ [voxels] of a light smoothing of the image the data term is computed from
-    /// (0 = raw voxels). Default 0.7.
+    /// (0 = raw voxels), applied after the deconvolution. Default 0.85.
     pub data_smoothing_sigma_vox: f64,
+    /// Point-spread function of the scanner for the blur-aware data term
+    /// ([`crate::deblur`]): `"auto"` (estimate the Gaussian width from the image), `"off"`,
+    /// `{ sigma_vox = … }` or `{ sigma_um = … }`. Default `Auto`.
+    pub psf: PsfSetting,
+    /// Van Cittert iterations of the deconvolution the data term reads (0 = no deconvolution).
+    /// Default 2.
+    pub deblur_iterations: u32,
     /// Histogram bins for the fit (integer types: whole grey values per bin). Default 1024.
     pub histogram_bins: usize,
     /// Gaussian pre-smoothing [voxels] of the volume used to decide the classes and their means,
@@ -64,7 +72,9 @@ impl Default for SegmentParams {
             min_feature_radius_um: None,
             sample_kind: SampleKind::Auto,
             class_decision: ClassDecision::default(),
-            data_smoothing_sigma_vox: 0.7,
+            data_smoothing_sigma_vox: 0.85,
+            psf: PsfSetting::Auto,
+            deblur_iterations: 2,
             histogram_bins: 1024,
             bubble_smoothing_sigma_vox: 1.0,
             bubble_core_threshold_std: 3.0,
@@ -183,6 +193,30 @@ impl SegmentParams {
                 ),
             ));
         }
+        match self.psf {
+            PsfSetting::SigmaVox(v) | PsfSetting::SigmaUm(v) if !(v.is_finite() && v >= 0.0) => {
+                return Err(bad(
+                    "psf",
+                    format!("expected a finite PSF standard deviation ≥ 0, got {v}"),
+                ));
+            }
+            PsfSetting::SigmaVox(v) if v > crate::deblur::MAX_PSF_SIGMA_VOX => {
+                return Err(bad(
+                    "psf",
+                    format!(
+                        "expected sigma_vox ≤ {} voxels, got {v}",
+                        crate::deblur::MAX_PSF_SIGMA_VOX
+                    ),
+                ));
+            }
+            _ => {}
+        }
+        if self.deblur_iterations > 50 {
+            return Err(bad(
+                "deblur_iterations",
+                format!("expected 0..=50, got {}", self.deblur_iterations),
+            ));
+        }
         let s = &self.solver;
         if s.max_iterations == 0 {
             return Err(bad("solver.max_iterations", "expected ≥ 1, got 0".into()));
@@ -194,6 +228,12 @@ impl SegmentParams {
             return Err(bad(
                 "solver.gap_tolerance",
                 format!("expected a finite value ≥ 0, got {}", s.gap_tolerance),
+            ));
+        }
+        if !(s.initial_primal_step.is_finite() && s.initial_primal_step > 0.0) {
+            return Err(bad(
+                "solver.initial_primal_step",
+                format!("expected a finite value > 0, got {}", s.initial_primal_step),
             ));
         }
         if s.block_core_vox < 8 {

@@ -1,0 +1,288 @@
+//! Blur-aware data term: the width of the scanner's point-spread function (PSF) estimated from
+//! the image itself, and a truncated deconvolution of the image the data term reads.
+//!
+//! **PSF model.** An isotropic Gaussian of standard deviation `s` [voxels] (sampled, radius
+//! ⌈3s⌉, [`crate::filter::kernel`]): the image is `f = G_s * L + noise`, with `L` the piecewise
+//! constant phase-level image (class means of the grey-level model).
+//!
+//! **Estimate (re-blur fit).** On a central crop (at most [`PSF_CROP_VOX`] per axis), a
+//! provisional labelling is taken from the image (midpoint thresholds between adjacent class
+//! means of the pre-smoothed image, then of the deblurred image for the second pass), its level
+//! image `L` is blurred with trial widths `s` on a grid, and the width minimising the residual
+//! `Σ (f − a − b·G_s*L)²` (a, b by least squares, so small errors of the class means do not
+//! bias `s`) over the crop's interior is refined by a parabola through the three best grid
+//! points. Noise does not bias a least-squares fit; the provisional labels do slightly (thin
+//! features lost to the blur), hence the second pass on labels from the deblurred image. No
+//! parameter of the synthetic generator is read: real data have no ground truth.
+//!
+//! **Deconvolution (Van Cittert, truncated).** `u₀ = f`, `u_{n+1} = u_n + (f − G_s * u_n)`:
+//! after `n` iterations the response to frequency `k` is `1 − (1 − Ĝ(k))^{n+1}` — the exact
+//! inverse where the PSF passes the frequency (Ĝ ≈ 1), bounded by `n + 1` where it does not, so
+//! the noise gain stays bounded. The data term is then computed from `u` (optionally lightly
+//! smoothed, `data_smoothing_sigma_vox`); the energy and its proven global minimiser are
+//! unchanged (only the per-voxel costs `c_p` differ).
+
+use ndarray::{s, Array3, ArrayView3, Zip};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::filter::gaussian_filter_in_place;
+use crate::mixture::{ClassRole, GreyModel};
+use snowpen_core::voxel::{edt, Outside};
+
+/// Largest crop edge [voxels] used by the PSF estimate.
+pub const PSF_CROP_VOX: usize = 96;
+
+/// Gaussian σ [voxels] of the normalised convolutions that give the provisional labels; the
+/// one whose labels explain the image best (smallest fit residual) is kept: little smoothing
+/// for clean images, more for noisy ones.
+pub const LABEL_SMOOTHING_SIGMAS_VOX: [f64; 3] = [0.5, 1.0, 1.5];
+
+/// Smallest estimated PSF width [voxels] treated as a blur (below: no deconvolution).
+pub const MIN_PSF_SIGMA_VOX: f64 = 0.3;
+
+/// Largest PSF width [voxels] the estimate searches.
+pub const MAX_PSF_SIGMA_VOX: f64 = 3.0;
+
+/// How the data term treats the scanner's point-spread function.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PsfSetting {
+    /// Estimate the Gaussian PSF width from the image (module docs) and deblur with it.
+    #[default]
+    Auto,
+    /// No deconvolution (the data term reads the image as it is).
+    Off,
+    /// Gaussian PSF of this standard deviation [voxels].
+    SigmaVox(f64),
+    /// Gaussian PSF of this standard deviation [µm] (converted with the voxel size).
+    SigmaUm(f64),
+}
+
+/// Result of the PSF estimate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PsfEstimate {
+    /// Estimated Gaussian σ [voxels].
+    pub sigma_vox: f64,
+    /// Root-mean-square residual of the re-blur fit [grey units] (≈ the noise level).
+    pub rms_residual: f64,
+    /// Voxels of the crop's interior used by the fit.
+    pub voxels_used: u64,
+}
+
+/// Level image: each voxel gets the mean of the class whose midpoint interval contains its
+/// value in `image` (`means` sorted increasing).
+fn level_image(image: ArrayView3<f32>, means: &[f64]) -> Array3<f32> {
+    let mids: Vec<f32> = means
+        .windows(2)
+        .map(|w| (0.5 * (w[0] + w[1])) as f32)
+        .collect();
+    let levels: Vec<f32> = means.iter().map(|&m| m as f32).collect();
+    let mut out = Array3::<f32>::zeros(image.dim());
+    Zip::from(&mut out).and(image).par_for_each(|o, &g| {
+        let c = mids.iter().filter(|&&m| g >= m).count();
+        *o = levels[c];
+    });
+    out
+}
+
+/// Residual sum of squares of `f ≈ a + b·(G_s * L)` over the voxels where `use_voxel` is true,
+/// with `a`, `b` by least squares; f64 sums per z-plane added in plane order.
+fn reblur_residual(
+    f: &Array3<f32>,
+    levels: &Array3<f32>,
+    use_voxel: &Array3<bool>,
+    s: f64,
+) -> (f64, u64) {
+    let mut p = levels.clone();
+    gaussian_filter_in_place(&mut p, s);
+    let (nz, ny, nx) = f.dim();
+    let sums: Vec<[f64; 6]> = (0..nz)
+        .into_par_iter()
+        .map(|k| {
+            let mut acc = [0.0f64; 6];
+            for j in 0..ny {
+                for i in 0..nx {
+                    if !use_voxel[[k, j, i]] {
+                        continue;
+                    }
+                    let x = p[[k, j, i]] as f64;
+                    let y = f[[k, j, i]] as f64;
+                    acc[0] += 1.0;
+                    acc[1] += x;
+                    acc[2] += y;
+                    acc[3] += x * x;
+                    acc[4] += x * y;
+                    acc[5] += y * y;
+                }
+            }
+            acc
+        })
+        .collect();
+    let mut t = [0.0f64; 6];
+    for a in &sums {
+        for (ti, ai) in t.iter_mut().zip(a) {
+            *ti += ai;
+        }
+    }
+    let [n, sx, sy, sxx, sxy, syy] = t;
+    if n < 2.0 {
+        return (0.0, 0);
+    }
+    let vx = sxx - sx * sx / n;
+    let cxy = sxy - sx * sy / n;
+    let vy = syy - sy * sy / n;
+    let rss = if vx > 0.0 { vy - cxy * cxy / vx } else { vy };
+    (rss.max(0.0), n as u64)
+}
+
+/// Re-blur fit of `f` against the level image `levels`: grid over `s` (step 0.1 voxel) then a
+/// parabola through the three best points.
+fn fit_sigma(f: &Array3<f32>, levels: &Array3<f32>, use_voxel: &Array3<bool>) -> PsfEstimate {
+    let grid: Vec<f64> = (0..=((MAX_PSF_SIGMA_VOX / 0.1).round() as usize))
+        .map(|i| i as f64 * 0.1)
+        .collect();
+    let res: Vec<(f64, u64)> = grid
+        .iter()
+        .map(|&s| reblur_residual(f, levels, use_voxel, s))
+        .collect();
+    let (best, _) = res
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1 .0.total_cmp(&b.1 .0))
+        .expect("non-empty grid");
+    let mut sigma = grid[best];
+    if best > 0 && best + 1 < grid.len() {
+        let (r0, r1, r2) = (res[best - 1].0, res[best].0, res[best + 1].0);
+        let den = r0 - 2.0 * r1 + r2;
+        if den > 0.0 {
+            sigma += 0.1 * (0.5 * (r0 - r2) / den).clamp(-0.5, 0.5);
+        }
+    }
+    let n = res[best].1.max(1);
+    PsfEstimate {
+        sigma_vox: sigma,
+        rms_residual: (res[best].0 / n as f64).sqrt(),
+        voxels_used: res[best].1,
+    }
+}
+
+/// Estimates the Gaussian PSF width of `image` (module docs) given its grey-level model.
+/// Needs at least 16 voxels along every axis (smaller volumes: `None`).
+///
+/// Noise independence: the provisional labels are computed from the *even* voxels of a
+/// checkerboard only (normalised Gaussian convolution, σ = 1 voxel) and the fit uses the *odd*
+/// voxels only, so with white noise the prediction at a fitted voxel does not depend on that
+/// voxel's noise (otherwise the fit chases the noise and the width comes out too small).
+/// Voxels within 4 voxels of a provisional bubble voxel are left out of the fit: the midpoint
+/// labels put a false ice layer on bubble/liquid interfaces.
+pub fn estimate_psf_sigma_vox<T: crate::GreyValue>(
+    image: ArrayView3<T>,
+    model: &GreyModel,
+) -> Option<PsfEstimate> {
+    let (nz, ny, nx) = image.dim();
+    if nz.min(ny).min(nx) < 16 {
+        return None;
+    }
+    let c = |n: usize| {
+        let m = n.min(PSF_CROP_VOX);
+        let a = (n - m) / 2;
+        a..a + m
+    };
+    let crop = image.slice(s![c(nz), c(ny), c(nx)]);
+    let f = Array3::from_shape_vec(
+        crop.dim(),
+        crop.iter().map(|v| v.to_f32()).collect::<Vec<f32>>(),
+    )
+    .expect("shape");
+    let even = |k: usize, j: usize, i: usize| (k + j + i).is_multiple_of(2);
+    let means: Vec<f64> = model.classes.iter().map(|c| c.mean).collect();
+    let bubble_level = model.class(ClassRole::AirBubble).map(|b| b.mean as f32);
+    let (cz, cy, cx) = f.dim();
+    let margin = ((3.0 * MAX_PSF_SIGMA_VOX).ceil() as usize).min(cz.min(cy).min(cx) / 4);
+    let mut best: Option<PsfEstimate> = None;
+    for label_sigma in LABEL_SMOOTHING_SIGMAS_VOX {
+        let mut num =
+            Array3::from_shape_fn(
+                f.dim(),
+                |(k, j, i)| {
+                    if even(k, j, i) {
+                        f[[k, j, i]]
+                    } else {
+                        0.0
+                    }
+                },
+            );
+        let mut den = Array3::from_shape_fn(f.dim(), |(k, j, i)| even(k, j, i) as u8 as f32);
+        gaussian_filter_in_place(&mut num, label_sigma);
+        gaussian_filter_in_place(&mut den, label_sigma);
+        Zip::from(&mut num).and(&den).par_for_each(|a, &d| *a /= d);
+        let levels = level_image(num.view(), &means);
+        drop((num, den));
+        // Fit mask: odd voxels, inside the margin, away from provisional bubbles.
+        let near_bubble = bubble_level.map(|b| {
+            let not_bubble = levels.mapv(|l| l != b);
+            edt(not_bubble.view(), [1.0; 3], Outside::Foreground).mapv(|d| d <= 4.0)
+        });
+        let use_voxel = Array3::from_shape_fn(f.dim(), |(k, j, i)| {
+            let inside = k >= margin
+                && j >= margin
+                && i >= margin
+                && k + margin < cz
+                && j + margin < cy
+                && i + margin < cx;
+            inside && !even(k, j, i) && near_bubble.as_ref().is_none_or(|m| !m[[k, j, i]])
+        });
+        let e = fit_sigma(&f, &levels, &use_voxel);
+        if best
+            .as_ref()
+            .is_none_or(|b| e.rms_residual < b.rms_residual)
+        {
+            best = Some(e);
+        }
+    }
+    best
+}
+
+/// Truncated Van Cittert deconvolution (module docs): `iterations` steps with a Gaussian PSF of
+/// `sigma_vox` [voxels]. Returns a new f32 array (one more f32 array is held while iterating).
+pub fn van_cittert<T: crate::GreyValue>(
+    f: ArrayView3<T>,
+    sigma_vox: f64,
+    iterations: u32,
+) -> Array3<f32> {
+    let mut u = Array3::from_shape_vec(f.dim(), f.iter().map(|v| v.to_f32()).collect::<Vec<f32>>())
+        .expect("shape");
+    if sigma_vox <= 0.0 || iterations == 0 {
+        return u;
+    }
+    let mut hu = Array3::<f32>::zeros(f.dim());
+    for _ in 0..iterations {
+        hu.assign(&u);
+        gaussian_filter_in_place(&mut hu, sigma_vox);
+        Zip::from(&mut u)
+            .and(f)
+            .and(&hu)
+            .par_for_each(|u, &f, &h| *u += f.to_f32() - h);
+    }
+    u
+}
+
+/// Noise gain (root of the sum of squared coefficients) of the linear filter "Van Cittert with
+/// `iterations` steps of σ = `psf_sigma_vox`, then a Gaussian of `smoothing_sigma_vox`",
+/// computed by filtering a unit impulse: white noise of standard deviation `s` comes out with
+/// `s × gain`.
+pub fn noise_gain(psf_sigma_vox: f64, iterations: u32, smoothing_sigma_vox: f64) -> f64 {
+    let r = (3.0 * psf_sigma_vox.max(0.0)).ceil() as usize * (iterations as usize + 1)
+        + (3.0 * smoothing_sigma_vox.max(0.0)).ceil() as usize
+        + 2;
+    let n = 2 * r + 1;
+    let mut delta = Array3::<f32>::zeros((n, n, n));
+    delta[[r, r, r]] = 1.0;
+    let mut u = van_cittert(delta.view(), psf_sigma_vox, iterations);
+    gaussian_filter_in_place(&mut u, smoothing_sigma_vox);
+    u.iter()
+        .map(|&v| (v as f64) * (v as f64))
+        .sum::<f64>()
+        .sqrt()
+}
