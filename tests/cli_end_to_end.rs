@@ -783,6 +783,30 @@ fn smp_inputs_with_the_same_stem_get_distinct_outputs() {
             );
         }
     }
+
+    // A directory stands for its profiles; an empty one is a reported failure, not a panic.
+    std::fs::create_dir_all(dir.path().join("empty")).unwrap();
+    let out = Command::new(BIN)
+        .args(["--json", "smp"])
+        .arg(dir.path().join("a"))
+        .arg(dir.path().join("empty"))
+        .arg("--out")
+        .arg(dir.path().join("out2"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let lines: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(lines[0]["name"], "S1");
+    assert_eq!(lines[0]["ok"], true, "{}", lines[0]);
+    assert_eq!(lines[1]["ok"], false);
+    assert!(
+        lines[1]["error"]
+            .as_str()
+            .unwrap()
+            .contains("no .pnt or .csv"),
+        "{}",
+        lines[1]
+    );
 }
 
 #[test]

@@ -843,17 +843,26 @@ pub fn smp(config: &Config, files: &[PathBuf], out: &Path) -> Result<(Vec<Value>
     let valid = params.check().context("section [post]")?;
     std::fs::create_dir_all(out)
         .with_context(|| format!("cannot create the output directory {}", out.display()))?;
-    let names = smp_output_names(files);
+    let files = expand_smp_inputs(files)?;
+    let names = smp_output_names(&files);
     // Files are independent and write distinct names: analyse them in parallel, report in order.
     use rayon::prelude::*;
-    let results: Vec<_> = files
+    let results: Vec<std::result::Result<_, String>> = files
         .par_iter()
         .zip(&names)
         .map(|(f, name)| {
-            snowpen_post::Profile::read(f).and_then(|mut p| {
-                p.name = name.clone();
-                snowpen_post::analyse::analyse_loaded(&p, out, &valid)
-            })
+            if f.is_dir() {
+                return Err(format!(
+                    "{}: a directory with no .pnt or .csv file in it",
+                    f.display()
+                ));
+            }
+            snowpen_post::Profile::read(f)
+                .and_then(|mut p| {
+                    p.name = name.clone();
+                    snowpen_post::analyse::analyse_loaded(&p, out, &valid)
+                })
+                .map_err(|e| e.to_string())
         })
         .collect();
     let mut failures = 0;
@@ -863,12 +872,40 @@ pub fn smp(config: &Config, files: &[PathBuf], out: &Path) -> Result<(Vec<Value>
             Ok(rep) => lines.push(json!({ "input": f, "name": name, "ok": true, "report": rep })),
             Err(e) => {
                 failures += 1;
-                lines
-                    .push(json!({ "input": f, "name": name, "ok": false, "error": e.to_string() }));
+                lines.push(json!({ "input": f, "name": name, "ok": false, "error": e }));
             }
         }
     }
     Ok((lines, failures))
+}
+
+/// The inputs of `smp` with each directory replaced by its `.pnt` and `.csv` files (any case,
+/// not recursive, sorted by name). A directory without any stays in the list (and is reported).
+pub fn expand_smp_inputs(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for p in inputs {
+        if !p.is_dir() {
+            out.push(p.clone());
+            continue;
+        }
+        let mut found: Vec<PathBuf> = std::fs::read_dir(p)
+            .with_context(|| format!("cannot list {}", p.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|f| {
+                f.is_file()
+                    && f.extension().is_some_and(|x| {
+                        let x = x.to_string_lossy().to_ascii_lowercase();
+                        x == "pnt" || x == "csv"
+                    })
+            })
+            .collect();
+        found.sort();
+        if found.is_empty() {
+            out.push(p.clone());
+        }
+        out.extend(found);
+    }
+    Ok(out)
 }
 
 #[cfg(test)]

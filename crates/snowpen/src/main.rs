@@ -112,8 +112,9 @@ enum Command {
     /// Analyse SMP profiles (`.pnt`, or a `distance_mm,force_N` CSV such as a simulated curve):
     /// samples, shot-noise, P2015 and CR2020 CSVs and a plot per file.
     Smp {
-        /// Input files. Outputs are named `<stem>_…`; an input whose stem an earlier input
-        /// already took gets `<stem>-2_…`, `<stem>-3_…` (first free number, in order).
+        /// Input files (a directory stands for its .pnt and .csv files). Outputs are named
+        /// `<stem>_…`; an input whose stem an earlier input already took gets `<stem>-2_…`,
+        /// `<stem>-3_…` (first free number, in order).
         #[arg(required = true)]
         files: Vec<PathBuf>,
         /// Output directory.
