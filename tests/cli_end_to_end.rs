@@ -546,6 +546,21 @@ fn parallel_sweep_gives_the_same_bits_as_a_sequential_one() {
             "{table}"
         );
         assert_eq!(table.lines().count(), 5);
+        // Overlay and trend plots were published with the table.
+        let files: Vec<&str> = s["files"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| f.as_str().unwrap())
+            .collect();
+        for name in [
+            "sweep_force_overlay.png",
+            "sweep_mean_force.svg",
+            "sweep_summary.json",
+        ] {
+            let f = files.iter().find(|f| f.ends_with(name)).expect(name);
+            assert!(std::fs::metadata(f).unwrap().len() > 0, "{f}");
+        }
         summaries.push(s);
         runs.push(r);
     }

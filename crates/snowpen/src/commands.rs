@@ -403,7 +403,8 @@ pub fn sweep(
     std::fs::write(tmp.join(csv_name), sweep_csv(&rows)?)
         .with_context(|| format!("cannot write {}", tmp.join(csv_name).display()))?;
     let mut files = vec![out.join(csv_name)];
-    let plotted = overlay_plot(&rows, &tmp.join("sweep_force_overlay"))?;
+    let mut plotted = overlay_plot(&rows, &tmp.join("sweep_force_overlay"))?;
+    plotted.extend(trend_plot(&rows, &tmp.join("sweep_mean_force"))?);
     files.extend(
         plotted
             .iter()
@@ -657,6 +658,94 @@ pub fn format_sweep(s: &SweepSummary) -> String {
         let _ = writeln!(out, "wrote {}", p.display());
     }
     out
+}
+
+/// Mean force against each numeric swept key (one panel per key; one line per combination of
+/// the other keys' values), from the successful variants. A key whose positive values span
+/// ≥ 100× is plotted against log10 of its value. Nothing is drawn if no key is numeric or no
+/// variant succeeded.
+fn trend_plot(rows: &[SweepRow], stem: &Path) -> Result<Vec<PathBuf>> {
+    use snowpen_post::plot::{Chart, Figure, Series, PALETTE};
+    let ok: Vec<&SweepRow> = rows
+        .iter()
+        .filter(|r| r.status == VariantStatus::Ok && r.mean_force_n.is_some())
+        .collect();
+    let Some(first) = ok.first() else {
+        return Ok(Vec::new());
+    };
+    let number = |r: &SweepRow, k: usize| {
+        r.overrides[k]
+            .1
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite())
+    };
+    let mut panels = Vec::new();
+    for k in 0..first.overrides.len() {
+        let Some(values) = ok
+            .iter()
+            .map(|r| number(r, k))
+            .collect::<Option<Vec<f64>>>()
+        else {
+            continue; // not a numeric key
+        };
+        let lo = values.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let log = lo > 0.0 && hi / lo >= 100.0;
+        let key = &first.overrides[k].0;
+        // Group by the other keys' values, in order of first appearance.
+        let mut groups: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+        for (r, x) in ok.iter().zip(&values) {
+            let others = r
+                .overrides
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != k)
+                .map(|(_, (kk, v))| format!("{kk}={v}"))
+                .collect::<Vec<_>>()
+                .join(" ");
+            let x = if log { x.log10() } else { *x };
+            let point = (x, r.mean_force_n.unwrap_or(f64::NAN));
+            match groups.iter_mut().find(|(g, _)| *g == others) {
+                Some((_, pts)) => pts.push(point),
+                None => groups.push((others, vec![point])),
+            }
+        }
+        let mut chart = Chart {
+            title: format!("sweep: mean probe force vs {key}"),
+            x_label: if log {
+                format!("log10({key})")
+            } else {
+                key.clone()
+            },
+            y_label: "mean force [N]".into(),
+            ..Default::default()
+        };
+        for (i, (label, mut pts)) in groups.into_iter().enumerate() {
+            pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let color = PALETTE[i % PALETTE.len()];
+            let label = if label.is_empty() {
+                "mean force".to_string()
+            } else {
+                label
+            };
+            chart.series.push(Series::line(&label, pts.clone(), color));
+            chart.series.push(Series::points("", pts, color, 4));
+        }
+        panels.push(chart);
+    }
+    if panels.is_empty() {
+        return Ok(Vec::new());
+    }
+    let n = panels.len();
+    let fig = Figure {
+        panels,
+        rows: n,
+        cols: 1,
+        width: 900,
+        height: 420 * n as u32,
+    };
+    Ok(fig.render(stem)?)
 }
 
 /// Overlay of the successful variants' moving-average force curves (colour by variant number).
