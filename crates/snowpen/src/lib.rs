@@ -5,6 +5,9 @@
 //! - [`config`]: the TOML configuration and `--set` overrides;
 //! - [`cache`]: the stage cache (keys, manifests, digests, atomic commits);
 //! - [`interrupt`]: Ctrl-C handling that never cuts a commit;
+//! - [`pipeline`]: the stage chain run through the cache;
+//! - [`commands`]: parallel parameter sweeps, `penetrate` on an external packing, `smp` batches;
+//! - [`progress`]: progress bars (one per stage, or a shared set for concurrent variants);
 //! - [`scene`]: assembly of the cone-penetration DEM scene from a packing (owned by `post`).
 #![warn(missing_docs)]
 
