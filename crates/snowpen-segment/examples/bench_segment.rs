@@ -127,11 +127,20 @@ fn row(name: &str, p: &str, snr: f64, a: &Accuracy, secs: f64) {
     );
 }
 
-/// Otsu baseline, given the bubble threshold of the energy method's grey model (midway between
-/// the bubble and ice means) so that it is not penalised for lacking a bubble class.
-fn baseline_params(summary: &snowpen_segment::SegmentSummary) -> OtsuParams {
-    use snowpen_segment::ClassRole;
-    let m = &summary.grey_model;
+/// Otsu baseline, given a bubble threshold midway between the bubble and ice means of the
+/// grey-level model of the σ = 0.7-smoothed image (no deconvolution: the same rule as the
+/// first version of this benchmark, so the baseline does not change with the energy method's
+/// data term), so that it is not penalised for lacking a bubble class.
+fn baseline_params(grey: &Volume<u16>) -> OtsuParams {
+    use snowpen_segment::{ClassRole, PsfSetting};
+    let p = SegmentParams {
+        psf: PsfSetting::Off,
+        data_smoothing_sigma_vox: Some(0.7),
+        ..SegmentParams::default()
+    };
+    let m = snowpen_segment::data_term(grey, &p.check().unwrap(), &NoProgress)
+        .expect("grey model")
+        .model;
     let bubble_threshold = match (m.class(ClassRole::AirBubble), m.class(ClassRole::Ice)) {
         (Some(b), Some(i)) => Some(0.5 * (b.mean + i.mean)),
         _ => None,
@@ -165,7 +174,7 @@ fn accuracy(args: &[String]) {
                 params.partial_volume_gap_vox = g.parse().unwrap();
             }
             if let Some(sd) = arg(args, "--data-sigma") {
-                params.data_smoothing_sigma_vox = sd.parse().unwrap();
+                params.data_smoothing_sigma_vox = Some(sd.parse().unwrap());
             }
             let valid = params.check().unwrap();
             let t = cpu_seconds();
@@ -173,14 +182,19 @@ fn accuracy(args: &[String]) {
             let secs = cpu_seconds() - t;
             let acc = compare(out.phases.data.view(), smp.ct.phases.data.view(), vox);
             row("energy", p, snr, &acc, secs);
+            let bp = baseline_params(&smp.ct.grey);
             let t = cpu_seconds();
-            let base = otsu_baseline(&smp.ct.grey, &baseline_params(&out.summary)).expect("otsu");
+            let base = otsu_baseline(&smp.ct.grey, &bp).expect("otsu");
             let secs = cpu_seconds() - t;
             let acc = compare(base.phases.data.view(), smp.ct.phases.data.view(), vox);
             row("otsu", p, snr, &acc, secs);
             eprintln!(
-                "{p} snr {snr}: {} ; beta {:.3}, iterations {}, blocks {}, gap {:.2e}",
+                "{p} snr {snr}: {} ; psf σ estimated {:.3} voxel (fit RMS {:.0}), SNR estimated {:.2}, data smoothing σ {:.2} voxel; beta {:.3}, iterations {}, blocks {}, gap {:.2e}",
                 out.summary.grey_model.decision,
+                out.summary.psf.estimated_sigma_vox.unwrap_or(f64::NAN),
+                out.summary.psf.fit_rms_residual.unwrap_or(f64::NAN),
+                out.summary.psf.estimated_snr.unwrap_or(f64::NAN),
+                out.summary.psf.data_smoothing_sigma_vox,
                 out.summary.beta_nats_per_voxel_area,
                 out.summary.solver.max_iterations_used,
                 out.summary.solver.blocks,

@@ -238,8 +238,13 @@ fn main() {
                     .summary
                     .psf
                     .estimated_sigma_vox
-                    .map(|s| format!(" (psf est {s:.3})"))
-                    .unwrap_or_default();
+                    .map(|s| format!(" (psf est {s:.3}"))
+                    .unwrap_or_default()
+                    + &format!(
+                        ", ds {:.2}, snr est {:.1})",
+                        out.summary.psf.data_smoothing_sigma_vox,
+                        out.summary.psf.estimated_snr.unwrap_or(f64::NAN)
+                    );
                 report(
                     &format!("{p} snr {snr} / {spec}{extra}"),
                     &seg,

@@ -38,6 +38,10 @@ pub const PSF_CROP_VOX: usize = 96;
 /// for clean images, more for noisy ones.
 pub const LABEL_SMOOTHING_SIGMAS_VOX: [f64; 3] = [0.5, 1.0, 1.5];
 
+/// Sharpness pre-check threshold: RMS residual of the image against its own midpoint labels,
+/// as a fraction of the class contrast, below which the image counts as sharp (σ = 0).
+pub const SHARP_RMS_FRACTION: f64 = 0.02;
+
 /// Smallest estimated PSF width [voxels] treated as a blur (below: no deconvolution).
 pub const MIN_PSF_SIGMA_VOX: f64 = 0.3;
 
@@ -200,6 +204,26 @@ pub fn estimate_psf_sigma_vox<T: crate::GreyValue>(
     let bubble_level = model.class(ClassRole::AirBubble).map(|b| b.mean as f32);
     let (cz, cy, cx) = f.dim();
     let margin = ((3.0 * MAX_PSF_SIGMA_VOX).ceil() as usize).min(cz.min(cy).min(cx) / 4);
+    // Sharpness pre-check: an image that its own midpoint labels explain to within
+    // SHARP_RMS_FRACTION of the class contrast (no blur, little noise) has no PSF to remove.
+    let contrast = means.last().unwrap_or(&0.0) - means.first().unwrap_or(&0.0);
+    let all_inside = Array3::from_shape_fn(f.dim(), |(k, j, i)| {
+        k >= margin
+            && j >= margin
+            && i >= margin
+            && k + margin < cz
+            && j + margin < cy
+            && i + margin < cx
+    });
+    let (rss0, n0) = reblur_residual(&f, &level_image(f.view(), &means), &all_inside, 0.0);
+    let rms0 = (rss0 / n0.max(1) as f64).sqrt();
+    if rms0 <= SHARP_RMS_FRACTION * contrast {
+        return Some(PsfEstimate {
+            sigma_vox: 0.0,
+            rms_residual: rms0,
+            voxels_used: n0,
+        });
+    }
     let mut best: Option<PsfEstimate> = None;
     for label_sigma in LABEL_SMOOTHING_SIGMAS_VOX {
         let mut num =
@@ -271,9 +295,9 @@ pub fn van_cittert<T: crate::GreyValue>(
 /// Noise gain (root of the sum of squared coefficients) of the linear filter "Van Cittert with
 /// `iterations` steps of σ = `psf_sigma_vox`, then a Gaussian of `smoothing_sigma_vox`",
 /// computed by filtering a unit impulse: white noise of standard deviation `s` comes out with
-/// `s × gain`.
+/// standard deviation `s × gain`.
 pub fn noise_gain(psf_sigma_vox: f64, iterations: u32, smoothing_sigma_vox: f64) -> f64 {
-    let r = (3.0 * psf_sigma_vox.max(0.0)).ceil() as usize * (iterations as usize + 1)
+    let r = (3.0 * psf_sigma_vox.max(0.0)).ceil() as usize * (iterations as usize)
         + (3.0 * smoothing_sigma_vox.max(0.0)).ceil() as usize
         + 2;
     let n = 2 * r + 1;
@@ -285,4 +309,58 @@ pub fn noise_gain(psf_sigma_vox: f64, iterations: u32, smoothing_sigma_vox: f64)
         .map(|&v| (v as f64) * (v as f64))
         .sum::<f64>()
         .sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn van_cittert_brings_a_blurred_slab_back_towards_the_step() {
+        // A slab (thickness 6 voxels) of level 1 in 0, blurred by σ = 1: two iterations must
+        // reduce the L2 distance to the sharp slab by more than 25 % (measured 29 %), more
+        // iterations further, and keep the sign of (value − ½) right on every voxel.
+        let sharp =
+            Array3::from_shape_fn((4, 4, 32), |(_, _, i)| (13..19).contains(&i) as u8 as f32);
+        let mut blurred = sharp.clone();
+        gaussian_filter_in_place(&mut blurred, 1.0);
+        let u = van_cittert(blurred.view(), 1.0, 2);
+        let d = |a: &Array3<f32>| -> f64 {
+            a.iter()
+                .zip(sharp.iter())
+                .map(|(x, y)| ((x - y) as f64).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        };
+        assert!(d(&u) < 0.75 * d(&blurred), "{} vs {}", d(&u), d(&blurred));
+        let u6 = van_cittert(blurred.view(), 1.0, 6);
+        assert!(d(&u6) < d(&u), "{} vs {}", d(&u6), d(&u));
+        for (x, y) in u.iter().zip(sharp.iter()) {
+            assert_eq!(*x > 0.5, *y > 0.5);
+        }
+        // No PSF or no iteration: the image unchanged.
+        assert_eq!(van_cittert(blurred.view(), 0.0, 2), blurred);
+        assert_eq!(van_cittert(blurred.view(), 1.0, 0), blurred);
+    }
+
+    #[test]
+    fn noise_gain_of_a_gaussian_is_the_root_of_its_squared_weights() {
+        for sigma in [0.7, 1.3] {
+            let k = crate::filter::kernel(sigma);
+            let s2: f64 = k.iter().map(|&w| (w as f64).powi(2)).sum();
+            let g = noise_gain(0.0, 0, sigma);
+            assert!((g - s2.powf(1.5)).abs() < 1e-6, "{g} vs {}", s2.powf(1.5));
+        }
+        assert!((noise_gain(1.0, 0, 0.0) - 1.0).abs() < 1e-9);
+        // Deconvolution amplifies the noise, smoothing reduces it.
+        assert!(noise_gain(1.0, 2, 0.0) > 2.0);
+        assert!(noise_gain(1.0, 2, 1.0) < noise_gain(1.0, 2, 0.5));
+        for ds in [0.0, 0.5, 0.7, 0.85, 1.0, 1.2, 1.4] {
+            eprintln!(
+                "gain VC2 σ1 ds {ds}: {:.4}; VC0 ds {ds}: {:.4}",
+                noise_gain(1.0, 2, ds),
+                noise_gain(0.0, 0, ds)
+            );
+        }
+    }
 }

@@ -114,6 +114,12 @@ pub struct PsfUsed {
     pub source: String,
     /// Van Cittert iterations applied.
     pub deblur_iterations: u32,
+    /// Gaussian σ [voxels] of the smoothing applied after the deconvolution (user value or the
+    /// automatic rule, [`params::DATA_NOISE_TARGET_FRACTION`]).
+    pub data_smoothing_sigma_vox: f64,
+    /// Ice/pore contrast over the noise standard deviation of the raw image, from the
+    /// grey-level model (`None` when the model has no noise).
+    pub estimated_snr: Option<f64>,
 }
 
 /// Output of [`data_term`].
@@ -155,7 +161,11 @@ pub fn data_term<T: GreyValue>(
         fit_rms_residual: None,
         source: "off".into(),
         deblur_iterations: 0,
+        data_smoothing_sigma_vox: 0.0,
+        estimated_snr: None,
     };
+    // Raw-image model: class means for the PSF estimate, noise level for the smoothing rule.
+    let raw_model = mixture::fit_grey_model(&h_smoothed, &h_raw, p.sample_kind, &p.class_decision)?;
     let wanted = match p.psf {
         deblur::PsfSetting::Off => None,
         deblur::PsfSetting::SigmaVox(v) => {
@@ -168,8 +178,6 @@ pub fn data_term<T: GreyValue>(
         }
         deblur::PsfSetting::Auto => {
             progress.begin("segment: PSF estimate", 0);
-            let raw_model =
-                mixture::fit_grey_model(&h_smoothed, &h_raw, p.sample_kind, &p.class_decision)?;
             match deblur::estimate_psf_sigma_vox(volume.data.view(), &raw_model) {
                 Some(e) => {
                     psf.source = "estimated from the image".into();
@@ -190,8 +198,34 @@ pub fn data_term<T: GreyValue>(
         psf.sigma_vox = Some(s);
         psf.deblur_iterations = iters;
     }
+    // Noise level and contrast of the raw image (tied σ of the model; ice vs heaviest pore class).
+    let noise = raw_model.classes.first().map(|c| c.std).unwrap_or(0.0);
+    let contrast_grey = raw_model
+        .class(ClassRole::Ice)
+        .zip(
+            raw_model
+                .classes
+                .iter()
+                .filter(|c| c.role != ClassRole::Ice)
+                .max_by(|a, b| a.weight.total_cmp(&b.weight)),
+        )
+        .map(|(i, q)| (i.mean - q.mean).abs())
+        .unwrap_or(0.0);
+    psf.estimated_snr = (noise > 0.0).then(|| contrast_grey / noise);
+    let smoothing = match p.data_smoothing_sigma_vox {
+        Some(ds) => ds,
+        None => {
+            let target = params::DATA_NOISE_TARGET_FRACTION * contrast_grey / noise.max(1e-12);
+            let (s, i) = (deblur_sigma.unwrap_or(0.0), psf.deblur_iterations);
+            (0..=60)
+                .map(|k| k as f64 * 0.05)
+                .find(|&ds| deblur::noise_gain(s, i, ds) <= target)
+                .unwrap_or(3.0)
+        }
+    };
+    psf.data_smoothing_sigma_vox = smoothing;
     let model;
-    let cost = if deblur_sigma.is_some() || p.data_smoothing_sigma_vox > 0.0 {
+    let cost = if deblur_sigma.is_some() || smoothing > 0.0 {
         // Data term on the deblurred (and/or lightly smoothed) image; its own histogram gives
         // the class widths. The image is turned into the cost in place.
         progress.begin("segment: deblur and data term", 0);
@@ -199,7 +233,7 @@ pub fn data_term<T: GreyValue>(
             Some(s) => deblur::van_cittert(volume.data.view(), s, iters),
             None => filter::gaussian_filter(volume.data.view(), 0.0),
         };
-        filter::gaussian_filter_in_place(&mut data, p.data_smoothing_sigma_vox);
+        filter::gaussian_filter_in_place(&mut data, smoothing);
         let (dlo, dhi) = grey::value_range(data.view())?;
         let h_data = grey::histogram(data.view(), dlo, dhi.max(dlo + 1e-3), p.histogram_bins);
         model = mixture::fit_grey_model(&h_smoothed, &h_data, p.sample_kind, &p.class_decision)?;
@@ -309,7 +343,9 @@ pub fn run<T: GreyValue>(
                         *c = pore_cost;
                     }
                 });
+            progress.begin("segment: bubble distance", 0);
             let d = bubbles::bubble_distance(&cores);
+            progress.begin("segment: partial-volume rule", 0);
             n_pv = bubbles::mark_partial_volume(
                 &mut cost,
                 &cores,
@@ -323,7 +359,7 @@ pub fn run<T: GreyValue>(
 
     let (mut ice, stats) = tv::minimise_binary_tv(cost.view(), beta as f32, &p.solver, progress);
     drop(cost);
-    progress.begin("segment: phases and summary", 0);
+    progress.begin("segment: shell remnants", 0);
     let mut shell_components = 0;
     let mut components = None;
     if let Some(d) = &bubble_dist {
@@ -331,6 +367,7 @@ pub fn run<T: GreyValue>(
         shell_components = removed;
         components = Some(left);
     }
+    progress.begin("segment: phases and summary", 0);
     let mut phases = Array3::<u8>::zeros((nz, ny, nx));
     let dil = p.bubble_dilation_vox as f32;
     match &bubble_dist {
@@ -417,6 +454,8 @@ fn summarise(
             fit_rms_residual: None,
             source: String::new(),
             deblur_iterations: 0,
+            data_smoothing_sigma_vox: 0.0,
+            estimated_snr: None,
         },
         solver,
     }

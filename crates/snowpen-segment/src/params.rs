@@ -10,6 +10,11 @@ use crate::SegmentError;
 /// Effective resolution used when `min_feature_radius_um` is not set [voxels].
 pub const DEFAULT_MIN_FEATURE_RADIUS_VOX: f64 = 0.25;
 
+/// Automatic data smoothing: target standard deviation of the noise left in the image the data
+/// term reads, as a fraction of the ice/pore grey contrast (chosen on the 128³ synthetic sweeps
+/// at SNR 2, 4, 8: it gives σ ≈ 1.3, 0.9 and 0.7 voxel there after a 2-step deconvolution).
+pub const DATA_NOISE_TARGET_FRACTION: f64 = 1.0 / 12.0;
+
 /// What fills the pores (decides which main grey class is ice; see [`crate::mixture`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -37,9 +42,12 @@ pub struct SegmentParams {
     pub sample_kind: SampleKind,
     /// Class-count decision thresholds and EM cap (defaults in [`ClassDecision`]).
     pub class_decision: ClassDecision,
-    /// Gaussian σ [voxels] of a light smoothing of the image the data term is computed from
-    /// (0 = raw voxels), applied after the deconvolution. Default 0.85.
-    pub data_smoothing_sigma_vox: f64,
+    /// Gaussian σ [voxels] of the smoothing of the image the data term is computed from
+    /// (0 = none), applied after the deconvolution. Default `None` = automatic: the smallest σ
+    /// (step 0.05 voxel) for which the noise left in the filtered image is at most
+    /// [`DATA_NOISE_TARGET_FRACTION`] of the ice/pore contrast (noise level from the grey-level
+    /// model; noise gain of deconvolution + smoothing by [`crate::deblur::noise_gain`]).
+    pub data_smoothing_sigma_vox: Option<f64>,
     /// Point-spread function of the scanner for the blur-aware data term
     /// ([`crate::deblur`]): `"auto"` (estimate the Gaussian width from the image), `"off"`,
     /// `{ sigma_vox = … }` or `{ sigma_um = … }`. Default `Auto`.
@@ -72,7 +80,7 @@ impl Default for SegmentParams {
             min_feature_radius_um: None,
             sample_kind: SampleKind::Auto,
             class_decision: ClassDecision::default(),
-            data_smoothing_sigma_vox: 0.85,
+            data_smoothing_sigma_vox: None,
             psf: PsfSetting::Auto,
             deblur_iterations: 2,
             histogram_bins: 1024,
@@ -154,16 +162,13 @@ impl SegmentParams {
                 ),
             ));
         }
-        if !(self.data_smoothing_sigma_vox.is_finite()
-            && (0.0..=5.0).contains(&self.data_smoothing_sigma_vox))
-        {
-            return Err(bad(
-                "data_smoothing_sigma_vox",
-                format!(
-                    "expected 0..=5 voxels, got {}",
-                    self.data_smoothing_sigma_vox
-                ),
-            ));
+        if let Some(ds) = self.data_smoothing_sigma_vox {
+            if !(ds.is_finite() && (0.0..=5.0).contains(&ds)) {
+                return Err(bad(
+                    "data_smoothing_sigma_vox",
+                    format!("expected 0..=5 voxels, got {ds}"),
+                ));
+            }
         }
         if !(self.bubble_core_threshold_std.is_finite() && self.bubble_core_threshold_std >= 0.0) {
             return Err(bad(

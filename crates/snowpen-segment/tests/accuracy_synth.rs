@@ -6,7 +6,9 @@
 
 use snowpen_core::NoProgress;
 use snowpen_segment::eval::{compare, Accuracy};
-use snowpen_segment::{otsu_baseline, run, ClassRole, OtsuParams, SegmentParams};
+use snowpen_segment::{
+    data_term, otsu_baseline, run, ClassRole, OtsuParams, PsfSetting, SegmentParams,
+};
 use snowpen_synth::{generate, Preset, SynthParams};
 
 fn evaluate(preset: Preset) -> (Accuracy, Accuracy) {
@@ -22,8 +24,21 @@ fn evaluate(preset: Preset) -> (Accuracy, Accuracy) {
         &NoProgress,
     )
     .unwrap();
-    let m = &out.summary.grey_model;
-    assert!(m.impregnated, "{}", m.decision);
+    assert!(
+        out.summary.grey_model.impregnated,
+        "{}",
+        out.summary.grey_model.decision
+    );
+    // Baseline bubble threshold from the model of the 0.7-smoothed image without deconvolution
+    // (independent of the energy method's data term; same rule as the benchmark).
+    let bp = SegmentParams {
+        psf: PsfSetting::Off,
+        data_smoothing_sigma_vox: Some(0.7),
+        ..SegmentParams::default()
+    };
+    let m = data_term(&smp.ct.grey, &bp.check().unwrap(), &NoProgress)
+        .unwrap()
+        .model;
     let bubble_threshold = match (m.class(ClassRole::AirBubble), m.class(ClassRole::Ice)) {
         (Some(b), Some(i)) => Some(0.5 * (b.mean + i.mean)),
         _ => None,

@@ -214,7 +214,7 @@ fn bubble_gets_no_false_ice_shell_and_is_labelled_bubble() {
     p.partial_volume_gap_vox = 0.0;
     p.bubble_min_voxels = u32::MAX;
     p.min_feature_radius_um = Some(0.0);
-    p.data_smoothing_sigma_vox = 0.0;
+    p.data_smoothing_sigma_vox = Some(0.0);
     let naive = run(&grey, &p.check().unwrap(), &NoProgress).unwrap();
     assert!(
         shell_ice(&naive.phases.data) >= 50,
@@ -237,7 +237,7 @@ fn effective_resolution_removes_thinner_cylinders_and_keeps_thicker_ones() {
     });
     let grey = render(&phases, [10000.0, 30000.0, 0.0], 0.0, 1000.0, 3);
     let mut p = params();
-    p.data_smoothing_sigma_vox = 0.0;
+    p.data_smoothing_sigma_vox = Some(0.0);
     let count = |p: &SegmentParams, c: [f64; 2], r: f64| {
         let out = run(&grey, &p.clone().check().unwrap(), &NoProgress).unwrap();
         out.phases
