@@ -653,6 +653,41 @@ fn sweep_reports_an_invalid_variant_and_finishes_the_others() {
         "{table}"
     );
 
+    // --dry-run: what is cached (the 0.3 variant, just computed) and what would be computed.
+    let dem_entries = || {
+        std::fs::read_dir(r.workdir().join("stages/dem"))
+            .unwrap()
+            .count()
+    };
+    let before = dem_entries();
+    let plan = parse(&sweep(
+        &r,
+        &["--dry-run", "--set", "dem.friction=0.3,0.6,-2"],
+    ));
+    let fresh = |v: usize, st: &str| {
+        plan[v]["stages"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|x| x["stage"] == st)
+            .unwrap()["fresh"]
+            .clone()
+    };
+    assert_eq!(
+        (fresh(0, "dem"), fresh(0, "post")),
+        (true.into(), true.into())
+    );
+    assert_eq!(
+        (fresh(1, "packing"), fresh(1, "dem")),
+        (true.into(), false.into())
+    );
+    assert!(
+        plan[2]["error"].as_str().unwrap().contains("friction"),
+        "{}",
+        plan[2]
+    );
+    assert_eq!(dem_entries(), before, "a dry run computes nothing");
+
     // Every variant invalid (a mistyped key): a plain error, nothing run.
     let out = sweep(&r, &["--set", "dem.fricton=0.1,0.2"]);
     assert_eq!(out.status.code(), Some(1));

@@ -429,6 +429,100 @@ pub fn sweep(
     Ok(summary)
 }
 
+/// What a sweep would do, per variant (`snowpen sweep --dry-run`).
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepPlanLine {
+    /// Position of the variant (1-based).
+    pub variant: usize,
+    /// Its overrides (`section.key` → value).
+    pub overrides: Vec<(String, String)>,
+    /// Why its parameters are invalid, if they are.
+    pub error: Option<String>,
+    /// Freshness of each stage for this variant (empty if invalid).
+    pub stages: Vec<crate::pipeline::StatusLine>,
+}
+
+/// Checks every variant and tells, without computing anything, which of its stages are cached
+/// and fresh and which would be computed (and why).
+pub fn sweep_plan(
+    base: &Config,
+    source: &Source,
+    workdir: &Path,
+    sets: &[String],
+) -> Result<Vec<SweepPlanLine>> {
+    let variants = expand_sweep(sets)?;
+    let mut lines = Vec::new();
+    for (i, v) in variants.iter().enumerate() {
+        let mut c = base.clone();
+        for (k, val) in v {
+            c.set_value(k, val.clone())?;
+        }
+        let pipeline = Pipeline::new(c, source.clone(), workdir)?;
+        let (error, stages) = match pipeline.status() {
+            Ok(st) => (None, st),
+            Err(e) => (Some(format!("{e:#}")), Vec::new()),
+        };
+        lines.push(SweepPlanLine {
+            variant: i + 1,
+            overrides: v
+                .iter()
+                .map(|(k, val)| (k.clone(), val.to_string()))
+                .collect(),
+            error,
+            stages,
+        });
+    }
+    Ok(lines)
+}
+
+/// Human-readable form of a [`sweep_plan`].
+pub fn format_sweep_plan(plan: &[SweepPlanLine]) -> String {
+    let mut out = String::new();
+    for l in plan {
+        let name: Vec<String> = l
+            .overrides
+            .iter()
+            .map(|(k, v)| format!("{k}={v}"))
+            .collect();
+        let what = match &l.error {
+            Some(e) => format!("invalid: {e}"),
+            None => l
+                .stages
+                .iter()
+                .map(|s| {
+                    let why: Vec<&str> = s
+                        .reasons
+                        .iter()
+                        .map(String::as_str)
+                        .filter(|r| !r.starts_with("waits for"))
+                        .collect();
+                    if s.fresh {
+                        format!("{} cached", s.stage)
+                    } else if why.is_empty() {
+                        format!("{} to compute", s.stage)
+                    } else {
+                        format!("{} to compute ({})", s.stage, why.join("; "))
+                    }
+                })
+                .collect::<Vec<_>>()
+                .join(", "),
+        };
+        let _ = writeln!(out, "#{} {}: {what}", l.variant, name.join(" "));
+    }
+    let computing = plan
+        .iter()
+        .filter(|l| l.error.is_none() && l.stages.iter().any(|s| !s.fresh))
+        .count();
+    let invalid = plan.iter().filter(|l| l.error.is_some()).count();
+    let _ = writeln!(
+        out,
+        "{} variants: {computing} with stages to compute, {} fully cached, {invalid} invalid (nothing was run)",
+        plan.len(),
+        plan.len() - computing - invalid
+    );
+    out
+}
+
 /// Runs `f(0..n)` on `jobs` worker threads, each with its own rayon pool of `threads` threads
 /// (so that whatever `f` runs in parallel stays within its share of the cores). Results come
 /// back in index order; a panic in `f` becomes that index's error.

@@ -90,6 +90,9 @@ enum Command {
         /// the machine). Results do not depend on it.
         #[arg(long, short, value_name = "N")]
         jobs: Option<usize>,
+        /// Only tell, per variant, which stages are cached and which would be computed.
+        #[arg(long)]
+        dry_run: bool,
     },
     /// Run the penetration on an external packing (CSV form: spheres `x_m,y_m,z_m,r_m,clump`,
     /// bonds `clump_a,clump_b,area_m2`), then the SMP analysis of the simulated curve.
@@ -270,10 +273,19 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Sweep { set, jobs } => {
+        Command::Sweep { set, jobs, dry_run } => {
             let wd = workdir(cli, "snowpen-run");
             let record = RunRecord::load(&wd)?;
             let config = Config::from_toml_str(&record.config_toml)?;
+            if *dry_run {
+                let plan = snowpen::commands::sweep_plan(&config, &record.source, &wd, set)?;
+                if cli.json {
+                    println!("{}", serde_json::to_string_pretty(&plan)?);
+                } else if !cli.quiet {
+                    print!("{}", snowpen::commands::format_sweep_plan(&plan));
+                }
+                return Ok(ExitCode::SUCCESS);
+            }
             let opts = snowpen::commands::SweepOptions {
                 jobs: *jobs,
                 quiet: cli.quiet,
