@@ -173,6 +173,40 @@ pub(crate) fn near_axis(
         .unzip()
 }
 
+/// The summary as far as the run went (settling and push counters, sizes, depths); the
+/// post-processed fields (force statistics, displacement decay, files) are left empty.
+fn summary_so_far(
+    completed: bool,
+    resumed: bool,
+    prog: &CheckpointProgress,
+    state: &State,
+    scene: &Scene,
+    reached_depth_m: f64,
+) -> PenetrationSummary {
+    PenetrationSummary {
+        completed,
+        resumed,
+        settle_steps: prog.settle_steps,
+        push_steps: prog.push_steps,
+        time_step_s: state.time_step_s,
+        critical_time_step_s: prog.critical_time_step_s,
+        simulated_time_s: state.time_s,
+        wall_time_s: prog.wall_time_s,
+        spheres: state.spheres.len(),
+        clumps: state.clumps.len(),
+        bonds: scene.bond_pairs.len(),
+        broken_bonds: state.bond_breaks.len(),
+        probe_radius_m: scene.probe_radius_m,
+        target_depth_m: scene.target_depth_m,
+        reached_depth_m,
+        first_contact_depth_m: prog.first_contact_depth_m,
+        force: None,
+        mean_lateral_force_n: 0.0,
+        displacement_decay_radius_probe_radii: None,
+        files: Vec::new(),
+    }
+}
+
 fn tip_z(state: &State) -> f64 {
     state
         .probe
@@ -402,28 +436,7 @@ pub fn run_penetration(
     }
     if !completed {
         prog.wall_time_s = wall_before + started.elapsed().as_secs_f64();
-        return Ok(PenetrationSummary {
-            completed: false,
-            resumed,
-            settle_steps: prog.settle_steps,
-            push_steps: 0,
-            time_step_s: state.time_step_s,
-            critical_time_step_s: prog.critical_time_step_s,
-            simulated_time_s: state.time_s,
-            wall_time_s: prog.wall_time_s,
-            spheres: state.spheres.len(),
-            clumps: state.clumps.len(),
-            bonds: scene.bond_pairs.len(),
-            broken_bonds: state.bond_breaks.len(),
-            probe_radius_m: scene.probe_radius_m,
-            target_depth_m: scene.target_depth_m,
-            reached_depth_m: 0.0,
-            first_contact_depth_m: None,
-            force: None,
-            mean_lateral_force_n: 0.0,
-            displacement_decay_radius_probe_radii: None,
-            files: Vec::new(),
-        });
+        return Ok(summary_so_far(false, resumed, &prog, &state, &scene, 0.0));
     }
     let mut log = if resumed_in_push {
         ForceLogWriter::resume(&log_path, prog.records)?
@@ -498,28 +511,14 @@ pub fn run_penetration(
     let mut written = vec![log_path.clone()];
 
     // The summary as far as the push goes; the post-processed fields are filled in below.
-    let mut summary = PenetrationSummary {
+    let mut summary = summary_so_far(
         completed,
         resumed,
-        settle_steps: prog.settle_steps,
-        push_steps: prog.push_steps,
-        time_step_s: dt,
-        critical_time_step_s: prog.critical_time_step_s,
-        simulated_time_s: state.time_s,
-        wall_time_s: prog.wall_time_s,
-        spheres: state.spheres.len(),
-        clumps: state.clumps.len(),
-        bonds: scene.bond_pairs.len(),
-        broken_bonds: state.bond_breaks.len(),
-        probe_radius_m: scene.probe_radius_m,
-        target_depth_m: target,
-        reached_depth_m: top - tip_z(&state),
-        first_contact_depth_m: prog.first_contact_depth_m,
-        force: None,
-        mean_lateral_force_n: 0.0,
-        displacement_decay_radius_probe_radii: None,
-        files: Vec::new(),
-    };
+        &prog,
+        &state,
+        &scene,
+        top - tip_z(&state),
+    );
     if !completed {
         summary.files = written;
         return Ok(summary);
