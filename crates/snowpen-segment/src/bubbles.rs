@@ -3,7 +3,8 @@
 //! Rules (documented in `docs/segmentation.md`):
 //! 1. **Cores.** After a Gaussian pre-smoothing (σ = `bubble_smoothing_sigma_vox`), a voxel is a
 //!    *bubble core* voxel if its smoothed grey lies more than `bubble_core_threshold_std`
-//!    standard deviations (of the smoothed image) below the ice mean — dark enough that it is
+//!    standard deviations (of the smoothed image), and at least
+//!    [`BUBBLE_CORE_MIN_DEPTH_FRACTION`] of the ice/liquid contrast, below the ice mean — dark enough that it is
 //!    not ice, even when a small bubble's blurred centre never reaches the bubble grey level —
 //!    and a *liquid core* voxel if its most probable class is liquid. Bubble cores are
 //!    26-connected components of at least `bubble_min_voxels` voxels (smaller ones are noise).
@@ -26,6 +27,11 @@ use snowpen_core::voxel::{edt, label_components, Connectivity, Outside};
 
 use crate::mixture::{ClassRole, GreyModel};
 
+/// Smallest depth of the bubble-core threshold below the ice mean, as a fraction of the
+/// ice/liquid contrast (matters only for nearly noise-free images: at SNR ≤ 8 the
+/// `bubble_core_threshold_std` term is larger).
+pub const BUBBLE_CORE_MIN_DEPTH_FRACTION: f64 = 0.04;
+
 /// Bubble and liquid cores of an impregnated sample.
 pub(crate) struct Cores {
     /// Kept bubble core voxels.
@@ -47,7 +53,16 @@ pub(crate) fn find_cores(
     let mut bubble = Array3::from_elem(smoothed.dim(), false);
     let mut liquid = Array3::from_elem(smoothed.dim(), false);
     let ice_mean = model.class(ClassRole::Ice).map(|c| c.mean).unwrap_or(0.0);
-    let dark = (ice_mean - threshold_std * model.smoothed_std) as f32;
+    // Floor: at least BUBBLE_CORE_MIN_DEPTH_FRACTION of the ice/pore contrast below the ice
+    // mean, so that on nearly noise-free images (σ_smoothed → 0) ice voxels a few grey levels
+    // below the fitted ice mean are not taken for bubble cores.
+    let pore_mean = model
+        .class(ClassRole::PoreLiquid)
+        .map(|c| c.mean)
+        .unwrap_or(ice_mean);
+    let depth = (threshold_std * model.smoothed_std)
+        .max(BUBBLE_CORE_MIN_DEPTH_FRACTION * (pore_mean - ice_mean).abs());
+    let dark = (ice_mean - depth) as f32;
     // "Most probable class is liquid" tabulated on 65 536 grey levels over the smoothed range
     // (exact except within one table step of a decision boundary).
     let (lo, hi) = smoothed

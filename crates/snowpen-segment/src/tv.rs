@@ -176,24 +176,22 @@ pub fn minimise_binary_tv(
                 ];
                 let dims = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
                 let sub = cost.slice(ndarray::s![lo[0]..hi[0], lo[1]..hi[1], lo[2]..hi[2]]);
-                let g: Vec<f32> = sub
-                    .iter()
-                    .map(|&c| (-c / beta).clamp(-clamp, clamp))
-                    .collect();
+                let g: Vec<f32> = ndarray::Zip::from(sub)
+                    .par_map_collect(|&c| (-c / beta).clamp(-clamp, clamp))
+                    .into_raw_vec_and_offset()
+                    .0;
                 let (v, iters, capped, gap) = solve_rof_block(&g, dims, options);
                 stats.max_gap_per_voxel = stats.max_gap_per_voxel.max(gap);
                 stats.blocks += 1;
                 stats.max_iterations_used = stats.max_iterations_used.max(iters);
                 stats.blocks_at_iteration_cap += capped as usize;
                 stats.voxel_iterations += g.len() as u64 * iters as u64;
-                for k in z0..z1 {
-                    for j in y0..y1 {
-                        for i in x0..x1 {
-                            let idx = ((k - lo[0]) * dims[1] + (j - lo[1])) * dims[2] + (i - lo[2]);
-                            out[[k, j, i]] = v[idx] > 0.0;
-                        }
-                    }
-                }
+                ndarray::Zip::indexed(out.slice_mut(ndarray::s![z0..z1, y0..y1, x0..x1]))
+                    .par_for_each(|(k, j, i), o| {
+                        let idx = ((k + z0 - lo[0]) * dims[1] + (j + y0 - lo[1])) * dims[2]
+                            + (i + x0 - lo[2]);
+                        *o = v[idx] > 0.0;
+                    });
                 progress.advance(1);
             }
         }

@@ -1,8 +1,10 @@
 //! Accuracy against the ground truth of `snowpen-synth` (64³, SNR 4, seed 1), CI-sized.
 //!
-//! Thresholds are the measured values (docs/segmentation.md) with a margin; they are below the
-//! issue's goals where the goals are not met (≤ 1 % misclassification, ≤ half the baseline's:
-//! measured ≈ 1.5–2 % and 0.55–0.6 × Otsu, limited by the PSF blur; see the doc).
+//! Thresholds are the measured values (docs/segmentation.md, 2026-12-13, STAGE_VERSION 2) with
+//! a margin; they are looser than the goals where the goals are not met (≤ 1 %
+//! misclassification: measured 1.27 / 1.62 / 1.73 % here, limited by the noise at the
+//! interfaces; ≤ half the baseline's: measured 0.48 / 0.44 / 0.52 × Otsu). A noise-free case
+//! checks that the blur-aware data term removes the PSF floor.
 
 use snowpen_core::NoProgress;
 use snowpen_segment::eval::{compare, Accuracy};
@@ -15,6 +17,10 @@ fn evaluate(preset: Preset) -> (Accuracy, Accuracy) {
     let mut sp = SynthParams::preset(preset);
     sp.shape_zyx_vox = [64; 3];
     sp.ct.snr = Some(4.0);
+    evaluate_with(sp)
+}
+
+fn evaluate_with(mut sp: SynthParams) -> (Accuracy, Accuracy) {
     sp.seed = 1;
     let smp = generate(&sp.check().unwrap(), &NoProgress).unwrap();
     let vox = smp.ct.grey.voxel_size_m[0];
@@ -66,7 +72,7 @@ fn check(name: &str, e: &Accuracy, o: &Accuracy, max_mis: f64, max_rho: f64, max
         e.misclassified_ice_fraction
     );
     assert!(
-        e.misclassified_ice_fraction <= 0.7 * o.misclassified_ice_fraction,
+        e.misclassified_ice_fraction <= 0.6 * o.misclassified_ice_fraction,
         "{name}: energy {} vs Otsu {}",
         e.misclassified_ice_fraction,
         o.misclassified_ice_fraction
@@ -88,7 +94,7 @@ fn check(name: &str, e: &Accuracy, o: &Accuracy, max_mis: f64, max_rho: f64, max
         o.ice_components
     );
     assert!(
-        e.bubble_recall >= 0.85,
+        e.bubble_recall >= 0.9,
         "{name}: bubble recall {}",
         e.bubble_recall
     );
@@ -97,17 +103,43 @@ fn check(name: &str, e: &Accuracy, o: &Accuracy, max_mis: f64, max_rho: f64, max
 #[test]
 fn rounded_grains_rg() {
     let (e, o) = evaluate(Preset::Rg);
-    check("RG", &e, &o, 0.02, 0.02, 0.05);
+    check("RG", &e, &o, 0.015, 0.015, 0.03);
 }
 
 #[test]
 fn decomposed_fragments_df() {
     let (e, o) = evaluate(Preset::Df);
-    check("DF", &e, &o, 0.025, 0.05, 0.10);
+    check("DF", &e, &o, 0.019, 0.025, 0.07);
 }
 
 #[test]
 fn faceted_crystals_fc() {
     let (e, o) = evaluate(Preset::Fc);
-    check("FC", &e, &o, 0.025, 0.02, 0.12);
+    check("FC", &e, &o, 0.02, 0.015, 0.09);
+}
+
+#[test]
+fn blur_aware_data_term_removes_the_psf_floor_without_noise() {
+    // Nearly noise-free RG (SNR 1000, PSF σ = 1 voxel): the PSF, not the noise, limits the
+    // accuracy. With the estimated PSF the misclassification must be at most half of that of the
+    // same pipeline with `psf = off`.
+    let mut sp = SynthParams::preset(Preset::Rg);
+    sp.shape_zyx_vox = [64; 3];
+    sp.ct.snr = Some(1000.0);
+    sp.seed = 1;
+    let smp = generate(&sp.check().unwrap(), &NoProgress).unwrap();
+    let vox = smp.ct.grey.voxel_size_m[0];
+    let truth = smp.ct.phases.data.view();
+    let go = |psf: PsfSetting| {
+        let p = SegmentParams {
+            psf,
+            ..SegmentParams::default()
+        };
+        let out = run(&smp.ct.grey, &p.check().unwrap(), &NoProgress).unwrap();
+        compare(out.phases.data.view(), truth, vox).misclassified_ice_fraction
+    };
+    let (auto, off) = (go(PsfSetting::Auto), go(PsfSetting::Off));
+    eprintln!("noise-free RG 64³: auto {auto}, off {off}");
+    assert!(auto <= 0.5 * off, "auto {auto} vs off {off}");
+    assert!(auto <= 0.004, "auto {auto}");
 }
