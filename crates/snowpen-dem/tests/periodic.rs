@@ -13,22 +13,12 @@ use snowpen_dem::{
 };
 use std::f64::consts::PI;
 
-const R: f64 = 1e-3;
-const RHO: f64 = 917.0;
-const E: f64 = 1e9;
+mod common;
+use common::{mass, E, R, RHO};
 
-fn mass() -> f64 {
-    4.0 / 3.0 * PI * R.powi(3) * RHO
-}
-
+/// The shared parameters with this file's friction.
 fn params(damping: f64) -> DemParams {
-    DemParams {
-        young_modulus_pa: E,
-        damping,
-        gravity_m_s2: [0.0; 3],
-        friction_coefficient: 0.3,
-        ..DemParams::default()
-    }
+    common::params(damping, 0.3)
 }
 
 /// Two spheres approaching along the unit direction `u` (in the xy plane) so that they meet at
