@@ -5,22 +5,27 @@
 //! ⌈3s⌉, [`crate::filter::kernel`]): the image is `f = G_s * L + noise`, with `L` the piecewise
 //! constant phase-level image (class means of the grey-level model).
 //!
-//! **Estimate (re-blur fit).** On a central crop (at most [`PSF_CROP_VOX`] per axis), a
-//! provisional labelling is taken from the image (midpoint thresholds between adjacent class
-//! means of the pre-smoothed image, then of the deblurred image for the second pass), its level
-//! image `L` is blurred with trial widths `s` on a grid, and the width minimising the residual
-//! `Σ (f − a − b·G_s*L)²` (a, b by least squares, so small errors of the class means do not
-//! bias `s`) over the crop's interior is refined by a parabola through the three best grid
-//! points. Noise does not bias a least-squares fit; the provisional labels do slightly (thin
-//! features lost to the blur), hence the second pass on labels from the deblurred image. No
-//! parameter of the synthetic generator is read: real data have no ground truth.
+//! **Estimate (re-blur fit)** ([`estimate_psf_sigma_vox`]). On a central crop (at most
+//! [`PSF_CROP_VOX`] per axis), provisional labels are the midpoint thresholds between adjacent
+//! class means of a normalised Gaussian convolution of the *even* voxels of a checkerboard; the
+//! level image `L` is blurred with trial widths `s` on a grid (0 to [`MAX_PSF_SIGMA_VOX`], step
+//! 0.1) and the residual `Σ (f − a − b·G_s*L)²` (a, b by least squares, so small errors of the
+//! class means do not bias `s`) is summed over the *odd* voxels of the crop's interior only,
+//! away from provisional bubbles; the best grid point is refined by a parabola. With white
+//! noise the prediction at a fitted voxel does not depend on that voxel's noise, so the fit
+//! does not chase the noise. The label smoothing σ_L is taken from
+//! [`LABEL_SMOOTHING_SIGMAS_VOX`] by the smallest residual. A sharpness pre-check returns `s = 0`
+//! for images their own midpoint labels explain to within [`SHARP_RMS_FRACTION`] of the
+//! contrast. No parameter of the synthetic generator is read: real data have no ground truth.
+//! Measured accuracy (docs/segmentation.md): −10 … +17 % at SNR ≥ 4, up to +60 % at SNR 2.
 //!
 //! **Deconvolution (Van Cittert, truncated).** `u₀ = f`, `u_{n+1} = u_n + (f − G_s * u_n)`:
 //! after `n` iterations the response to frequency `k` is `1 − (1 − Ĝ(k))^{n+1}` — the exact
 //! inverse where the PSF passes the frequency (Ĝ ≈ 1), bounded by `n + 1` where it does not, so
-//! the noise gain stays bounded. The data term is then computed from `u` (optionally lightly
-//! smoothed, `data_smoothing_sigma_vox`); the energy and its proven global minimiser are
-//! unchanged (only the per-voxel costs `c_p` differ).
+//! the noise gain stays bounded ([`noise_gain`] computes it exactly). The data term is then
+//! computed from `u` smoothed with `data_smoothing_sigma_vox` (automatic by default: the noise
+//! left is at most [`crate::params::DATA_NOISE_TARGET_FRACTION`] of the contrast); the energy and
+//! its proven global minimiser are unchanged (only the per-voxel costs `c_p` differ).
 
 use ndarray::{s, Array3, ArrayView3, Zip};
 use rayon::prelude::*;

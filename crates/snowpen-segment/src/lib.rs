@@ -4,14 +4,18 @@
 //! Pipeline of [`run`] (method and rules: `docs/segmentation.md`, science.md §1):
 //! 1. **Grey-level model** ([`mixture`]): Gaussian mixture fitted by EM to the histogram, two
 //!    (dry) or three (impregnated: bubble, ice, liquid) classes, class roles by a documented rule.
-//! 2. **Data term** per voxel `c_p = D_p(ice) − D_p(pore)` [nats] from the model.
+//! 2. **Blur-aware data term** ([`deblur`]): the Gaussian PSF width estimated from the image
+//!    (or given, or off), a truncated Van Cittert deconvolution and an automatic smoothing set
+//!    by the estimated noise; per voxel `c_p = D_p(ice) − D_p(pore)` [nats] from the grey-level
+//!    model of that image.
 //! 3. **Bubbles** ([`bubbles`], impregnated samples): bubble cores, and the partial-volume rule
 //!    that stops bubble/liquid mixture voxels (which have the ice grey level) from becoming ice.
 //! 4. **Global minimisation** ([`tv`]) of `Σ c_p x_p + β · area(x)`, area measured with the
 //!    26-neighbour Cauchy–Crofton weights; β set from the effective resolution
 //!    (`min_feature_radius_um`): `β = r_min · ΔD / 2`.
 //! 5. **Phases** (0 pore liquid/air, 1 ice, 2 bubble) and a [`SegmentSummary`] (phase fractions,
-//!    density, SSA from the Crofton area of the ice surface, the fitted model, solver stats).
+//!    density, SSA from the Crofton area of the ice surface, the fitted model, the PSF and
+//!    smoothing used, solver stats).
 //!
 //! [`otsu_baseline`] is the classical Gaussian filter + Otsu threshold for comparison.
 #![warn(missing_docs)]

@@ -58,7 +58,7 @@ pub struct SegmentParams {
     /// Histogram bins for the fit (integer types: whole grey values per bin). Default 1024.
     pub histogram_bins: usize,
     /// Gaussian pre-smoothing [voxels] of the volume used to decide the classes and their means,
-    /// and to find bubble and liquid cores (the data term uses the raw voxels). Default 1.0.
+    /// and to find bubble and liquid cores (the data term reads the deblurred image). Default 1.0.
     pub bubble_smoothing_sigma_vox: f64,
     /// Bubble-core threshold: smoothed grey below ice mean − this × smoothed std. Default 3.0.
     pub bubble_core_threshold_std: f64,

@@ -21,8 +21,10 @@
 //!    bounds the dynamic range and speeds convergence.
 //!
 //! All updates are Jacobi-style (each voxel's new value depends only on the previous iterate),
-//! parallel over z-planes; the only reductions are integer counts. Results are therefore
-//! bit-identical for any number of threads.
+//! done in one sweep over the z-planes per iteration (dual of plane k, then primal of plane k),
+//! parallel over contiguous chunks of planes with the border planes copied first; the
+//! reductions are integer counts and f64 per-plane sums added in plane order. Results are
+//! therefore bit-identical for any number of threads.
 //!
 //! **Memory and blocks.** The solver holds 16 `f32` per voxel of a block (v, v̄, g, 13 duals).
 //! Volumes larger than `block_core_vox` along an axis are cut into cores of that size, each solved
