@@ -47,6 +47,10 @@ pub const LABEL_SMOOTHING_SIGMAS_VOX: [f64; 3] = [0.5, 1.0, 1.5];
 /// as a fraction of the class contrast, below which the image counts as sharp (σ = 0).
 pub const SHARP_RMS_FRACTION: f64 = 0.02;
 
+/// Fewest voxels a re-blur fit must use to count (smaller fits are skipped; with none left the
+/// estimate is `None`).
+pub const MIN_FIT_VOXELS: u64 = 1000;
+
 /// Smallest estimated PSF width [voxels] treated as a blur (below: no deconvolution).
 pub const MIN_PSF_SIGMA_VOX: f64 = 0.3;
 
@@ -177,7 +181,8 @@ fn fit_sigma(f: &Array3<f32>, levels: &Array3<f32>, use_voxel: &Array3<bool>) ->
 }
 
 /// Estimates the Gaussian PSF width of `image` (module docs) given its grey-level model.
-/// Needs at least 16 voxels along every axis (smaller volumes: `None`).
+/// Needs at least 16 voxels along every axis and [`MIN_FIT_VOXELS`] usable fit voxels
+/// (otherwise `None`).
 ///
 /// Noise independence: the provisional labels are computed from the *even* voxels of a
 /// checkerboard only (normalised Gaussian convolution, σ = 1 voxel) and the fit uses the *odd*
@@ -263,6 +268,9 @@ pub fn estimate_psf_sigma_vox<T: crate::GreyValue>(
             inside && !even(k, j, i) && near_bubble.as_ref().is_none_or(|m| !m[[k, j, i]])
         });
         let e = fit_sigma(&f, &levels, &use_voxel);
+        if e.voxels_used < MIN_FIT_VOXELS {
+            continue;
+        }
         if best
             .as_ref()
             .is_none_or(|b| e.rms_residual < b.rms_residual)

@@ -190,8 +190,9 @@ pub fn data_term<T: GreyValue>(
                     Some(e.sigma_vox)
                 }
                 None => {
-                    psf.source =
-                        "not estimated (volume smaller than 16 voxels along an axis)".into();
+                    psf.source = "not estimated (volume smaller than 16 voxels along an axis, \
+                                  or fewer than 1000 voxels usable for the fit)"
+                        .into();
                     None
                 }
             }
