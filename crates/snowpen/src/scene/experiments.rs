@@ -6,7 +6,9 @@
 //! Environment: `SNOWPEN_EXP_OUT` (output directory, default `/tmp/snowpen-exp`),
 //! `SNOWPEN_EXP_VOX` (grid edge in voxels, default 80), `SNOWPEN_EXP_DEPTH_MM` (push depth,
 //! default 0.8), `SNOWPEN_EXP_SPEED` (probe speed m/s, default 0.1), `SNOWPEN_EXP_E_PA`
-//! (Young's modulus, default 1e8 Pa). No gravity.
+//! (Young's modulus, default 1e8 Pa). No gravity in the 80³ runs; the wider displacement-field
+//! and trend experiments (`rg_displacement_field`, `rg_trends_field`) have gravity, E = 1e9 Pa and
+//! their own knobs (see their docs). Results: docs/penetration.md.
 
 use super::*;
 use snowpen_core::{NoProgress, Packing};
@@ -29,8 +31,13 @@ fn out_dir() -> PathBuf {
 /// medial margin 0, lost bonds re-inserted (pinned, so the figures do not move with the packing
 /// defaults, and coarse enough for minutes-long runs).
 fn rg_packing(n_vox: usize, seed: u64) -> Packing {
+    rg_packing_shape([n_vox; 3], seed)
+}
+
+/// [`rg_packing`] on a `[nz, ny, nx]` grid.
+fn rg_packing_shape(shape_zyx_vox: [usize; 3], seed: u64) -> Packing {
     let mut sp = snowpen_synth::SynthParams::preset(snowpen_synth::Preset::Rg);
-    sp.shape_zyx_vox = [n_vox; 3];
+    sp.shape_zyx_vox = shape_zyx_vox;
     sp.voxel_size_um = 20.0;
     sp.seed = seed;
     let valid = sp.check().expect("valid synth parameters");
@@ -278,5 +285,289 @@ fn rg_single_run() {
     println!(
         "dt = {:e} s, probe radius {:e} m",
         s.time_step_s, s.probe_radius_m
+    );
+}
+
+/// Scene of the displacement-field and anchored-trend experiments: E = 1e9 Pa (env
+/// `SNOWPEN_EXP_E_PA`), gravity on, probe radius `SNOWPEN_EXP_PROBE_MM` (0.25 mm), push
+/// `SNOWPEN_EXP_DEPTH_MM` (0.5 mm), side walls or lateral periodic boundaries, anchored layers.
+fn field_params() -> SceneParams {
+    let periodic = env_f64("SNOWPEN_EXP_PERIODIC", 0.0) > 0.5;
+    SceneParams {
+        young_modulus_pa: env_f64("SNOWPEN_EXP_E_PA", 1e9),
+        gravity_m_s2: 9.81,
+        probe_radius_m: Some(env_f64("SNOWPEN_EXP_PROBE_MM", 0.25) * 1e-3),
+        target_depth_m: Some(env_f64("SNOWPEN_EXP_DEPTH_MM", 0.5) * 1e-3),
+        lateral_periodic: periodic,
+        side_walls: !periodic,
+        anchor_bottom_layer_m: env_f64("SNOWPEN_EXP_ANCHOR_BOTTOM_MM", 0.0) * 1e-3,
+        anchor_side_layer_m: env_f64("SNOWPEN_EXP_ANCHOR_SIDE_MM", 0.0) * 1e-3,
+        ..base_params()
+    }
+}
+
+/// Median of a slice (NaN-free input; empty → NaN).
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// Displacement field caused by the probe, separated from everything else that moves.
+///
+/// Gravity is on and the synthetic sample is not settled, so grains not held by bonds fall
+/// during the push. The experiment therefore runs the scene twice from the same assembled
+/// state for the same number of steps: once with the probe pushing (`run_penetration`) and once
+/// with the probe removed (control). The DEM is deterministic, so the difference of the two final
+/// grain positions is the displacement the probe caused. Reported per radial band of the initial
+/// distance from the axis, for the grains initially above the final tip level (as the reference
+/// study's figures 14–15) and for all grains.
+///
+/// Environment (besides those of the module): `SNOWPEN_EXP_NXY` / `SNOWPEN_EXP_NZ` (grid,
+/// default 150 × 150 × 75 voxels of 20 µm), `SNOWPEN_EXP_PROBE_MM` (probe radius, default 0.25),
+/// `SNOWPEN_EXP_PERIODIC` (1 = lateral periodic boundaries instead of side walls),
+/// `SNOWPEN_EXP_ANCHOR_BOTTOM_MM` / `SNOWPEN_EXP_ANCHOR_SIDE_MM` (anchored boundary layers,
+/// default 0).
+#[test]
+#[ignore = "experiment (many minutes): cargo test -p snowpen --lib scene::experiments::rg_displacement_field -- --ignored --nocapture"]
+fn rg_displacement_field() {
+    let nxy = env_f64("SNOWPEN_EXP_NXY", 150.0) as usize;
+    let nz = env_f64("SNOWPEN_EXP_NZ", 75.0) as usize;
+    let t0 = std::time::Instant::now();
+    let packing = rg_packing_shape([nz, nxy, nxy], 7);
+    println!(
+        "RG {nxy}×{nxy}×{nz} × 20 µm: {} grains, {} spheres, {} bonds ({} sphere pairs), packing in {:.1} s",
+        packing.clumps.len(),
+        packing.spheres.len(),
+        packing.bonds.len(),
+        packing.bonds.iter().map(|b| b.sphere_pairs.len()).sum::<usize>(),
+        t0.elapsed().as_secs_f64()
+    );
+    let params = field_params().check().unwrap();
+    let dir = out_dir().join("displacement_field");
+    let t1 = std::time::Instant::now();
+    let s = run_penetration(&packing, &params, &dir, &NoProgress).unwrap();
+    println!("{HEADER}\n{}", row("probe run", &s));
+    println!(
+        "dt = {:e} s, probe radius {:e} m, push {:.1} s wall",
+        s.time_step_s,
+        s.probe_radius_m,
+        t1.elapsed().as_secs_f64()
+    );
+
+    // Control: same assembled state, probe removed, same number of steps.
+    let mut scene = assemble(&packing, &params).unwrap();
+    let axis = scene.axis_xy_m;
+    let top_z = scene.top_z_m;
+    scene.state.probe = None;
+    let mut solver = snowpen_dem::Solver::new(params.dem());
+    solver.prepare(&mut scene.state).unwrap();
+    let x0: Vec<[f64; 3]> = scene
+        .state
+        .clumps
+        .position_m
+        .iter()
+        .map(|c| [c[0], c[1], c[2]])
+        .collect();
+    solver.run(&mut scene.state, s.push_steps).unwrap();
+    let x_control: Vec<[f64; 3]> = scene
+        .state
+        .clumps
+        .position_m
+        .iter()
+        .map(|c| [c[0], c[1], c[2]])
+        .collect();
+    let control = snowpen_post::sim::radial_displacements(&x0, &x_control, axis);
+
+    // Probe run displacements, from its CSV (same clump order as the assembled scene).
+    let text = std::fs::read_to_string(dir.join(run::files::DISPLACEMENT)).unwrap();
+    let probe: Vec<(f64, f64, f64, f64)> = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<f64> = l.split(',').map(|v| v.parse().unwrap()).collect();
+            (f[2], f[3], f[4], f[5])
+        })
+        .collect();
+    assert_eq!(probe.len(), control.len());
+    let rp = s.probe_radius_m;
+    let tip_final_z = top_z - s.reached_depth_m;
+    let mut table = vec![
+        "| band [probe radii] | grains (above tip / all) | median \\|Δu\\| above tip [µm] | median radial Δ above tip [µm] | median vertical Δ above tip [µm] | median \\|Δu\\| all [µm] | median \\|u\\| control above tip / all [µm] | above tip: moving in control (\\|u\\| ≥ 1 µm) | median \\|Δu\\| above tip, at rest in control [µm] |".to_string(),
+        "|---|---|---|---|---|---|---|---|---|".to_string(),
+    ];
+    let edges = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 100.0];
+    for w in edges.windows(2) {
+        let mut above = (Vec::new(), Vec::new(), Vec::new());
+        let mut all = Vec::new();
+        let mut ctrl = Vec::new();
+        let mut ctrl_above = Vec::new();
+        let mut at_rest_above = Vec::new();
+        for (k, c) in control.iter().enumerate() {
+            let (r, z, ur, uz) = probe[k];
+            let b = r / rp;
+            if b < w[0] || b >= w[1] {
+                continue;
+            }
+            let (dr, dz) = (ur - c.radial_m, uz - c.vertical_m);
+            let mag = dr.hypot(dz) * 1e6;
+            all.push(mag);
+            ctrl.push(c.radial_m.hypot(c.vertical_m) * 1e6);
+            if z > tip_final_z {
+                let uc = c.radial_m.hypot(c.vertical_m) * 1e6;
+                ctrl_above.push(uc);
+                if uc < 1.0 {
+                    at_rest_above.push(mag);
+                }
+                above.0.push(mag);
+                above.1.push(dr * 1e6);
+                above.2.push(dz * 1e6);
+            }
+        }
+        if all.is_empty() {
+            continue;
+        }
+        table.push(format!(
+            "| {}–{} | {} / {} | {:.2} | {:+.2} | {:+.2} | {:.2} | {:.2} / {:.2} | {} | {:.2} |",
+            w[0],
+            if w[1] > 50.0 {
+                "∞".to_string()
+            } else {
+                w[1].to_string()
+            },
+            above.0.len(),
+            all.len(),
+            median(above.0),
+            median(above.1),
+            median(above.2),
+            median(all),
+            median(ctrl_above.clone()),
+            median(ctrl),
+            ctrl_above.len() - at_rest_above.len(),
+            median(at_rest_above)
+        ));
+    }
+    let table = table.join("\n");
+    println!("{table}");
+    // Per grain, for further analysis: probe run and control run displacements.
+    let mut csv = String::from(
+        "r_m,z_m,probe_radial_m,probe_vertical_m,control_radial_m,control_vertical_m\n",
+    );
+    for (k, c) in control.iter().enumerate() {
+        let (r, z, ur, uz) = probe[k];
+        csv += &format!("{r},{z},{ur},{uz},{},{}\n", c.radial_m, c.vertical_m);
+    }
+    std::fs::write(dir.join("probe_vs_control.csv"), csv).unwrap();
+    // Figure: probe-caused displacement (probe run − control) of the grains above the final
+    // tip level against their initial distance from the axis, in probe radii.
+    // Grains already moving in the control run (loose grains falling or rolling under
+    // gravity) are drawn apart: their difference is sensitivity to small perturbations, not
+    // displacement caused by the probe.
+    let mut pts = [[Vec::new(), Vec::new()], [Vec::new(), Vec::new()]];
+    for (k, c) in control.iter().enumerate() {
+        let (r, z, ur, uz) = probe[k];
+        if z > tip_final_z {
+            let moving = usize::from(c.radial_m.hypot(c.vertical_m) >= 1e-6);
+            pts[0][moving].push((r / rp, (ur - c.radial_m) * 1e6));
+            pts[1][moving].push((r / rp, (uz - c.vertical_m) * 1e6));
+        }
+    }
+    let [radial, vertical] = pts;
+    let panel = |title: &str, y: &str, [rest, moving]: [Vec<(f64, f64)>; 2], color| Chart {
+        title: title.into(),
+        x_label: "initial distance from the probe axis [probe radii]".into(),
+        y_label: y.into(),
+        series: vec![
+            Series::points("moving in the control run too", moving, (170, 170, 170), 3),
+            Series::points("at rest in the control run", rest, color, 3),
+        ],
+        ..Default::default()
+    };
+    Figure {
+        panels: vec![
+            panel(
+                "grains above the final tip: outward radial displacement caused by the probe",
+                "radial Δu [µm]",
+                radial,
+                PALETTE[0],
+            ),
+            panel(
+                "grains above the final tip: vertical displacement caused by the probe",
+                "vertical Δu [µm] (+ up)",
+                vertical,
+                PALETTE[1],
+            ),
+        ],
+        rows: 1,
+        cols: 2,
+        width: 1500,
+        height: 560,
+    }
+    .render(&dir.join("displacement_field_probe_minus_control"))
+    .unwrap();
+    std::fs::write(dir.join("displacement_bands.md"), table + "\n").unwrap();
+}
+
+/// The reference study's cohesion and friction series on the displacement-field scene (same
+/// environment as [`rg_displacement_field`]; anchored layers recommended):
+/// σ = 1e5, 1e6, 1e7 Pa at μ = 0.2 and μ = 0.1, 0.4, 0.8 at σ = 1 MPa.
+#[test]
+#[ignore = "experiment (tens of minutes): cargo test -p snowpen --lib scene::experiments::rg_trends_field -- --ignored --nocapture"]
+fn rg_trends_field() {
+    let nxy = env_f64("SNOWPEN_EXP_NXY", 150.0) as usize;
+    let nz = env_f64("SNOWPEN_EXP_NZ", 75.0) as usize;
+    let packing = rg_packing_shape([nz, nxy, nxy], 7);
+    let out = out_dir();
+    let mut lines = vec![HEADER.to_string()];
+    let mut cohesion_runs = Vec::new();
+    let mut friction_runs = Vec::new();
+    for (sigma, mu) in [
+        (1e6, 0.2),
+        (1e5, 0.2),
+        (1e7, 0.2),
+        (1e6, 0.1),
+        (1e6, 0.4),
+        (1e6, 0.8),
+    ] {
+        let dir = out.join(format!("sigma_{sigma:e}_mu_{mu}"));
+        let p = SceneParams {
+            cohesion_pa: sigma,
+            friction: mu,
+            ..field_params()
+        }
+        .check()
+        .unwrap();
+        let s = run_penetration(&packing, &p, &dir, &NoProgress).unwrap();
+        let label = format!("σ = {sigma:e} Pa, μ = {mu}");
+        println!("{}", row(&label, &s));
+        lines.push(row(&label, &s));
+        if mu == 0.2 {
+            cohesion_runs.push((sigma, label.clone(), dir.clone()));
+        }
+        if sigma == 1e6 {
+            friction_runs.push((mu, label, dir));
+        }
+        std::fs::write(out.join("trends.md"), lines.join("\n") + "\n").unwrap();
+    }
+    cohesion_runs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    friction_runs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let strip =
+        |v: Vec<(f64, String, PathBuf)>| v.into_iter().map(|(_, l, d)| (l, d)).collect::<Vec<_>>();
+    overlay(
+        "cohesion (μ = 0.2)",
+        &strip(cohesion_runs),
+        &out.join("penetration_sweep_cohesion"),
+    );
+    overlay(
+        "friction (σ = 1 MPa)",
+        &strip(friction_runs),
+        &out.join("penetration_sweep_friction"),
     );
 }
