@@ -517,25 +517,37 @@ fn rg_displacement_field() {
 
 /// The reference study's cohesion and friction series on the displacement-field scene (same
 /// environment as [`rg_displacement_field`]; anchored layers recommended):
-/// σ = 1e5, 1e6, 1e7 Pa at μ = 0.2 and μ = 0.1, 0.4, 0.8 at σ = 1 MPa.
+/// σ = 1e5, 1e6, 1e7 Pa at μ = 0.2 and μ = 0.1, 0.4, 0.8 at σ = 1 MPa. `SNOWPEN_EXP_SEED`
+/// (default 7) picks the synthetic sample, `SNOWPEN_EXP_SERIES` = `friction` / `cohesion` runs
+/// one series only.
 #[test]
 #[ignore = "experiment (tens of minutes): cargo test -p snowpen --lib scene::experiments::rg_trends_field -- --ignored --nocapture"]
 fn rg_trends_field() {
     let nxy = env_f64("SNOWPEN_EXP_NXY", 150.0) as usize;
     let nz = env_f64("SNOWPEN_EXP_NZ", 75.0) as usize;
-    let packing = rg_packing_shape([nz, nxy, nxy], 7);
+    let seed = env_f64("SNOWPEN_EXP_SEED", 7.0) as u64;
+    let packing = rg_packing_shape([nz, nxy, nxy], seed);
     let out = out_dir();
     let mut lines = vec![HEADER.to_string()];
     let mut cohesion_runs = Vec::new();
     let mut friction_runs = Vec::new();
-    for (sigma, mu) in [
+    let series = std::env::var("SNOWPEN_EXP_SERIES").unwrap_or_else(|_| "all".into());
+    let runs: Vec<(f64, f64)> = [
         (1e6, 0.2),
         (1e5, 0.2),
         (1e7, 0.2),
         (1e6, 0.1),
         (1e6, 0.4),
         (1e6, 0.8),
-    ] {
+    ]
+    .into_iter()
+    .filter(|&(sigma, mu)| match series.as_str() {
+        "friction" => sigma == 1e6,
+        "cohesion" => mu == 0.2,
+        _ => true,
+    })
+    .collect();
+    for (sigma, mu) in runs {
         let dir = out.join(format!("sigma_{sigma:e}_mu_{mu}"));
         let p = SceneParams {
             cohesion_pa: sigma,
