@@ -16,31 +16,14 @@ use ndarray::{s, Array3};
 use snowpen_core::{NoProgress, Volume};
 use snowpen_segment::eval::{compare, Accuracy};
 use snowpen_segment::{otsu_baseline, run, OtsuParams, SegmentParams};
-use snowpen_synth::{generate, Preset, SynthParams, SynthSample};
+use snowpen_synth::Preset;
 
-fn arg(args: &[String], name: &str) -> Option<String> {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1).cloned())
-}
+mod common;
+use common::{arg, cpu_seconds, params_from, sample};
 
-/// `SegmentParams::default()` with `key=value;key=value` overrides (JSON values, dotted keys).
+/// Parameters with the `--set key=value;…` overrides.
 fn params_with(args: &[String]) -> SegmentParams {
-    let Some(spec) = arg(args, "--set") else {
-        return SegmentParams::default();
-    };
-    let mut v = serde_json::to_value(SegmentParams::default()).unwrap();
-    for kv in spec.split(';') {
-        let (k, val) = kv.split_once('=').expect("key=value");
-        let parsed: serde_json::Value =
-            serde_json::from_str(val).unwrap_or(serde_json::Value::String(val.into()));
-        let mut slot = &mut v;
-        for part in k.split('.') {
-            slot = slot.get_mut(part).unwrap_or_else(|| panic!("no field {k}"));
-        }
-        *slot = parsed;
-    }
-    serde_json::from_value(v).expect("params")
+    params_from(&arg(args, "--set").unwrap_or_default())
 }
 
 fn list_f64(s: &str) -> Vec<f64> {
@@ -56,14 +39,6 @@ fn preset(name: &str) -> Preset {
     }
 }
 
-fn sample(p: Preset, n: usize, snr: f64, seed: u64) -> SynthSample {
-    let mut sp = SynthParams::preset(p);
-    sp.shape_zyx_vox = [n; 3];
-    sp.ct.snr = Some(snr);
-    sp.seed = seed;
-    generate(&sp.check().expect("synth params"), &NoProgress).expect("synth")
-}
-
 fn vm_hwm_mib() -> f64 {
     let s = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
     s.lines()
@@ -72,19 +47,6 @@ fn vm_hwm_mib() -> f64 {
         .and_then(|v| v.parse::<f64>().ok())
         .map(|kib| kib / 1024.0)
         .unwrap_or(f64::NAN)
-}
-
-/// CPU time (user + system) of this process [s], from /proc/self/stat (clock ticks of 10 ms).
-fn cpu_seconds() -> f64 {
-    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let after = s.rsplit(')').next().unwrap_or("");
-    let f: Vec<&str> = after.split_whitespace().collect();
-    let tick = |i: usize| {
-        f.get(i)
-            .and_then(|v| v.parse::<f64>().ok())
-            .unwrap_or(f64::NAN)
-    };
-    (tick(11) + tick(12)) / 100.0
 }
 
 fn load_average() -> String {
@@ -164,7 +126,7 @@ fn accuracy(args: &[String]) {
     println!("|---|---|---|---|---|---|---|---|---|---|");
     for p in presets.split(',') {
         for &snr in &snrs {
-            let smp = sample(preset(p), n, snr, 1);
+            let smp = sample(preset(p), n, Some(snr), 1);
             let vox = smp.ct.grey.voxel_size_m[0];
             let mut params = params_with(args);
             if let Some(r) = r_min {
@@ -217,7 +179,7 @@ fn beta_sweep(args: &[String]) {
     println!("|---|---|---|---|---|---|");
     let mut curves: Vec<(String, Vec<(f64, Accuracy)>)> = Vec::new();
     for p in presets.split(',') {
-        let smp = sample(preset(p), n, snr, 1);
+        let smp = sample(preset(p), n, Some(snr), 1);
         let vox = smp.ct.grey.voxel_size_m[0];
         let mut curve = Vec::new();
         for &r in &radii {
@@ -393,7 +355,7 @@ fn scale(args: &[String]) {
     // A small synthetic sample, mirror-tiled up to the size, keeps the generator's own memory
     // out of the peak.
     let base = n.min(128);
-    let smp = sample(Preset::Rg, base, 4.0, 1);
+    let smp = sample(Preset::Rg, base, Some(4.0), 1);
     let mut grey = smp.ct.grey.clone();
     drop(smp);
     while grey.shape()[0] < n {

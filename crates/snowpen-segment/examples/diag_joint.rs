@@ -31,34 +31,10 @@ use snowpen_core::{NoProgress, Phase};
 use snowpen_segment::eval::compare;
 use snowpen_segment::filter::{gaussian_filter, gaussian_filter_in_place};
 use snowpen_segment::{minimise_binary_tv, run, ClassRole, SegmentParams, TvOptions};
-use snowpen_synth::{generate, Preset, SynthParams, SynthSample};
+use snowpen_synth::{Preset, SynthParams};
 
-fn arg(args: &[String], name: &str) -> Option<String> {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1).cloned())
-}
-
-fn sample(p: Preset, n: usize, snr: Option<f64>, seed: u64) -> SynthSample {
-    let mut sp = SynthParams::preset(p);
-    sp.shape_zyx_vox = [n; 3];
-    sp.ct.snr = snr;
-    sp.seed = seed;
-    generate(&sp.check().expect("synth params"), &NoProgress).expect("synth")
-}
-
-fn cpu_s() -> f64 {
-    // utime + stime of this process from /proc/self/stat (clock ticks, 100 Hz).
-    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let f: Vec<&str> = s
-        .rsplit(')')
-        .next()
-        .unwrap_or("")
-        .split_whitespace()
-        .collect();
-    let t = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
-    (t(11) + t(12)) / 100.0
-}
+mod common;
+use common::{arg, cpu_seconds, sample};
 
 /// Forward differences along the 13 Crofton directions: `(D u)_e,p = u_q − u_p`, q = p + e
 /// (0 when q is outside).
@@ -221,10 +197,10 @@ fn main() {
             let smp = sample(preset, n, Some(snr), 1);
             let truth = &smp.ct.phases.data;
             let voxel_m = smp.ct.grey.voxel_size_m[0];
-            let c0 = cpu_s();
+            let c0 = cpu_seconds();
             let params = SegmentParams::default().check().unwrap();
             let out = run(&smp.ct.grey, &params, &NoProgress).unwrap();
-            let c_v2 = cpu_s() - c0;
+            let c_v2 = cpu_seconds() - c0;
             report(
                 &format!("{p} snr {snr} / v2"),
                 &out.phases.data,
@@ -267,7 +243,7 @@ fn main() {
                 out.summary.solver.max_iterations_used
             );
             for &rmin in &rmins {
-                let c1 = cpu_s();
+                let c1 = cpu_seconds();
                 let beta = rmin / 4.0;
                 // g = (f − a − (μ_b − a) K b)/Δ.
                 let f = gaussian_filter(smp.ct.grey.data.view(), 0.0);
@@ -318,7 +294,7 @@ fn main() {
                     grid.dual_step(&mut duals, extrap.as_slice().unwrap(), sigma, &bounds);
                 }
                 energies.push(joint_energy(&grid, &u, &g, psf, beta));
-                let c_joint = cpu_s() - c1;
+                let c_joint = cpu_seconds() - c1;
                 let xt = truth.mapv(|ph| (ph == Phase::Ice.code()) as u8 as f32);
                 eprintln!(
                     "  r_min {rmin}: joint energy of the true labelling {:.1}, of the v2 labelling {:.1}",
@@ -344,7 +320,7 @@ fn main() {
                 let mut x0 = u.clone();
                 let mut c_mm = 0.0;
                 for step in 1..=mm_steps {
-                    let c2 = cpu_s();
+                    let c2 = cpu_seconds();
                     let mut kkx = blur(&x0, psf);
                     gaussian_filter_in_place(&mut kkx, psf);
                     let cost = Zip::from(&kkx).and(&kg).and(&x0).and(&free).map_collect(
@@ -363,7 +339,7 @@ fn main() {
                         &NoProgress,
                     );
                     let xf = ice.mapv(|b| b as u8 as f32);
-                    c_mm += cpu_s() - c2;
+                    c_mm += cpu_seconds() - c2;
                     let e = joint_energy(&grid, &xf, &g, psf, beta);
                     eprintln!(
                         "  r_min {rmin}: MM step {step}: binary joint energy {e:.1}, solver iterations {}, gap {:.2e}",

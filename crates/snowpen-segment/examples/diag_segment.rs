@@ -17,21 +17,10 @@ use ndarray::{Array3, Zip};
 use snowpen_core::voxel::{edt, Outside};
 use snowpen_core::{NoProgress, Volume};
 use snowpen_segment::{run, SegmentParams};
-use snowpen_synth::{generate, Preset, SynthParams, SynthSample};
+use snowpen_synth::{generate, Preset, SynthParams};
 
-fn arg(args: &[String], name: &str) -> Option<String> {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1).cloned())
-}
-
-fn sample(p: Preset, n: usize, snr: Option<f64>, seed: u64) -> SynthSample {
-    let mut sp = SynthParams::preset(p);
-    sp.shape_zyx_vox = [n; 3];
-    sp.ct.snr = snr;
-    sp.seed = seed;
-    generate(&sp.check().expect("synth params"), &NoProgress).expect("synth")
-}
+mod common;
+use common::{arg, params_from, sample};
 
 struct Categories {
     near_bubble: Array3<bool>,
@@ -136,24 +125,6 @@ fn report(label: &str, seg_ice: &Array3<bool>, truth: &Array3<u8>, c: &Categorie
         pc(cat[3]),
         pc(cat_fn[3]),
     );
-}
-
-fn params_from(spec: &str) -> SegmentParams {
-    if spec.is_empty() || spec == "default" {
-        return SegmentParams::default();
-    }
-    let mut v = serde_json::to_value(SegmentParams::default()).unwrap();
-    for kv in spec.split(';') {
-        let (k, val) = kv.split_once('=').expect("key=value");
-        let parsed: serde_json::Value =
-            serde_json::from_str(val).unwrap_or(serde_json::Value::String(val.into()));
-        let mut slot = &mut v;
-        for part in k.split('.') {
-            slot = slot.get_mut(part).unwrap_or_else(|| panic!("no field {k}"));
-        }
-        *slot = parsed;
-    }
-    serde_json::from_value(v).expect("params")
 }
 
 fn main() {
