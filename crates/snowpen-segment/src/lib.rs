@@ -21,6 +21,7 @@
 #![warn(missing_docs)]
 
 pub mod bubbles;
+pub mod curvature;
 pub mod deblur;
 pub mod error;
 pub mod eval;
@@ -124,6 +125,19 @@ pub struct PsfUsed {
     /// Ice/pore contrast over the noise standard deviation of the raw image, from the
     /// grey-level model (`None` when the model has no noise).
     pub estimated_snr: Option<f64>,
+    /// Curvature scale σ_c [voxels] of the smoothing-bias correction and the blur variance m₂
+    /// [voxels²] it undid ([`curvature`]); `None` when not applied.
+    #[serde(default)]
+    pub curvature_correction: Option<CurvatureCorrectionUsed>,
+}
+
+/// The curvature correction applied to the data image (reported in the summary).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CurvatureCorrectionUsed {
+    /// Extra smoothing σ_c [voxels] of the copy the curvature was measured on.
+    pub curvature_sigma_vox: f64,
+    /// Variance [voxels²] of the blur whose interface displacement was undone.
+    pub blur_variance_vox2: f64,
 }
 
 /// Output of [`data_term`].
@@ -167,6 +181,7 @@ pub fn data_term<T: GreyValue>(
         deblur_iterations: 0,
         data_smoothing_sigma_vox: 0.0,
         estimated_snr: None,
+        curvature_correction: None,
     };
     // Raw-image model: class means for the PSF estimate, noise level for the smoothing rule.
     let raw_model = mixture::fit_grey_model(&h_smoothed, &h_raw, p.sample_kind, &p.class_decision)?;
@@ -239,6 +254,28 @@ pub fn data_term<T: GreyValue>(
             None => filter::gaussian_filter(volume.data.view(), 0.0),
         };
         filter::gaussian_filter_in_place(&mut data, smoothing);
+        let undeconvolved = match deblur_sigma {
+            Some(_) => 0.0,
+            None => wanted.unwrap_or(0.0),
+        };
+        let tangential = p.tangential_smoothing_sigma_vox.unwrap_or(0.0);
+        if tangential > 0.0 {
+            let flat = (0.05 * contrast_grey) as f32;
+            curvature::tangential_diffusion(&mut data, tangential, flat);
+        }
+        if let Some(cs) = p.curvature_correction_sigma_vox {
+            // Blur left in `data`: the smoothing, plus a PSF that was not deconvolved; the
+            // tangential smoothing displaces interfaces without widening the edges.
+            let edge = smoothing * smoothing + undeconvolved * undeconvolved;
+            let m2 = edge + tangential * tangential;
+            if m2 > 0.0 {
+                curvature::correct_smoothing_bias(&mut data, m2, edge, cs);
+                psf.curvature_correction = Some(CurvatureCorrectionUsed {
+                    curvature_sigma_vox: cs,
+                    blur_variance_vox2: m2,
+                });
+            }
+        }
         let (dlo, dhi) = grey::value_range(data.view())?;
         let h_data = grey::histogram(data.view(), dlo, dhi.max(dlo + 1e-3), p.histogram_bins);
         model = mixture::fit_grey_model(&h_smoothed, &h_data, p.sample_kind, &p.class_decision)?;
@@ -326,6 +363,17 @@ pub fn run<T: GreyValue>(
         .unwrap_or(params::DEFAULT_MIN_FEATURE_RADIUS_VOX);
     let contrast = model.typical_contrast_nats();
     let beta = r_min_vox * contrast / 2.0;
+    if p.area_curvature_compensation && beta > 0.0 {
+        progress.begin("segment: area curvature compensation", 0);
+        let ice_positive = cost.mapv(|c| -c);
+        let sigma_c = p.curvature_correction_sigma_vox.unwrap_or(1.5);
+        let kappa = curvature::curvature_sum(&ice_positive, sigma_c, 0.1 * contrast as f32, 2.0);
+        drop(ice_positive);
+        let b = beta as f32;
+        Zip::from(&mut cost)
+            .and(&kappa)
+            .par_for_each(|c, &k| *c -= b * k);
+    }
 
     let mut bubble_dist: Option<Array3<f32>> = None;
     let mut n_bubbles = 0;
@@ -461,6 +509,7 @@ fn summarise(
             deblur_iterations: 0,
             data_smoothing_sigma_vox: 0.0,
             estimated_snr: None,
+            curvature_correction: None,
         },
         solver,
     }

@@ -48,6 +48,21 @@ pub struct SegmentParams {
     /// [`DATA_NOISE_TARGET_FRACTION`] of the ice/pore contrast (noise level from the grey-level
     /// model; noise gain of deconvolution + smoothing by [`crate::deblur::noise_gain`]).
     pub data_smoothing_sigma_vox: Option<f64>,
+    /// Curvature correction of the smoothing bias ([`crate::curvature`]): `Some(σ_c)` measures
+    /// the level-set curvature on the data image smoothed by a further σ_c [voxels] and moves
+    /// every curved interface back by the displacement the smoothing caused; `None` = off.
+    /// Default `None`.
+    pub curvature_correction_sigma_vox: Option<f64>,
+    /// Compensate the area prior's pull on curved interfaces: the cost of every voxel gets
+    /// `−β (κ₁ + κ₂)` with the curvature of the cost's level sets ([`crate::curvature`]), so
+    /// the area term smooths the noise of the interface without shrinking convex ice. Uses the
+    /// curvature scale of `curvature_correction_sigma_vox` (1.5 voxel if unset). Default false.
+    pub area_curvature_compensation: bool,
+    /// Tangential smoothing σ_t [voxels] of the data image along its level sets
+    /// ([`crate::curvature::tangential_diffusion`]), after the isotropic smoothing; its
+    /// interface displacement is undone with the curvature correction (which it requires).
+    /// `None` = off. Default `None`.
+    pub tangential_smoothing_sigma_vox: Option<f64>,
     /// Point-spread function of the scanner for the blur-aware data term
     /// ([`crate::deblur`]): `"auto"` (estimate the Gaussian width from the image), `"off"`,
     /// `{ sigma_vox = … }` or `{ sigma_um = … }`. Default `Auto`.
@@ -81,6 +96,9 @@ impl Default for SegmentParams {
             sample_kind: SampleKind::Auto,
             class_decision: ClassDecision::default(),
             data_smoothing_sigma_vox: None,
+            curvature_correction_sigma_vox: None,
+            area_curvature_compensation: false,
+            tangential_smoothing_sigma_vox: None,
             psf: PsfSetting::Auto,
             deblur_iterations: 2,
             histogram_bins: 1024,
@@ -167,6 +185,14 @@ impl SegmentParams {
                 return Err(bad(
                     "data_smoothing_sigma_vox",
                     format!("expected 0..=5 voxels, got {ds}"),
+                ));
+            }
+        }
+        if let Some(cs) = self.curvature_correction_sigma_vox {
+            if !(cs.is_finite() && (0.0..=5.0).contains(&cs)) {
+                return Err(bad(
+                    "curvature_correction_sigma_vox",
+                    format!("expected 0..=5 voxels, got {cs}"),
                 ));
             }
         }
