@@ -46,7 +46,7 @@ pub use params::{SampleKind, SegmentParams, ValidSegmentParams};
 pub use tv::{binary_energy, minimise_binary_tv, TvOptions, TvStats};
 
 /// Version of the stage's outputs; bump when the same inputs give different outputs.
-pub const STAGE_VERSION: u32 = 2;
+pub const STAGE_VERSION: u32 = 3;
 
 /// Summary of a segmentation (serde; written next to the `phases` artifact).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -125,8 +125,8 @@ pub struct PsfUsed {
     /// Ice/pore contrast over the noise standard deviation of the raw image, from the
     /// grey-level model (`None` when the model has no noise).
     pub estimated_snr: Option<f64>,
-    /// Curvature scale σ_c [voxels] of the smoothing-bias correction and the blur variance m₂
-    /// [voxels²] it undid ([`curvature`]); `None` when not applied.
+    /// The smoothing-bias correction applied ([`curvature`]); `None` when not applied (off, or
+    /// no smoothing to undo).
     #[serde(default)]
     pub curvature_correction: Option<CurvatureCorrectionUsed>,
 }
@@ -254,24 +254,18 @@ pub fn data_term<T: GreyValue>(
             None => filter::gaussian_filter(volume.data.view(), 0.0),
         };
         filter::gaussian_filter_in_place(&mut data, smoothing);
-        let undeconvolved = match deblur_sigma {
-            Some(_) => 0.0,
-            None => wanted.unwrap_or(0.0),
-        };
-        let tangential = p.tangential_smoothing_sigma_vox.unwrap_or(0.0);
-        if tangential > 0.0 {
-            let flat = (0.05 * contrast_grey) as f32;
-            curvature::tangential_diffusion(&mut data, tangential, flat);
-        }
-        if let Some(cs) = p.curvature_correction_sigma_vox {
-            // Blur left in `data`: the smoothing, plus a PSF that was not deconvolved; the
-            // tangential smoothing displaces interfaces without widening the edges.
-            let edge = smoothing * smoothing + undeconvolved * undeconvolved;
-            let m2 = edge + tangential * tangential;
+        if p.curvature_correction {
+            // Blur left in `data`: the smoothing, plus a PSF that was not deconvolved.
+            let undeconvolved = match deblur_sigma {
+                Some(_) => 0.0,
+                None => wanted.unwrap_or(0.0),
+            };
+            let m2 = smoothing * smoothing + undeconvolved * undeconvolved;
             if m2 > 0.0 {
-                curvature::correct_smoothing_bias(&mut data, m2, edge, cs);
+                progress.begin("segment: curvature correction", 0);
+                curvature::correct_smoothing_bias(&mut data, m2, m2, p.curvature_sigma_vox);
                 psf.curvature_correction = Some(CurvatureCorrectionUsed {
-                    curvature_sigma_vox: cs,
+                    curvature_sigma_vox: p.curvature_sigma_vox,
                     blur_variance_vox2: m2,
                 });
             }
@@ -363,17 +357,6 @@ pub fn run<T: GreyValue>(
         .unwrap_or(params::DEFAULT_MIN_FEATURE_RADIUS_VOX);
     let contrast = model.typical_contrast_nats();
     let beta = r_min_vox * contrast / 2.0;
-    if p.area_curvature_compensation && beta > 0.0 {
-        progress.begin("segment: area curvature compensation", 0);
-        let ice_positive = cost.mapv(|c| -c);
-        let sigma_c = p.curvature_correction_sigma_vox.unwrap_or(1.5);
-        let kappa = curvature::curvature_sum(&ice_positive, sigma_c, 0.1 * contrast as f32, 2.0);
-        drop(ice_positive);
-        let b = beta as f32;
-        Zip::from(&mut cost)
-            .and(&kappa)
-            .par_for_each(|c, &k| *c -= b * k);
-    }
 
     let mut bubble_dist: Option<Array3<f32>> = None;
     let mut n_bubbles = 0;

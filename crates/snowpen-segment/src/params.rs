@@ -48,21 +48,14 @@ pub struct SegmentParams {
     /// [`DATA_NOISE_TARGET_FRACTION`] of the ice/pore contrast (noise level from the grey-level
     /// model; noise gain of deconvolution + smoothing by [`crate::deblur::noise_gain`]).
     pub data_smoothing_sigma_vox: Option<f64>,
-    /// Curvature correction of the smoothing bias ([`crate::curvature`]): `Some(σ_c)` measures
-    /// the level-set curvature on the data image smoothed by a further σ_c [voxels] and moves
-    /// every curved interface back by the displacement the smoothing caused; `None` = off.
-    /// Default `None`.
-    pub curvature_correction_sigma_vox: Option<f64>,
-    /// Compensate the area prior's pull on curved interfaces: the cost of every voxel gets
-    /// `−β (κ₁ + κ₂)` with the curvature of the cost's level sets ([`crate::curvature`]), so
-    /// the area term smooths the noise of the interface without shrinking convex ice. Uses the
-    /// curvature scale of `curvature_correction_sigma_vox` (1.5 voxel if unset). Default false.
-    pub area_curvature_compensation: bool,
-    /// Tangential smoothing σ_t [voxels] of the data image along its level sets
-    /// ([`crate::curvature::tangential_diffusion`]), after the isotropic smoothing; its
-    /// interface displacement is undone with the curvature correction (which it requires).
-    /// `None` = off. Default `None`.
-    pub tangential_smoothing_sigma_vox: Option<f64>,
+    /// Undo the interface displacement of the data smoothing ([`crate::curvature`]): the
+    /// smoothed image is corrected by `−(σ_ds²/2)·Δ_T u`, with the tangential Laplacian `Δ_T`
+    /// measured on a copy smoothed by a further `curvature_sigma_vox`, so curved ice is neither
+    /// shrunk nor swollen by the smoothing (density and SSA unbiased). Default true.
+    pub curvature_correction: bool,
+    /// Extra Gaussian smoothing [voxels] of the copy the curvature correction measures the
+    /// level-set curvature on (the curvature of the grains, not of the noise). Default 1.5.
+    pub curvature_sigma_vox: f64,
     /// Point-spread function of the scanner for the blur-aware data term
     /// ([`crate::deblur`]): `"auto"` (estimate the Gaussian width from the image), `"off"`,
     /// `{ sigma_vox = … }` or `{ sigma_um = … }`. Default `Auto`.
@@ -96,9 +89,8 @@ impl Default for SegmentParams {
             sample_kind: SampleKind::Auto,
             class_decision: ClassDecision::default(),
             data_smoothing_sigma_vox: None,
-            curvature_correction_sigma_vox: None,
-            area_curvature_compensation: false,
-            tangential_smoothing_sigma_vox: None,
+            curvature_correction: true,
+            curvature_sigma_vox: 1.5,
             psf: PsfSetting::Auto,
             deblur_iterations: 2,
             histogram_bins: 1024,
@@ -188,13 +180,13 @@ impl SegmentParams {
                 ));
             }
         }
-        if let Some(cs) = self.curvature_correction_sigma_vox {
-            if !(cs.is_finite() && (0.0..=5.0).contains(&cs)) {
-                return Err(bad(
-                    "curvature_correction_sigma_vox",
-                    format!("expected 0..=5 voxels, got {cs}"),
-                ));
-            }
+        if !(self.curvature_sigma_vox.is_finite()
+            && (0.0..=5.0).contains(&self.curvature_sigma_vox))
+        {
+            return Err(bad(
+                "curvature_sigma_vox",
+                format!("expected 0..=5 voxels, got {}", self.curvature_sigma_vox),
+            ));
         }
         if !(self.bubble_core_threshold_std.is_finite() && self.bubble_core_threshold_std >= 0.0) {
             return Err(bad(

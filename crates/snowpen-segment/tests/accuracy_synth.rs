@@ -1,10 +1,11 @@
 //! Accuracy against the ground truth of `snowpen-synth` (64³, SNR 4, seed 1), CI-sized.
 //!
-//! Thresholds are the measured values (docs/segmentation.md, 2026-12-13, STAGE_VERSION 2) with
+//! Thresholds are the measured values (docs/segmentation.md, 2026-12-13, STAGE_VERSION 3) with
 //! a margin; they are looser than the goals where the goals are not met (≤ 1 %
-//! misclassification: measured 1.27 / 1.62 / 1.73 % here, limited by the noise at the
-//! interfaces; ≤ half the baseline's: measured 0.48 / 0.44 / 0.52 × Otsu). A noise-free case
-//! checks that the blur-aware data term removes the PSF floor.
+//! misclassification: measured 1.17 / 1.44 / 1.64 % here, limited by the noise at the
+//! interfaces; measured 0.44 / 0.38 / 0.49 × Otsu). A noise-free case checks that the
+//! blur-aware data term removes the PSF floor; a noisy one that the curvature correction removes
+//! the smoothing's density and SSA bias.
 
 use snowpen_core::NoProgress;
 use snowpen_segment::eval::{compare, Accuracy};
@@ -72,7 +73,7 @@ fn check(name: &str, e: &Accuracy, o: &Accuracy, max_mis: f64, max_rho: f64, max
         e.misclassified_ice_fraction
     );
     assert!(
-        e.misclassified_ice_fraction <= 0.6 * o.misclassified_ice_fraction,
+        e.misclassified_ice_fraction <= 0.55 * o.misclassified_ice_fraction,
         "{name}: energy {} vs Otsu {}",
         e.misclassified_ice_fraction,
         o.misclassified_ice_fraction
@@ -103,19 +104,19 @@ fn check(name: &str, e: &Accuracy, o: &Accuracy, max_mis: f64, max_rho: f64, max
 #[test]
 fn rounded_grains_rg() {
     let (e, o) = evaluate(Preset::Rg);
-    check("RG", &e, &o, 0.015, 0.015, 0.03);
+    check("RG", &e, &o, 0.013, 0.01, 0.02);
 }
 
 #[test]
 fn decomposed_fragments_df() {
     let (e, o) = evaluate(Preset::Df);
-    check("DF", &e, &o, 0.019, 0.025, 0.07);
+    check("DF", &e, &o, 0.016, 0.015, 0.05);
 }
 
 #[test]
 fn faceted_crystals_fc() {
     let (e, o) = evaluate(Preset::Fc);
-    check("FC", &e, &o, 0.02, 0.015, 0.09);
+    check("FC", &e, &o, 0.018, 0.01, 0.06);
 }
 
 #[test]
@@ -142,4 +143,43 @@ fn blur_aware_data_term_removes_the_psf_floor_without_noise() {
     eprintln!("noise-free RG 64³: auto {auto}, off {off}");
     assert!(auto <= 0.5 * off, "auto {auto} vs off {off}");
     assert!(auto <= 0.004, "auto {auto}");
+}
+
+#[test]
+fn curvature_correction_removes_the_smoothing_bias() {
+    // DF (small grains, SNR 4) with a data smoothing of σ = 1.4 voxel, which shrinks convex ice
+    // by ≈ σ²H: without the correction the density is biased low (measured −4.4 %, SSA −10.0 %,
+    // misclassified 2.28 %), with it the density error must be at most a quarter of that
+    // (measured +0.33 %), and the SSA error and the misclassification smaller (−8.1 %, 1.68 %).
+    let mut sp = SynthParams::preset(Preset::Df);
+    sp.shape_zyx_vox = [64; 3];
+    sp.ct.snr = Some(4.0);
+    sp.seed = 1;
+    let smp = generate(&sp.check().unwrap(), &NoProgress).unwrap();
+    let vox = smp.ct.grey.voxel_size_m[0];
+    let truth = smp.ct.phases.data.view();
+    let go = |curvature_correction: bool, smoothing: f64| {
+        let p = SegmentParams {
+            curvature_correction,
+            data_smoothing_sigma_vox: Some(smoothing),
+            ..SegmentParams::default()
+        };
+        let out = run(&smp.ct.grey, &p.check().unwrap(), &NoProgress).unwrap();
+        assert_eq!(
+            out.summary.psf.curvature_correction.is_some(),
+            curvature_correction
+        );
+        compare(out.phases.data.view(), truth, vox)
+    };
+    let (with, without) = (go(true, 1.4), go(false, 1.4));
+    eprintln!("DF 64³ SNR 4, smoothing 1.4: with {with:?}\nwithout {without:?}");
+    assert!(without.density_rel_error < -0.03, "{without:?}");
+    assert!(
+        with.density_rel_error.abs() <= without.density_rel_error.abs() / 4.0,
+        "with {} without {}",
+        with.density_rel_error,
+        without.density_rel_error
+    );
+    assert!(with.ssa_rel_error.abs() < without.ssa_rel_error.abs());
+    assert!(with.misclassified_ice_fraction < without.misclassified_ice_fraction);
 }

@@ -82,6 +82,16 @@ fn psf_setting_parses_checks_and_converts_units() {
     // Old configs without the field still parse (serde default = auto).
     let old: SegmentParams = serde_json::from_str(r#"{"data_smoothing_sigma_vox": 0.7}"#).unwrap();
     assert_eq!(old.psf, PsfSetting::Auto);
+    assert!(old.curvature_correction && old.curvature_sigma_vox == 1.5);
+    let bad_curvature = SegmentParams {
+        curvature_sigma_vox: -0.5,
+        ..SegmentParams::default()
+    };
+    let e = bad_curvature.check().unwrap_err().to_string();
+    assert!(
+        e.contains("curvature_sigma_vox") && e.contains("-0.5"),
+        "{e}"
+    );
     let off: SegmentParams = serde_json::from_str(r#"{"psf": "off"}"#).unwrap();
     assert_eq!(off.psf, PsfSetting::Off);
     let um: SegmentParams = serde_json::from_str(r#"{"psf": {"sigma_um": 15.0}}"#).unwrap();
