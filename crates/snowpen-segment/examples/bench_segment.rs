@@ -98,6 +98,7 @@ fn baseline_params(grey: &Volume<u16>) -> OtsuParams {
     let p = SegmentParams {
         psf: PsfSetting::Off,
         data_smoothing_sigma_vox: Some(0.7),
+        curvature_correction: false,
         ..SegmentParams::default()
     };
     let m = snowpen_segment::data_term(grey, &p.check().unwrap(), &NoProgress)

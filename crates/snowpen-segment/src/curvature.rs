@@ -16,7 +16,8 @@
 //! tangential part is added back, so unlike a deconvolution step the correction does not sharpen
 //! the edge profile and amplifies the noise far less. Planar interfaces are left unchanged.
 
-use ndarray::{Array3, Zip};
+use ndarray::{Array3, Axis};
+use rayon::prelude::*;
 
 use crate::filter::gaussian_filter_in_place;
 
@@ -44,49 +45,60 @@ pub fn correct_smoothing_bias(
     let c2 = curvature_sigma_vox.max(0.0).powi(2);
     let gradient_ratio = ((e2 + c2) / e2).sqrt();
     let scale = (-0.5 * displacement_variance_vox2 * gradient_ratio) as f32;
-    let s = &smooth;
-    Zip::indexed(data).par_for_each(|(k, j, i), d| {
-        if let Some(tangential) = tangential_laplacian(s, k, j, i) {
-            *d += scale * tangential;
-        }
-    });
+    let (nz, ny, nx) = smooth.dim();
+    let plane = ny * nx;
+    let src = smooth.as_slice().expect("contiguous");
+    data.axis_iter_mut(Axis(0))
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(k, mut out)| {
+            let out = out.as_slice_mut().expect("contiguous plane");
+            let (km, kp) = (k.saturating_sub(1), (k + 1).min(nz - 1));
+            let planes = [
+                &src[km * plane..(km + 1) * plane],
+                &src[k * plane..(k + 1) * plane],
+                &src[kp * plane..(kp + 1) * plane],
+            ];
+            for j in 0..ny {
+                let rows = [j.saturating_sub(1), j, (j + 1).min(ny - 1)];
+                for i in 0..nx {
+                    let cols = [i.saturating_sub(1), i, (i + 1).min(nx - 1)];
+                    // v(dz, dy, dx) with offsets −1, 0, +1 → indices 0, 1, 2.
+                    let v = |a: usize, b: usize, c: usize| planes[a][rows[b] * nx + cols[c]];
+                    if let Some(t) = tangential_laplacian(&v) {
+                        out[j * nx + i] += scale * t;
+                    }
+                }
+            }
+        });
 }
 
-/// Tangential Laplacian `Δu − u_nn` of `s` at voxel `(k, j, i)`, `u_nn = ∇uᵀ H ∇u / |∇u|²`
-/// (central differences, borders replicated); `None` where the gradient vanishes.
-fn tangential_laplacian(s: &Array3<f32>, k: usize, j: usize, i: usize) -> Option<f32> {
-    let (nz, ny, nx) = s.dim();
-    let clamp = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
-    let at = |dk: isize, dj: isize, di: isize| {
-        s[[
-            clamp(k as isize + dk, nz),
-            clamp(j as isize + dj, ny),
-            clamp(i as isize + di, nx),
-        ]]
-    };
-    let c = at(0, 0, 0);
+/// Tangential Laplacian `Δu − u_nn`, `u_nn = ∇uᵀ H ∇u / |∇u|²`, from the 3×3×3 neighbourhood
+/// `v(dz, dy, dx)` (indices 0, 1, 2 for offsets −1, 0, +1; central differences); `None` where
+/// the gradient vanishes.
+fn tangential_laplacian(v: &impl Fn(usize, usize, usize) -> f32) -> Option<f32> {
+    let c = v(1, 1, 1);
     let (gx, gy, gz) = (
-        0.5 * (at(0, 0, 1) - at(0, 0, -1)),
-        0.5 * (at(0, 1, 0) - at(0, -1, 0)),
-        0.5 * (at(1, 0, 0) - at(-1, 0, 0)),
+        0.5 * (v(1, 1, 2) - v(1, 1, 0)),
+        0.5 * (v(1, 2, 1) - v(1, 0, 1)),
+        0.5 * (v(2, 1, 1) - v(0, 1, 1)),
     );
     let g2 = gx * gx + gy * gy + gz * gz;
     if g2 <= f32::MIN_POSITIVE {
         return None;
     }
-    let hxx = at(0, 0, 1) - 2.0 * c + at(0, 0, -1);
-    let hyy = at(0, 1, 0) - 2.0 * c + at(0, -1, 0);
-    let hzz = at(1, 0, 0) - 2.0 * c + at(-1, 0, 0);
-    let hxy = 0.25 * (at(0, 1, 1) - at(0, 1, -1) - at(0, -1, 1) + at(0, -1, -1));
-    let hxz = 0.25 * (at(1, 0, 1) - at(1, 0, -1) - at(-1, 0, 1) + at(-1, 0, -1));
-    let hyz = 0.25 * (at(1, 1, 0) - at(1, -1, 0) - at(-1, 1, 0) + at(-1, -1, 0));
-    let laplacian = hxx + hyy + hzz;
+    let hxx = v(1, 1, 2) - 2.0 * c + v(1, 1, 0);
+    let hyy = v(1, 2, 1) - 2.0 * c + v(1, 0, 1);
+    let hzz = v(2, 1, 1) - 2.0 * c + v(0, 1, 1);
+    let hxy = 0.25 * (v(1, 2, 2) - v(1, 2, 0) - v(1, 0, 2) + v(1, 0, 0));
+    let hxz = 0.25 * (v(2, 1, 2) - v(2, 1, 0) - v(0, 1, 2) + v(0, 1, 0));
+    let hyz = 0.25 * (v(2, 2, 1) - v(2, 0, 1) - v(0, 2, 1) + v(0, 0, 1));
     let unn = (gx * gx * hxx
         + gy * gy * hyy
         + gz * gz * hzz
         + 2.0 * (gx * gy * hxy + gx * gz * hxz + gy * gz * hyz))
         / g2;
-    Some(laplacian - unn)
+    Some(hxx + hyy + hzz - unn)
 }
 
 #[cfg(test)]

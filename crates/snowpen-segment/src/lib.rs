@@ -254,7 +254,12 @@ pub fn data_term<T: GreyValue>(
             None => filter::gaussian_filter(volume.data.view(), 0.0),
         };
         filter::gaussian_filter_in_place(&mut data, smoothing);
-        if p.curvature_correction {
+        let psf_trusted = !matches!(p.psf, deblur::PsfSetting::Auto)
+            || deblur_sigma.is_none()
+            || psf
+                .estimated_snr
+                .is_some_and(|snr| snr >= params::CURVATURE_CORRECTION_MIN_SNR);
+        if p.curvature_correction && psf_trusted {
             // Blur left in `data`: the smoothing, plus a PSF that was not deconvolved.
             let undeconvolved = match deblur_sigma {
                 Some(_) => 0.0,

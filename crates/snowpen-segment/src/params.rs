@@ -15,6 +15,13 @@ pub const DEFAULT_MIN_FEATURE_RADIUS_VOX: f64 = 0.25;
 /// at SNR 2, 4, 8: it gives σ ≈ 1.3, 0.9 and 0.7 voxel there after a 2-step deconvolution).
 pub const DATA_NOISE_TARGET_FRACTION: f64 = 1.0 / 12.0;
 
+/// With the PSF estimated from the image (`psf = "auto"`), the curvature correction is applied
+/// only at an estimated SNR of at least this: below it the PSF estimate runs high (30–60 % at
+/// SNR 2, docs/segmentation.md §2), the too-wide deconvolution already pushes curved interfaces
+/// outwards by `(σ_est² − σ_true²) H`, and undoing the smoothing's inward shift on top of it
+/// swelled convex ice (DF 256³ at SNR 2: density +5.0 % with the correction, −0.8 % without).
+pub const CURVATURE_CORRECTION_MIN_SNR: f64 = 3.0;
+
 /// What fills the pores (decides which main grey class is ice; see [`crate::mixture`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -51,7 +58,8 @@ pub struct SegmentParams {
     /// Undo the interface displacement of the data smoothing ([`crate::curvature`]): the
     /// smoothed image is corrected by `−(σ_ds²/2)·Δ_T u`, with the tangential Laplacian `Δ_T`
     /// measured on a copy smoothed by a further `curvature_sigma_vox`, so curved ice is neither
-    /// shrunk nor swollen by the smoothing (density and SSA unbiased). Default true.
+    /// shrunk nor swollen by the smoothing (density and SSA unbiased). Skipped with an estimated
+    /// PSF below [`CURVATURE_CORRECTION_MIN_SNR`]. Default true.
     pub curvature_correction: bool,
     /// Extra Gaussian smoothing [voxels] of the copy the curvature correction measures the
     /// level-set curvature on (the curvature of the grains, not of the noise). Default 1.5.

@@ -41,6 +41,7 @@ fn evaluate_with(mut sp: SynthParams) -> (Accuracy, Accuracy) {
     let bp = SegmentParams {
         psf: PsfSetting::Off,
         data_smoothing_sigma_vox: Some(0.7),
+        curvature_correction: false,
         ..SegmentParams::default()
     };
     let m = data_term(&smp.ct.grey, &bp.check().unwrap(), &NoProgress)
