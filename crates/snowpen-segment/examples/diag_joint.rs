@@ -28,13 +28,12 @@ use ndarray::{Array3, Zip};
 use rayon::prelude::*;
 use snowpen_core::voxel::CROFTON_26;
 use snowpen_core::{NoProgress, Phase};
-use snowpen_segment::eval::compare;
 use snowpen_segment::filter::{gaussian_filter, gaussian_filter_in_place};
-use snowpen_segment::{minimise_binary_tv, run, ClassRole, SegmentParams, TvOptions};
+use snowpen_segment::{minimise_binary_tv, run, SegmentParams, TvOptions};
 use snowpen_synth::{Preset, SynthParams};
 
 mod common;
-use common::{arg, cpu_seconds, sample};
+use common::{accuracy_row, arg, cpu_seconds, levels, sample, ACCURACY_HEADER};
 
 /// Forward differences along the 13 Crofton directions: `(D u)_e,p = u_q − u_p`, q = p + e
 /// (0 when q is outside).
@@ -138,21 +137,6 @@ fn joint_energy(grid: &Grid, u: &Array3<f32>, g: &Array3<f32>, psf: f64, beta: f
     data + beta * grid.tv(u.as_slice().unwrap())
 }
 
-fn report(label: &str, seg: &Array3<u8>, truth: &Array3<u8>, voxel_m: f64, cpu: f64) {
-    let a = compare(seg.view(), truth.view(), voxel_m);
-    println!(
-        "| {label} | {:.3} | {:.3} | {:+.2} | {:+.2} | {} / {} | {:.2} | {:.1} |",
-        100.0 * a.misclassified_ice_fraction,
-        100.0 * a.misclassified_phase_fraction,
-        100.0 * a.density_rel_error,
-        100.0 * a.ssa_rel_error,
-        a.ice_components,
-        a.ice_components_true,
-        a.bubble_recall,
-        cpu
-    );
-}
-
 fn compose(ice: &Array3<bool>, bubble: &Array3<bool>) -> Array3<u8> {
     Zip::from(ice).and(bubble).map_collect(|&i, &b| {
         if b {
@@ -185,8 +169,7 @@ fn main() {
         .map(|s| s.parse().unwrap())
         .unwrap_or(200);
     let mm_steps: usize = arg(&args, "--mm").map(|s| s.parse().unwrap()).unwrap_or(2);
-    println!("| sample / method | misclassified ice % | misclassified phase % | density error % | SSA error % | components seg / true | bubble recall | CPU s |");
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("{ACCURACY_HEADER}");
     for p in presets.split(',') {
         let preset = match p {
             "rg" => Preset::Rg,
@@ -201,14 +184,13 @@ fn main() {
             let params = SegmentParams::default().check().unwrap();
             let out = run(&smp.ct.grey, &params, &NoProgress).unwrap();
             let c_v2 = cpu_seconds() - c0;
-            report(
+            accuracy_row(
                 &format!("{p} snr {snr} / v2"),
                 &out.phases.data,
                 truth,
                 voxel_m,
                 c_v2,
             );
-            let m = &out.summary.grey_model;
             let oracle = args.iter().any(|a| a == "--oracle");
             let sp = SynthParams::preset(preset);
             let psf = if oracle {
@@ -216,17 +198,10 @@ fn main() {
             } else {
                 out.summary.psf.sigma_vox.unwrap_or(0.0)
             };
-            let snr_est = out.summary.psf.estimated_snr.unwrap_or(4.0);
-            let ice_mu = m.class(ClassRole::Ice).unwrap().mean as f32;
-            let pore = m
-                .classes
-                .iter()
-                .filter(|c| c.role != ClassRole::Ice && c.role != ClassRole::AirBubble)
-                .max_by(|a, b| a.weight.total_cmp(&b.weight))
-                .unwrap();
-            let a = pore.mean as f32;
-            let delta = ice_mu - a;
-            let mu_b = m.class(ClassRole::AirBubble).map(|c| c.mean as f32);
+            let lv = levels(&out);
+            let snr_est = lv.snr;
+            let (a, mu_b) = (lv.liquid, lv.bubble);
+            let delta = lv.ice - a;
             let (a, delta, mu_b) = if oracle {
                 (
                     sp.ct.grey_liquid as f32,
@@ -309,7 +284,7 @@ fn main() {
                     energies.iter().map(|e| format!("{e:.1}")).collect::<Vec<_>>(),
                     frac_mid
                 );
-                report(
+                accuracy_row(
                     &format!("{p} snr {snr} / joint ½ (r_min {rmin}, {iters} it)"),
                     &compose(&half, &bubble),
                     truth,
@@ -345,7 +320,7 @@ fn main() {
                         "  r_min {rmin}: MM step {step}: binary joint energy {e:.1}, solver iterations {}, gap {:.2e}",
                         st.max_iterations_used, st.max_gap_per_voxel
                     );
-                    report(
+                    accuracy_row(
                         &format!("{p} snr {snr} / joint MM {step} (r_min {rmin})"),
                         &compose(&ice, &bubble),
                         truth,

@@ -1,9 +1,12 @@
-//! Helpers shared by the segmentation examples (`bench_segment`, `diag_segment`, `diag_joint`):
-//! command-line options, synthetic samples, parameter overrides and process CPU time.
+//! Helpers shared by the segmentation examples (`bench_segment`, `diag_segment`, `diag_joint`,
+//! `diag_refine`, `diag_icm`): command-line options, synthetic samples, parameter overrides,
+//! process CPU time, the accuracy row of the experiments and the forward-model levels.
 #![allow(dead_code)]
 
+use ndarray::Array3;
 use snowpen_core::NoProgress;
-use snowpen_segment::SegmentParams;
+use snowpen_segment::eval::compare;
+use snowpen_segment::{ClassRole, SegmentOutput, SegmentParams};
 use snowpen_synth::{generate, Preset, SynthParams, SynthSample};
 
 /// The value after option `name` (`--size 128` → `Some("128")`).
@@ -54,4 +57,66 @@ pub fn cpu_seconds() -> f64 {
             .unwrap_or(f64::NAN)
     };
     (tick(11) + tick(12)) / 100.0
+}
+
+/// Comma-separated numbers (`"1,2.5"`).
+pub fn numbers(s: &str) -> Vec<f64> {
+    s.split(',').map(|x| x.parse().expect("number")).collect()
+}
+
+/// One Markdown row of the experiments: misclassified ice and phase %, density and SSA error %,
+/// ice components, bubble recall, CPU s.
+pub fn accuracy_row(label: &str, seg: &Array3<u8>, truth: &Array3<u8>, voxel_m: f64, cpu: f64) {
+    let a = compare(seg.view(), truth.view(), voxel_m);
+    println!(
+        "| {label} | {:.3} | {:.3} | {:+.2} | {:+.2} | {} / {} | {:.2} | {:.1} |",
+        100.0 * a.misclassified_ice_fraction,
+        100.0 * a.misclassified_phase_fraction,
+        100.0 * a.density_rel_error,
+        100.0 * a.ssa_rel_error,
+        a.ice_components,
+        a.ice_components_true,
+        a.bubble_recall,
+        cpu
+    );
+}
+
+/// Header of [`accuracy_row`] tables.
+pub const ACCURACY_HEADER: &str = "| sample / method | misclassified ice % | misclassified phase % | density error % | SSA error % | components seg / true | bubble recall | CPU s |\n|---|---|---|---|---|---|---|---|";
+
+/// Forward-model levels read from a segmentation's summary (grey units; PSF in voxels).
+pub struct Levels {
+    /// Gaussian PSF σ the pipeline used or estimated (1 if neither).
+    pub psf_sigma_vox: f64,
+    /// Ice mean.
+    pub ice: f32,
+    /// Mean of the heaviest pore class that is not a bubble (the liquid).
+    pub liquid: f32,
+    /// Bubble mean, if the model has a bubble class.
+    pub bubble: Option<f32>,
+    /// Estimated ice/liquid contrast over the noise σ (4 if not estimated).
+    pub snr: f64,
+}
+
+/// [`Levels`] of `out` (its grey-level model, PSF and SNR estimates).
+pub fn levels(out: &SegmentOutput) -> Levels {
+    let m = &out.summary.grey_model;
+    Levels {
+        psf_sigma_vox: out
+            .summary
+            .psf
+            .sigma_vox
+            .or(out.summary.psf.estimated_sigma_vox)
+            .unwrap_or(1.0),
+        ice: m.class(ClassRole::Ice).expect("ice class").mean as f32,
+        liquid: m
+            .classes
+            .iter()
+            .filter(|c| c.role != ClassRole::Ice && c.role != ClassRole::AirBubble)
+            .max_by(|a, b| a.weight.total_cmp(&b.weight))
+            .expect("liquid class")
+            .mean as f32,
+        bubble: m.class(ClassRole::AirBubble).map(|c| c.mean as f32),
+        snr: out.summary.psf.estimated_snr.unwrap_or(4.0),
+    }
 }
