@@ -163,6 +163,10 @@ pub fn minimise_binary_tv(
     let (rz, ry, rx) = (ranges(nz), ranges(ny), ranges(nx));
     let n_blocks = rz.len() * ry.len() * rx.len();
     progress.begin("segment: global energy minimisation", n_blocks as u64);
+    // One workspace for all blocks: the ≈ 16 f32 per voxel of a block are allocated and
+    // page-faulted once instead of once per block (at 512³ the per-block allocations cost
+    // ≈ 2 million page faults, ≈ 17 s of system time on 2 threads).
+    let mut ws = BlockWorkspace::default();
     for &(z0, z1) in &rz {
         for &(y0, y1) in &ry {
             for &(x0, x1) in &rx {
@@ -178,11 +182,17 @@ pub fn minimise_binary_tv(
                 ];
                 let dims = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
                 let sub = cost.slice(ndarray::s![lo[0]..hi[0], lo[1]..hi[1], lo[2]..hi[2]]);
-                let g: Vec<f32> = ndarray::Zip::from(sub)
-                    .par_map_collect(|&c| (-c / beta).clamp(-clamp, clamp))
-                    .into_raw_vec_and_offset()
-                    .0;
-                let (v, iters, capped, gap) = solve_rof_block(&g, dims, options);
+                let n = dims[0] * dims[1] * dims[2];
+                ws.g.resize(n, 0.0);
+                ws.g.truncate(n);
+                ndarray::Zip::from(
+                    ndarray::ArrayViewMut3::from_shape((dims[0], dims[1], dims[2]), &mut ws.g[..])
+                        .expect("block shape"),
+                )
+                .and(sub)
+                .par_for_each(|g, &c| *g = (-c / beta).clamp(-clamp, clamp));
+                let (iters, capped, gap) = solve_rof_block(&mut ws, dims, options);
+                let (g, v) = (&ws.g, &ws.v);
                 stats.max_gap_per_voxel = stats.max_gap_per_voxel.max(gap);
                 stats.blocks += 1;
                 stats.max_iterations_used = stats.max_iterations_used.max(iters);
@@ -337,16 +347,38 @@ fn kty_plane(
 /// (and the new duals of the plane before a chunk recomputed from those copies), so every value
 /// is the same function of the previous iterate whatever the chunking: same bits for any number
 /// of threads.
-fn solve_rof_block(g: &[f32], dims: [usize; 3], opt: &TvOptions) -> (Vec<f32>, u32, bool, f64) {
+/// Buffers of [`solve_rof_block`], reused from block to block: the data `g = −c/β` (filled by
+/// the caller), the primal `v` (the result), its extrapolation `v̄` and the 13 duals per voxel.
+#[derive(Default)]
+struct BlockWorkspace {
+    g: Vec<f32>,
+    v: Vec<f32>,
+    vbar: Vec<f32>,
+    y: Vec<f32>,
+}
+
+/// Copies `src` into `dst`, reusing its allocation.
+fn refill(dst: &mut Vec<f32>, src: &[f32]) {
+    dst.clear();
+    dst.extend_from_slice(src);
+}
+
+/// Solves the ROF problem of one block whose data `g` is in `ws.g`; the minimiser is left in
+/// `ws.v`. Returns (iterations, stopped at the cap, certified gap per voxel).
+fn solve_rof_block(ws: &mut BlockWorkspace, dims: [usize; 3], opt: &TvOptions) -> (u32, bool, f64) {
     let [nz, ny, nx] = dims;
     let plane = ny * nx;
+    let BlockWorkspace { g, v, vbar, y } = ws;
+    let g: &[f32] = g;
     let n = g.len();
     let edges = edges();
     let ranges: Vec<_> = edges.iter().map(|e| valid_ranges(e, ny, nx)).collect();
-    let mut v: Vec<f32> = g.to_vec();
-    let mut vbar: Vec<f32> = g.to_vec();
-    // Duals laid out [z][edge][y][x] so one plane's 13 dual planes are contiguous.
-    let mut y = vec![0.0f32; n * 13];
+    refill(v, g);
+    refill(vbar, g);
+    // Duals laid out [z][edge][y][x] so one plane's 13 dual planes are contiguous; zeroed in
+    // place (the pages stay mapped from the previous block).
+    y.clear();
+    y.resize(n * 13, 0.0);
     let mut tau: f32 = opt.initial_primal_step;
     let mut sigma: f32 = 1.0 / (tau * K_NORM_SQUARED);
     let check_every = opt.check_every.max(1);
@@ -457,14 +489,14 @@ fn solve_rof_block(g: &[f32], dims: [usize; 3], opt: &TvOptions) -> (Vec<f32>, u
         sigma /= theta;
         if check {
             let lb: f64 = lower.iter().sum();
-            let e = normalised_energy(&v, g, dims, edges, ranges);
+            let e = normalised_energy(v, g, dims, edges, ranges);
             gap = (e - lb) / n as f64;
             if gap <= opt.gap_tolerance {
-                return (v, it, false, gap);
+                return (it, false, gap);
             }
         }
     }
-    (v, it, opt.gap_tolerance > 0.0, gap)
+    (it, opt.gap_tolerance > 0.0, gap)
 }
 
 /// `Σ −g_p x_p + Σ_e w_e [x_p ≠ x_q]` of `x = {v > 0}` (per-plane f64 sums, added in plane order).
