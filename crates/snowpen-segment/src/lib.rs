@@ -120,7 +120,8 @@ pub struct PsfUsed {
     /// Van Cittert iterations applied.
     pub deblur_iterations: u32,
     /// Gaussian σ [voxels] of the smoothing applied after the deconvolution (user value or the
-    /// automatic rule, [`params::DATA_NOISE_TARGET_FRACTION`]).
+    /// automatic rule, [`params::DATA_NOISE_TARGET_FRACTION`], or
+    /// [`params::DATA_NOISE_TARGET_FRACTION_CORRECTED`] with the curvature correction).
     pub data_smoothing_sigma_vox: f64,
     /// Ice/pore contrast over the noise standard deviation of the raw image, from the
     /// grey-level model (`None` when the model has no noise).
@@ -232,10 +233,22 @@ pub fn data_term<T: GreyValue>(
         .map(|(i, q)| (i.mean - q.mean).abs())
         .unwrap_or(0.0);
     psf.estimated_snr = (noise > 0.0).then(|| contrast_grey / noise);
+    // The curvature correction needs a trustworthy PSF: with an estimated one, SNR ≥ 3.
+    let psf_trusted = !matches!(p.psf, deblur::PsfSetting::Auto)
+        || deblur_sigma.is_none()
+        || psf
+            .estimated_snr
+            .is_some_and(|snr| snr >= params::CURVATURE_CORRECTION_MIN_SNR);
+    let correct_curvature = p.curvature_correction && psf_trusted;
     let smoothing = match p.data_smoothing_sigma_vox {
         Some(ds) => ds,
         None => {
-            let target = params::DATA_NOISE_TARGET_FRACTION * contrast_grey / noise.max(1e-12);
+            let fraction = if correct_curvature {
+                params::DATA_NOISE_TARGET_FRACTION_CORRECTED
+            } else {
+                params::DATA_NOISE_TARGET_FRACTION
+            };
+            let target = fraction * contrast_grey / noise.max(1e-12);
             let (s, i) = (deblur_sigma.unwrap_or(0.0), psf.deblur_iterations);
             (0..=60)
                 .map(|k| k as f64 * 0.05)
@@ -254,12 +267,7 @@ pub fn data_term<T: GreyValue>(
             None => filter::gaussian_filter(volume.data.view(), 0.0),
         };
         filter::gaussian_filter_in_place(&mut data, smoothing);
-        let psf_trusted = !matches!(p.psf, deblur::PsfSetting::Auto)
-            || deblur_sigma.is_none()
-            || psf
-                .estimated_snr
-                .is_some_and(|snr| snr >= params::CURVATURE_CORRECTION_MIN_SNR);
-        if p.curvature_correction && psf_trusted {
+        if correct_curvature {
             // Blur left in `data`: the smoothing, plus a PSF that was not deconvolved.
             let undeconvolved = match deblur_sigma {
                 Some(_) => 0.0,

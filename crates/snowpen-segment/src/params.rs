@@ -15,6 +15,13 @@ pub const DEFAULT_MIN_FEATURE_RADIUS_VOX: f64 = 0.25;
 /// at SNR 2, 4, 8: it gives σ ≈ 1.3, 0.9 and 0.7 voxel there after a 2-step deconvolution).
 pub const DATA_NOISE_TARGET_FRACTION: f64 = 1.0 / 12.0;
 
+/// The same target when the curvature correction will undo the smoothing's displacement: with
+/// the bias gone more smoothing pays (128³ sweeps of v3 at SNR 4 and 8, targets 1/12, 1/13,
+/// 1/14, 1/16: 1/14 gives σ ≈ 1.0 and 0.75 voxel and misclassifies 3–7 % fewer voxels on RG
+/// and FC, DF ±0.7 %; docs/segmentation.md §7). Without the correction (SNR < 3 with an
+/// estimated PSF) more smoothing only shrinks more, and [`DATA_NOISE_TARGET_FRACTION`] stays.
+pub const DATA_NOISE_TARGET_FRACTION_CORRECTED: f64 = 1.0 / 14.0;
+
 /// With the PSF estimated from the image (`psf = "auto"`), the curvature correction is applied
 /// only at an estimated SNR of at least this: below it the PSF estimate runs high (30–60 % at
 /// SNR 2, docs/segmentation.md §2), the too-wide deconvolution already pushes curved interfaces
@@ -52,7 +59,8 @@ pub struct SegmentParams {
     /// Gaussian σ [voxels] of the smoothing of the image the data term is computed from
     /// (0 = none), applied after the deconvolution. Default `None` = automatic: the smallest σ
     /// (step 0.05 voxel) for which the noise left in the filtered image is at most
-    /// [`DATA_NOISE_TARGET_FRACTION`] of the ice/pore contrast (noise level from the grey-level
+    /// [`DATA_NOISE_TARGET_FRACTION`] of the ice/pore contrast ([`DATA_NOISE_TARGET_FRACTION_CORRECTED`]
+    /// when the curvature correction applies; noise level from the grey-level
     /// model; noise gain of deconvolution + smoothing by [`crate::deblur::noise_gain`]).
     pub data_smoothing_sigma_vox: Option<f64>,
     /// Undo the interface displacement of the data smoothing ([`crate::curvature`]): the

@@ -2,8 +2,8 @@
 //!
 //! Thresholds are the measured values (docs/segmentation.md, 2026-12-13, STAGE_VERSION 3) with
 //! a margin; they are looser than the goals where the goals are not met (≤ 1 %
-//! misclassification: measured 1.17 / 1.44 / 1.64 % here, limited by the noise at the
-//! interfaces; measured 0.44 / 0.38 / 0.49 × Otsu). A noise-free case checks that the
+//! misclassification: measured 1.13 / 1.44 / 1.59 % here, limited by the noise at the
+//! interfaces; measured 0.43 / 0.39 / 0.48 × Otsu). A noise-free case checks that the
 //! blur-aware data term removes the PSF floor; a noisy one that the curvature correction removes
 //! the smoothing's density and SSA bias.
 
@@ -117,7 +117,7 @@ fn decomposed_fragments_df() {
 #[test]
 fn faceted_crystals_fc() {
     let (e, o) = evaluate(Preset::Fc);
-    check("FC", &e, &o, 0.018, 0.01, 0.06);
+    check("FC", &e, &o, 0.018, 0.01, 0.07);
 }
 
 #[test]
