@@ -37,6 +37,9 @@ pub fn correct_smoothing_bias(
     if displacement_variance_vox2 <= 0.0 || data.is_empty() {
         return;
     }
+    if !data.is_standard_layout() {
+        *data = data.as_standard_layout().into_owned();
+    }
     let mut smooth = data.clone();
     gaussian_filter_in_place(&mut smooth, curvature_sigma_vox);
     // Edge gradient of a Gaussian-blurred step ∝ 1/σ_edge: the smoothed copy's is lower by
@@ -153,6 +156,22 @@ mod tests {
         correct_smoothing_bias(&mut slab, 1.0, 1.0, 1.0);
         for (a, b) in slab.iter().zip(before.iter()) {
             assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn permuted_layout_gives_the_same_result() {
+        let mut blurred = ball(20, 5.0);
+        gaussian_filter_in_place(&mut blurred, 1.0);
+        let mut a = blurred.clone();
+        correct_smoothing_bias(&mut a, 1.0, 1.0, 1.5);
+        // Same values stored x-major: permute, correct, permute back.
+        let mut b = blurred.permuted_axes([2, 1, 0]).to_owned();
+        assert!(!b.is_standard_layout());
+        correct_smoothing_bias(&mut b, 1.0, 1.0, 1.5);
+        let b = b.permuted_axes([2, 1, 0]);
+        for (x, y) in a.iter().zip(b.iter()) {
+            assert!((x - y).abs() < 1e-5, "{x} vs {y}");
         }
     }
 
