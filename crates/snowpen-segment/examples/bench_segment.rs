@@ -19,7 +19,7 @@ use snowpen_segment::{otsu_baseline, run, OtsuParams, SegmentParams};
 use snowpen_synth::Preset;
 
 mod common;
-use common::{arg, cpu_seconds, params_from, sample};
+use common::{arg, cpu_seconds, params_from, preset_named, sample};
 
 /// Parameters with the `--set key=value;…` overrides.
 fn params_with(args: &[String]) -> SegmentParams {
@@ -28,15 +28,6 @@ fn params_with(args: &[String]) -> SegmentParams {
 
 fn list_f64(s: &str) -> Vec<f64> {
     s.split(',').map(|x| x.parse().expect("number")).collect()
-}
-
-fn preset(name: &str) -> Preset {
-    match name {
-        "rg" => Preset::Rg,
-        "df" => Preset::Df,
-        "fc" => Preset::Fc,
-        other => panic!("unknown preset {other}"),
-    }
 }
 
 fn vm_hwm_mib() -> f64 {
@@ -127,7 +118,7 @@ fn accuracy(args: &[String]) {
     println!("|---|---|---|---|---|---|---|---|---|---|");
     for p in presets.split(',') {
         for &snr in &snrs {
-            let smp = sample(preset(p), n, Some(snr), 1);
+            let smp = sample(preset_named(p), n, Some(snr), 1);
             let vox = smp.ct.grey.voxel_size_m[0];
             let mut params = params_with(args);
             if let Some(r) = r_min {
@@ -180,7 +171,7 @@ fn beta_sweep(args: &[String]) {
     println!("|---|---|---|---|---|---|");
     let mut curves: Vec<(String, Vec<(f64, Accuracy)>)> = Vec::new();
     for p in presets.split(',') {
-        let smp = sample(preset(p), n, Some(snr), 1);
+        let smp = sample(preset_named(p), n, Some(snr), 1);
         let vox = smp.ct.grey.voxel_size_m[0];
         let mut curve = Vec::new();
         for &r in &radii {

@@ -15,13 +15,10 @@
 
 use ndarray::{Array3, Zip};
 use snowpen_core::voxel::CROFTON_26;
-use snowpen_core::NoProgress;
 use snowpen_segment::filter::{gaussian_filter_in_place, kernel};
-use snowpen_segment::{run, SegmentParams};
-use snowpen_synth::Preset;
 
 mod common;
-use common::{accuracy_row, arg, cpu_seconds, levels, numbers, sample, ACCURACY_HEADER};
+use common::{accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, numbers};
 
 /// κ₁ + κ₂ of the level sets of `a` (positive where the higher values are convex), 0 where the
 /// gradient is below `min_gradient`, clamped to ±`max_abs`.
@@ -65,162 +62,135 @@ fn curvature_sum(a: &Array3<f32>, min_gradient: f32, max_abs: f32) -> Array3<f32
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let n: usize = arg(&args, "--size").map_or(128, |s| s.parse().unwrap());
-    let snrs = numbers(&arg(&args, "--snr").unwrap_or("4".into()));
-    let presets = arg(&args, "--presets").unwrap_or("rg,df,fc".into());
     let betas = numbers(&arg(&args, "--beta").unwrap_or("0.1,0.3".into()));
     let sweeps: usize = arg(&args, "--sweeps").map_or(4, |s| s.parse().unwrap());
     let kappa_sigma: f64 = arg(&args, "--kappa-sigma").map_or(2.0, |s| s.parse().unwrap());
     let use_kappa = !args.iter().any(|a| a == "--no-kappa");
-    println!("{ACCURACY_HEADER}");
-    for p in presets.split(',') {
-        let preset = match p {
-            "rg" => Preset::Rg,
-            "df" => Preset::Df,
-            _ => Preset::Fc,
+    each_default_segmentation(&args, |p, snr, smp, out, _default_cpu_s| {
+        let truth = &smp.ct.phases.data;
+        let voxel_m = smp.ct.grey.voxel_size_m[0];
+        let lv = levels(out);
+        let (psf, ice_mu, liquid) = (lv.psf_sigma_vox, lv.ice, lv.liquid);
+        let mu_b = lv.bubble.unwrap_or(liquid);
+        let delta = ice_mu - liquid;
+        let sigma_n = delta.abs() / lv.snr as f32;
+        let inv_var = 1.0 / (sigma_n * sigma_n);
+        let f = smp.ct.grey.data.mapv(|v| v as f32);
+        let bubble = out.phases.data.mapv(|v| v == 2);
+        let x0 = out.phases.data.mapv(|v| v == 1);
+        let mut smooth_x = x0.mapv(|v| v as u8 as f32);
+        gaussian_filter_in_place(&mut smooth_x, kappa_sigma);
+        let kappa = if use_kappa {
+            curvature_sum(&smooth_x, 0.02, 1.5)
+        } else {
+            Array3::zeros(x0.dim())
         };
-        for &snr in &snrs {
-            let smp = sample(preset, n, Some(snr), 1);
-            let truth = &smp.ct.phases.data;
-            let voxel_m = smp.ct.grey.voxel_size_m[0];
-            let c0 = cpu_seconds();
-            let out = run(
-                &smp.ct.grey,
-                &SegmentParams::default().check().unwrap(),
-                &NoProgress,
-            )
-            .unwrap();
-            accuracy_row(
-                &format!("{p} snr {snr} / default"),
-                &out.phases.data,
-                truth,
-                voxel_m,
-                cpu_seconds() - c0,
-            );
-            let lv = levels(&out);
-            let (psf, ice_mu, liquid) = (lv.psf_sigma_vox, lv.ice, lv.liquid);
-            let mu_b = lv.bubble.unwrap_or(liquid);
-            let delta = ice_mu - liquid;
-            let sigma_n = delta.abs() / lv.snr as f32;
-            let inv_var = 1.0 / (sigma_n * sigma_n);
-            let f = smp.ct.grey.data.mapv(|v| v as f32);
-            let bubble = out.phases.data.mapv(|v| v == 2);
-            let x0 = out.phases.data.mapv(|v| v == 1);
-            let mut smooth_x = x0.mapv(|v| v as u8 as f32);
-            gaussian_filter_in_place(&mut smooth_x, kappa_sigma);
-            let kappa = if use_kappa {
-                curvature_sum(&smooth_x, 0.02, 1.5)
-            } else {
-                Array3::zeros(x0.dim())
-            };
-            // 3-D PSF kernel (outer product of the sampled 1-D Gaussian of the filter).
-            let k1 = kernel(psf);
-            let r = (k1.len() / 2) as isize;
-            let mut offsets = Vec::new();
-            for dz in -r..=r {
-                for dy in -r..=r {
-                    for dx in -r..=r {
-                        let w =
-                            k1[(dz + r) as usize] * k1[(dy + r) as usize] * k1[(dx + r) as usize];
-                        offsets.push((dz, dy, dx, w));
-                    }
+        // 3-D PSF kernel (outer product of the sampled 1-D Gaussian of the filter).
+        let k1 = kernel(psf);
+        let r = (k1.len() / 2) as isize;
+        let mut offsets = Vec::new();
+        for dz in -r..=r {
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    let w = k1[(dz + r) as usize] * k1[(dy + r) as usize] * k1[(dx + r) as usize];
+                    offsets.push((dz, dy, dx, w));
                 }
             }
-            let kk: f32 = offsets.iter().map(|o| o.3 * o.3).sum();
-            let (nz, ny, nx) = x0.dim();
-            for &beta in &betas {
-                let c1 = cpu_seconds();
-                let mut x = x0.clone();
-                let model = Zip::from(&x).and(&bubble).map_collect(|&xi, &b| {
-                    if b {
-                        mu_b
-                    } else if xi {
-                        ice_mu
-                    } else {
-                        liquid
-                    }
-                });
-                let mut e = model;
-                gaussian_filter_in_place(&mut e, psf);
-                e -= &f;
-                let b = beta as f32;
-                let margin = r as usize + 1;
-                for sweep in 0..sweeps {
-                    let mut flips = 0u64;
-                    for k in margin..nz - margin {
-                        for j in margin..ny - margin {
-                            for i in margin..nx - margin {
-                                if bubble[[k, j, i]] {
-                                    continue;
-                                }
-                                let old = x[[k, j, i]];
-                                let mut d_area = 0.0f32;
-                                let mut interface = false;
-                                for &(o, w) in CROFTON_26.iter() {
-                                    for sgn in [-1isize, 1] {
-                                        let q = [
-                                            (k as isize + sgn * o[0]) as usize,
-                                            (j as isize + sgn * o[1]) as usize,
-                                            (i as isize + sgn * o[2]) as usize,
-                                        ];
-                                        if x[q] == old {
-                                            d_area += w as f32;
-                                        } else {
-                                            d_area -= w as f32;
-                                            interface = true;
-                                        }
+        }
+        let kk: f32 = offsets.iter().map(|o| o.3 * o.3).sum();
+        let (nz, ny, nx) = x0.dim();
+        for &beta in &betas {
+            let c1 = cpu_seconds();
+            let mut x = x0.clone();
+            let model = Zip::from(&x).and(&bubble).map_collect(|&xi, &b| {
+                if b {
+                    mu_b
+                } else if xi {
+                    ice_mu
+                } else {
+                    liquid
+                }
+            });
+            let mut e = model;
+            gaussian_filter_in_place(&mut e, psf);
+            e -= &f;
+            let b = beta as f32;
+            let margin = r as usize + 1;
+            for sweep in 0..sweeps {
+                let mut flips = 0u64;
+                for k in margin..nz - margin {
+                    for j in margin..ny - margin {
+                        for i in margin..nx - margin {
+                            if bubble[[k, j, i]] {
+                                continue;
+                            }
+                            let old = x[[k, j, i]];
+                            let mut d_area = 0.0f32;
+                            let mut interface = false;
+                            for &(o, w) in CROFTON_26.iter() {
+                                for sgn in [-1isize, 1] {
+                                    let q = [
+                                        (k as isize + sgn * o[0]) as usize,
+                                        (j as isize + sgn * o[1]) as usize,
+                                        (i as isize + sgn * o[2]) as usize,
+                                    ];
+                                    if x[q] == old {
+                                        d_area += w as f32;
+                                    } else {
+                                        d_area -= w as f32;
+                                        interface = true;
                                     }
                                 }
-                                if !interface {
-                                    continue;
-                                }
-                                let s = if old { -1.0f32 } else { 1.0 };
-                                let mut ke = 0.0f32;
+                            }
+                            if !interface {
+                                continue;
+                            }
+                            let s = if old { -1.0f32 } else { 1.0 };
+                            let mut ke = 0.0f32;
+                            for &(dz, dy, dx, w) in &offsets {
+                                ke += w * e[[
+                                    (k as isize + dz) as usize,
+                                    (j as isize + dy) as usize,
+                                    (i as isize + dx) as usize,
+                                ]];
+                            }
+                            let d_data = (s * delta * ke + 0.5 * delta * delta * kk) * inv_var;
+                            let d_prior = b * d_area - b * kappa[[k, j, i]] * s;
+                            if d_data + d_prior < 0.0 {
+                                x[[k, j, i]] = !old;
+                                flips += 1;
                                 for &(dz, dy, dx, w) in &offsets {
-                                    ke += w * e[[
+                                    e[[
                                         (k as isize + dz) as usize,
                                         (j as isize + dy) as usize,
                                         (i as isize + dx) as usize,
-                                    ]];
-                                }
-                                let d_data = (s * delta * ke + 0.5 * delta * delta * kk) * inv_var;
-                                let d_prior = b * d_area - b * kappa[[k, j, i]] * s;
-                                if d_data + d_prior < 0.0 {
-                                    x[[k, j, i]] = !old;
-                                    flips += 1;
-                                    for &(dz, dy, dx, w) in &offsets {
-                                        e[[
-                                            (k as isize + dz) as usize,
-                                            (j as isize + dy) as usize,
-                                            (i as isize + dx) as usize,
-                                        ]] += s * delta * w;
-                                    }
+                                    ]] += s * delta * w;
                                 }
                             }
                         }
                     }
-                    let phases =
-                        Zip::from(&x).and(&bubble).map_collect(
-                            |&xi, &bb| {
-                                if bb {
-                                    2u8
-                                } else {
-                                    xi as u8
-                                }
-                            },
-                        );
-                    accuracy_row(
-                        &format!(
-                            "{p} snr {snr} / ICM β {beta} κ {use_kappa} sweep {} ({flips} flips)",
-                            sweep + 1
-                        ),
-                        &phases,
-                        truth,
-                        voxel_m,
-                        cpu_seconds() - c1,
-                    );
                 }
+                let phases =
+                    Zip::from(&x).and(&bubble).map_collect(
+                        |&xi, &bb| {
+                            if bb {
+                                2u8
+                            } else {
+                                xi as u8
+                            }
+                        },
+                    );
+                accuracy_row(
+                    &format!(
+                        "{p} snr {snr} / ICM β {beta} κ {use_kappa} sweep {} ({flips} flips)",
+                        sweep + 1
+                    ),
+                    &phases,
+                    truth,
+                    voxel_m,
+                    cpu_seconds() - c1,
+                );
             }
         }
-    }
+    });
 }

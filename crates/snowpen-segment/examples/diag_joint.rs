@@ -29,11 +29,11 @@ use rayon::prelude::*;
 use snowpen_core::voxel::CROFTON_26;
 use snowpen_core::{NoProgress, Phase};
 use snowpen_segment::filter::{gaussian_filter, gaussian_filter_in_place};
-use snowpen_segment::{minimise_binary_tv, run, SegmentParams, TvOptions};
-use snowpen_synth::{Preset, SynthParams};
+use snowpen_segment::{minimise_binary_tv, TvOptions};
+use snowpen_synth::SynthParams;
 
 mod common;
-use common::{accuracy_row, arg, cpu_seconds, levels, sample, ACCURACY_HEADER};
+use common::{accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, preset_named};
 
 /// Forward differences along the 13 Crofton directions: `(D u)_e,p = u_q − u_p`, q = p + e
 /// (0 when q is outside).
@@ -151,15 +151,6 @@ fn compose(ice: &Array3<bool>, bubble: &Array3<bool>) -> Array3<u8> {
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let n: usize = arg(&args, "--size")
-        .map(|s| s.parse().unwrap())
-        .unwrap_or(128);
-    let snrs: Vec<f64> = arg(&args, "--snr")
-        .unwrap_or("4".into())
-        .split(',')
-        .map(|s| s.parse().unwrap())
-        .collect();
-    let presets = arg(&args, "--presets").unwrap_or("rg,df,fc".into());
     let rmins: Vec<f64> = arg(&args, "--rmin")
         .unwrap_or("0.25".into())
         .split(',')
@@ -169,167 +160,147 @@ fn main() {
         .map(|s| s.parse().unwrap())
         .unwrap_or(200);
     let mm_steps: usize = arg(&args, "--mm").map(|s| s.parse().unwrap()).unwrap_or(2);
-    println!("{ACCURACY_HEADER}");
-    for p in presets.split(',') {
-        let preset = match p {
-            "rg" => Preset::Rg,
-            "df" => Preset::Df,
-            _ => Preset::Fc,
+    each_default_segmentation(&args, |p, snr, smp, out, default_cpu_s| {
+        let truth = &smp.ct.phases.data;
+        let voxel_m = smp.ct.grey.voxel_size_m[0];
+        let oracle = args.iter().any(|a| a == "--oracle");
+        let sp = SynthParams::preset(preset_named(p));
+        let psf = if oracle {
+            sp.ct.psf_sigma_vox
+        } else {
+            out.summary.psf.sigma_vox.unwrap_or(0.0)
         };
-        for &snr in &snrs {
-            let smp = sample(preset, n, Some(snr), 1);
-            let truth = &smp.ct.phases.data;
-            let voxel_m = smp.ct.grey.voxel_size_m[0];
-            let c0 = cpu_seconds();
-            let params = SegmentParams::default().check().unwrap();
-            let out = run(&smp.ct.grey, &params, &NoProgress).unwrap();
-            let c_v2 = cpu_seconds() - c0;
-            accuracy_row(
-                &format!("{p} snr {snr} / v2"),
-                &out.phases.data,
-                truth,
-                voxel_m,
-                c_v2,
-            );
-            let oracle = args.iter().any(|a| a == "--oracle");
-            let sp = SynthParams::preset(preset);
-            let psf = if oracle {
-                sp.ct.psf_sigma_vox
-            } else {
-                out.summary.psf.sigma_vox.unwrap_or(0.0)
-            };
-            let lv = levels(&out);
-            let snr_est = lv.snr;
-            let (a, mu_b) = (lv.liquid, lv.bubble);
-            let delta = lv.ice - a;
-            let (a, delta, mu_b) = if oracle {
-                (
-                    sp.ct.grey_liquid as f32,
-                    sp.ct.grey_ice as f32 - sp.ct.grey_liquid as f32,
-                    Some(sp.ct.grey_bubble as f32),
-                )
-            } else {
-                (a, delta, mu_b)
-            };
-            let bubble =
-                if oracle { truth } else { &out.phases.data }.mapv(|ph| ph == Phase::Bubble.code());
-            eprintln!(
+        let lv = levels(out);
+        let snr_est = lv.snr;
+        let (a, mu_b) = (lv.liquid, lv.bubble);
+        let delta = lv.ice - a;
+        let (a, delta, mu_b) = if oracle {
+            (
+                sp.ct.grey_liquid as f32,
+                sp.ct.grey_ice as f32 - sp.ct.grey_liquid as f32,
+                Some(sp.ct.grey_bubble as f32),
+            )
+        } else {
+            (a, delta, mu_b)
+        };
+        let bubble =
+            if oracle { truth } else { &out.phases.data }.mapv(|ph| ph == Phase::Bubble.code());
+        eprintln!(
                 "{p} snr {snr}: psf {psf:.3}, snr est {snr_est:.2}, a {a:.0}, Δ {delta:.0}, bubble level {mu_b:?}, v2 iterations {}",
                 out.summary.solver.max_iterations_used
             );
-            for &rmin in &rmins {
-                let c1 = cpu_seconds();
-                let beta = rmin / 4.0;
-                // g = (f − a − (μ_b − a) K b)/Δ.
-                let f = gaussian_filter(smp.ct.grey.data.view(), 0.0);
-                let kb = match mu_b {
-                    Some(_) => blur(&bubble.mapv(|b| b as u8 as f32), psf),
-                    None => Array3::zeros(f.dim()),
-                };
-                let db = mu_b.map(|m| m - a).unwrap_or(0.0);
-                let g = Zip::from(&f)
-                    .and(&kb)
-                    .map_collect(|&f, &kb| (f - a - db * kb) / delta);
-                let kg = blur(&g, psf);
-                let grid = Grid { dims: f.dim() };
-                let free = bubble.mapv(|b| !b);
-                let mut u = out
-                    .phases
-                    .data
-                    .mapv(|ph| (ph == Phase::Ice.code()) as u8 as f32);
-                let bounds: Vec<f32> = CROFTON_26.iter().map(|(_, w)| (beta * w) as f32).collect();
-                let mut duals: Vec<Vec<f32>> = vec![vec![0.0f32; u.len()]; 13];
-                // Condat–Vũ steps: 1/τ − σ‖D‖² ≥ L/2 with L = 1, ‖D‖² ≤ 36.
-                let tau = 1.0f32;
-                let sigma = 0.45f32 / 36.0;
-                let mut dtv = vec![0.0f32; u.len()];
-                let mut energies = Vec::new();
-                for it in 0..iters {
-                    if it % 50 == 0 {
-                        energies.push(joint_energy(&grid, &u, &g, psf, beta));
-                    }
-                    let mut grad = blur(&u, psf);
-                    gaussian_filter_in_place(&mut grad, psf);
-                    grid.adjoint(&duals, &mut dtv);
-                    let old = u.clone();
-                    let dims = u.dim();
-                    Zip::from(&mut u)
-                        .and(&grad)
-                        .and(&kg)
-                        .and(&free)
-                        .and(ndarray::ArrayView3::from_shape(dims, &dtv[..]).unwrap())
-                        .par_for_each(|u, &kku, &kg, &fr, &dt| {
-                            *u = if fr {
-                                (*u - tau * (kku - kg + dt)).clamp(0.0, 1.0)
-                            } else {
-                                0.0
-                            };
-                        });
-                    let extrap = Zip::from(&u).and(&old).map_collect(|&a, &b| 2.0 * a - b);
-                    grid.dual_step(&mut duals, extrap.as_slice().unwrap(), sigma, &bounds);
+        for &rmin in &rmins {
+            let c1 = cpu_seconds();
+            let beta = rmin / 4.0;
+            // g = (f − a − (μ_b − a) K b)/Δ.
+            let f = gaussian_filter(smp.ct.grey.data.view(), 0.0);
+            let kb = match mu_b {
+                Some(_) => blur(&bubble.mapv(|b| b as u8 as f32), psf),
+                None => Array3::zeros(f.dim()),
+            };
+            let db = mu_b.map(|m| m - a).unwrap_or(0.0);
+            let g = Zip::from(&f)
+                .and(&kb)
+                .map_collect(|&f, &kb| (f - a - db * kb) / delta);
+            let kg = blur(&g, psf);
+            let grid = Grid { dims: f.dim() };
+            let free = bubble.mapv(|b| !b);
+            let mut u = out
+                .phases
+                .data
+                .mapv(|ph| (ph == Phase::Ice.code()) as u8 as f32);
+            let bounds: Vec<f32> = CROFTON_26.iter().map(|(_, w)| (beta * w) as f32).collect();
+            let mut duals: Vec<Vec<f32>> = vec![vec![0.0f32; u.len()]; 13];
+            // Condat–Vũ steps: 1/τ − σ‖D‖² ≥ L/2 with L = 1, ‖D‖² ≤ 36.
+            let tau = 1.0f32;
+            let sigma = 0.45f32 / 36.0;
+            let mut dtv = vec![0.0f32; u.len()];
+            let mut energies = Vec::new();
+            for it in 0..iters {
+                if it % 50 == 0 {
+                    energies.push(joint_energy(&grid, &u, &g, psf, beta));
                 }
-                energies.push(joint_energy(&grid, &u, &g, psf, beta));
-                let c_joint = cpu_seconds() - c1;
-                let xt = truth.mapv(|ph| (ph == Phase::Ice.code()) as u8 as f32);
-                eprintln!(
+                let mut grad = blur(&u, psf);
+                gaussian_filter_in_place(&mut grad, psf);
+                grid.adjoint(&duals, &mut dtv);
+                let old = u.clone();
+                let dims = u.dim();
+                Zip::from(&mut u)
+                    .and(&grad)
+                    .and(&kg)
+                    .and(&free)
+                    .and(ndarray::ArrayView3::from_shape(dims, &dtv[..]).unwrap())
+                    .par_for_each(|u, &kku, &kg, &fr, &dt| {
+                        *u = if fr {
+                            (*u - tau * (kku - kg + dt)).clamp(0.0, 1.0)
+                        } else {
+                            0.0
+                        };
+                    });
+                let extrap = Zip::from(&u).and(&old).map_collect(|&a, &b| 2.0 * a - b);
+                grid.dual_step(&mut duals, extrap.as_slice().unwrap(), sigma, &bounds);
+            }
+            energies.push(joint_energy(&grid, &u, &g, psf, beta));
+            let c_joint = cpu_seconds() - c1;
+            let xt = truth.mapv(|ph| (ph == Phase::Ice.code()) as u8 as f32);
+            eprintln!(
                     "  r_min {rmin}: joint energy of the true labelling {:.1}, of the v2 labelling {:.1}",
                     joint_energy(&grid, &xt, &g, psf, beta),
                     energies[0]
                 );
-                let half = u.mapv(|v| v > 0.5);
-                let frac_mid =
-                    u.iter().filter(|&&v| v > 0.05 && v < 0.95).count() as f64 / u.len() as f64;
-                eprintln!(
+            let half = u.mapv(|v| v > 0.5);
+            let frac_mid =
+                u.iter().filter(|&&v| v > 0.05 && v < 0.95).count() as f64 / u.len() as f64;
+            eprintln!(
                     "  r_min {rmin}: joint energy every 50 iterations {:?}; fraction of u in (0.05, 0.95) {:.4}",
                     energies.iter().map(|e| format!("{e:.1}")).collect::<Vec<_>>(),
                     frac_mid
                 );
-                accuracy_row(
-                    &format!("{p} snr {snr} / joint ½ (r_min {rmin}, {iters} it)"),
-                    &compose(&half, &bubble),
-                    truth,
-                    voxel_m,
-                    c_v2 + c_joint,
+            accuracy_row(
+                &format!("{p} snr {snr} / joint ½ (r_min {rmin}, {iters} it)"),
+                &compose(&half, &bubble),
+                truth,
+                voxel_m,
+                default_cpu_s + c_joint,
+            );
+            // Majorise–minimise on the binary blurred energy, proven minimiser per step.
+            let mut x0 = u.clone();
+            let mut c_mm = 0.0;
+            for step in 1..=mm_steps {
+                let c2 = cpu_seconds();
+                let mut kkx = blur(&x0, psf);
+                gaussian_filter_in_place(&mut kkx, psf);
+                let cost = Zip::from(&kkx).and(&kg).and(&x0).and(&free).map_collect(
+                    |&kk, &kg, &x, &fr| {
+                        if fr {
+                            kk - kg + 0.5 - x
+                        } else {
+                            10.0
+                        }
+                    },
                 );
-                // Majorise–minimise on the binary blurred energy, proven minimiser per step.
-                let mut x0 = u.clone();
-                let mut c_mm = 0.0;
-                for step in 1..=mm_steps {
-                    let c2 = cpu_seconds();
-                    let mut kkx = blur(&x0, psf);
-                    gaussian_filter_in_place(&mut kkx, psf);
-                    let cost = Zip::from(&kkx).and(&kg).and(&x0).and(&free).map_collect(
-                        |&kk, &kg, &x, &fr| {
-                            if fr {
-                                kk - kg + 0.5 - x
-                            } else {
-                                10.0
-                            }
-                        },
-                    );
-                    let (ice, st) = minimise_binary_tv(
-                        cost.view(),
-                        beta as f32,
-                        &TvOptions::default(),
-                        &NoProgress,
-                    );
-                    let xf = ice.mapv(|b| b as u8 as f32);
-                    c_mm += cpu_seconds() - c2;
-                    let e = joint_energy(&grid, &xf, &g, psf, beta);
-                    eprintln!(
+                let (ice, st) = minimise_binary_tv(
+                    cost.view(),
+                    beta as f32,
+                    &TvOptions::default(),
+                    &NoProgress,
+                );
+                let xf = ice.mapv(|b| b as u8 as f32);
+                c_mm += cpu_seconds() - c2;
+                let e = joint_energy(&grid, &xf, &g, psf, beta);
+                eprintln!(
                         "  r_min {rmin}: MM step {step}: binary joint energy {e:.1}, solver iterations {}, gap {:.2e}",
                         st.max_iterations_used, st.max_gap_per_voxel
                     );
-                    accuracy_row(
-                        &format!("{p} snr {snr} / joint MM {step} (r_min {rmin})"),
-                        &compose(&ice, &bubble),
-                        truth,
-                        voxel_m,
-                        c_v2 + c_joint + c_mm,
-                    );
-                    x0 = xf;
-                }
+                accuracy_row(
+                    &format!("{p} snr {snr} / joint MM {step} (r_min {rmin})"),
+                    &compose(&ice, &bubble),
+                    truth,
+                    voxel_m,
+                    default_cpu_s + c_joint + c_mm,
+                );
+                x0 = xf;
             }
         }
-    }
+    });
 }

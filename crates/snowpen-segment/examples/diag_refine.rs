@@ -16,13 +16,10 @@
 
 use ndarray::{Array3, Zip};
 use snowpen_core::voxel::{edt, Outside};
-use snowpen_core::NoProgress;
 use snowpen_segment::filter::gaussian_filter_in_place;
-use snowpen_segment::{run, SegmentParams};
-use snowpen_synth::Preset;
 
 mod common;
-use common::{accuracy_row, arg, cpu_seconds, levels, numbers, sample, ACCURACY_HEADER};
+use common::{accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, numbers};
 
 fn smooth_step(phi: f32) -> f32 {
     if phi <= -1.0 {
@@ -44,124 +41,98 @@ fn blurred(a: &Array3<f32>, sigma: f64) -> Array3<f32> {
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let n: usize = arg(&args, "--size").map_or(128, |s| s.parse().unwrap());
-    let snrs = numbers(&arg(&args, "--snr").unwrap_or("4".into()));
-    let presets = arg(&args, "--presets").unwrap_or("rg,df,fc".into());
     let rhos = numbers(&arg(&args, "--rho").unwrap_or("1.0,1.5".into()));
     let rho0s = numbers(&arg(&args, "--rho0").unwrap_or("1.0".into()));
     let iters: usize = arg(&args, "--iters").map_or(3, |s| s.parse().unwrap());
-    println!("{ACCURACY_HEADER}");
-    for p in presets.split(',') {
-        let preset = match p {
-            "rg" => Preset::Rg,
-            "df" => Preset::Df,
-            _ => Preset::Fc,
+    each_default_segmentation(&args, |p, snr, smp, out, _default_cpu_s| {
+        let truth = &smp.ct.phases.data;
+        let voxel_m = smp.ct.grey.voxel_size_m[0];
+        let lv = levels(out);
+        let (psf, ice_mu, liquid) = (lv.psf_sigma_vox, lv.ice, lv.liquid);
+        let mu_b = lv.bubble.unwrap_or(liquid);
+        let delta = ice_mu - liquid;
+        let f = smp.ct.grey.data.mapv(|v| v as f32);
+        let bubble = out.phases.data.mapv(|v| v == 2);
+        // `--from-truth`: start from the true ice (tests the forward model's own bias).
+        let start = if args.iter().any(|a| a == "--from-truth") {
+            truth
+        } else {
+            &out.phases.data
         };
-        for &snr in &snrs {
-            let smp = sample(preset, n, Some(snr), 1);
-            let truth = &smp.ct.phases.data;
-            let voxel_m = smp.ct.grey.voxel_size_m[0];
-            let c0 = cpu_seconds();
-            let out = run(
-                &smp.ct.grey,
-                &SegmentParams::default().check().unwrap(),
-                &NoProgress,
-            )
-            .unwrap();
-            accuracy_row(
-                &format!("{p} snr {snr} / default"),
-                &out.phases.data,
-                truth,
-                voxel_m,
-                cpu_seconds() - c0,
-            );
-            let lv = levels(&out);
-            let (psf, ice_mu, liquid) = (lv.psf_sigma_vox, lv.ice, lv.liquid);
-            let mu_b = lv.bubble.unwrap_or(liquid);
-            let delta = ice_mu - liquid;
-            let f = smp.ct.grey.data.mapv(|v| v as f32);
-            let bubble = out.phases.data.mapv(|v| v == 2);
-            // `--from-truth`: start from the true ice (tests the forward model's own bias).
-            let start = if args.iter().any(|a| a == "--from-truth") {
-                truth
-            } else {
-                &out.phases.data
-            };
-            let ice0 = start.mapv(|v| v == 1);
-            let not_ice = ice0.mapv(|v| !v);
-            let d_in = edt(ice0.view(), [1.0; 3], Outside::Foreground);
-            let d_out = edt(not_ice.view(), [1.0; 3], Outside::Foreground);
-            let sdf = Zip::from(&ice0)
-                .and(&d_in)
-                .and(&d_out)
-                .map_collect(|&i, &a, &b| {
-                    if i {
-                        (a - 0.5).min(4.0)
-                    } else {
-                        -(b - 0.5).min(4.0)
-                    }
-                });
-            for &rho0 in &rho0s {
-                for &rho in &rhos {
-                    let c1 = cpu_seconds();
-                    let mut phi = blurred(&sdf, rho0);
-                    if args.iter().any(|a| a == "--correct-start") {
-                        // The smoothed signed distance keeps |∇φ| = 1: no edge-width rescaling.
-                        snowpen_segment::curvature::correct_smoothing_bias(
-                            &mut phi,
-                            rho0 * rho0,
-                            1e9,
-                            1.5,
-                        );
-                    }
-                    // Planar-surface value of G_ρ * (Δ² s K*K*s) at the surface, for the ridge.
-                    let planar =
-                        0.282 * (delta as f64).powi(2) / (2.0 * std::f64::consts::PI).sqrt() / rho;
-                    let ridge = (0.05 * planar) as f32;
-                    for _ in 0..iters {
-                        let model = Zip::from(&phi).and(&bubble).map_collect(|&ph, &b| {
-                            if b {
-                                mu_b
-                            } else {
-                                liquid + delta * smooth_step(ph)
-                            }
-                        });
-                        let pred = blurred(&model, psf);
-                        let r = &f - &pred;
-                        let kr = blurred(&r, psf);
-                        let s = phi.mapv(|ph| (1.0 - ph.abs()).max(0.0));
-                        let kks = blurred(&blurred(&s, psf), psf);
-                        let mut num = Zip::from(&s).and(&kr).map_collect(|&s, &k| delta * s * k);
-                        let mut den = Zip::from(&s)
-                            .and(&kks)
-                            .map_collect(|&s, &k| delta * delta * s * k);
-                        gaussian_filter_in_place(&mut num, rho);
-                        gaussian_filter_in_place(&mut den, rho);
-                        Zip::from(&mut phi)
-                            .and(&num)
-                            .and(&den)
-                            .for_each(|ph, &nu, &de| {
-                                *ph += (nu / (de + ridge)).clamp(-1.0, 1.0);
-                            });
-                    }
-                    let phases = Zip::from(&phi).and(&bubble).map_collect(|&ph, &b| {
-                        if b {
-                            2u8
-                        } else if ph > 0.0 {
-                            1
-                        } else {
-                            0
-                        }
-                    });
-                    accuracy_row(
-                        &format!("{p} snr {snr} / refine rho0 {rho0} rho {rho} iters {iters}"),
-                        &phases,
-                        truth,
-                        voxel_m,
-                        cpu_seconds() - c1,
+        let ice0 = start.mapv(|v| v == 1);
+        let not_ice = ice0.mapv(|v| !v);
+        let d_in = edt(ice0.view(), [1.0; 3], Outside::Foreground);
+        let d_out = edt(not_ice.view(), [1.0; 3], Outside::Foreground);
+        let sdf = Zip::from(&ice0)
+            .and(&d_in)
+            .and(&d_out)
+            .map_collect(|&i, &a, &b| {
+                if i {
+                    (a - 0.5).min(4.0)
+                } else {
+                    -(b - 0.5).min(4.0)
+                }
+            });
+        for &rho0 in &rho0s {
+            for &rho in &rhos {
+                let c1 = cpu_seconds();
+                let mut phi = blurred(&sdf, rho0);
+                if args.iter().any(|a| a == "--correct-start") {
+                    // The smoothed signed distance keeps |∇φ| = 1: no edge-width rescaling.
+                    snowpen_segment::curvature::correct_smoothing_bias(
+                        &mut phi,
+                        rho0 * rho0,
+                        1e9,
+                        1.5,
                     );
                 }
+                // Planar-surface value of G_ρ * (Δ² s K*K*s) at the surface, for the ridge.
+                let planar =
+                    0.282 * (delta as f64).powi(2) / (2.0 * std::f64::consts::PI).sqrt() / rho;
+                let ridge = (0.05 * planar) as f32;
+                for _ in 0..iters {
+                    let model = Zip::from(&phi).and(&bubble).map_collect(|&ph, &b| {
+                        if b {
+                            mu_b
+                        } else {
+                            liquid + delta * smooth_step(ph)
+                        }
+                    });
+                    let pred = blurred(&model, psf);
+                    let r = &f - &pred;
+                    let kr = blurred(&r, psf);
+                    let s = phi.mapv(|ph| (1.0 - ph.abs()).max(0.0));
+                    let kks = blurred(&blurred(&s, psf), psf);
+                    let mut num = Zip::from(&s).and(&kr).map_collect(|&s, &k| delta * s * k);
+                    let mut den = Zip::from(&s)
+                        .and(&kks)
+                        .map_collect(|&s, &k| delta * delta * s * k);
+                    gaussian_filter_in_place(&mut num, rho);
+                    gaussian_filter_in_place(&mut den, rho);
+                    Zip::from(&mut phi)
+                        .and(&num)
+                        .and(&den)
+                        .for_each(|ph, &nu, &de| {
+                            *ph += (nu / (de + ridge)).clamp(-1.0, 1.0);
+                        });
+                }
+                let phases = Zip::from(&phi).and(&bubble).map_collect(|&ph, &b| {
+                    if b {
+                        2u8
+                    } else if ph > 0.0 {
+                        1
+                    } else {
+                        0
+                    }
+                });
+                accuracy_row(
+                    &format!("{p} snr {snr} / refine rho0 {rho0} rho {rho} iters {iters}"),
+                    &phases,
+                    truth,
+                    voxel_m,
+                    cpu_seconds() - c1,
+                );
             }
         }
-    }
+    });
 }

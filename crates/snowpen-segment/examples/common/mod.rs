@@ -6,6 +6,7 @@
 use ndarray::Array3;
 use snowpen_core::NoProgress;
 use snowpen_segment::eval::compare;
+use snowpen_segment::run;
 use snowpen_segment::{ClassRole, SegmentOutput, SegmentParams};
 use snowpen_synth::{generate, Preset, SynthParams, SynthSample};
 
@@ -118,5 +119,48 @@ pub fn levels(out: &SegmentOutput) -> Levels {
             .mean as f32,
         bubble: m.class(ClassRole::AirBubble).map(|c| c.mean as f32),
         snr: out.summary.psf.estimated_snr.unwrap_or(4.0),
+    }
+}
+
+/// Preset from its short name (`rg`, `df`, `fc`).
+pub fn preset_named(name: &str) -> Preset {
+    match name {
+        "rg" => Preset::Rg,
+        "df" => Preset::Df,
+        "fc" => Preset::Fc,
+        other => panic!("unknown preset {other} (expected rg, df or fc)"),
+    }
+}
+
+/// The experiments' outer loop: for every preset of `--presets` (default `rg,df,fc`) and SNR of
+/// `--snr` (default 4), a `--size`³ sample (default 128, seed 1) segmented with the default
+/// parameters; prints the table header once and the default's row, then calls
+/// `f(preset name, snr, sample, default output, default CPU s)`.
+pub fn each_default_segmentation(
+    args: &[String],
+    mut f: impl FnMut(&str, f64, &SynthSample, &SegmentOutput, f64),
+) {
+    let n: usize = arg(args, "--size").map_or(128, |s| s.parse().expect("--size"));
+    let snrs = numbers(&arg(args, "--snr").unwrap_or("4".into()));
+    let presets = arg(args, "--presets").unwrap_or("rg,df,fc".into());
+    println!("{ACCURACY_HEADER}");
+    for p in presets.split(',') {
+        for &snr in &snrs {
+            let smp = sample(preset_named(p), n, Some(snr), 1);
+            let c0 = cpu_seconds();
+            let params = SegmentParams::default()
+                .check()
+                .expect("default parameters");
+            let out = run(&smp.ct.grey, &params, &NoProgress).expect("segmentation");
+            let cpu = cpu_seconds() - c0;
+            accuracy_row(
+                &format!("{p} snr {snr} / default"),
+                &out.phases.data,
+                &smp.ct.phases.data,
+                smp.ct.grey.voxel_size_m[0],
+                cpu,
+            );
+            f(p, snr, &smp, &out, cpu);
+        }
     }
 }
