@@ -19,7 +19,7 @@ use snowpen_segment::{otsu_baseline, run, OtsuParams, SegmentParams};
 use snowpen_synth::Preset;
 
 mod common;
-use common::{arg, cpu_seconds, params_from, preset_named, sample};
+use common::{accuracy_cells, arg, cpu_seconds, params_from, preset_named, sample};
 
 /// Parameters with the `--set key=value;…` overrides.
 fn params_with(args: &[String]) -> SegmentParams {
@@ -69,14 +69,8 @@ fn header(cmd: &str) {
 
 fn row(name: &str, p: &str, snr: f64, a: &Accuracy, secs: f64) {
     println!(
-        "| {p} | {snr} | {name} | {:.3} | {:.3} | {:+.2} | {:+.2} | {} / {} | {:.2} | {secs:.1} |",
-        100.0 * a.misclassified_ice_fraction,
-        100.0 * a.misclassified_phase_fraction,
-        100.0 * a.density_rel_error,
-        100.0 * a.ssa_rel_error,
-        a.ice_components,
-        a.ice_components_true,
-        a.bubble_recall,
+        "| {p} | {snr} | {name} | {} | {secs:.1} |",
+        accuracy_cells(a)
     );
 }
 

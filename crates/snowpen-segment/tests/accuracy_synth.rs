@@ -120,16 +120,21 @@ fn faceted_crystals_fc() {
     check("FC", &e, &o, 0.018, 0.01, 0.07);
 }
 
+/// A 64³ sample of `preset` at `snr`, seed 1.
+fn sample_64(preset: Preset, snr: f64) -> snowpen_synth::SynthSample {
+    let mut sp = SynthParams::preset(preset);
+    sp.shape_zyx_vox = [64; 3];
+    sp.ct.snr = Some(snr);
+    sp.seed = 1;
+    generate(&sp.check().unwrap(), &NoProgress).unwrap()
+}
+
 #[test]
 fn blur_aware_data_term_removes_the_psf_floor_without_noise() {
     // Nearly noise-free RG (SNR 1000, PSF σ = 1 voxel): the PSF, not the noise, limits the
     // accuracy. With the estimated PSF the misclassification must be at most half of that of the
     // same pipeline with `psf = off`.
-    let mut sp = SynthParams::preset(Preset::Rg);
-    sp.shape_zyx_vox = [64; 3];
-    sp.ct.snr = Some(1000.0);
-    sp.seed = 1;
-    let smp = generate(&sp.check().unwrap(), &NoProgress).unwrap();
+    let smp = sample_64(Preset::Rg, 1000.0);
     let vox = smp.ct.grey.voxel_size_m[0];
     let truth = smp.ct.phases.data.view();
     let go = |psf: PsfSetting| {
@@ -152,11 +157,7 @@ fn curvature_correction_removes_the_smoothing_bias() {
     // by ≈ σ²H: without the correction the density is biased low (measured −4.4 %, SSA −10.0 %,
     // misclassified 2.28 %), with it the density error must be at most a quarter of that
     // (measured +0.33 %), and the SSA error and the misclassification smaller (−8.1 %, 1.68 %).
-    let mut sp = SynthParams::preset(Preset::Df);
-    sp.shape_zyx_vox = [64; 3];
-    sp.ct.snr = Some(4.0);
-    sp.seed = 1;
-    let smp = generate(&sp.check().unwrap(), &NoProgress).unwrap();
+    let smp = sample_64(Preset::Df, 4.0);
     let vox = smp.ct.grey.voxel_size_m[0];
     let truth = smp.ct.phases.data.view();
     let go = |curvature_correction: bool, smoothing: f64| {

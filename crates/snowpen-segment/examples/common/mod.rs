@@ -5,7 +5,7 @@
 
 use ndarray::Array3;
 use snowpen_core::NoProgress;
-use snowpen_segment::eval::compare;
+use snowpen_segment::eval::{compare, Accuracy};
 use snowpen_segment::run;
 use snowpen_segment::{ClassRole, SegmentOutput, SegmentParams};
 use snowpen_synth::{generate, Preset, SynthParams, SynthSample};
@@ -69,8 +69,14 @@ pub fn numbers(s: &str) -> Vec<f64> {
 /// ice components, bubble recall, CPU s.
 pub fn accuracy_row(label: &str, seg: &Array3<u8>, truth: &Array3<u8>, voxel_m: f64, cpu: f64) {
     let a = compare(seg.view(), truth.view(), voxel_m);
-    println!(
-        "| {label} | {:.3} | {:.3} | {:+.2} | {:+.2} | {} / {} | {:.2} | {:.1} |",
+    println!("| {label} | {} | {cpu:.1} |", accuracy_cells(&a));
+}
+
+/// The accuracy cells of a Markdown row (misclassified ice and phase %, density and SSA error %,
+/// ice components seg / true, bubble recall), `|`-separated without the outer bars.
+pub fn accuracy_cells(a: &Accuracy) -> String {
+    format!(
+        "{:.3} | {:.3} | {:+.2} | {:+.2} | {} / {} | {:.2}",
         100.0 * a.misclassified_ice_fraction,
         100.0 * a.misclassified_phase_fraction,
         100.0 * a.density_rel_error,
@@ -78,8 +84,7 @@ pub fn accuracy_row(label: &str, seg: &Array3<u8>, truth: &Array3<u8>, voxel_m: 
         a.ice_components,
         a.ice_components_true,
         a.bubble_recall,
-        cpu
-    );
+    )
 }
 
 /// Header of [`accuracy_row`] tables.
