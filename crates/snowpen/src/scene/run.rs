@@ -330,7 +330,26 @@ fn load_checkpoint(dir: &Path, key: &str) -> Option<(State, CheckpointProgress)>
 /// If `out_dir/checkpoint` holds a checkpoint of the same packing and physical parameters, the
 /// run resumes from it (bit for bit: the DEM state round-trips exactly; the force log is cut
 /// back to the checkpoint), in the settling phase or in the push.
+///
+/// The time-step loop runs on a worker of the current rayon pool (the calling thread's own if it
+/// is one): every step makes several parallel calls, and from a thread outside the pool each call
+/// would be handed to the pool and waited for (a wake-up and a sleep per call, ≈ 10 µs: on small
+/// scenes more than the step itself). Same results either way.
 pub fn run_penetration(
+    packing: &Packing,
+    params: &ValidSceneParams,
+    out_dir: &Path,
+    progress: &dyn Progress,
+) -> Result<PenetrationSummary, SceneError> {
+    if rayon::current_thread_index().is_some() {
+        run_penetration_on_worker(packing, params, out_dir, progress)
+    } else {
+        rayon::scope(|_| run_penetration_on_worker(packing, params, out_dir, progress))
+    }
+}
+
+/// [`run_penetration`], called on a rayon worker thread.
+fn run_penetration_on_worker(
     packing: &Packing,
     params: &ValidSceneParams,
     out_dir: &Path,
