@@ -767,6 +767,11 @@ impl<L: ContactLaw> Solver<L> {
     ///    moved; time advanced.
     /// 6. **Watchdog** every `watchdog_interval_steps`: non-finite values, speeds, energy
     ///    balance → [`DemError::BlowUp`] with a diagnosis.
+    ///
+    /// Step in a loop from *inside* a rayon pool (`ThreadPool::install`, `rayon::scope`): called
+    /// from a thread outside the pool, each parallel phase is handed to the pool and waited for,
+    /// which on small scenes costs more than the step (the demo's 686-sphere scene ran 2.2× slower
+    /// that way). Results are the same either way.
     pub fn step(&mut self, state: &mut State) -> Result<(), DemError> {
         if state.time_step_s <= 0.0 {
             self.prepare(state)?;
