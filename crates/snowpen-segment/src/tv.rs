@@ -164,8 +164,8 @@ pub fn minimise_binary_tv(
     let n_blocks = rz.len() * ry.len() * rx.len();
     progress.begin("segment: global energy minimisation", n_blocks as u64);
     // One workspace for all blocks: the ≈ 16 f32 per voxel of a block are allocated and
-    // page-faulted once instead of once per block (at 512³ the per-block allocations cost
-    // ≈ 2 million page faults, ≈ 17 s of system time on 2 threads).
+    // page-faulted once instead of once per block (at 512³, 8 blocks, the per-block allocations
+    // cost 4 million page faults and 42 s of system time on 2 threads; docs/segmentation.md §5).
     let mut ws = BlockWorkspace::default();
     for &(z0, z1) in &rz {
         for &(y0, y1) in &ry {
@@ -184,7 +184,6 @@ pub fn minimise_binary_tv(
                 let sub = cost.slice(ndarray::s![lo[0]..hi[0], lo[1]..hi[1], lo[2]..hi[2]]);
                 let n = dims[0] * dims[1] * dims[2];
                 ws.g.resize(n, 0.0);
-                ws.g.truncate(n);
                 ndarray::Zip::from(
                     ndarray::ArrayViewMut3::from_shape((dims[0], dims[1], dims[2]), &mut ws.g[..])
                         .expect("block shape"),
@@ -336,17 +335,6 @@ fn kty_plane(
     }
 }
 
-/// Solves the normalised ROF problem on one block; returns `v`, the iterations used, whether
-/// the iteration cap was hit and the last certified gap per voxel (units of β).
-///
-/// One iteration is a single sweep over the z-planes: the dual ascent of plane k (which reads
-/// v̄ of planes k and k + 1 before they change) immediately followed by the primal descent of
-/// plane k (which reads the new duals of planes k and k − 1), so each dual plane is read and
-/// written once per iteration while it is in cache. The planes are cut into one contiguous
-/// chunk per thread; the planes a chunk reads across its borders are copied before the sweep
-/// (and the new duals of the plane before a chunk recomputed from those copies), so every value
-/// is the same function of the previous iterate whatever the chunking: same bits for any number
-/// of threads.
 /// Buffers of [`solve_rof_block`], reused from block to block: the data `g = −c/β` (filled by
 /// the caller), the primal `v` (the result), its extrapolation `v̄` and the 13 duals per voxel.
 #[derive(Default)]
@@ -363,8 +351,18 @@ fn refill(dst: &mut Vec<f32>, src: &[f32]) {
     dst.extend_from_slice(src);
 }
 
-/// Solves the ROF problem of one block whose data `g` is in `ws.g`; the minimiser is left in
-/// `ws.v`. Returns (iterations, stopped at the cap, certified gap per voxel).
+/// Solves the normalised ROF problem on one block whose data `g` is in `ws.g`, leaving the
+/// minimiser `v` in `ws.v`; returns the iterations used, whether the iteration cap was hit and
+/// the last certified gap per voxel (units of β).
+///
+/// One iteration is a single sweep over the z-planes: the dual ascent of plane k (which reads
+/// v̄ of planes k and k + 1 before they change) immediately followed by the primal descent of
+/// plane k (which reads the new duals of planes k and k − 1), so each dual plane is read and
+/// written once per iteration while it is in cache. The planes are cut into one contiguous
+/// chunk per thread; the planes a chunk reads across its borders are copied before the sweep
+/// (and the new duals of the plane before a chunk recomputed from those copies), so every value
+/// is the same function of the previous iterate whatever the chunking: same bits for any number
+/// of threads.
 fn solve_rof_block(ws: &mut BlockWorkspace, dims: [usize; 3], opt: &TvOptions) -> (u32, bool, f64) {
     let [nz, ny, nx] = dims;
     let plane = ny * nx;
