@@ -32,6 +32,12 @@ use crate::mixture::{ClassRole, GreyModel};
 /// `bubble_core_threshold_std` term is larger).
 pub const BUBBLE_CORE_MIN_DEPTH_FRACTION: f64 = 0.04;
 
+/// The same floor when the cores are found on the deblurred, curvature-corrected image
+/// (`bubble_cores_from_deblurred`): there the correction darkens the flat-bottomed centres of
+/// isolated dark ice grains (a 7-voxel ball at SNR 8 gave three false cores with the 4 % floor),
+/// while the bubbles themselves come out near their true level, far below.
+pub const DEBLURRED_CORE_MIN_DEPTH_FRACTION: f64 = 0.15;
+
 /// Bubble and liquid cores of an impregnated sample.
 pub(crate) struct Cores {
     /// Kept bubble core voxels.
@@ -49,19 +55,20 @@ pub(crate) fn find_cores(
     model: &GreyModel,
     min_voxels: u32,
     threshold_std: f64,
+    min_depth_fraction: f64,
 ) -> Cores {
     let mut bubble = Array3::from_elem(smoothed.dim(), false);
     let mut liquid = Array3::from_elem(smoothed.dim(), false);
     let ice_mean = model.class(ClassRole::Ice).map(|c| c.mean).unwrap_or(0.0);
-    // Floor: at least BUBBLE_CORE_MIN_DEPTH_FRACTION of the ice/pore contrast below the ice
+    // Floor: at least `min_depth_fraction` of the ice/pore contrast below the ice
     // mean, so that on nearly noise-free images (σ_smoothed → 0) ice voxels a few grey levels
     // below the fitted ice mean are not taken for bubble cores.
     let pore_mean = model
         .class(ClassRole::PoreLiquid)
         .map(|c| c.mean)
         .unwrap_or(ice_mean);
-    let depth = (threshold_std * model.smoothed_std)
-        .max(BUBBLE_CORE_MIN_DEPTH_FRACTION * (pore_mean - ice_mean).abs());
+    let depth =
+        (threshold_std * model.smoothed_std).max(min_depth_fraction * (pore_mean - ice_mean).abs());
     let dark = (ice_mean - depth) as f32;
     // "Most probable class is liquid" tabulated on 65 536 grey levels over the smoothed range
     // (exact except within one table step of a decision boundary).

@@ -153,6 +153,8 @@ pub struct DataTerm {
     pub smoothed: Option<Array3<f32>>,
     /// The PSF handling.
     pub psf: PsfUsed,
+    /// True when `smoothed` is the pre-smoothed deblurred image (bubble cores taken there).
+    pub cores_from_deblurred: bool,
 }
 
 /// Steps 1–2 of the pipeline: grey-level model, PSF (estimated or given), deconvolution, and the
@@ -167,7 +169,7 @@ pub fn data_term<T: GreyValue>(
     if lo == hi {
         return Err(SegmentError::ConstantVolume { value: lo as f64 });
     }
-    let smoothed = filter::gaussian_filter(volume.data.view(), p.bubble_smoothing_sigma_vox);
+    let mut smoothed = filter::gaussian_filter(volume.data.view(), p.bubble_smoothing_sigma_vox);
     let (slo, shi) = grey::value_range(smoothed.view())?;
     let h_smoothed = grey::histogram(smoothed.view(), slo, shi.max(slo + 1e-3), p.histogram_bins);
     let h_raw = grey::histogram(volume.data.view(), lo, hi, p.histogram_bins);
@@ -257,7 +259,9 @@ pub fn data_term<T: GreyValue>(
         }
     };
     psf.data_smoothing_sigma_vox = smoothing;
-    let model;
+    let mut model;
+    let cores_from_deblurred =
+        p.bubble_cores_from_deblurred && deblur_sigma.is_some() && psf_trusted;
     let cost = if deblur_sigma.is_some() || smoothing > 0.0 {
         // Data term on the deblurred (and/or lightly smoothed) image; its own histogram gives
         // the class widths. The image is turned into the cost in place.
@@ -283,9 +287,25 @@ pub fn data_term<T: GreyValue>(
                 });
             }
         }
+        if cores_from_deblurred {
+            // Bubble and liquid cores from the pre-smoothed deblurred and corrected image, where
+            // small bubbles reach their true darkness (the models keep the raw pre-smoothed
+            // histogram). The correction also darkens the flat-bottomed centres of dark ice
+            // grains a little, so cores must lie deeper below the ice mean there
+            // (`bubbles::DEBLURRED_CORE_MIN_DEPTH_FRACTION`).
+            smoothed.assign(&data);
+            filter::gaussian_filter_in_place(&mut smoothed, p.bubble_smoothing_sigma_vox);
+        }
         let (dlo, dhi) = grey::value_range(data.view())?;
         let h_data = grey::histogram(data.view(), dlo, dhi.max(dlo + 1e-3), p.histogram_bins);
         model = mixture::fit_grey_model(&h_smoothed, &h_data, p.sample_kind, &p.class_decision)?;
+        if cores_from_deblurred {
+            // The bubble-core threshold is in units of the noise of the image the cores are found
+            // on: deconvolution, data smoothing and pre-smoothing, composed exactly.
+            let s = deblur_sigma.unwrap_or(0.0);
+            let pre = (smoothing * smoothing + p.bubble_smoothing_sigma_vox.powi(2)).sqrt();
+            model.smoothed_std = noise * deblur::noise_gain(s, psf.deblur_iterations, pre);
+        }
         apply_cost_table(&mut data, &model, dlo, dhi);
         data
     } else {
@@ -312,6 +332,7 @@ pub fn data_term<T: GreyValue>(
         cost,
         smoothed,
         psf,
+        cores_from_deblurred,
     })
 }
 
@@ -363,6 +384,7 @@ pub fn run<T: GreyValue>(
         mut cost,
         smoothed,
         psf,
+        cores_from_deblurred,
     } = data_term(volume, params, progress)?;
     let r_min_vox = p
         .min_feature_radius_um
@@ -376,11 +398,17 @@ pub fn run<T: GreyValue>(
     let mut n_pv = 0;
     if let Some(smoothed) = smoothed {
         progress.begin("segment: bubbles", 0);
+        let min_depth_fraction = if cores_from_deblurred {
+            bubbles::DEBLURRED_CORE_MIN_DEPTH_FRACTION
+        } else {
+            bubbles::BUBBLE_CORE_MIN_DEPTH_FRACTION
+        };
         let cores = bubbles::find_cores(
             smoothed,
             &model,
             p.bubble_min_voxels,
             p.bubble_core_threshold_std,
+            min_depth_fraction,
         );
         n_bubbles = cores.n_bubbles;
         if n_bubbles > 0 {
@@ -418,7 +446,9 @@ pub fn run<T: GreyValue>(
     }
     progress.begin("segment: phases and summary", 0);
     let mut phases = Array3::<u8>::zeros((nz, ny, nx));
-    let dil = p.bubble_dilation_vox as f32;
+    let dil = p
+        .bubble_dilation_vox
+        .unwrap_or(if cores_from_deblurred { 1.0 } else { 1.5 }) as f32;
     match &bubble_dist {
         Some(d) => Zip::from(&mut phases)
             .and(&ice)

@@ -84,12 +84,26 @@ pub struct SegmentParams {
     /// Gaussian pre-smoothing [voxels] of the volume used to decide the classes and their means,
     /// and to find bubble and liquid cores (the data term reads the deblurred image). Default 1.0.
     pub bubble_smoothing_sigma_vox: f64,
+    /// Find the bubble and liquid cores on the pre-smoothed *deblurred* (and curvature-corrected)
+    /// image instead of the pre-smoothed raw one, when a deconvolution was applied with a PSF
+    /// that is trusted (as for the curvature correction: given, or estimated at SNR ≥
+    /// [`CURVATURE_CORRECTION_MIN_SNR`]; at SNR 2 the over-sharpened noisy image gave worse cores,
+    /// RG 256³ 1.89 → 2.10 % misclassified): small bubbles
+    /// reach their true darkness there, so fewer partial-volume shells around them survive as
+    /// false ice (128³ SNR 4: errors within 3 voxels of a bubble 0.11 → 0.03–0.05 % of the
+    /// voxels, ice components halved). Default true.
+    pub bubble_cores_from_deblurred: bool,
     /// Bubble-core threshold: smoothed grey below ice mean − this × smoothed std. Default 3.0.
     pub bubble_core_threshold_std: f64,
     /// Bubble cores (26-connected) smaller than this many voxels are noise, not bubbles. Default 27.
     pub bubble_min_voxels: u32,
-    /// Pore voxels within this distance [voxels] of a bubble core are bubble (phase 2). Default 1.5.
-    pub bubble_dilation_vox: f64,
+    /// Pore voxels within this distance [voxels] of a bubble core are bubble (phase 2). Default
+    /// `None` = automatic: 1.0 when the cores come from the deblurred image
+    /// (`bubble_cores_from_deblurred`; they are then nearly the whole bubble: 128³ SNR 4,
+    /// three-phase misclassification 2.10 / 2.80 / 2.62 % with 1.5, 1.55 / 2.12 / 2.06 % with
+    /// 1.0 on RG / DF / FC, bubble recall 0.98 either way, 0.5 drops it to 0.77), else 1.5 (the
+    /// v1–v2 value for cores on the blurred image). A plain number sets it.
+    pub bubble_dilation_vox: Option<f64>,
     /// Partial-volume rule: a voxel with a bubble core at distance `d_b`, a liquid core at
     /// `d_l` on the opposite side (angle > 135°) and `d_b + d_l ≤` this [voxels] is a
     /// bubble/liquid mixture, not ice: its data term is set to favour pore. 0 disables. Default 3.5.
@@ -111,9 +125,10 @@ impl Default for SegmentParams {
             deblur_iterations: 2,
             histogram_bins: 1024,
             bubble_smoothing_sigma_vox: 1.0,
+            bubble_cores_from_deblurred: true,
             bubble_core_threshold_std: 3.0,
             bubble_min_voxels: 27,
-            bubble_dilation_vox: 1.5,
+            bubble_dilation_vox: None,
             partial_volume_gap_vox: 3.5,
             solver: TvOptions::default(),
         }
@@ -213,13 +228,13 @@ impl SegmentParams {
                 ),
             ));
         }
-        if !(self.bubble_dilation_vox.is_finite()
-            && (0.0..=10.0).contains(&self.bubble_dilation_vox))
-        {
-            return Err(bad(
-                "bubble_dilation_vox",
-                format!("expected 0..=10 voxels, got {}", self.bubble_dilation_vox),
-            ));
+        if let Some(d) = self.bubble_dilation_vox {
+            if !(d.is_finite() && (0.0..=10.0).contains(&d)) {
+                return Err(bad(
+                    "bubble_dilation_vox",
+                    format!("expected 0..=10 voxels, got {d}"),
+                ));
+            }
         }
         if !(self.partial_volume_gap_vox.is_finite()
             && (0.0..=10.0).contains(&self.partial_volume_gap_vox))

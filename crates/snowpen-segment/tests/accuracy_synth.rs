@@ -2,8 +2,9 @@
 //!
 //! Thresholds are the measured values (docs/segmentation.md, 2026-12-13, STAGE_VERSION 3) with
 //! a margin; they are looser than the goals where the goals are not met (≤ 1 %
-//! misclassification: measured 1.13 / 1.44 / 1.59 % here, limited by the noise at the
-//! interfaces; measured 0.43 / 0.39 / 0.48 × Otsu). A noise-free case checks that the
+//! misclassification: measured 1.08 / 1.34 / 1.53 % here, limited by the noise at the
+//! interfaces; measured 0.41 / 0.36 / 0.46 × Otsu; SSA: −1.3 / −5.8 / −6.6 %, the area the
+//! smoothing takes from plates and facets). A noise-free case checks that the
 //! blur-aware data term removes the PSF floor; a noisy one that the curvature correction removes
 //! the smoothing's density and SSA bias.
 
@@ -74,7 +75,7 @@ fn check(name: &str, e: &Accuracy, o: &Accuracy, max_mis: f64, max_rho: f64, max
         e.misclassified_ice_fraction
     );
     assert!(
-        e.misclassified_ice_fraction <= 0.55 * o.misclassified_ice_fraction,
+        e.misclassified_ice_fraction <= 0.5 * o.misclassified_ice_fraction,
         "{name}: energy {} vs Otsu {}",
         e.misclassified_ice_fraction,
         o.misclassified_ice_fraction
@@ -105,19 +106,19 @@ fn check(name: &str, e: &Accuracy, o: &Accuracy, max_mis: f64, max_rho: f64, max
 #[test]
 fn rounded_grains_rg() {
     let (e, o) = evaluate(Preset::Rg);
-    check("RG", &e, &o, 0.013, 0.01, 0.02);
+    check("RG", &e, &o, 0.012, 0.01, 0.02);
 }
 
 #[test]
 fn decomposed_fragments_df() {
     let (e, o) = evaluate(Preset::Df);
-    check("DF", &e, &o, 0.016, 0.015, 0.05);
+    check("DF", &e, &o, 0.015, 0.01, 0.07);
 }
 
 #[test]
 fn faceted_crystals_fc() {
     let (e, o) = evaluate(Preset::Fc);
-    check("FC", &e, &o, 0.018, 0.01, 0.07);
+    check("FC", &e, &o, 0.017, 0.01, 0.08);
 }
 
 /// A 64³ sample of `preset` at `snr`, seed 1.
@@ -154,9 +155,9 @@ fn blur_aware_data_term_removes_the_psf_floor_without_noise() {
 #[test]
 fn curvature_correction_removes_the_smoothing_bias() {
     // DF (small grains, SNR 4) with a data smoothing of σ = 1.4 voxel, which shrinks convex ice
-    // by ≈ σ²H: without the correction the density is biased low (measured −4.4 %, SSA −10.0 %,
-    // misclassified 2.28 %), with it the density error must be at most a quarter of that
-    // (measured +0.33 %), and the SSA error and the misclassification smaller (−8.1 %, 1.68 %).
+    // by ≈ σ²H: without the correction the density is biased low (measured −3.6 %, SSA −8.9 %,
+    // misclassified 2.40 %), with it the density error must be at most a quarter of that
+    // (measured +0.48 %), and the SSA error and the misclassification smaller (−7.5 %, 1.69 %).
     let smp = sample_64(Preset::Df, 4.0);
     let vox = smp.ct.grey.voxel_size_m[0];
     let truth = smp.ct.phases.data.view();
@@ -184,4 +185,38 @@ fn curvature_correction_removes_the_smoothing_bias() {
     );
     assert!(with.ssa_rel_error.abs() < without.ssa_rel_error.abs());
     assert!(with.misclassified_ice_fraction < without.misclassified_ice_fraction);
+}
+
+#[test]
+fn bubble_cores_on_the_deblurred_image_leave_fewer_false_ice_voxels_near_bubbles() {
+    // RG 64³ at SNR 4: false ice voxels within 3 voxels of a true bubble voxel, with the bubble
+    // cores found on the deblurred image (default) and on the raw pre-smoothed image (v2 rule,
+    // with its 1.5-voxel dilation). Measured 30 vs 160: the default must leave at most half.
+    let smp = sample_64(Preset::Rg, 4.0);
+    let truth = &smp.ct.phases.data;
+    let not_bubble = truth.mapv(|p| p != 2);
+    let d_bubble = snowpen_core::voxel::edt(
+        not_bubble.view(),
+        [1.0; 3],
+        snowpen_core::voxel::Outside::Foreground,
+    );
+    let false_ice_near_bubbles = |bubble_cores_from_deblurred: bool| {
+        let p = SegmentParams {
+            bubble_cores_from_deblurred,
+            ..SegmentParams::default()
+        };
+        let out = run(&smp.ct.grey, &p.check().unwrap(), &NoProgress).unwrap();
+        out.phases
+            .data
+            .indexed_iter()
+            .filter(|(idx, &ph)| ph == 1 && truth[*idx] != 1 && d_bubble[*idx] <= 3.0)
+            .count()
+    };
+    let (deblurred, raw) = (false_ice_near_bubbles(true), false_ice_near_bubbles(false));
+    eprintln!("false ice near bubbles: deblurred cores {deblurred}, raw cores {raw}");
+    assert!(
+        raw > 0,
+        "the case must have false ice near bubbles to remove"
+    );
+    assert!(2 * deblurred <= raw, "deblurred {deblurred} vs raw {raw}");
 }

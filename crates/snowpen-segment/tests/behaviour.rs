@@ -207,7 +207,7 @@ fn bubble_gets_no_false_ice_shell_and_is_labelled_bubble() {
         found as f64 >= 0.9 * bubble_voxels as f64,
         "bubble recall {found}/{bubble_voxels}"
     );
-    assert_eq!(out.summary.bubbles, 1);
+    assert_eq!(out.summary.bubbles, 1, "{:?}", out.summary);
     // Sensitivity of the test: without the bubble rules and without regularisation the shell
     // appears (partial-volume voxels have the ice grey level).
     let mut p = params();
