@@ -20,39 +20,10 @@ use snowpen_segment::filter::gaussian_filter_in_place;
 use snowpen_segment::{run, PsfSetting, SegmentParams};
 
 mod common;
-use common::{accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, numbers};
-
-/// (Δu − u_nn, |∇u|) at (k, j, i), u_nn regularised by `eps2` in flat regions.
-fn tangential(s: &Array3<f32>, k: usize, j: usize, i: usize, eps2: f32) -> (f32, f32) {
-    let (nz, ny, nx) = s.dim();
-    let c = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
-    let at = |dz: isize, dy: isize, dx: isize| {
-        s[[
-            c(k as isize + dz, nz),
-            c(j as isize + dy, ny),
-            c(i as isize + dx, nx),
-        ]]
-    };
-    let o = at(0, 0, 0);
-    let (gx, gy, gz) = (
-        0.5 * (at(0, 0, 1) - at(0, 0, -1)),
-        0.5 * (at(0, 1, 0) - at(0, -1, 0)),
-        0.5 * (at(1, 0, 0) - at(-1, 0, 0)),
-    );
-    let g2 = gx * gx + gy * gy + gz * gz;
-    let hxx = at(0, 0, 1) - 2.0 * o + at(0, 0, -1);
-    let hyy = at(0, 1, 0) - 2.0 * o + at(0, -1, 0);
-    let hzz = at(1, 0, 0) - 2.0 * o + at(-1, 0, 0);
-    let hxy = 0.25 * (at(0, 1, 1) - at(0, 1, -1) - at(0, -1, 1) + at(0, -1, -1));
-    let hxz = 0.25 * (at(1, 0, 1) - at(1, 0, -1) - at(-1, 0, 1) + at(-1, 0, -1));
-    let hyz = 0.25 * (at(1, 1, 0) - at(1, -1, 0) - at(-1, 1, 0) + at(-1, -1, 0));
-    let unn = (gx * gx * hxx
-        + gy * gy * hyy
-        + gz * gz * hzz
-        + 2.0 * (gx * gy * hxy + gx * gz * hxz + gy * gz * hyz))
-        / (g2 + eps2).max(f32::MIN_POSITIVE);
-    (hxx + hyy + hzz - unn, g2.sqrt())
-}
+use common::{
+    accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, numbers,
+    tangential_laplacian_at,
+};
 
 fn smoothed(a: &Array3<f32>, s: f64) -> Array3<f32> {
     let mut b = a.clone();
@@ -95,7 +66,7 @@ fn main() {
         // than the liquid) is convex: κ of −u.
         let sm = smoothed(&base, 1.5);
         let kappa = map_indexed(base.dim(), |k, j, i| {
-            let (t, g) = tangential(&sm, k, j, i, 0.0);
+            let (t, g) = tangential_laplacian_at(&sm, k, j, i, 0.0);
             if g < 0.02 * contrast {
                 0.0
             } else {
@@ -123,7 +94,7 @@ fn main() {
                 for _ in 0..steps {
                     let src = u.clone();
                     let upd = map_indexed(u.dim(), |k, j, i| {
-                        dt * gate[[k, j, i]] * tangential(&src, k, j, i, eps2).0
+                        dt * gate[[k, j, i]] * tangential_laplacian_at(&src, k, j, i, eps2).0
                     });
                     u += &upd;
                 }
@@ -135,7 +106,7 @@ fn main() {
             let su = smoothed(&u, 1.5);
             let corr = map_indexed(u.dim(), |k, j, i| {
                 let m2 = (ds * ds) as f32 + gate[[k, j, i]] * (st * st) as f32;
-                -0.5 * m2 * ratio * tangential(&su, k, j, i, 0.0).0
+                -0.5 * m2 * ratio * tangential_laplacian_at(&su, k, j, i, 0.0).0
             });
             u += &corr;
             let vol = Volume::new(u, voxel_m).unwrap();

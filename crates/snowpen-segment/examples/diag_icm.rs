@@ -18,7 +18,10 @@ use snowpen_core::voxel::CROFTON_26;
 use snowpen_segment::filter::{gaussian_filter_in_place, kernel};
 
 mod common;
-use common::{accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, numbers};
+use common::{
+    accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, numbers,
+    tangential_laplacian_at,
+};
 
 /// κ₁ + κ₂ of the level sets of `a` (positive where the higher values are convex), 0 where the
 /// gradient is below `min_gradient`, clamped to ±`max_abs`.
@@ -28,35 +31,11 @@ fn curvature_sum(a: &Array3<f32>, min_gradient: f32, max_abs: f32) -> Array3<f32
         if k == 0 || j == 0 || i == 0 || k + 1 == nz || j + 1 == ny || i + 1 == nx {
             return 0.0;
         }
-        let v = |dz: isize, dy: isize, dx: isize| {
-            a[[
-                (k as isize + dz) as usize,
-                (j as isize + dy) as usize,
-                (i as isize + dx) as usize,
-            ]]
-        };
-        let c = v(0, 0, 0);
-        let (gx, gy, gz) = (
-            0.5 * (v(0, 0, 1) - v(0, 0, -1)),
-            0.5 * (v(0, 1, 0) - v(0, -1, 0)),
-            0.5 * (v(1, 0, 0) - v(-1, 0, 0)),
-        );
-        let g2 = gx * gx + gy * gy + gz * gz;
-        if g2.sqrt() < min_gradient {
+        let (t, g) = tangential_laplacian_at(a, k, j, i, 0.0);
+        if g < min_gradient {
             return 0.0;
         }
-        let hxx = v(0, 0, 1) - 2.0 * c + v(0, 0, -1);
-        let hyy = v(0, 1, 0) - 2.0 * c + v(0, -1, 0);
-        let hzz = v(1, 0, 0) - 2.0 * c + v(-1, 0, 0);
-        let hxy = 0.25 * (v(0, 1, 1) - v(0, 1, -1) - v(0, -1, 1) + v(0, -1, -1));
-        let hxz = 0.25 * (v(1, 0, 1) - v(1, 0, -1) - v(-1, 0, 1) + v(-1, 0, -1));
-        let hyz = 0.25 * (v(1, 1, 0) - v(1, -1, 0) - v(-1, 1, 0) + v(-1, -1, 0));
-        let unn = (gx * gx * hxx
-            + gy * gy * hyy
-            + gz * gz * hzz
-            + 2.0 * (gx * gy * hxy + gx * gz * hxz + gy * gz * hyz))
-            / g2;
-        (-(hxx + hyy + hzz - unn) / g2.sqrt()).clamp(-max_abs, max_abs)
+        (-t / g).clamp(-max_abs, max_abs)
     })
 }
 

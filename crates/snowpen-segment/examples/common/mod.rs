@@ -169,3 +169,43 @@ pub fn each_default_segmentation(
         }
     }
 }
+
+/// (Δu − u_nn, |∇u|) of `s` at (k, j, i) by central differences (borders replicated), with
+/// `u_nn = ∇uᵀ H ∇u / (|∇u|² + eps2)` (`eps2` blends the normal out in flat regions). The
+/// library's version (`curvature`) is private and has no `eps2`.
+pub fn tangential_laplacian_at(
+    s: &Array3<f32>,
+    k: usize,
+    j: usize,
+    i: usize,
+    eps2: f32,
+) -> (f32, f32) {
+    let (nz, ny, nx) = s.dim();
+    let c = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
+    let at = |dz: isize, dy: isize, dx: isize| {
+        s[[
+            c(k as isize + dz, nz),
+            c(j as isize + dy, ny),
+            c(i as isize + dx, nx),
+        ]]
+    };
+    let o = at(0, 0, 0);
+    let (gx, gy, gz) = (
+        0.5 * (at(0, 0, 1) - at(0, 0, -1)),
+        0.5 * (at(0, 1, 0) - at(0, -1, 0)),
+        0.5 * (at(1, 0, 0) - at(-1, 0, 0)),
+    );
+    let g2 = gx * gx + gy * gy + gz * gz;
+    let hxx = at(0, 0, 1) - 2.0 * o + at(0, 0, -1);
+    let hyy = at(0, 1, 0) - 2.0 * o + at(0, -1, 0);
+    let hzz = at(1, 0, 0) - 2.0 * o + at(-1, 0, 0);
+    let hxy = 0.25 * (at(0, 1, 1) - at(0, 1, -1) - at(0, -1, 1) + at(0, -1, -1));
+    let hxz = 0.25 * (at(1, 0, 1) - at(1, 0, -1) - at(-1, 0, 1) + at(-1, 0, -1));
+    let hyz = 0.25 * (at(1, 1, 0) - at(1, -1, 0) - at(-1, 1, 0) + at(-1, -1, 0));
+    let unn = (gx * gx * hxx
+        + gy * gy * hyy
+        + gz * gz * hzz
+        + 2.0 * (gx * gy * hxy + gx * gz * hxz + gy * gz * hyz))
+        / (g2 + eps2).max(f32::MIN_POSITIVE);
+    (hxx + hyy + hzz - unn, g2.sqrt())
+}
