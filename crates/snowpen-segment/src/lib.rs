@@ -12,7 +12,10 @@
 //!    that stops bubble/liquid mixture voxels (which have the ice grey level) from becoming ice.
 //! 4. **Global minimisation** ([`tv`]) of `Σ c_p x_p + β · area(x)`, area measured with the
 //!    26-neighbour Cauchy–Crofton weights; β set from the effective resolution
-//!    (`min_feature_radius_um`): `β = r_min · ΔD / 2`.
+//!    (`min_feature_radius_um`): `β = r_min · ΔD / 2`. The default r_min is 0 (no area prior:
+//!    the decision is voxel-wise on the smoothed, corrected data image, which gives the same
+//!    misclassification on the synthetic benchmark as r_min 0.25 voxel and a 2 % more accurate
+//!    SSA; `docs/segmentation.md` §4); set r_min to remove features below a chosen size.
 //! 5. **Phases** (0 pore liquid/air, 1 ice, 2 bubble) and a [`SegmentSummary`] (phase fractions,
 //!    density, SSA from the Crofton area of the ice surface, the fitted model, the PSF and
 //!    smoothing used, solver stats).
@@ -46,7 +49,7 @@ pub use params::{SampleKind, SegmentParams, ValidSegmentParams};
 pub use tv::{binary_energy, minimise_binary_tv, TvOptions, TvStats};
 
 /// Version of the stage's outputs; bump when the same inputs give different outputs.
-pub const STAGE_VERSION: u32 = 3;
+pub const STAGE_VERSION: u32 = 4;
 
 /// Summary of a segmentation (serde; written next to the `phases` artifact).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

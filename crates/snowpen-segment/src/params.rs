@@ -7,8 +7,12 @@ use crate::mixture::ClassDecision;
 use crate::tv::TvOptions;
 use crate::SegmentError;
 
-/// Effective resolution used when `min_feature_radius_um` is not set [voxels].
-pub const DEFAULT_MIN_FEATURE_RADIUS_VOX: f64 = 0.25;
+/// Effective resolution used when `min_feature_radius_um` is not set [voxels]: 0, no area prior
+/// (v4). On the 256³ synthetic benchmark (RG, DF, FC × SNR 2, 4, 8) r_min 0 and 0.25 voxel
+/// misclassify the same mean fraction (1.58 vs 1.57 %), and r_min 0 keeps 1.6–2.1 % more of the
+/// DF and FC surface area (SSA error at SNR 4 −3.7 / −4.3 % instead of −5.5 / −6.4 %):
+/// the smoothing of the data image is already the noise regulariser (docs/segmentation.md §4).
+pub const DEFAULT_MIN_FEATURE_RADIUS_VOX: f64 = 0.0;
 
 /// Automatic data smoothing: target standard deviation of the noise left in the image the data
 /// term reads, as a fraction of the ice/pore grey contrast (chosen on the 128³ synthetic sweeps
@@ -50,7 +54,7 @@ pub struct SegmentParams {
     /// Effective resolution [µm]: radius of the thinnest ice cylinder (neck, branch) — and of
     /// the thinnest pore channel — the segmentation keeps; smaller ones are removed by the area
     /// prior. Sets β = r_min·ΔD/2 (science.md §1.2; `docs/segmentation.md`). Default `None` =
-    /// [`DEFAULT_MIN_FEATURE_RADIUS_VOX`] (0.25) voxel.
+    /// [`DEFAULT_MIN_FEATURE_RADIUS_VOX`] (0: no area prior, voxel-wise decision).
     pub min_feature_radius_um: Option<f64>,
     /// What fills the pores (user hint for the class roles). Default `Auto`.
     pub sample_kind: SampleKind,

@@ -1,10 +1,10 @@
 //! Accuracy against the ground truth of `snowpen-synth` (64³, SNR 4, seed 1), CI-sized.
 //!
-//! Thresholds are the measured values (docs/segmentation.md, 2026-12-13, STAGE_VERSION 3) with
-//! a margin; they are looser than the goals where the goals are not met (≤ 1 %
-//! misclassification: measured 1.08 / 1.34 / 1.53 % here, limited by the noise at the
-//! interfaces; measured 0.41 / 0.36 / 0.46 × Otsu; SSA: −1.3 / −5.8 / −6.6 %, the area the
-//! smoothing takes from plates and facets). A noise-free case checks that the
+//! Thresholds are the measured values (docs/segmentation.md, 2026-12-13, STAGE_VERSION 4: no
+//! area prior by default) with a margin; the misclassification thresholds are looser than the
+//! issue's ≤ 1 % goal, which is not met (measured 1.13 / 1.34 / 1.54 % here, limited by the
+//! noise at the interfaces); the others are the goals or tighter (density +0.14 / +1.12 /
+//! +0.27 %, SSA +0.3 / −3.7 / −4.6 %). A noise-free case checks that the
 //! blur-aware data term removes the PSF floor; a noisy one that the curvature correction removes
 //! the smoothing's density and SSA bias.
 
@@ -112,13 +112,13 @@ fn rounded_grains_rg() {
 #[test]
 fn decomposed_fragments_df() {
     let (e, o) = evaluate(Preset::Df);
-    check("DF", &e, &o, 0.015, 0.01, 0.07);
+    check("DF", &e, &o, 0.015, 0.015, 0.05);
 }
 
 #[test]
 fn faceted_crystals_fc() {
     let (e, o) = evaluate(Preset::Fc);
-    check("FC", &e, &o, 0.017, 0.01, 0.08);
+    check("FC", &e, &o, 0.017, 0.01, 0.05);
 }
 
 /// A 64³ sample of `preset` at `snr`, seed 1.
@@ -155,16 +155,21 @@ fn blur_aware_data_term_removes_the_psf_floor_without_noise() {
 #[test]
 fn curvature_correction_removes_the_smoothing_bias() {
     // DF (small grains, SNR 4) with a data smoothing of σ = 1.4 voxel, which shrinks convex ice
-    // by ≈ σ²H: without the correction the density is biased low (measured −3.6 %, SSA −8.9 %,
-    // misclassified 2.40 %), with it the density error must be at most a quarter of that
-    // (measured +0.48 %), and the SSA error and the misclassification smaller (−7.5 %, 1.69 %).
+    // by ≈ σ²H. With the v3 area prior (r_min 0.25 voxel): without the correction the density is
+    // biased low (measured −3.6 %, SSA −8.9 %, misclassified 2.40 %), with it the density error
+    // must be at most a quarter of that (measured +0.48 %), and the SSA error and the
+    // misclassification smaller (−7.5 %, 1.69 %). Without an area prior (r_min 0, the v4
+    // default) the prior's own shrinkage is gone and the correction overshoots on these thin arms
+    // (measured −2.37 % → +1.43 %; misclassified 2.17 → 1.56 %, SSA −7.0 → −6.0 %): the density
+    // error must still shrink, by at least a third, and the other errors too.
     let smp = sample_64(Preset::Df, 4.0);
     let vox = smp.ct.grey.voxel_size_m[0];
     let truth = smp.ct.phases.data.view();
-    let go = |curvature_correction: bool, smoothing: f64| {
+    let go = |curvature_correction: bool, smoothing: f64, r_min_vox: f64| {
         let p = SegmentParams {
             curvature_correction,
             data_smoothing_sigma_vox: Some(smoothing),
+            min_feature_radius_um: Some(r_min_vox * vox * 1e6),
             ..SegmentParams::default()
         };
         let out = run(&smp.ct.grey, &p.check().unwrap(), &NoProgress).unwrap();
@@ -174,11 +179,22 @@ fn curvature_correction_removes_the_smoothing_bias() {
         );
         compare(out.phases.data.view(), truth, vox)
     };
-    let (with, without) = (go(true, 1.4), go(false, 1.4));
-    eprintln!("DF 64³ SNR 4, smoothing 1.4: with {with:?}\nwithout {without:?}");
+    let (with, without) = (go(true, 1.4, 0.25), go(false, 1.4, 0.25));
+    eprintln!("DF 64³ SNR 4, smoothing 1.4, r_min 0.25: with {with:?}\nwithout {without:?}");
     assert!(without.density_rel_error < -0.03, "{without:?}");
     assert!(
         with.density_rel_error.abs() <= without.density_rel_error.abs() / 4.0,
+        "with {} without {}",
+        with.density_rel_error,
+        without.density_rel_error
+    );
+    assert!(with.ssa_rel_error.abs() < without.ssa_rel_error.abs());
+    assert!(with.misclassified_ice_fraction < without.misclassified_ice_fraction);
+    let (with, without) = (go(true, 1.4, 0.0), go(false, 1.4, 0.0));
+    eprintln!("DF 64³ SNR 4, smoothing 1.4, r_min 0: with {with:?}\nwithout {without:?}");
+    assert!(without.density_rel_error < -0.02, "{without:?}");
+    assert!(
+        with.density_rel_error.abs() <= without.density_rel_error.abs() * 2.0 / 3.0,
         "with {} without {}",
         with.density_rel_error,
         without.density_rel_error

@@ -276,6 +276,9 @@ fn effective_resolution_removes_thinner_cylinders_and_keeps_thicker_ones() {
 fn same_bits_for_one_and_two_threads() {
     let (_, grey) = impregnated_sample(4.0, 4);
     let mut p = params();
+    // An area prior, so that the global solver (blocks, chunked sweeps) runs: the default
+    // (r_min 0) decides voxel by voxel.
+    p.min_feature_radius_um = Some(0.5 * VOXEL_M * 1e6);
     p.solver.block_core_vox = 16; // several blocks
     let p = p.check().unwrap();
     let go = |threads: usize| {
