@@ -14,15 +14,13 @@
 
 use ndarray::{Array3, Axis};
 use rayon::prelude::*;
-use snowpen_core::{NoProgress, Volume};
 use snowpen_segment::deblur::van_cittert;
 use snowpen_segment::filter::gaussian_filter_in_place;
-use snowpen_segment::{run, PsfSetting, SegmentParams};
 
 mod common;
 use common::{
     accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, numbers,
-    tangential_laplacian_at,
+    segment_preprocessed, tangential_laplacian_at,
 };
 
 fn smoothed(a: &Array3<f32>, s: f64) -> Array3<f32> {
@@ -109,14 +107,7 @@ fn main() {
                 -0.5 * m2 * ratio * tangential_laplacian_at(&su, k, j, i, 0.0).0
             });
             u += &corr;
-            let vol = Volume::new(u, voxel_m).unwrap();
-            let params = SegmentParams {
-                psf: PsfSetting::Off,
-                data_smoothing_sigma_vox: Some(0.0),
-                curvature_correction: false,
-                ..SegmentParams::default()
-            };
-            let seg = run(&vol, &params.check().unwrap(), &NoProgress).unwrap();
+            let seg = segment_preprocessed(u, voxel_m);
             accuracy_row(
                 &format!("{p} snr {snr} / {label}"),
                 &seg.phases.data,

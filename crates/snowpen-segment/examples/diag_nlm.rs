@@ -16,12 +16,13 @@
 
 use ndarray::{Array3, Axis, Zip};
 use rayon::prelude::*;
-use snowpen_core::{NoProgress, Volume};
 use snowpen_segment::deblur::{noise_gain, van_cittert};
-use snowpen_segment::{run, PsfSetting, SegmentParams};
 
 mod common;
-use common::{accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, numbers};
+use common::{
+    accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, numbers,
+    segment_preprocessed,
+};
 
 /// Running mean over a window of half-width `r` along `axis` (borders replicated), in place.
 fn box_mean_along(a: &mut Array3<f32>, axis: usize, r: usize) {
@@ -140,14 +141,7 @@ fn main() {
                     }
                     other => panic!("unknown --order {other} (before, after)"),
                 };
-                let vol = Volume::new(u, voxel_m).unwrap();
-                let params = SegmentParams {
-                    psf: PsfSetting::Off,
-                    data_smoothing_sigma_vox: Some(0.0),
-                    curvature_correction: false,
-                    ..SegmentParams::default()
-                };
-                let seg = run(&vol, &params.check().unwrap(), &NoProgress).unwrap();
+                let seg = segment_preprocessed(u, voxel_m);
                 accuracy_row(
                     &format!(
                         "{p} snr {snr} / NL-means {order} h {hf} patch {patch} search {search}"

@@ -4,10 +4,10 @@
 #![allow(dead_code)]
 
 use ndarray::Array3;
-use snowpen_core::NoProgress;
+use snowpen_core::{NoProgress, Volume};
 use snowpen_segment::eval::{compare, Accuracy};
 use snowpen_segment::run;
-use snowpen_segment::{ClassRole, SegmentOutput, SegmentParams};
+use snowpen_segment::{ClassRole, PsfSetting, SegmentOutput, SegmentParams};
 use snowpen_synth::{generate, Preset, SynthParams, SynthSample};
 
 /// The value after option `name` (`--size 128` → `Some("128")`).
@@ -208,4 +208,18 @@ pub fn tangential_laplacian_at(
         + 2.0 * (gx * gy * hxy + gx * gz * hxz + gy * gz * hyz))
         / (g2 + eps2).max(f32::MIN_POSITIVE);
     (hxx + hyy + hzz - unn, g2.sqrt())
+}
+
+/// Segments an already pre-processed data image `u` (grey units) with every pre-processing of
+/// [`run`] off (`psf = off`, no data smoothing, no curvature correction): the experiments'
+/// way of testing a replacement for those steps.
+pub fn segment_preprocessed(u: Array3<f32>, voxel_m: f64) -> SegmentOutput {
+    let vol = Volume::new(u, voxel_m).expect("data image volume");
+    let params = SegmentParams {
+        psf: PsfSetting::Off,
+        data_smoothing_sigma_vox: Some(0.0),
+        curvature_correction: false,
+        ..SegmentParams::default()
+    };
+    run(&vol, &params.check().expect("parameters"), &NoProgress).expect("segmentation")
 }
