@@ -2,7 +2,7 @@
 //! data image, gated off where the surface is strongly curved, with its displacement undone.
 //!
 //! ```text
-//! cargo run --release -p snowpen-segment --example diag_gated -- [--size 128] [--snr 4] [--presets rg,df,fc] [--sigma-t 1,1.5] [--kappa0 0.2,0.4]
+//! cargo run --release -p snowpen-segment --example diag_gated -- [--size 128] [--snr 4] [--presets rg,df,fc] [--sigma-t 1,1.5] [--kappa0 0.2,0.4] [--strength 1,0.8]
 //! ```
 //! The data image of the default pipeline is rebuilt from public pieces (Van Cittert with the
 //! estimated PSF, the automatic smoothing σ_ds of the default run), then: `u_t = g·(Δu − u_nn)`
@@ -10,7 +10,8 @@
 //! smoothed by 1.5 voxel (fixed during the flow), and the displacement `(σ_ds² + g·σ_t²)·H`
 //! undone by the tangential-Laplacian correction. The result is segmented by `run` with every
 //! pre-processing off (`psf = off`, no smoothing, no correction). `ungated` rows use g = 1; the
-//! `rebuilt` row (σ_t = 0) checks the path against the default.
+//! `rebuilt` row (σ_t = 0) checks the path against the default; `--strength` adds `rebuilt` rows
+//! with the undone displacement scaled by that factor (1 = the library's correction).
 
 use ndarray::{Array3, Axis};
 use rayon::prelude::*;
@@ -50,6 +51,7 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let sigmas = numbers(&arg(&args, "--sigma-t").unwrap_or("1,1.5".into()));
     let kappas = numbers(&arg(&args, "--kappa0").unwrap_or("0.2,0.4".into()));
+    let strengths = numbers(&arg(&args, "--strength").unwrap_or("1".into()));
     each_default_segmentation(&args, |p, snr, smp, out, _| {
         let truth = &smp.ct.phases.data;
         let voxel_m = smp.ct.grey.voxel_size_m[0];
@@ -71,14 +73,18 @@ fn main() {
                 t / g
             }
         });
-        let mut cases: Vec<(String, f64, Option<f64>)> = vec![("rebuilt".into(), 0.0, None)];
+        let mut cases: Vec<(String, f64, Option<f64>, f64)> =
+            vec![("rebuilt".into(), 0.0, None, 1.0)];
+        for &s in strengths.iter().filter(|&&s| s != 1.0) {
+            cases.push((format!("rebuilt, correction × {s}"), 0.0, None, s));
+        }
         for &st in &sigmas {
-            cases.push((format!("ungated σ_t {st}"), st, None));
+            cases.push((format!("ungated σ_t {st}"), st, None, 1.0));
             for &k0 in &kappas {
-                cases.push((format!("gated σ_t {st} κ₀ {k0}"), st, Some(k0)));
+                cases.push((format!("gated σ_t {st} κ₀ {k0}"), st, Some(k0), 1.0));
             }
         }
-        for (label, st, k0) in cases {
+        for (label, st, k0, strength) in cases {
             let c1 = cpu_seconds();
             let gate = kappa.mapv(|k| match k0 {
                 Some(k0) => 1.0 / (1.0 + (k / k0 as f32).powi(2)),
@@ -104,7 +110,7 @@ fn main() {
             let su = smoothed(&u, 1.5);
             let corr = map_indexed(u.dim(), |k, j, i| {
                 let m2 = (ds * ds) as f32 + gate[[k, j, i]] * (st * st) as f32;
-                -0.5 * m2 * ratio * tangential_laplacian_at(&su, k, j, i, 0.0).0
+                -0.5 * strength as f32 * m2 * ratio * tangential_laplacian_at(&su, k, j, i, 0.0).0
             });
             u += &corr;
             let seg = segment_preprocessed(u, voxel_m);
