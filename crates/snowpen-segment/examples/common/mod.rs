@@ -1,5 +1,5 @@
 //! Helpers shared by the segmentation examples (`bench_segment`, `diag_segment`, `diag_joint`,
-//! `diag_refine`, `diag_icm`, `diag_gated`, `diag_nlm`, `diag_oracle`): command-line options, synthetic samples, parameter overrides,
+//! `diag_refine`, `diag_icm`, `diag_gated`, `diag_nlm`, `diag_oracle`, `diag_psf_cov`): command-line options, synthetic samples, parameter overrides,
 //! process CPU time, the accuracy row of the experiments and the forward-model levels.
 #![allow(dead_code)]
 
