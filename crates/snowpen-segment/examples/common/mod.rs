@@ -1,6 +1,7 @@
 //! Helpers shared by the segmentation examples (`bench_segment`, `diag_segment`, `diag_joint`,
-//! `diag_refine`, `diag_icm`, `diag_gated`, `diag_nlm`, `diag_oracle`, `diag_psf_cov`): command-line options, synthetic samples, parameter overrides,
-//! process CPU time, the accuracy row of the experiments and the forward-model levels.
+//! `diag_refine`, `diag_icm`, `diag_gated`, `diag_nlm`, `diag_oracle`, `diag_psf_cov`):
+//! command-line options, synthetic samples, parameter overrides, process CPU time, the accuracy
+//! row of the experiments, the forward-model levels and a segmentation without pre-processing.
 #![allow(dead_code)]
 
 use ndarray::Array3;
