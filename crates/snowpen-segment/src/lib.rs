@@ -14,8 +14,9 @@
 //!    26-neighbour Cauchy–Crofton weights; β set from the effective resolution
 //!    (`min_feature_radius_um`): `β = r_min · ΔD / 2`. The default r_min is 0 (no area prior:
 //!    the decision is voxel-wise on the smoothed, corrected data image, which gives the same
-//!    misclassification on the synthetic benchmark as r_min 0.25 voxel and a 2 % more accurate
-//!    SSA; `docs/segmentation.md` §4); set r_min to remove features below a chosen size.
+//!    misclassification on the synthetic benchmark as r_min 0.25 voxel and a 1.6–2.1 % more
+//!    accurate SSA on DF and FC; `docs/segmentation.md` §4); set r_min to remove features below
+//!    a chosen size.
 //! 5. **Phases** (0 pore liquid/air, 1 ice, 2 bubble) and a [`SegmentSummary`] (phase fractions,
 //!    density, SSA from the Crofton area of the ice surface, the fitted model, the PSF and
 //!    smoothing used, solver stats).
