@@ -30,3 +30,36 @@ pub use volume::{Phase, Volume, VolumeError};
 
 /// Density of ice [kg m⁻³] used throughout (same constant as snowmicropyn).
 pub const ICE_DENSITY_KG_M3: f64 = 917.0;
+
+/// Median of `values` (the mean of the two middle values for an even count; NaN sorts last by
+/// `f64::total_cmp`); `None` for an empty slice. The one median of the workspace.
+pub fn median(values: &[f64]) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::median;
+
+    #[test]
+    fn median_of_odd_even_and_empty_slices() {
+        assert_eq!(median(&[3.0, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), Some(2.5));
+        assert_eq!(median(&[-1.0]), Some(-1.0));
+        assert_eq!(median(&[]), None);
+        // Input order and duplicates do not matter; the input is not modified.
+        let v = [5.0, 5.0, 1.0, 9.0, 5.0];
+        assert_eq!(median(&v), Some(5.0));
+        assert_eq!(v, [5.0, 5.0, 1.0, 9.0, 5.0]);
+    }
+}

@@ -68,19 +68,6 @@ fn best_match(counts: &HashMap<(u32, u32), u64>, swap: bool) -> HashMap<u32, u32
     best.into_iter().map(|(k, (_, v))| (k, v)).collect()
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
 /// Scores `predicted` against `truth` (label grids of the same shape, 0 = not ice).
 pub fn score(
     truth: ArrayView3<u32>,
@@ -170,8 +157,8 @@ pub fn score(
         } else {
             correct as f64 / predicted_bonds.len() as f64
         },
-        median_area_error: median(errors),
-        median_signed_area_error: median(signed),
+        median_area_error: snowpen_core::median(&errors).unwrap_or(f64::NAN),
+        median_signed_area_error: snowpen_core::median(&signed).unwrap_or(f64::NAN),
     }
 }
 

@@ -122,20 +122,9 @@ pub fn windows(
     out
 }
 
-/// Median (mean of the two middle values for even length); `None` for an empty slice.
-pub fn median(values: &[f64]) -> Option<f64> {
-    if values.is_empty() {
-        return None;
-    }
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
-}
+// The workspace's median (`None` for an empty slice), re-exported where the shot-noise code and
+// its users have always found it.
+pub use snowpen_core::median;
 
 /// Shot-noise estimates `(λ [mm⁻¹], f₀ [N], δ [mm], L [mm])` of one window of forces with sample
 /// spacing `spacing_mm`; `None` entries where the estimate is undefined (see

@@ -67,8 +67,8 @@ impl SampleStats {
             .filter(|g| g.source_body.is_some())
             .map(|g| g.nominal_equivalent_radius_m * 1e6)
             .collect();
-        let mut areas: Vec<f64> = micro.bonds.iter().map(|b| b.area_m2 * 1e12).collect();
-        let mut necks: Vec<f64> = micro
+        let areas: Vec<f64> = micro.bonds.iter().map(|b| b.area_m2 * 1e12).collect();
+        let necks: Vec<f64> = micro
             .bonds
             .iter()
             .map(|b| {
@@ -88,21 +88,8 @@ impl SampleStats {
             mean_nominal_radius_um: nominal.iter().sum::<f64>() / nominal.len().max(1) as f64,
             bond_count: micro.bonds.len() as u32,
             mean_coordination: 2.0 * micro.bonds.len() as f64 / grain_count.max(1) as f64,
-            median_bond_area_um2: median(&mut areas),
-            median_neck_to_grain_radius: median(&mut necks),
+            median_bond_area_um2: snowpen_core::median(&areas).unwrap_or(f64::NAN),
+            median_neck_to_grain_radius: snowpen_core::median(&necks).unwrap_or(f64::NAN),
         }
-    }
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(|a, b| a.total_cmp(b));
-    let m = v.len() / 2;
-    if v.len() % 2 == 1 {
-        v[m]
-    } else {
-        0.5 * (v[m - 1] + v[m])
     }
 }

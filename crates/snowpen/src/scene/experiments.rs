@@ -306,18 +306,9 @@ fn field_params() -> SceneParams {
     }
 }
 
-/// Median of a slice (NaN-free input; empty → NaN).
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
+/// Median of a vector (empty → NaN, for the tables).
+fn median(v: Vec<f64>) -> f64 {
+    snowpen_core::median(&v).unwrap_or(f64::NAN)
 }
 
 /// Displacement field caused by the probe, separated from everything else that moves.
