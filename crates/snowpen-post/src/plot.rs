@@ -314,9 +314,157 @@ impl Figure {
     }
 }
 
+/// Colour of ice-outline pixels in [`phase_slice_png`].
+pub const ICE_OUTLINE_RGB: (u8, u8, u8) = (220, 30, 30);
+/// Colour blended (50 %) into air-bubble pixels in [`phase_slice_png`].
+pub const BUBBLE_RGB: (u8, u8, u8) = (30, 90, 230);
+
+/// Writes `path` (PNG): one slice of a segmented volume, the grey image on the left and the same
+/// image with the phases drawn on it on the right — ice pixels with a non-ice 4-neighbour in
+/// [`ICE_OUTLINE_RGB`], bubble pixels (phase 2) tinted with [`BUBBLE_RGB`] — under a one-line
+/// `title`. `grey` and `phases` are `height` rows of `width` values (row-major, row 0 drawn at
+/// the top); grey is scaled between its 0.5 and 99.5 % quantiles; small slices are enlarged by
+/// whole pixels to about 512 px per panel.
+pub fn phase_slice_png(
+    path: &Path,
+    grey: &[f32],
+    phases: &[u8],
+    width: usize,
+    height: usize,
+    title: &str,
+) -> Result<PathBuf> {
+    let n = width * height;
+    if n == 0 || grey.len() != n || phases.len() != n {
+        return Err(PostError::Plot {
+            path: path.into(),
+            message: format!(
+                "slice of {width} × {height} pixels needs {n} grey values and {n} phases, got {} and {}",
+                grey.len(),
+                phases.len()
+            ),
+        });
+    }
+    ensure_font();
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| PostError::io(dir, e))?;
+    }
+    let mut sorted: Vec<f32> = grey.iter().copied().filter(|v| v.is_finite()).collect();
+    sorted.sort_by(f32::total_cmp);
+    let quantile = |q: f64| {
+        sorted
+            .get(((sorted.len().max(1) - 1) as f64 * q).round() as usize)
+            .copied()
+            .unwrap_or(0.0)
+    };
+    let (lo, hi) = (quantile(0.005), quantile(0.995));
+    let span = if hi > lo { hi - lo } else { 1.0 };
+    let level = |v: f32| (((v - lo) / span).clamp(0.0, 1.0) * 255.0).round() as u8;
+    let scale = (512 / width.max(height)).clamp(1, 8) as u32;
+    let (header, gap) = (28u32, 8u32);
+    let (pw, ph) = (width as u32 * scale, height as u32 * scale);
+    let size = (2 * pw + gap, ph + header);
+    let draw = || -> std::result::Result<(), String> {
+        let root = BitMapBackend::new(path, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        root.draw_text(title, &("sans-serif", 15).into_text_style(&root), (6, 6))
+            .map_err(|e| e.to_string())?;
+        for j in 0..height {
+            for i in 0..width {
+                let p = j * width + i;
+                let g = level(grey[p]);
+                let plain = RGBColor(g, g, g);
+                let ice = phases[p] == 1;
+                let edge = ice
+                    && [(0isize, 1isize), (0, -1), (1, 0), (-1, 0)]
+                        .iter()
+                        .any(|&(dj, di)| {
+                            let (jj, ii) = (j as isize + dj, i as isize + di);
+                            jj >= 0
+                                && ii >= 0
+                                && (jj as usize) < height
+                                && (ii as usize) < width
+                                && phases[jj as usize * width + ii as usize] != 1
+                        });
+                let over = if edge {
+                    RGBColor(ICE_OUTLINE_RGB.0, ICE_OUTLINE_RGB.1, ICE_OUTLINE_RGB.2)
+                } else if phases[p] == 2 {
+                    let mix = |a: u8, b: u8| ((a as u16 + b as u16) / 2) as u8;
+                    RGBColor(
+                        mix(g, BUBBLE_RGB.0),
+                        mix(g, BUBBLE_RGB.1),
+                        mix(g, BUBBLE_RGB.2),
+                    )
+                } else {
+                    plain
+                };
+                for (x0, colour) in [(0, plain), (pw + gap, over)] {
+                    for dy in 0..scale {
+                        for dx in 0..scale {
+                            let x = (x0 + i as u32 * scale + dx) as i32;
+                            let y = (header + j as u32 * scale + dy) as i32;
+                            root.draw_pixel((x, y), &colour)
+                                .map_err(|e| e.to_string())?;
+                        }
+                    }
+                }
+            }
+        }
+        root.present().map_err(|e| e.to_string())
+    };
+    draw().map_err(|message| PostError::Plot {
+        path: path.into(),
+        message,
+    })?;
+    Ok(path.to_path_buf())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn phase_slice_outlines_ice_and_tints_bubbles() {
+        // 10 × 8 slice: a 4 × 4 ice square at rows 2..6, columns 3..7 (grey 100), one bubble
+        // pixel at row 0, column 0 (grey 0), liquid elsewhere (grey 200).
+        let (w, h) = (10usize, 8usize);
+        let mut phases = vec![0u8; w * h];
+        let mut grey = vec![200.0f32; w * h];
+        for j in 2..6 {
+            for i in 3..7 {
+                phases[j * w + i] = 1;
+                grey[j * w + i] = 100.0;
+            }
+        }
+        phases[0] = 2;
+        grey[0] = 0.0;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("slice.png");
+        phase_slice_png(&path, &grey, &phases, w, h, "test slice").unwrap();
+        let decoder = png::Decoder::new(std::fs::File::open(&path).unwrap());
+        let mut reader = decoder.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        // Scale 8 (512 / 10 clamped), panels 80 × 64, gap 8, header 28.
+        assert_eq!((info.width, info.height), (2 * 80 + 8, 64 + 28));
+        let channels = info.line_size / info.width as usize;
+        let pixel = |x: u32, y: u32| {
+            let o = y as usize * info.line_size + x as usize * channels;
+            (buf[o], buf[o + 1], buf[o + 2])
+        };
+        let at = |panel: u32, i: u32, j: u32| pixel(panel * 88 + i * 8 + 4, 28 + j * 8 + 4);
+        // Ice edge pixel (row 2, column 3): red on the right, its grey on the left.
+        assert_eq!(at(1, 3, 2), ICE_OUTLINE_RGB);
+        let g = at(0, 3, 2);
+        assert!(g.0 == g.1 && g.1 == g.2 && g.0 > 0 && g.0 < 255, "{g:?}");
+        // Ice interior (row 3, column 4): the same grey in both panels.
+        assert_eq!(at(1, 4, 3), at(0, 4, 3));
+        // Liquid (brightest, 255) and the bubble (darkest, 0) tinted half way to blue.
+        assert_eq!(at(0, 9, 7), (255, 255, 255));
+        assert_eq!(at(1, 0, 0), (15, 45, 115));
+        // Mismatched lengths are a clear error, not a panic.
+        let e = phase_slice_png(&path, &grey[1..], &phases, w, h, "").unwrap_err();
+        assert!(e.to_string().contains("needs 80 grey values"), "{e}");
+    }
 
     #[test]
     fn renders_png_and_svg_with_text() {
