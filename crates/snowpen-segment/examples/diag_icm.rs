@@ -49,9 +49,7 @@ fn main() {
         let truth = &smp.ct.phases.data;
         let voxel_m = smp.ct.grey.voxel_size_m[0];
         let lv = levels(out);
-        let (psf, ice_mu, liquid) = (lv.psf_sigma_vox, lv.ice, lv.liquid);
-        let mu_b = lv.bubble.unwrap_or(liquid);
-        let delta = ice_mu - liquid;
+        let (psf, ice_mu, liquid, mu_b, delta) = lv.forward();
         let sigma_n = delta.abs() / lv.snr as f32;
         let inv_var = 1.0 / (sigma_n * sigma_n);
         let f = smp.ct.grey.data.mapv(|v| v as f32);

@@ -48,9 +48,7 @@ fn main() {
         let truth = &smp.ct.phases.data;
         let voxel_m = smp.ct.grey.voxel_size_m[0];
         let lv = levels(out);
-        let (psf, ice_mu, liquid) = (lv.psf_sigma_vox, lv.ice, lv.liquid);
-        let mu_b = lv.bubble.unwrap_or(liquid);
-        let delta = ice_mu - liquid;
+        let (psf, _, liquid, mu_b, delta) = lv.forward();
         let f = smp.ct.grey.data.mapv(|v| v as f32);
         let bubble = out.phases.data.mapv(|v| v == 2);
         // `--from-truth`: start from the true ice (tests the forward model's own bias).

@@ -105,6 +105,21 @@ pub struct Levels {
     pub snr: f64,
 }
 
+impl Levels {
+    /// The forward model's numbers: (PSF σ [voxels], ice level, liquid level, bubble level — the
+    /// liquid's without a bubble class —, ice − liquid contrast).
+    pub fn forward(&self) -> (f64, f32, f32, f32, f32) {
+        let bubble = self.bubble.unwrap_or(self.liquid);
+        (
+            self.psf_sigma_vox,
+            self.ice,
+            self.liquid,
+            bubble,
+            self.ice - self.liquid,
+        )
+    }
+}
+
 /// [`Levels`] of `out` (its grey-level model, PSF and SNR estimates).
 pub fn levels(out: &SegmentOutput) -> Levels {
     let m = &out.summary.grey_model;
