@@ -156,17 +156,21 @@ fn full_run_then_everything_is_reused() {
             w[1]
         );
     }
-    // The grey fixture is segmented, and the segment stage leaves a slice figure (a PNG file).
-    assert!(names.iter().any(|n| n == "segment"), "{names:?}");
-    let png =
-        Path::new(stage(&first, "segment")["dir"].as_str().unwrap()).join("segment_slice.png");
-    let bytes = std::fs::read(&png).unwrap_or_else(|e| panic!("{}: {e}", png.display()));
-    assert_eq!(
-        &bytes[..8],
-        b"\x89PNG\r\n\x1a\n",
-        "{} is not a PNG",
-        png.display()
-    );
+    // The grey fixture is segmented and split; both stages leave a slice figure (a PNG file).
+    for (s, file) in [
+        ("segment", "segment_slice.png"),
+        ("grains", "grains_slice.png"),
+    ] {
+        assert!(names.iter().any(|n| n == s), "{s} not in {names:?}");
+        let png = Path::new(stage(&first, s)["dir"].as_str().unwrap()).join(file);
+        let bytes = std::fs::read(&png).unwrap_or_else(|e| panic!("{}: {e}", png.display()));
+        assert_eq!(
+            &bytes[..8],
+            b"\x89PNG\r\n\x1a\n",
+            "{} is not a PNG",
+            png.display()
+        );
+    }
     let second = r.run(&[]);
     assert_eq!(stage_names(&second), names);
     for (s, a) in actions(&second) {

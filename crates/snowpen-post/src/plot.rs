@@ -418,9 +418,132 @@ pub fn phase_slice_png(
     Ok(path.to_path_buf())
 }
 
+/// Colour of grain `label` in [`grain_slice_png`]: hues spread by the golden ratio, so
+/// neighbouring labels differ.
+pub fn grain_colour(label: u32) -> (u8, u8, u8) {
+    let h = (label as f64 * 0.618_033_988_75).fract() * 6.0;
+    let (s, v) = (0.55, 0.95);
+    let c = v * s;
+    let x = c * (1.0 - (h % 2.0 - 1.0).abs());
+    let (r, g, b) = match h as u32 {
+        0 => (c, x, 0.0),
+        1 => (x, c, 0.0),
+        2 => (0.0, c, x),
+        3 => (0.0, x, c),
+        4 => (x, 0.0, c),
+        _ => (c, 0.0, x),
+    };
+    let m = v - c;
+    let q = |t: f64| ((t + m) * 255.0).round() as u8;
+    (q(r), q(g), q(b))
+}
+
+/// Writes `path` (PNG): one slice of a grain-label grid (`height` rows of `width` labels,
+/// row-major, row 0 at the top; 0 = not ice) under a one-line `title`: each grain in its
+/// [`grain_colour`], pixels touching another grain (the faces where the ice was split) black,
+/// non-ice white; small slices are enlarged by whole pixels to about 512 px.
+pub fn grain_slice_png(
+    path: &Path,
+    labels: &[u32],
+    width: usize,
+    height: usize,
+    title: &str,
+) -> Result<PathBuf> {
+    let n = width * height;
+    if n == 0 || labels.len() != n {
+        return Err(PostError::Plot {
+            path: path.into(),
+            message: format!(
+                "slice of {width} × {height} pixels needs {n} labels, got {}",
+                labels.len()
+            ),
+        });
+    }
+    ensure_font();
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| PostError::io(dir, e))?;
+    }
+    let scale = (512 / width.max(height)).clamp(1, 8) as u32;
+    let header = 28u32;
+    let size = (width as u32 * scale, height as u32 * scale + header);
+    let draw = || -> std::result::Result<(), String> {
+        let root = BitMapBackend::new(path, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        root.draw_text(title, &("sans-serif", 15).into_text_style(&root), (6, 6))
+            .map_err(|e| e.to_string())?;
+        for j in 0..height {
+            for i in 0..width {
+                let l = labels[j * width + i];
+                if l == 0 {
+                    continue;
+                }
+                let split = [(0isize, 1isize), (0, -1), (1, 0), (-1, 0)]
+                    .iter()
+                    .any(|&(dj, di)| {
+                        let (jj, ii) = (j as isize + dj, i as isize + di);
+                        if jj < 0 || ii < 0 || jj as usize >= height || ii as usize >= width {
+                            return false;
+                        }
+                        let o = labels[jj as usize * width + ii as usize];
+                        o != 0 && o != l
+                    });
+                let (r, g, b) = if split { (0, 0, 0) } else { grain_colour(l) };
+                for dy in 0..scale {
+                    for dx in 0..scale {
+                        let x = (i as u32 * scale + dx) as i32;
+                        let y = (header + j as u32 * scale + dy) as i32;
+                        root.draw_pixel((x, y), &RGBColor(r, g, b))
+                            .map_err(|e| e.to_string())?;
+                    }
+                }
+            }
+        }
+        root.present().map_err(|e| e.to_string())
+    };
+    draw().map_err(|message| PostError::Plot {
+        path: path.into(),
+        message,
+    })?;
+    Ok(path.to_path_buf())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn grain_slice_colours_grains_and_blackens_split_faces() {
+        // 6 × 4 slice: grain 1 in columns 0..3, grain 2 in columns 3..5, pore in column 5.
+        let (w, h) = (6usize, 4usize);
+        let labels: Vec<u32> = (0..w * h)
+            .map(|p| match p % w {
+                0..=2 => 1,
+                3 | 4 => 2,
+                _ => 0,
+            })
+            .collect();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("grains.png");
+        grain_slice_png(&path, &labels, w, h, "test grains").unwrap();
+        let decoder = png::Decoder::new(std::fs::File::open(&path).unwrap());
+        let mut reader = decoder.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert_eq!((info.width, info.height), (6 * 8, 4 * 8 + 28));
+        let channels = info.line_size / info.width as usize;
+        let at = |i: u32, j: u32| {
+            let o = (28 + j * 8 + 4) as usize * info.line_size + (i * 8 + 4) as usize * channels;
+            (buf[o], buf[o + 1], buf[o + 2])
+        };
+        assert_eq!(at(0, 1), grain_colour(1));
+        assert_eq!(at(4, 1), grain_colour(2));
+        assert_ne!(grain_colour(1), grain_colour(2));
+        // Columns 2 and 3 touch the other grain: black; column 5 is pore: white.
+        assert_eq!(at(2, 0), (0, 0, 0));
+        assert_eq!(at(3, 3), (0, 0, 0));
+        assert_eq!(at(5, 2), (255, 255, 255));
+        assert!(grain_slice_png(&path, &labels[1..], w, h, "").is_err());
+    }
 
     #[test]
     fn phase_slice_outlines_ice_and_tints_bubbles() {

@@ -1,8 +1,8 @@
 //! `grains` stage: `snowpen_grains::run` on the `phases` grid of the segment stage.
 //!
 //! Writes `grains.npy` (u32 labels) + `grains.json` (geometry), `grain_props.json`
-//! (`Vec<GrainProps>`), `bonds.json` (`Vec<Bond>`), `bonds.csv` (the same, for people) and
-//! `summary.json`.
+//! (`Vec<GrainProps>`), `bonds.json` (`Vec<Bond>`), `bonds.csv` (the same, for people),
+//! `summary.json` and `grains_slice.png` (the labels of the middle z-slice).
 
 use super::{boxed, version};
 use crate::cache::{Resolved, Stage, StageContext};
@@ -10,11 +10,15 @@ use crate::config::{canonical_value, Config};
 use crate::pipeline::BuildContext;
 use crate::store;
 use anyhow::{Context, Result};
+use ndarray::Axis;
 use serde_json::Value;
 use snowpen_core::{Bond, GrainProps, Volume};
 use snowpen_grains::{GrainsParams, ValidGrainsParams};
 use std::fmt::Write as _;
 use std::path::Path;
+
+/// File name of the stage's slice figure (grain labels of the middle z-slice).
+pub const SLICE_FIGURE: &str = "grains_slice.png";
 
 /// The `[grains]` parameters of a configuration.
 pub fn params(config: &Config) -> Result<GrainsParams> {
@@ -92,6 +96,25 @@ impl Stage for GrainsStage {
         store::write_json(&dir.join("bonds.json"), &out.bonds)?;
         std::fs::write(dir.join("bonds.csv"), bonds_csv(&out.bonds))
             .with_context(|| format!("cannot write {}", dir.join("bonds.csv").display()))?;
+        let (nz, ny, nx) = out.labels.data.dim();
+        let k = nz / 2;
+        let slice: Vec<u32> = out
+            .labels
+            .data
+            .index_axis(Axis(0), k)
+            .iter()
+            .copied()
+            .collect();
+        snowpen_post::plot::grain_slice_png(
+            &dir.join(SLICE_FIGURE),
+            &slice,
+            nx,
+            ny,
+            &format!(
+                "grains: slice z = {k} of {nz}; split faces black; {} grains in the volume",
+                out.grains.len()
+            ),
+        )?;
         store::write_report(&dir.join("summary.json"), &out.summary)?;
         Ok(serde_json::to_value(&out.summary)?)
     }
