@@ -319,6 +319,86 @@ pub const ICE_OUTLINE_RGB: (u8, u8, u8) = (220, 30, 30);
 /// Colour blended (50 %) into air-bubble pixels in [`phase_slice_png`].
 pub const BUBBLE_RGB: (u8, u8, u8) = (30, 90, 230);
 
+/// Whether pixel (i, j) of a row-major `width`-wide grid has a 4-neighbour `q` with
+/// `differs(value at q)`.
+fn any_neighbour<T: Copy>(
+    grid: &[T],
+    width: usize,
+    height: usize,
+    (i, j): (usize, usize),
+    differs: impl Fn(T) -> bool,
+) -> bool {
+    [(0isize, 1isize), (0, -1), (1, 0), (-1, 0)]
+        .iter()
+        .any(|&(dj, di)| {
+            let (jj, ii) = (j as isize + dj, i as isize + di);
+            jj >= 0
+                && ii >= 0
+                && (jj as usize) < height
+                && (ii as usize) < width
+                && differs(grid[jj as usize * width + ii as usize])
+        })
+}
+
+/// Writes `path` (PNG): `panels` images of `width` × `height` pixels side by side (8 px apart)
+/// under a one-line `title`, pixel (i, j) of panel `p` coloured `colour(p, i, j)` (`None`:
+/// white), row 0 at the top, every pixel enlarged to whole pixels of about 512 / max(w, h).
+/// `given` is the number of values the caller was handed, checked against width × height.
+fn write_slice_png(
+    path: &Path,
+    (width, height, given): (usize, usize, usize),
+    panels: u32,
+    title: &str,
+    colour: impl Fn(u32, usize, usize) -> Option<(u8, u8, u8)>,
+) -> Result<PathBuf> {
+    let n = width * height;
+    if n == 0 || given != n {
+        return Err(PostError::Plot {
+            path: path.into(),
+            message: format!(
+                "slice of {width} × {height} pixels needs {n} values per grid, got {given}"
+            ),
+        });
+    }
+    ensure_font();
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| PostError::io(dir, e))?;
+    }
+    let scale = (512 / width.max(height)).clamp(1, 8) as u32;
+    let (header, gap) = (28u32, 8u32);
+    let (pw, ph) = (width as u32 * scale, height as u32 * scale);
+    let size = (panels * pw + (panels - 1) * gap, ph + header);
+    let draw = || -> std::result::Result<(), String> {
+        let root = BitMapBackend::new(path, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        root.draw_text(title, &("sans-serif", 15).into_text_style(&root), (6, 6))
+            .map_err(|e| e.to_string())?;
+        for p in 0..panels {
+            for j in 0..height {
+                for i in 0..width {
+                    let Some((r, g, b)) = colour(p, i, j) else {
+                        continue;
+                    };
+                    for dy in 0..scale {
+                        for dx in 0..scale {
+                            let x = (p * (pw + gap) + i as u32 * scale + dx) as i32;
+                            let y = (header + j as u32 * scale + dy) as i32;
+                            root.draw_pixel((x, y), &RGBColor(r, g, b))
+                                .map_err(|e| e.to_string())?;
+                        }
+                    }
+                }
+            }
+        }
+        root.present().map_err(|e| e.to_string())
+    };
+    draw().map_err(|message| PostError::Plot {
+        path: path.into(),
+        message,
+    })?;
+    Ok(path.to_path_buf())
+}
+
 /// Writes `path` (PNG): one slice of a segmented volume, the grey image on the left and the same
 /// image with the phases drawn on it on the right — ice pixels with a non-ice 4-neighbour in
 /// [`ICE_OUTLINE_RGB`], bubble pixels (phase 2) tinted with [`BUBBLE_RGB`] — under a one-line
@@ -333,20 +413,15 @@ pub fn phase_slice_png(
     height: usize,
     title: &str,
 ) -> Result<PathBuf> {
-    let n = width * height;
-    if n == 0 || grey.len() != n || phases.len() != n {
+    if grey.len() != phases.len() {
         return Err(PostError::Plot {
             path: path.into(),
             message: format!(
-                "slice of {width} × {height} pixels needs {n} grey values and {n} phases, got {} and {}",
+                "slice: {} grey values but {} phases",
                 grey.len(),
                 phases.len()
             ),
         });
-    }
-    ensure_font();
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| PostError::io(dir, e))?;
     }
     let mut sorted: Vec<f32> = grey.iter().copied().filter(|v| v.is_finite()).collect();
     sorted.sort_by(f32::total_cmp);
@@ -359,63 +434,29 @@ pub fn phase_slice_png(
     let (lo, hi) = (quantile(0.005), quantile(0.995));
     let span = if hi > lo { hi - lo } else { 1.0 };
     let level = |v: f32| (((v - lo) / span).clamp(0.0, 1.0) * 255.0).round() as u8;
-    let scale = (512 / width.max(height)).clamp(1, 8) as u32;
-    let (header, gap) = (28u32, 8u32);
-    let (pw, ph) = (width as u32 * scale, height as u32 * scale);
-    let size = (2 * pw + gap, ph + header);
-    let draw = || -> std::result::Result<(), String> {
-        let root = BitMapBackend::new(path, size).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
-        root.draw_text(title, &("sans-serif", 15).into_text_style(&root), (6, 6))
-            .map_err(|e| e.to_string())?;
-        for j in 0..height {
-            for i in 0..width {
-                let p = j * width + i;
-                let g = level(grey[p]);
-                let plain = RGBColor(g, g, g);
-                let ice = phases[p] == 1;
-                let edge = ice
-                    && [(0isize, 1isize), (0, -1), (1, 0), (-1, 0)]
-                        .iter()
-                        .any(|&(dj, di)| {
-                            let (jj, ii) = (j as isize + dj, i as isize + di);
-                            jj >= 0
-                                && ii >= 0
-                                && (jj as usize) < height
-                                && (ii as usize) < width
-                                && phases[jj as usize * width + ii as usize] != 1
-                        });
-                let over = if edge {
-                    RGBColor(ICE_OUTLINE_RGB.0, ICE_OUTLINE_RGB.1, ICE_OUTLINE_RGB.2)
-                } else if phases[p] == 2 {
-                    let mix = |a: u8, b: u8| ((a as u16 + b as u16) / 2) as u8;
-                    RGBColor(
-                        mix(g, BUBBLE_RGB.0),
-                        mix(g, BUBBLE_RGB.1),
-                        mix(g, BUBBLE_RGB.2),
-                    )
-                } else {
-                    plain
-                };
-                for (x0, colour) in [(0, plain), (pw + gap, over)] {
-                    for dy in 0..scale {
-                        for dx in 0..scale {
-                            let x = (x0 + i as u32 * scale + dx) as i32;
-                            let y = (header + j as u32 * scale + dy) as i32;
-                            root.draw_pixel((x, y), &colour)
-                                .map_err(|e| e.to_string())?;
-                        }
-                    }
-                }
+    write_slice_png(
+        path,
+        (width, height, grey.len()),
+        2,
+        title,
+        |panel, i, j| {
+            let p = j * width + i;
+            let g = level(grey[p]);
+            if panel == 0 {
+                return Some((g, g, g));
             }
-        }
-        root.present().map_err(|e| e.to_string())
-    };
-    draw().map_err(|message| PostError::Plot {
-        path: path.into(),
-        message,
-    })?;
-    Ok(path.to_path_buf())
+            let mix = |a: u8, b: u8| ((a as u16 + b as u16) / 2) as u8;
+            Some(match phases[p] {
+                1 if any_neighbour(phases, width, height, (i, j), |q| q != 1) => ICE_OUTLINE_RGB,
+                2 => (
+                    mix(g, BUBBLE_RGB.0),
+                    mix(g, BUBBLE_RGB.1),
+                    mix(g, BUBBLE_RGB.2),
+                ),
+                _ => (g, g, g),
+            })
+        },
+    )
 }
 
 /// Colour of grain `label` in [`grain_slice_png`]: hues spread by the golden ratio, so
@@ -449,62 +490,16 @@ pub fn grain_slice_png(
     height: usize,
     title: &str,
 ) -> Result<PathBuf> {
-    let n = width * height;
-    if n == 0 || labels.len() != n {
-        return Err(PostError::Plot {
-            path: path.into(),
-            message: format!(
-                "slice of {width} × {height} pixels needs {n} labels, got {}",
-                labels.len()
-            ),
-        });
-    }
-    ensure_font();
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| PostError::io(dir, e))?;
-    }
-    let scale = (512 / width.max(height)).clamp(1, 8) as u32;
-    let header = 28u32;
-    let size = (width as u32 * scale, height as u32 * scale + header);
-    let draw = || -> std::result::Result<(), String> {
-        let root = BitMapBackend::new(path, size).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
-        root.draw_text(title, &("sans-serif", 15).into_text_style(&root), (6, 6))
-            .map_err(|e| e.to_string())?;
-        for j in 0..height {
-            for i in 0..width {
-                let l = labels[j * width + i];
-                if l == 0 {
-                    continue;
-                }
-                let split = [(0isize, 1isize), (0, -1), (1, 0), (-1, 0)]
-                    .iter()
-                    .any(|&(dj, di)| {
-                        let (jj, ii) = (j as isize + dj, i as isize + di);
-                        if jj < 0 || ii < 0 || jj as usize >= height || ii as usize >= width {
-                            return false;
-                        }
-                        let o = labels[jj as usize * width + ii as usize];
-                        o != 0 && o != l
-                    });
-                let (r, g, b) = if split { (0, 0, 0) } else { grain_colour(l) };
-                for dy in 0..scale {
-                    for dx in 0..scale {
-                        let x = (i as u32 * scale + dx) as i32;
-                        let y = (header + j as u32 * scale + dy) as i32;
-                        root.draw_pixel((x, y), &RGBColor(r, g, b))
-                            .map_err(|e| e.to_string())?;
-                    }
-                }
-            }
+    write_slice_png(path, (width, height, labels.len()), 1, title, |_, i, j| {
+        let l = labels[j * width + i];
+        if l == 0 {
+            None
+        } else if any_neighbour(labels, width, height, (i, j), |o| o != 0 && o != l) {
+            Some((0, 0, 0))
+        } else {
+            Some(grain_colour(l))
         }
-        root.present().map_err(|e| e.to_string())
-    };
-    draw().map_err(|message| PostError::Plot {
-        path: path.into(),
-        message,
-    })?;
-    Ok(path.to_path_buf())
+    })
 }
 
 #[cfg(test)]
@@ -586,7 +581,15 @@ mod tests {
         assert_eq!(at(1, 0, 0), (15, 45, 115));
         // Mismatched lengths are a clear error, not a panic.
         let e = phase_slice_png(&path, &grey[1..], &phases, w, h, "").unwrap_err();
-        assert!(e.to_string().contains("needs 80 grey values"), "{e}");
+        assert!(
+            e.to_string().contains("79 grey values but 80 phases"),
+            "{e}"
+        );
+        let e = phase_slice_png(&path, &grey[1..], &phases[1..], w, h, "").unwrap_err();
+        assert!(
+            e.to_string().contains("needs 80 values per grid, got 79"),
+            "{e}"
+        );
     }
 
     #[test]

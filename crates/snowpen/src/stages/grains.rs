@@ -10,7 +10,6 @@ use crate::config::{canonical_value, Config};
 use crate::pipeline::BuildContext;
 use crate::store;
 use anyhow::{Context, Result};
-use ndarray::Axis;
 use serde_json::Value;
 use snowpen_core::{Bond, GrainProps, Volume};
 use snowpen_grains::{GrainsParams, ValidGrainsParams};
@@ -96,22 +95,14 @@ impl Stage for GrainsStage {
         store::write_json(&dir.join("bonds.json"), &out.bonds)?;
         std::fs::write(dir.join("bonds.csv"), bonds_csv(&out.bonds))
             .with_context(|| format!("cannot write {}", dir.join("bonds.csv").display()))?;
-        let (nz, ny, nx) = out.labels.data.dim();
-        let k = nz / 2;
-        let slice: Vec<u32> = out
-            .labels
-            .data
-            .index_axis(Axis(0), k)
-            .iter()
-            .copied()
-            .collect();
+        let (k, slice, (nz, ny, nx)) = super::middle_z_slice(&out.labels.data);
         snowpen_post::plot::grain_slice_png(
             &dir.join(SLICE_FIGURE),
             &slice,
             nx,
             ny,
             &format!(
-                "grains: slice z = {k} of {nz}; split faces black; {} grains in the volume",
+                "grains: z = {k} of {nz}, {} grains; split faces black",
                 out.grains.len()
             ),
         )?;

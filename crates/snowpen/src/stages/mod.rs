@@ -138,3 +138,17 @@ pub fn full_config_toml(config: &Config) -> Result<String> {
 pub(crate) fn boxed<S: Stage + 'static>(s: S) -> Result<Box<dyn Stage>> {
     Ok(Box::new(s))
 }
+
+/// The middle z-slice of a grid for a stage's slice figure: (its index k, the values of plane k
+/// in row-major (y, x) order, (nz, ny, nx)).
+pub fn middle_z_slice<T: Copy>(
+    grid: &ndarray::Array3<T>,
+) -> (usize, Vec<T>, (usize, usize, usize)) {
+    let k = grid.dim().0 / 2;
+    let plane = grid
+        .index_axis(ndarray::Axis(0), k)
+        .iter()
+        .copied()
+        .collect();
+    (k, plane, grid.dim())
+}

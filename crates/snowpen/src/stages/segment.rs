@@ -10,7 +10,6 @@ use crate::config::{canonical_value, Config};
 use crate::pipeline::BuildContext;
 use crate::store;
 use anyhow::{bail, Context, Result};
-use ndarray::Axis;
 use serde_json::Value;
 use snowpen_core::Volume;
 use snowpen_segment::{GreyValue, SegmentOutput, SegmentParams, ValidSegmentParams};
@@ -50,14 +49,8 @@ impl SegmentStage {
         ctx: &StageContext,
     ) -> Result<(SegmentOutput, Vec<f32>)> {
         let out = snowpen_segment::run(volume, &self.valid, ctx.progress)?;
-        let k = volume.data.dim().0 / 2;
-        let slice = volume
-            .data
-            .index_axis(Axis(0), k)
-            .iter()
-            .map(|v| v.to_f32())
-            .collect();
-        Ok((out, slice))
+        let slice = super::middle_z_slice(&volume.data).1;
+        Ok((out, slice.into_iter().map(|v| v.to_f32()).collect()))
     }
 }
 
@@ -85,15 +78,7 @@ impl Stage for SegmentStage {
         };
         store::write_grid(ctx.out_dir, "phases", &out.phases, "uint8")?;
         store::write_report(&ctx.out_dir.join("summary.json"), &out.summary)?;
-        let (nz, ny, nx) = out.phases.data.dim();
-        let k = nz / 2;
-        let phase_slice: Vec<u8> = out
-            .phases
-            .data
-            .index_axis(Axis(0), k)
-            .iter()
-            .copied()
-            .collect();
+        let (k, phase_slice, (nz, ny, nx)) = super::middle_z_slice(&out.phases.data);
         snowpen_post::plot::phase_slice_png(
             &ctx.out_dir.join(SLICE_FIGURE),
             &grey_slice,
