@@ -121,12 +121,18 @@ fn fit_sigma(shells: &[(f64, f64, usize)]) -> (f64, f64) {
             .map(|&(r, c, n)| n as f64 * (c - icpt - slope * mean_distance(r, s)).powi(2))
             .sum::<f64>()
     };
-    let grid: Vec<f64> = (0..=300).map(|k| k as f64 * 0.01).collect();
-    let res: Vec<f64> = grid.iter().map(|&s| residual(s)).collect();
-    let best = (0..res.len())
-        .min_by(|&a, &b| res[a].total_cmp(&res[b]))
-        .unwrap();
-    (grid[best], res[best])
+    best_on_grid(0.01, residual)
+}
+
+/// The σ on the grid 0, `step`, …, 3 voxels with the smallest `residual`, and that residual.
+fn best_on_grid(step: f64, residual: impl Fn(f64) -> f64) -> (f64, f64) {
+    (0..=(3.0 / step).round() as usize)
+        .map(|k| {
+            let s = k as f64 * step;
+            (s, residual(s))
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .expect("non-empty grid")
 }
 
 /// `E[h(|r·e + X|)]`, X ~ N(0, s² I₃), by quadrature over the density of |r·e + X|
@@ -182,12 +188,7 @@ fn fit_sigma_cubic(shells: &[(f64, f64, usize)]) -> f64 {
             .map(|(x, y, w)| w * (y - coef[0] * x[0] - coef[1] * x[1] - coef[2] * x[2]).powi(2))
             .sum::<f64>()
     };
-    let grid: Vec<f64> = (0..=150).map(|k| k as f64 * 0.02).collect();
-    let res: Vec<f64> = grid.iter().map(|&s| residual(s)).collect();
-    let best = (0..res.len())
-        .min_by(|&a, &b| res[a].total_cmp(&res[b]))
-        .unwrap();
-    grid[best]
+    best_on_grid(0.02, residual).0
 }
 
 fn main() {
