@@ -254,8 +254,7 @@ fn periodic_comparison(steps: u64) {
         for (k, b) in best.iter().enumerate() {
             let (cpu, cpu_c, wall, r) = b.as_ref().unwrap();
             let t = r.times;
-            let tot =
-                t.broad_phase_s + t.contacts_s + t.accumulation_s + t.integration_s + t.other_s;
+            let tot = t.total_s();
             println!(
                 "| {} | {threads} | {} | {} | {cpu:.1} | {cpu_c:.1} | {wall:.1} | {:.1} | {:.1} | {} |",
                 ["side walls", "periodic x, y"][k],
@@ -305,18 +304,17 @@ fn main() {
         std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0)
     );
     println!("Wall-clock figures depend on the machine load (load average shown); CPU ns/sphere-step is the process CPU time (all threads) per sphere-step.\n");
-    println!("| spheres | clumps | active contacts | bonds at t0 | threads | steps | dt [s] | ns/sphere-step | ns/contact-step | CPU ns/sphere-step | steps/s | load avg | broad % | contacts % | accum % | integr % | other % | breaks | probe Fz [N] |");
+    println!("| spheres | clumps | active contacts | bonds at t0 | threads | steps | dt [s] | ns/sphere-step | ns/contact-step | CPU ns/sphere-step | steps/s | load avg | broad % | contacts % | bodies % | other % | breaks | probe Fz [N] |");
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut rows = Vec::new();
     for (sites, steps) in &cases {
         for threads in [1, 2] {
             let r = run(*sites, threads, *steps);
             let t = r.times;
-            let tot =
-                t.broad_phase_s + t.contacts_s + t.accumulation_s + t.integration_s + t.other_s;
+            let tot = t.total_s();
             let pct = |x: f64| 100.0 * x / tot;
             println!(
-                "| {} | {} | {} | {} | {} | {} | {:.2e} | {:.1} | {:.1} | {:.1} | {:.0} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {:.3e} |",
+                "| {} | {} | {} | {} | {} | {} | {:.2e} | {:.1} | {:.1} | {:.1} | {:.0} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {:.3e} |",
                 r.spheres,
                 r.clumps,
                 r.contacts,
@@ -331,8 +329,7 @@ fn main() {
                 r.load,
                 pct(t.broad_phase_s),
                 pct(t.contacts_s),
-                pct(t.accumulation_s),
-                pct(t.integration_s),
+                pct(t.bodies_s),
                 pct(t.other_s),
                 r.breaks,
                 r.probe_fz

@@ -7,7 +7,6 @@
 //!   the union of the spheres is voxelised on a fine grid, so overlapping spheres are not counted
 //!   twice (a naive sum of sphere masses overestimates medial-axis clumps several-fold).
 
-use crate::index::PointIndex;
 use crate::medial::label_boxes;
 use nalgebra::{Matrix3, SymmetricEigen};
 use snowpen_core::{Clump, GrainProps, Sphere, Volume, ICE_DENSITY_KG_M3};
@@ -153,7 +152,6 @@ pub fn clump_from_spheres(id: u32, spheres: &[Sphere]) -> Clump {
         .iter()
         .map(|s| s.radius_m)
         .fold(f64::INFINITY, f64::min);
-    let r_max = spheres.iter().map(|s| s.radius_m).fold(0.0, f64::max);
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];
     for s in spheres {
@@ -167,31 +165,46 @@ pub fn clump_from_spheres(id: u32, spheres: &[Sphere]) -> Clump {
     let n: Vec<usize> = (0..3)
         .map(|a| ((hi[a] - lo[a]) / h).ceil().max(1.0) as usize)
         .collect();
-    // Power-distance lift: nearest lifted centre = sphere of minimal |q − c|² − r².
-    let lifted: Vec<[f64; 4]> = spheres
-        .iter()
-        .map(|s| {
-            let w = (r_max * r_max - s.radius_m * s.radius_m).max(0.0).sqrt();
-            [s.center_m[0], s.center_m[1], s.center_m[2], w]
-        })
-        .collect();
-    let index = PointIndex::new(&lifted);
+    // Row by row: each sphere covers one run of cells of a row; the runs are marked in a mask
+    // (the exact centre-in-sphere test decides the ends), then the row's cells are added in
+    // order. Cost ∝ rows × spheres + covered cells, instead of one nearest-sphere query per cell.
     let mut mom = Moments::default();
+    let mut inside = vec![false; n[0]];
     for k in 0..n[2] {
+        let qz = lo[2] + (k as f64 + 0.5) * h;
         for j in 0..n[1] {
-            for i in 0..n[0] {
-                let q = [
-                    lo[0] + (i as f64 + 0.5) * h,
-                    lo[1] + (j as f64 + 0.5) * h,
-                    lo[2] + (k as f64 + 0.5) * h,
-                ];
-                if let Some(b) = index.nearest(&[q[0], q[1], q[2], 0.0]) {
-                    let s = &spheres[b as usize];
-                    let d2: f64 = (0..3).map(|a| (q[a] - s.center_m[a]).powi(2)).sum();
-                    if d2 < s.radius_m * s.radius_m {
-                        mom.add([q[0] - lo[0], q[1] - lo[1], q[2] - lo[2]]);
+            let qy = lo[1] + (j as f64 + 0.5) * h;
+            inside.iter_mut().for_each(|b| *b = false);
+            let mut any = false;
+            for s in spheres {
+                let (dy, dz) = (qy - s.center_m[1], qz - s.center_m[2]);
+                let r2 = s.radius_m * s.radius_m;
+                let rem = r2 - dy * dy - dz * dz;
+                if rem <= 0.0 {
+                    continue;
+                }
+                let half = rem.sqrt();
+                // Cells whose centre may lie within ±half of the centre along x; one cell of
+                // margin each side, settled by the exact test below.
+                let first = ((s.center_m[0] - half - lo[0]) / h - 0.5).floor() - 1.0;
+                let last = ((s.center_m[0] + half - lo[0]) / h - 0.5).ceil() + 1.0;
+                let first = first.max(0.0) as usize;
+                let last = (last.max(0.0) as usize).min(n[0] - 1);
+                for (i, cell) in inside.iter_mut().enumerate().take(last + 1).skip(first) {
+                    let qx = lo[0] + (i as f64 + 0.5) * h;
+                    let d2 = (qx - s.center_m[0]).powi(2) + dy.powi(2) + dz.powi(2);
+                    if d2 < r2 {
+                        *cell = true;
+                        any = true;
                     }
                 }
+            }
+            if !any {
+                continue;
+            }
+            for (i, _) in inside.iter().enumerate().filter(|(_, &b)| b) {
+                let qx = lo[0] + (i as f64 + 0.5) * h;
+                mom.add([qx - lo[0], qy - lo[1], qz - lo[2]]);
             }
         }
     }
@@ -277,5 +290,66 @@ mod tests {
         let rel = (c.mass_kg / 917.0 - v).abs() / v;
         assert!(rel < 0.02, "relative mass error {rel}");
         assert!((c.center_of_mass_m[0] - r / 2.0).abs() < 0.01 * r);
+    }
+
+    /// The row-run voxelisation counts exactly the cells whose centre lies in some sphere:
+    /// compared with a brute-force test of every cell against every sphere on random clumps.
+    #[test]
+    fn clump_voxelisation_matches_brute_force() {
+        let mut seed = 7u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for case in 0..12 {
+            let ns = 1 + case % 5;
+            let spheres: Vec<Sphere> = (0..ns)
+                .map(|_| Sphere {
+                    center_m: [1e-4 * rnd(), 1e-4 * rnd(), 1e-4 * rnd()],
+                    radius_m: 2e-5 + 4e-5 * rnd(),
+                    clump: 3,
+                })
+                .collect();
+            let c = clump_from_spheres(3, &spheres);
+            // Brute force on the same grid.
+            let r_min = spheres.iter().map(|s| s.radius_m).fold(f64::INFINITY, f64::min);
+            let mut lo = [f64::INFINITY; 3];
+            let mut hi = [f64::NEG_INFINITY; 3];
+            for s in &spheres {
+                for a in 0..3 {
+                    lo[a] = lo[a].min(s.center_m[a] - s.radius_m);
+                    hi[a] = hi[a].max(s.center_m[a] + s.radius_m);
+                }
+            }
+            let l_max = (0..3).map(|a| hi[a] - lo[a]).fold(0.0, f64::max);
+            let h = (r_min / CELLS_PER_MIN_RADIUS).max(l_max / MAX_CELLS_PER_AXIS);
+            let n: Vec<usize> = (0..3)
+                .map(|a| ((hi[a] - lo[a]) / h).ceil().max(1.0) as usize)
+                .collect();
+            let mut mom = Moments::default();
+            for k in 0..n[2] {
+                for j in 0..n[1] {
+                    for i in 0..n[0] {
+                        let q = [
+                            lo[0] + (i as f64 + 0.5) * h,
+                            lo[1] + (j as f64 + 0.5) * h,
+                            lo[2] + (k as f64 + 0.5) * h,
+                        ];
+                        let inside = spheres.iter().any(|s| {
+                            let d2: f64 = (0..3).map(|a| (q[a] - s.center_m[a]).powi(2)).sum();
+                            d2 < s.radius_m * s.radius_m
+                        });
+                        if inside {
+                            mom.add([q[0] - lo[0], q[1] - lo[1], q[2] - lo[2]]);
+                        }
+                    }
+                }
+            }
+            let (mass, com, _) = mom.finish(h, lo);
+            assert_eq!(c.mass_kg, mass, "case {case}: mass");
+            assert_eq!(c.center_of_mass_m, com, "case {case}: centre of mass");
+        }
     }
 }

@@ -1,0 +1,406 @@
+//! Phase 3 of a step, one pass per clump: gather the member forces from the contact results,
+//! integrate the clump (leap-frog, Cundall damping, free rotation, sleep and wake), place its
+//! members, and measure how far they moved since the last Verlet rebuild.
+//!
+//! The pass reads only the contact results and the clump's own members, and writes only the
+//! clump and its members, so clumps are independent: the work is split into fixed chunks of
+//! [`BODY_CHUNK`] clumps, each with its own statistics, reduced in chunk order (same bits for
+//! any number of threads). Fusing accumulation, integration and member placement into one pass
+//! saves two fork–joins and two sweeps over the spheres per step.
+
+use super::*;
+
+/// What the body pass reads and does not change.
+struct BodyInputs<'a> {
+    pairs: &'a ContactList,
+    boundary: &'a ContactList,
+    load_start: &'a [u32],
+    load_entries: &'a [u32],
+    bnd_start: &'a [u32],
+    radius_m: &'a [f64],
+    offset_body_m: &'a [V3],
+    mass_kg: &'a [f64],
+    inertia_kg_m2: &'a [V3],
+    kinematic: &'a [bool],
+    first_sphere: &'a [u32],
+    pair_reference_m: &'a [V3],
+    boundary_reference_m: &'a [V3],
+    dt: f64,
+    lambda: f64,
+    g: V3,
+    g_norm: f64,
+    moments: bool,
+    zone: Option<ZoneSettings>,
+    img: Imager,
+}
+
+/// One chunk of clumps `[c0, c0 + x.len())` and their member spheres, which start at `s0`.
+struct BodyChunk<'a> {
+    c0: usize,
+    s0: usize,
+    x: &'a mut [V3],
+    q: &'a mut [UnitQuaternion<f64>],
+    v: &'a mut [V3],
+    l: &'a mut [V3],
+    w: &'a mut [V3],
+    force: &'a mut [V3],
+    torque: &'a mut [V3],
+    asleep: &'a mut [bool],
+    calm: &'a mut [u32],
+    sphere_x: &'a mut [V3],
+    sphere_v: &'a mut [V3],
+    stats: ClumpChunkStats,
+}
+
+impl<L: ContactLaw> Solver<L> {
+    /// The body pass over all clumps; returns the reduced statistics and sets
+    /// `self.verlet_motion` for the next step's Verlet check.
+    pub(super) fn bodies(&mut self, state: &mut State) -> ClumpChunkStats {
+        let p = &self.params;
+        let zone_on = p.active_zone;
+        let zone = zone_on.then(|| self.zone_settings(state));
+        let g = v3(p.gravity_m_s2);
+        let inputs = BodyInputs {
+            pairs: &state.contacts,
+            boundary: &state.boundary_contacts,
+            load_start: &self.load_start,
+            load_entries: &self.load_entries,
+            bnd_start: &self.bnd_start,
+            radius_m: &state.spheres.radius_m,
+            offset_body_m: &state.spheres.offset_body_m,
+            mass_kg: &state.clumps.mass_kg,
+            inertia_kg_m2: &state.clumps.principal_inertia_kg_m2,
+            kinematic: &state.clumps.kinematic,
+            first_sphere: &state.clumps.first_sphere,
+            pair_reference_m: &state.verlet.sphere_reference_m,
+            boundary_reference_m: &state.verlet.boundary_sphere_reference_m,
+            dt: state.time_step_s,
+            lambda: p.damping,
+            g,
+            g_norm: g.norm(),
+            moments: p.moment_law,
+            zone,
+            img: Imager::from(state.periodic.as_ref()),
+        };
+        let (asleep, calm) = if zone_on {
+            (&mut state.sleep.asleep, &mut state.sleep.calm_steps)
+        } else {
+            (&mut self.off_asleep, &mut self.off_calm)
+        };
+        let first_sphere = inputs.first_sphere;
+        // Cut every per-clump and per-sphere array at the chunk boundaries.
+        let nc = inputs.mass_kg.len();
+        let mut chunks = Vec::with_capacity(nc.div_ceil(BODY_CHUNK));
+        let mut rest = (
+            &mut state.clumps.position_m[..],
+            &mut state.clumps.orientation[..],
+            &mut state.clumps.velocity_m_s[..],
+            &mut state.clumps.angular_momentum_kg_m2_s[..],
+            &mut state.clumps.angular_velocity_rad_s[..],
+            &mut state.clumps.force_n[..],
+            &mut state.clumps.torque_n_m[..],
+            &mut asleep[..],
+            &mut calm[..],
+            &mut state.spheres.position_m[..],
+            &mut state.spheres.velocity_m_s[..],
+        );
+        let mut c0 = 0;
+        while c0 < nc {
+            let n = BODY_CHUNK.min(nc - c0);
+            let s0 = first_sphere[c0] as usize;
+            let ns = first_sphere[c0 + n] as usize - s0;
+            let (x, x_rest) = std::mem::take(&mut rest.0).split_at_mut(n);
+            let (q, q_rest) = std::mem::take(&mut rest.1).split_at_mut(n);
+            let (v, v_rest) = std::mem::take(&mut rest.2).split_at_mut(n);
+            let (l, l_rest) = std::mem::take(&mut rest.3).split_at_mut(n);
+            let (w, w_rest) = std::mem::take(&mut rest.4).split_at_mut(n);
+            let (force, f_rest) = std::mem::take(&mut rest.5).split_at_mut(n);
+            let (torque, t_rest) = std::mem::take(&mut rest.6).split_at_mut(n);
+            let (asl, a_rest) = std::mem::take(&mut rest.7).split_at_mut(n);
+            let (clm, m_rest) = std::mem::take(&mut rest.8).split_at_mut(n);
+            let (sx, sx_rest) = std::mem::take(&mut rest.9).split_at_mut(ns);
+            let (sv, sv_rest) = std::mem::take(&mut rest.10).split_at_mut(ns);
+            rest = (
+                x_rest, q_rest, v_rest, l_rest, w_rest, f_rest, t_rest, a_rest, m_rest, sx_rest,
+                sv_rest,
+            );
+            chunks.push(BodyChunk {
+                c0,
+                s0,
+                x,
+                q,
+                v,
+                l,
+                w,
+                force,
+                torque,
+                asleep: asl,
+                calm: clm,
+                sphere_x: sx,
+                sphere_v: sv,
+                stats: ClumpChunkStats::default(),
+            });
+            c0 += n;
+        }
+        let min_len = min_chunks_per_task(chunks.len());
+        chunks
+            .par_iter_mut()
+            .with_min_len(min_len)
+            .for_each(|ch| body_chunk(&inputs, ch));
+        let mut tot = ClumpChunkStats::default();
+        for ch in &chunks {
+            let s = &ch.stats;
+            tot.kinetic_j += s.kinetic_j;
+            tot.damping_j += s.damping_j;
+            tot.gravity_j += s.gravity_j;
+            tot.kinematic_j += s.kinematic_j;
+            tot.max_speed2 = tot.max_speed2.max(s.max_speed2);
+            tot.non_finite |= s.non_finite;
+            tot.frozen_kinetic_j += s.frozen_kinetic_j;
+            tot.asleep += s.asleep;
+            tot.sleeps += s.sleeps;
+            tot.wakes += s.wakes;
+            tot.pair_motion2_m2 = tot.pair_motion2_m2.max(s.pair_motion2_m2);
+            tot.boundary_motion2_m2 = tot.boundary_motion2_m2.max(s.boundary_motion2_m2);
+        }
+        drop(chunks);
+        if zone_on {
+            state.energy.frozen_kinetic_j += tot.frozen_kinetic_j;
+            state.sleep.asleep_count = tot.asleep;
+            state.sleep.sleep_events += tot.sleeps;
+            state.sleep.wake_events += tot.wakes;
+        }
+        tot
+    }
+}
+
+/// Force and torque on sphere `s` from its contacts, in list order: pairs where it is body 1,
+/// pairs where it is body 2, bond moments (same order), boundaries.
+#[inline]
+fn sphere_load(inp: &BodyInputs, s: usize) -> (V3, V3) {
+    let c = inp.pairs;
+    let r = inp.radius_m[s];
+    let mut f = V3::zeros();
+    let mut t = V3::zeros();
+    let entries = &inp.load_entries[inp.load_start[s] as usize..inp.load_start[s + 1] as usize];
+    for &e in entries {
+        let o = &c.output[(e & !SECOND_BODY) as usize];
+        // Body 1: force −F, body 2: +F (negation is exact, so f + (−F) = f − F bit for bit);
+        // arm ∓(r − u_n/2) n on either side, hence the same torque term.
+        let sgn = if e & SECOND_BODY != 0 { 1.0 } else { -1.0 };
+        f += sgn * v3(o.force_n);
+        t -= (r - 0.5 * o.overlap_m) * v3(o.normal_cross_force_n);
+    }
+    if inp.moments {
+        // Bond moments: −M on body 1, +M on body 2.
+        for &e in entries {
+            let m = v3(c.moment_n_m[(e & !SECOND_BODY) as usize]);
+            if e & SECOND_BODY != 0 {
+                t += m;
+            } else {
+                t -= m;
+            }
+        }
+    }
+    let b = inp.boundary;
+    for o in &b.output[inp.bnd_start[s] as usize..inp.bnd_start[s + 1] as usize] {
+        f += v3(o.force_n);
+        t -= (r - 0.5 * o.overlap_m) * v3(o.normal_cross_force_n);
+    }
+    (f, t)
+}
+
+/// The body pass over one chunk of clumps.
+fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
+    let mut acc = ClumpChunkStats::default();
+    let dt = inp.dt;
+    for k in 0..ch.x.len() {
+        let c = ch.c0 + k;
+        let (sa, sb) = (
+            inp.first_sphere[c] as usize,
+            inp.first_sphere[c + 1] as usize,
+        );
+        let members = sa - ch.s0..sb - ch.s0;
+        // Accumulation: member forces, then the clump's force and torque about its centre.
+        let mut f = V3::zeros();
+        let mut t = V3::zeros();
+        for (s, ls) in (sa..sb).zip(members.clone()) {
+            let (fs, ts) = sphere_load(inp, s);
+            f += fs;
+            t += ts + (ch.sphere_x[ls] - ch.x[k]).cross(&fs);
+        }
+        ch.force[k] = f;
+        ch.torque[k] = t;
+        let (x, q, v, l, w) = (
+            &mut ch.x[k],
+            &mut ch.q[k],
+            &mut ch.v[k],
+            &mut ch.l[k],
+            &mut ch.w[k],
+        );
+        let moved = if inp.kinematic[c] {
+            acc.kinematic_j -= (f.dot(v) + t.dot(w)) * dt;
+            *x += *v * dt;
+            *q = UnitQuaternion::from_scaled_axis(*w * dt) * *q;
+            true
+        } else {
+            integrate_clump(
+                inp,
+                c,
+                (f, t),
+                (x, q, v, l, w),
+                (&mut ch.asleep[k], &mut ch.calm[k]),
+                &mut acc,
+            )
+        };
+        if moved {
+            // Members from the pose.
+            let rot = *q.to_rotation_matrix().matrix();
+            for (s, ls) in (sa..sb).zip(members.clone()) {
+                let arm = rot * inp.offset_body_m[s];
+                ch.sphere_x[ls] = *x + arm;
+                ch.sphere_v[ls] = *v + w.cross(&arm);
+            }
+        }
+        // Verlet motion of the members (asleep ones too: they may have moved before).
+        for (s, ls) in (sa..sb).zip(members) {
+            let xs = ch.sphere_x[ls];
+            acc.pair_motion2_m2 = acc
+                .pair_motion2_m2
+                .max((xs - inp.pair_reference_m[s]).norm_squared());
+            acc.boundary_motion2_m2 = acc
+                .boundary_motion2_m2
+                .max((xs - inp.boundary_reference_m[s]).norm_squared());
+        }
+    }
+    ch.stats = acc;
+}
+
+/// Leap-frog update of dynamic clump `c` under force and torque `load`, with Cundall damping,
+/// gravity, the free rotation, and the active zone's sleep and wake rules. Returns false if the
+/// clump is asleep (its members stay where they are).
+#[allow(clippy::type_complexity)]
+#[inline]
+fn integrate_clump(
+    inp: &BodyInputs,
+    c: usize,
+    load: (V3, V3),
+    body: (&mut V3, &mut UnitQuaternion<f64>, &mut V3, &mut V3, &mut V3),
+    sleep: (&mut bool, &mut u32),
+    acc: &mut ClumpChunkStats,
+) -> bool {
+    let (f, t) = load;
+    let (x, q, v, l, w) = body;
+    let (sleeping, calm) = sleep;
+    let (dt, lambda, g, g_norm) = (inp.dt, inp.lambda, inp.g, inp.g_norm);
+    let img = inp.img;
+    let m = inp.mass_kg[c];
+    let inertia = inp.inertia_kg_m2[c];
+    // Active zone: extent, force threshold, wake check of a sleeping clump.
+    let (ext, thr) = match &inp.zone {
+        Some(zs) => {
+            // Radius of the clump's bounding sphere about its centre of mass [m].
+            let (a, b) = (
+                inp.first_sphere[c] as usize,
+                inp.first_sphere[c + 1] as usize,
+            );
+            let ext = (a..b)
+                .map(|s| inp.offset_body_m[s].norm() + inp.radius_m[s])
+                .fold(0.0, f64::max);
+            (ext, zs.force_n.unwrap_or(0.1 * m * g_norm))
+        }
+        None => (0.0, 0.0),
+    };
+    if let (Some(zs), true) = (&inp.zone, *sleeping) {
+        let near = zs
+            .tip
+            .is_some_and(|tip| probe_distance(&img.near(x, &tip), &tip) - ext <= zs.radius_m);
+        let f_net = f + m * g;
+        if near || f_net.norm() > 2.0 * thr || t.norm() > 2.0 * thr * ext {
+            *sleeping = false;
+            *calm = 0;
+            acc.wakes += 1;
+        } else {
+            acc.asleep += 1;
+            return false;
+        }
+    }
+    // Translation: a = F/m + g, Cundall damping per component.
+    let a0 = f / m + g;
+    let mut a = a0;
+    for d in 0..3 {
+        a[d] *= 1.0 - lambda * sign(a[d] * (v[d] + 0.5 * dt * a[d]));
+    }
+    let v_new = *v + dt * a;
+    let vbar = 0.5 * (*v + v_new);
+    acc.damping_j -= m * (a - a0).dot(&vbar) * dt;
+    acc.gravity_j += m * g.dot(&vbar) * dt;
+    let kinetic_translation_j = 0.5 * m * vbar.norm_squared();
+    acc.kinetic_j += kinetic_translation_j;
+    acc.max_speed2 = acc.max_speed2.max(v_new.norm_squared());
+    *v = v_new;
+    *x += dt * v_new;
+    // Rotation.
+    let imax = inertia.max();
+    let isotropic = imax - inertia.min() <= 1e-12 * imax;
+    let w_old = *w;
+    let mut td = t;
+    if isotropic {
+        let alpha = t / imax;
+        for d in 0..3 {
+            td[d] *= 1.0 - lambda * sign(alpha[d] * (w_old[d] + 0.5 * dt * alpha[d]));
+        }
+    } else {
+        for d in 0..3 {
+            td[d] *= 1.0 - lambda * sign(t[d] * w_old[d]);
+        }
+    }
+    let l_old = *l;
+    let l_new = l_old + dt * td;
+    let (q_new, w_new) = if isotropic {
+        let w_new = l_new / imax;
+        (UnitQuaternion::from_scaled_axis(w_new * dt) * *q, w_new)
+    } else {
+        free_rotation(q, &l_new, &inertia, dt)
+    };
+    let wbar = 0.5 * (w_old + w_new);
+    acc.damping_j -= (td - t).dot(&wbar) * dt;
+    let kinetic_rotation_j = 0.25 * (l_old + l_new).dot(&wbar);
+    acc.kinetic_j += kinetic_rotation_j;
+    *l = l_new;
+    *w = w_new;
+    *q = q_new;
+    if let Some(zs) = &inp.zone {
+        let far = zs
+            .tip
+            .is_none_or(|tip| probe_distance(&img.near(x, &tip), &tip) - ext > zs.radius_m);
+        let f_net = f + m * g;
+        let calm_now = far
+            && v_new.norm() + w_new.norm() * ext < zs.speed_m_s
+            && f_net.norm() < thr
+            && t.norm() < thr * ext;
+        if !calm_now {
+            *calm = 0;
+        } else if *calm + 1 >= zs.steps {
+            // Fall asleep: stop the remaining slow motion; its kinetic energy is booked as
+            // frozen. The members are placed once more, at rest.
+            *calm = 0;
+            *sleeping = true;
+            acc.sleeps += 1;
+            acc.asleep += 1;
+            acc.frozen_kinetic_j += kinetic_translation_j + kinetic_rotation_j;
+            *v = V3::zeros();
+            *l = V3::zeros();
+            *w = V3::zeros();
+        } else {
+            *calm += 1;
+        }
+    }
+    if !(x.iter().all(|z| z.is_finite())
+        && v_new.iter().all(|z| z.is_finite())
+        && w_new.iter().all(|z| z.is_finite()))
+    {
+        acc.non_finite = true;
+    }
+    true
+}

@@ -1,0 +1,320 @@
+//! Phase 2 of a step: contact geometry and the contact law for every candidate pair and
+//! every sphere–wall/probe candidate.
+
+use super::*;
+use rayon::iter::Either;
+
+/// One chunk of the pair list with its scratch: (chunk index, ((((state, output), moment),
+/// event), event forces), statistics).
+type PairChunk<'a> = (
+    usize,
+    (
+        (
+            (
+                (
+                    (&'a mut [ContactState], &'a mut [ContactOutput]),
+                    &'a mut [[f64; 3]],
+                ),
+                &'a mut [u8],
+            ),
+            &'a mut [[f64; 2]],
+        ),
+        &'a mut ChunkStats,
+    ),
+);
+
+/// One chunk of the boundary list with its scratch.
+type BoundaryChunk<'a> = (
+    usize,
+    (
+        (
+            (&'a mut [ContactState], &'a mut [ContactOutput]),
+            &'a mut [u8],
+        ),
+        &'a mut ChunkStats,
+    ),
+);
+
+impl<L: ContactLaw> Solver<L> {
+    pub(super) fn contact_forces(&mut self, state: &mut State) {
+        let p = &self.params;
+        let dt = state.time_step_s;
+        let e = p.young_modulus_pa;
+        let ratio = p.stiffness_ratio;
+        let mu = p.friction_coefficient;
+        let ratchet = p.avoid_granular_ratcheting;
+        let law = &self.law;
+        let sp = &state.spheres;
+        let w_clump = &state.clumps.angular_velocity_rad_s;
+        let img = Imager::from(state.periodic.as_ref());
+        let periodic = state.periodic.is_some();
+        // Active zone: contacts between two sleeping clumps (or a sleeping clump and a fixed
+        // wall) are frozen: both bodies are at rest, so the overlap, normal and forces do not
+        // change; only their elastic energy is re-counted.
+        let zone_on = p.active_zone;
+        let asleep: &[bool] = &state.sleep.asleep;
+        let frozen_elastic = |s: &ContactState, o: &ContactOutput, kn: f64| -> f64 {
+            if s.flags & FLAG_ACTIVE == 0 {
+                return 0.0;
+            }
+            let fs = v3(s.shear_force_n);
+            let fnorm = (v3(o.force_n) - fs).dot(&v3(s.normal));
+            let ks = ratio * kn;
+            let shear = if ks > 0.0 {
+                0.5 * fs.norm_squared() / ks
+            } else {
+                0.0
+            };
+            0.5 * fnorm * fnorm / kn + shear
+        };
+        // Pair chunks and boundary chunks run in one parallel region (one fork–join).
+        {
+            let cp = &mut state.contacts;
+            let (b1, b2) = (&cp.body1, &cp.body2);
+            let moments = p.moment_law;
+            let (akr, aktw) = (p.rolling_stiffness_factor, p.twisting_stiffness_factor);
+            let pair_chunk = |(ch, (((((st, out), mom), ev), evf), stat)): PairChunk<'_>| {
+                let base = ch * CONTACT_CHUNK;
+                let mut acc = ChunkStats::default();
+                for k in 0..st.len() {
+                    let (i, j) = (b1[base + k] as usize, b2[base + k] as usize);
+                    if zone_on && asleep[sp.clump[i] as usize] && asleep[sp.clump[j] as usize] {
+                        let (ri, rj) = (sp.radius_m[i], sp.radius_m[j]);
+                        let kn = 2.0 * e * ri * rj / (ri + rj);
+                        acc.elastic_j += frozen_elastic(&st[k], &out[k], kn);
+                        if moments && st[k].flags & FLAG_BONDED != 0 {
+                            let ks = ratio * kn;
+                            let kr = akr * ri * rj * ks;
+                            let ktw = aktw * ri * rj * ks;
+                            let n = v3(st[k].normal);
+                            let m = v3(mom[k]);
+                            let mt = n.dot(&m) * n;
+                            let mb = m - mt;
+                            if kr > 0.0 {
+                                acc.elastic_j += 0.5 * mb.norm_squared() / kr;
+                            }
+                            if ktw > 0.0 {
+                                acc.elastic_j += 0.5 * mt.norm_squared() / ktw;
+                            }
+                        }
+                        ev[k] = 0;
+                        continue;
+                    }
+                    let xi = sp.position_m[i];
+                    let (ri, rj) = (sp.radius_m[i], sp.radius_m[j]);
+                    let d = img.delta(sp.position_m[j] - xi);
+                    // Image of j next to i (j itself without a periodic cell).
+                    let xj = if periodic { xi + d } else { sp.position_m[j] };
+                    let dist2 = d.norm_squared();
+                    let s = &mut st[k];
+                    let active = s.flags & FLAG_ACTIVE != 0;
+                    let reach = ri + rj - s.reference_overlap_m;
+                    if !active && dist2 >= reach * reach {
+                        out[k] = ContactOutput::default();
+                        ev[k] = 0;
+                        continue;
+                    }
+                    let dist = dist2.sqrt();
+                    if dist <= 1e-12 * (ri + rj) {
+                        // Coincident centres: no defined normal; carry no force this step.
+                        out[k] = ContactOutput::default();
+                        ev[k] = 0;
+                        continue;
+                    }
+                    let inv_dist = 1.0 / dist;
+                    let n = d * inv_dist;
+                    let un = ri + rj - dist;
+                    let n_prev = if active { v3(s.normal) } else { n };
+                    if !active {
+                        let keep = s.reference_overlap_m;
+                        *s = ContactState::default();
+                        s.reference_overlap_m = keep;
+                    }
+                    let wi = w_clump[sp.clump[i] as usize];
+                    let wj = w_clump[sp.clump[j] as usize];
+                    let vi = sp.velocity_m_s[i];
+                    let vj = sp.velocity_m_s[j];
+                    let alpha = if ratchet { (ri + rj) * inv_dist } else { 1.0 };
+                    let v12 = if ratchet {
+                        alpha * (vj - vi) - wj.cross(&(rj * n)) - wi.cross(&(ri * n))
+                    } else {
+                        let cpt = xi + (ri - 0.5 * un) * n;
+                        (vj + wj.cross(&(cpt - xj))) - (vi + wi.cross(&(cpt - xi)))
+                    };
+                    let kn = 2.0 * e * ri * rj / (ri + rj);
+                    let kin = ContactKinematics {
+                        normal: n,
+                        overlap_m: un,
+                        shear_increment_m: (v12 - n.dot(&v12) * n) * dt,
+                        frame_rotation: n_prev.cross(&n),
+                        twist_rotation: (0.5 * dt * n.dot(&(wi + wj))) * n,
+                        normal_stiffness_n_m: kn,
+                        shear_stiffness_n_m: ratio * kn,
+                        friction_coefficient: mu,
+                    };
+                    let r: LawOutput = law.evaluate(&kin, s);
+                    out[k] = ContactOutput {
+                        force_n: r.force_n.into(),
+                        overlap_m: un,
+                        normal_cross_force_n: n.cross(&r.force_n).into(),
+                    };
+                    ev[k] = r.event as u8;
+                    if r.event != ContactEvent::None {
+                        evf[k] = [r.event_normal_force_n, r.event_shear_force_n];
+                        acc.events += 1;
+                    }
+                    if moments {
+                        // Incremental Yade moment law on intact bonds: rotate the stored
+                        // moment with the contact frame, then M ← M − kr Δθ_b − ktw Δθ_tw.
+                        let ks = ratio * kn;
+                        let kr = akr * ri * rj * ks;
+                        let ktw = aktw * ri * rj * ks;
+                        let mut m = v3(mom[k]);
+                        let split = |m: &V3| {
+                            let tw = n.dot(m) * n;
+                            (*m - tw, tw)
+                        };
+                        if s.flags & FLAG_BONDED != 0 {
+                            m -= m.cross(&kin.frame_rotation);
+                            m -= m.cross(&kin.twist_rotation);
+                            let dth = (wj - wi) * dt;
+                            let (db, dtw) = split(&dth);
+                            m -= kr * db + ktw * dtw;
+                            let (mb, mt) = split(&m);
+                            if kr > 0.0 {
+                                acc.elastic_j += 0.5 * mb.norm_squared() / kr;
+                            }
+                            if ktw > 0.0 {
+                                acc.elastic_j += 0.5 * mt.norm_squared() / ktw;
+                            }
+                            mom[k] = m.into();
+                        } else if mom[k] != [0.0; 3] {
+                            let (mb, mt) = split(&m);
+                            if kr > 0.0 {
+                                acc.released_j += 0.5 * mb.norm_squared() / kr;
+                            }
+                            if ktw > 0.0 {
+                                acc.released_j += 0.5 * mt.norm_squared() / ktw;
+                            }
+                            mom[k] = [0.0; 3];
+                        }
+                    }
+                    acc.elastic_j += r.elastic_j;
+                    acc.friction_j += r.friction_dissipated_j;
+                    acc.released_j += r.released_j;
+                }
+                *stat = acc;
+            };
+            let walls = &state.walls;
+            let probe = state.probe.as_ref();
+            let (mu_w, mu_p) = (p.wall_friction_coefficient, p.probe_friction_coefficient);
+            let cb = &mut state.boundary_contacts;
+            let (q1, q2) = (&cb.body1, &cb.body2);
+            let boundary_chunk = |(ch, (((st, out), ev), stat)): BoundaryChunk<'_>| {
+                let base = ch * CONTACT_CHUNK;
+                let mut acc = ChunkStats::default();
+                for k in 0..st.len() {
+                    let s_idx = q1[base + k] as usize;
+                    let x = sp.position_m[s_idx];
+                    let r = sp.radius_m[s_idx];
+                    if zone_on && asleep[sp.clump[s_idx] as usize] {
+                        if let BoundaryBody::Wall(w) = BoundaryBody::from_code(q2[base + k]) {
+                            if walls
+                                .get(w as usize)
+                                .is_some_and(|wall| wall.velocity_m_s == V3::zeros())
+                            {
+                                acc.elastic_j += frozen_elastic(&st[k], &out[k], e * r);
+                                ev[k] = 0;
+                                continue;
+                            }
+                        }
+                    }
+                    // A body removed by the caller since the last rebuild: no force.
+                    let geom = match BoundaryBody::from_code(q2[base + k]) {
+                        BoundaryBody::Wall(w) => walls.get(w as usize).map(|wall| {
+                            (
+                                wall.signed_distance(&x),
+                                wall.normal,
+                                wall.velocity_m_s,
+                                mu_w,
+                            )
+                        }),
+                        BoundaryBody::Probe => probe.map(|pr| {
+                            let q = pr.surface_point(&img.near(&x, &pr.tip_position_m));
+                            (q.signed_distance_m, q.normal, pr.velocity_m_s, mu_p)
+                        }),
+                    };
+                    let Some((sd, n, vb, mu_b)) = geom else {
+                        st[k] = ContactState::default();
+                        out[k] = ContactOutput::default();
+                        ev[k] = 0;
+                        continue;
+                    };
+                    let s = &mut st[k];
+                    let active = s.flags & FLAG_ACTIVE != 0;
+                    let un = r - sd;
+                    if !active && un <= 0.0 {
+                        out[k] = ContactOutput::default();
+                        ev[k] = 0;
+                        continue;
+                    }
+                    let n_prev = if active { v3(s.normal) } else { n };
+                    if !active {
+                        *s = ContactState::default();
+                    }
+                    let ws = w_clump[sp.clump[s_idx] as usize];
+                    let arm = -(r - 0.5 * un) * n;
+                    let v12 = sp.velocity_m_s[s_idx] + ws.cross(&arm) - vb;
+                    let kn = e * r;
+                    let kin = ContactKinematics {
+                        normal: n,
+                        overlap_m: un,
+                        shear_increment_m: (v12 - n.dot(&v12) * n) * dt,
+                        frame_rotation: n_prev.cross(&n),
+                        twist_rotation: (0.5 * dt * n.dot(&ws)) * n,
+                        normal_stiffness_n_m: kn,
+                        shear_stiffness_n_m: ratio * kn,
+                        friction_coefficient: mu_b,
+                    };
+                    let res = law.evaluate(&kin, s);
+                    out[k] = ContactOutput {
+                        force_n: res.force_n.into(),
+                        overlap_m: un,
+                        normal_cross_force_n: n.cross(&res.force_n).into(),
+                    };
+                    ev[k] = res.event as u8;
+                    acc.elastic_j += res.elastic_j;
+                    acc.friction_j += res.friction_dissipated_j;
+                    acc.released_j += res.released_j;
+                }
+                *stat = acc;
+            };
+            let sc = &mut self.pair_scratch;
+            let pairs = cp
+                .state
+                .par_chunks_mut(CONTACT_CHUNK)
+                .zip(cp.output.par_chunks_mut(CONTACT_CHUNK))
+                .zip(cp.moment_n_m.par_chunks_mut(CONTACT_CHUNK))
+                .zip(sc.event.par_chunks_mut(CONTACT_CHUNK))
+                .zip(sc.event_forces.par_chunks_mut(CONTACT_CHUNK))
+                .zip(sc.stats.par_iter_mut())
+                .enumerate()
+                .map(Either::Left);
+            let sb = &mut self.bnd_scratch;
+            let boundary = cb
+                .state
+                .par_chunks_mut(CONTACT_CHUNK)
+                .zip(cb.output.par_chunks_mut(CONTACT_CHUNK))
+                .zip(sb.event.par_chunks_mut(CONTACT_CHUNK))
+                .zip(sb.stats.par_iter_mut())
+                .enumerate()
+                .map(Either::Right);
+            let all = pairs.chain(boundary);
+            let min_len = min_chunks_per_task(all.len());
+            all.with_min_len(min_len).for_each(|item| match item {
+                Either::Left(x) => pair_chunk(x),
+                Either::Right(x) => boundary_chunk(x),
+            });
+        }
+    }
+}
