@@ -9,6 +9,12 @@ use crate::error::DemError;
 use crate::geometry::{Probe, Wall};
 use crate::periodic::{Imager, PeriodicCell};
 
+/// Version of the checkpoint file layout written by [`State::save_checkpoint`]. Version 1 was
+/// the bare `State` JSON (still read); version 2 wraps it with this number. Bump when a field of
+/// the serialised `State` changes meaning or layout, and say in [`State::load_checkpoint`] how
+/// the older version is read or why it is refused.
+pub const CHECKPOINT_FORMAT_VERSION: u32 = 2;
+
 /// 3-vector of f64 used throughout.
 pub type V3 = Vector3<f64>;
 
@@ -787,13 +793,23 @@ impl State {
         serde_json::from_str(s).map_err(|e| DemError::Checkpoint(e.to_string()))
     }
 
-    /// Write a checkpoint file (JSON, written to a temporary file then renamed).
+    /// Write a checkpoint file: JSON `{"checkpoint_format_version": N, "state": …}` (see
+    /// [`CHECKPOINT_FORMAT_VERSION`]), written to a temporary file then renamed.
     pub fn save_checkpoint(&self, path: &std::path::Path) -> Result<(), DemError> {
+        #[derive(Serialize)]
+        struct Versioned<'a> {
+            checkpoint_format_version: u32,
+            state: &'a State,
+        }
         let tmp = path.with_extension("tmp");
         let f = std::fs::File::create(&tmp)
             .map_err(|e| DemError::Checkpoint(format!("{}: {e}", tmp.display())))?;
         let mut w = std::io::BufWriter::new(f);
-        serde_json::to_writer(&mut w, self)
+        let file = Versioned {
+            checkpoint_format_version: CHECKPOINT_FORMAT_VERSION,
+            state: self,
+        };
+        serde_json::to_writer(&mut w, &file)
             .map_err(|e| DemError::Checkpoint(format!("{}: {e}", tmp.display())))?;
         use std::io::Write;
         w.flush()
@@ -803,12 +819,43 @@ impl State {
             .map_err(|e| DemError::Checkpoint(format!("{}: {e}", path.display())))
     }
 
-    /// Read a checkpoint written by [`State::save_checkpoint`].
+    /// Read a checkpoint written by [`State::save_checkpoint`]: the current format, or format 1
+    /// (a bare `State` object, written before the format carried a version). Any other version
+    /// is refused with a message naming the file and both versions.
     pub fn load_checkpoint(path: &std::path::Path) -> Result<Self, DemError> {
-        let f = std::fs::File::open(path)
+        #[derive(Deserialize)]
+        struct Versioned {
+            checkpoint_format_version: u32,
+            state: State,
+        }
+        let text = std::fs::read_to_string(path)
             .map_err(|e| DemError::Checkpoint(format!("{}: {e}", path.display())))?;
-        serde_json::from_reader(std::io::BufReader::new(f))
-            .map_err(|e| DemError::Checkpoint(format!("{}: {e}", path.display())))
+        let err = |e: serde_json::Error| DemError::Checkpoint(format!("{}: {e}", path.display()));
+        let head: String = text
+            .chars()
+            .filter(|c| !c.is_whitespace())
+            .take(40)
+            .collect();
+        if !head.starts_with("{\"checkpoint_format_version\":") {
+            // Format 1: the state itself.
+            return serde_json::from_str(&text).map_err(err);
+        }
+        // Read the version alone first, so that a future layout is refused by its number.
+        #[derive(Deserialize)]
+        struct VersionOnly {
+            checkpoint_format_version: u32,
+        }
+        let v: VersionOnly = serde_json::from_str(&text).map_err(err)?;
+        if v.checkpoint_format_version != CHECKPOINT_FORMAT_VERSION {
+            return Err(DemError::Checkpoint(format!(
+                "{}: checkpoint format version {} is not readable by this snowpen-dem (it reads versions 1 and {CHECKPOINT_FORMAT_VERSION}); rerun without the checkpoint (delete it) or use the snowpen version that wrote it",
+                path.display(),
+                v.checkpoint_format_version
+            )));
+        }
+        let f: Versioned = serde_json::from_str(&text).map_err(err)?;
+        debug_assert_eq!(f.checkpoint_format_version, CHECKPOINT_FORMAT_VERSION);
+        Ok(f.state)
     }
 
     /// Total mass of the dynamic clumps [kg].

@@ -169,6 +169,79 @@ fn bed_params() -> DemParams {
     DemParams::default()
 }
 
+/// Same bits with 1, 2 and 3 threads on a bed large enough that every parallel loop is split:
+/// ≥ 4 chunks of clumps in the body pass, ≥ 4 chunks of contacts, ≥ 4 chunks of spheres in the
+/// candidate search; the probe breaks bonds during the run. Run with the active zone off and on
+/// (zone radius small enough that far clumps fall asleep).
+#[test]
+fn same_bits_with_one_two_and_three_threads_on_a_bed_split_into_many_chunks() {
+    let spec = BedSpec {
+        sites: [32, 32, 16],
+        ..BedSpec::default()
+    };
+    let a_site = 2.0 * spec.radius_m * spec.spacing_fraction;
+    for zone in [false, true] {
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let (mut st, _) = bonded_bed(&spec).unwrap();
+                if let Some(p) = st.probe.as_mut() {
+                    // Above a top sphere, already pressing into it: bonds break within the run.
+                    p.tip_position_m.x -= 0.5 * a_site;
+                    p.tip_position_m.y -= 0.5 * a_site;
+                    p.tip_position_m.z -= 0.3 * spec.radius_m;
+                    p.velocity_m_s.z = -10.0;
+                }
+                let p = DemParams {
+                    active_zone: zone,
+                    active_zone_radius_m: Some(4.0 * spec.radius_m),
+                    sleep_force_n: Some(1e-6),
+                    sleep_steps: 10,
+                    gravity_m_s2: if zone { [0.0; 3] } else { [0.0, 0.0, -9.81] },
+                    ..DemParams::default()
+                }
+                .check()
+                .unwrap();
+                let mut s = Solver::new(&p);
+                s.run(&mut st, 60).unwrap();
+                st
+            })
+        };
+        let one = run(1);
+        assert!(
+            one.clumps.len() >= 4 * snowpen_dem::BODY_CHUNK,
+            "{} clumps",
+            one.clumps.len()
+        );
+        assert!(
+            one.contacts.len() >= 4 * snowpen_dem::CONTACT_CHUNK,
+            "{} contacts",
+            one.contacts.len()
+        );
+        assert!(one.spheres.len() >= 4 * 1024);
+        assert!(
+            !one.bond_breaks.is_empty(),
+            "zone {zone}: no bond broke; probe force {:?}, active contacts {}",
+            one.probe.as_ref().map(|p| p.force_n),
+            one.boundary_contacts.active_count()
+        );
+        if zone {
+            assert!(one.sleep.sleep_events > 0, "nobody fell asleep");
+        }
+        let reference = one.to_json().unwrap();
+        for threads in [2, 3] {
+            let other = run(threads);
+            assert!(
+                other.to_json().unwrap() == reference,
+                "zone {zone}: {threads} threads differ from 1"
+            );
+        }
+    }
+}
+
 #[test]
 fn same_bits_with_one_and_two_threads() {
     let run = |threads: usize| {
@@ -382,4 +455,50 @@ proptest! {
         let want = brute_force_pairs(&pos, &radius, &clump, skin);
         prop_assert_eq!(got, want);
     }
+}
+
+/// Checkpoint files carry their format version: the current one round-trips bit for bit, a
+/// version-1 file (the bare state, written before versions existed) still loads, and an
+/// unknown version is refused with a message naming the file and both versions.
+#[test]
+fn checkpoint_format_is_versioned_and_old_files_load() {
+    let mut st = small_bed();
+    let mut s = Solver::new(&bed_params().check().unwrap());
+    s.run(&mut st, 20).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let current = dir.path().join("current.json");
+    st.save_checkpoint(&current).unwrap();
+    let text = std::fs::read_to_string(&current).unwrap();
+    assert!(text.starts_with(&format!(
+        "{{\"checkpoint_format_version\":{}",
+        snowpen_dem::CHECKPOINT_FORMAT_VERSION
+    )));
+    assert!(State::load_checkpoint(&current).unwrap() == st);
+    let legacy = dir.path().join("legacy.json");
+    std::fs::write(&legacy, st.to_json().unwrap()).unwrap();
+    assert!(State::load_checkpoint(&legacy).unwrap() == st);
+    let future = dir.path().join("future.json");
+    std::fs::write(
+        &future,
+        text.replacen(
+            &format!(
+                "\"checkpoint_format_version\":{}",
+                snowpen_dem::CHECKPOINT_FORMAT_VERSION
+            ),
+            "\"checkpoint_format_version\":99",
+            1,
+        ),
+    )
+    .unwrap();
+    let msg = State::load_checkpoint(&future).unwrap_err().to_string();
+    assert!(
+        msg.contains("future.json")
+            && msg.contains("version 99")
+            && msg.contains("reads versions 1 and 2"),
+        "{msg}"
+    );
+    let truncated = dir.path().join("truncated.json");
+    std::fs::write(&truncated, &text[..text.len() / 2]).unwrap();
+    let msg = State::load_checkpoint(&truncated).unwrap_err().to_string();
+    assert!(msg.contains("truncated.json"), "{msg}");
 }

@@ -20,9 +20,9 @@ use crate::state::{
 
 /// Contacts per parallel work item (fixed: reductions are summed chunk by chunk in order, so
 /// results do not depend on the number of threads).
-const CONTACT_CHUNK: usize = 2048;
+pub const CONTACT_CHUNK: usize = 2048;
 /// Spheres or clumps per parallel work item.
-const BODY_CHUNK: usize = 1024;
+pub const BODY_CHUNK: usize = 1024;
 /// Flag of a load entry on the body-2 side of its pair contact (the contact index fits in the
 /// lower 31 bits: a list has fewer than 2³¹ contacts).
 const SECOND_BODY: u32 = 1 << 31;
