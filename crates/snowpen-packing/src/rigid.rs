@@ -314,7 +314,10 @@ mod tests {
                 .collect();
             let c = clump_from_spheres(3, &spheres);
             // Brute force on the same grid.
-            let r_min = spheres.iter().map(|s| s.radius_m).fold(f64::INFINITY, f64::min);
+            let r_min = spheres
+                .iter()
+                .map(|s| s.radius_m)
+                .fold(f64::INFINITY, f64::min);
             let mut lo = [f64::INFINITY; 3];
             let mut hi = [f64::NEG_INFINITY; 3];
             for s in &spheres {
