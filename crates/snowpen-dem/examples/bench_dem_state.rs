@@ -37,8 +37,7 @@ fn main() {
     };
     let steps: u64 = args.get(2).and_then(|x| x.parse().ok()).unwrap_or(2000);
     let repeats: usize = args.get(3).and_then(|x| x.parse().ok()).unwrap_or(1);
-    let text = std::fs::read_to_string(path).expect("read state");
-    let base = State::from_json(&text).expect("parse state");
+    let base = State::load_checkpoint(std::path::Path::new(path)).expect("read the state");
     let params = DemParams {
         time_step_s: Some(base.time_step_s),
         ..DemParams::default()
