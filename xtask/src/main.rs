@@ -6,7 +6,7 @@
 //! - `cargo xtask bench <topic> [args…]`: run `examples/bench_<topic>.rs` of the owning crate.
 //! - `cargo xtask fixtures`: regenerate the committed fixtures in `fixtures/`.
 //! - `cargo xtask study [args…]`: the speed-against-error study (`docs/speed-vs-error.md`),
-//!   an example of the driver crate.
+//!   an example of `snowpen-lab`.
 use std::process::{Command, ExitCode};
 
 /// Benchmark topics and the crate whose `examples/bench_<topic>.rs` implements each.
@@ -69,7 +69,7 @@ fn main() -> ExitCode {
             }
         }
         Some("fixtures") => cargo_run("snowpen-synth", "make_fixtures", &args[1..]),
-        Some("study") => cargo_run("snowpen", "study", &args[1..]),
+        Some("study") => cargo_run("snowpen-lab", "study", &args[1..]),
         _ => usage(),
     }
 }

@@ -31,8 +31,6 @@
 #![allow(clippy::too_many_arguments)]
 
 pub mod assemble;
-#[cfg(test)]
-mod experiments;
 pub mod forcelog;
 pub mod params;
 pub mod run;

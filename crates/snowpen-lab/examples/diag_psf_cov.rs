@@ -2,7 +2,7 @@
 //! lags (a Porod-law fit), against the library's re-blur estimate and the generator's PSF.
 //!
 //! ```text
-//! cargo run --release -p snowpen-segment --example diag_psf_cov -- [--size 96] [--snr 2,4,8] [--presets rg,df,fc] [--psf 0.6,1,1.5] [--max-lag 4]
+//! cargo run --release -p snowpen-lab --example diag_psf_cov -- [--size 96] [--snr 2,4,8] [--presets rg,df,fc] [--psf 0.6,1,1.5] [--max-lag 4]
 //! ```
 //! For a piecewise-constant image with smooth interfaces the autocovariance is linear at small
 //! lags (Debye/Porod: `C_L(r) ≈ C₀ − (S_v Δ²/4)|r|` per interface, its quadratic term vanishing).
@@ -19,8 +19,7 @@ use snowpen_core::NoProgress;
 use snowpen_segment::{data_term, SegmentParams};
 use snowpen_synth::{generate, SynthParams};
 
-mod common;
-use common::{arg, numbers, preset_named};
+use snowpen_lab::segment::{arg, numbers, preset_named};
 
 /// Abramowitz–Stegun 7.1.26 erf (|error| < 1.5e-7).
 fn erf(x: f64) -> f64 {

@@ -1,7 +1,7 @@
 //! Experiment: joint TV deconvolution model against the v2 pipeline (synthetic samples).
 //!
 //! ```text
-//! cargo run --release -p snowpen-segment --example diag_joint -- [--size 128] [--snr 4] \
+//! cargo run --release -p snowpen-lab --example diag_joint -- [--size 128] [--snr 4] \
 //!     [--presets rg,df,fc] [--rmin 0.25,0.5] [--iters 200] [--mm 2] [--oracle]
 //! ```
 //! `--oracle` replaces the estimated PSF, grey levels and v2 bubble phase by the generator's
@@ -32,8 +32,7 @@ use snowpen_segment::filter::{gaussian_filter, gaussian_filter_in_place};
 use snowpen_segment::{minimise_binary_tv, TvOptions};
 use snowpen_synth::SynthParams;
 
-mod common;
-use common::{accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, preset_named};
+use snowpen_lab::segment::{accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, preset_named};
 
 /// Forward differences along the 13 Crofton directions: `(D u)_e,p = u_q − u_p`, q = p + e
 /// (0 when q is outside).

@@ -1,6 +1,6 @@
 //! Diagnostic used to choose the defaults: constriction ratios of true bonds and of plain
 //! watershed boundaries (true vs false) on a synthetic sample.
-//! `cargo run --release -p snowpen-grains --example diag_grains -- SIZE PRESET H`
+//! `cargo run --release -p snowpen-lab --example diag_grains -- SIZE PRESET H`
 use std::collections::HashMap;
 
 use snowpen_core::NoProgress;

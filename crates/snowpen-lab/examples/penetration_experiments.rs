@@ -1,7 +1,8 @@
 //! Experiments on synthetic rounded grains (RG): a baseline penetration and the parameter
-//! trends of the reference study (cohesion, friction, displacement range). Not part of CI:
-//! run them with
-//! `cargo test -p snowpen --lib scene::experiments -- --ignored --nocapture --test-threads 1`.
+//! trends of the reference study (cohesion, friction, displacement range). Run one with
+//! `cargo run --release -p snowpen-lab --example penetration_experiments -- NAME` (NAME:
+//! `rg_baseline_and_trends`, `rg_control_without_probe_contact`, `rg_single_run`,
+//! `rg_displacement_field`, `rg_trends_field`; several names run in turn).
 //!
 //! Environment: `SNOWPEN_EXP_OUT` (output directory, default `/tmp/snowpen-exp`),
 //! `SNOWPEN_EXP_VOX` (grid edge in voxels, default 80), `SNOWPEN_EXP_DEPTH_MM` (push depth,
@@ -10,7 +11,8 @@
 //! and trend experiments (`rg_displacement_field`, `rg_trends_field`) have gravity, E = 1e9 Pa and
 //! their own knobs (see their docs). Results: docs/penetration.md.
 
-use super::*;
+use snowpen::scene::run::files;
+use snowpen::scene::{assemble, run_penetration, PenetrationSummary, SceneParams};
 use snowpen_core::{NoProgress, Packing};
 use snowpen_post::plot::{Chart, Figure, Series, PALETTE};
 use std::path::PathBuf;
@@ -109,7 +111,7 @@ fn overlay(title: &str, runs: &[(String, PathBuf)], stem: &std::path::Path) {
         ..Default::default()
     };
     for (k, (label, dir)) in runs.iter().enumerate() {
-        let p = snowpen_post::Profile::from_csv(&dir.join(run::files::FORCE_BINNED)).unwrap();
+        let p = snowpen_post::Profile::from_csv(&dir.join(files::FORCE_BINNED)).unwrap();
         let ma = snowpen_post::signal::moving_average(&p.force_n, 30);
         chart.series.push(Series::line(
             label,
@@ -120,8 +122,6 @@ fn overlay(title: &str, runs: &[(String, PathBuf)], stem: &std::path::Path) {
     Figure::single(chart).render(stem).unwrap();
 }
 
-#[test]
-#[ignore = "experiment (minutes): cargo test -p snowpen --lib scene::experiments -- --ignored"]
 fn rg_baseline_and_trends() {
     let n = env_f64("SNOWPEN_EXP_VOX", 80.0) as usize;
     let t0 = std::time::Instant::now();
@@ -170,7 +170,7 @@ fn rg_baseline_and_trends() {
         .check()
         .unwrap();
         let s = if mu == 0.2 {
-            serde_json::from_str(&std::fs::read_to_string(dir.join(run::files::SUMMARY)).unwrap())
+            serde_json::from_str(&std::fs::read_to_string(dir.join(files::SUMMARY)).unwrap())
                 .unwrap()
         } else {
             run_penetration(&packing, &p, &dir, &NoProgress).unwrap()
@@ -198,7 +198,7 @@ fn rg_baseline_and_trends() {
     if pnt.exists() {
         let measured = snowpen_post::Profile::from_pnt(&pnt).unwrap();
         let sim =
-            snowpen_post::Profile::from_csv(&cohesion_runs[1].1.join(run::files::FORCE_BINNED))
+            snowpen_post::Profile::from_csv(&cohesion_runs[1].1.join(files::FORCE_BINNED))
                 .unwrap();
         snowpen_post::sim::plot_superposition(
             &sim,
@@ -214,8 +214,6 @@ fn rg_baseline_and_trends() {
 /// Control run: the same RG scene without contact with the probe (it stays 1 mm above the
 /// top). Any bond breaking or grain motion here comes from the initial state (overlaps of
 /// non-bonded sphere pairs), not from the penetration.
-#[test]
-#[ignore = "experiment: cargo test -p snowpen --lib scene::experiments -- --ignored"]
 fn rg_control_without_probe_contact() {
     let n = env_f64("SNOWPEN_EXP_VOX", 80.0) as usize;
     let steps = env_f64("SNOWPEN_EXP_STEPS", 50_000.0) as u64;
@@ -267,8 +265,6 @@ fn rg_control_without_probe_contact() {
 }
 
 /// One baseline run (σ = 1 MPa, μ = 0.2) for the displacement field and the figures.
-#[test]
-#[ignore = "experiment: cargo test -p snowpen --lib scene::experiments -- --ignored"]
 fn rg_single_run() {
     let n = env_f64("SNOWPEN_EXP_VOX", 80.0) as usize;
     let packing = rg_packing(n, 7);
@@ -326,8 +322,6 @@ fn median(v: Vec<f64>) -> f64 {
 /// `SNOWPEN_EXP_PERIODIC` (1 = lateral periodic boundaries instead of side walls),
 /// `SNOWPEN_EXP_ANCHOR_BOTTOM_MM` / `SNOWPEN_EXP_ANCHOR_SIDE_MM` (anchored boundary layers,
 /// default 0).
-#[test]
-#[ignore = "experiment (many minutes): cargo test -p snowpen --lib scene::experiments::rg_displacement_field -- --ignored --nocapture"]
 fn rg_displacement_field() {
     let nxy = env_f64("SNOWPEN_EXP_NXY", 150.0) as usize;
     let nz = env_f64("SNOWPEN_EXP_NZ", 75.0) as usize;
@@ -378,7 +372,7 @@ fn rg_displacement_field() {
     let control = snowpen_post::sim::radial_displacements(&x0, &x_control, axis);
 
     // Probe run displacements, from its CSV (same clump order as the assembled scene).
-    let text = std::fs::read_to_string(dir.join(run::files::DISPLACEMENT)).unwrap();
+    let text = std::fs::read_to_string(dir.join(files::DISPLACEMENT)).unwrap();
     let probe: Vec<(f64, f64, f64, f64)> = text
         .lines()
         .skip(1)
@@ -511,8 +505,6 @@ fn rg_displacement_field() {
 /// σ = 1e5, 1e6, 1e7 Pa at μ = 0.2 and μ = 0.1, 0.4, 0.8 at σ = 1 MPa. `SNOWPEN_EXP_SEED`
 /// (default 7) picks the synthetic sample, `SNOWPEN_EXP_SERIES` = `friction` / `cohesion` runs
 /// one series only.
-#[test]
-#[ignore = "experiment (tens of minutes): cargo test -p snowpen --lib scene::experiments::rg_trends_field -- --ignored --nocapture"]
 fn rg_trends_field() {
     let nxy = env_f64("SNOWPEN_EXP_NXY", 150.0) as usize;
     let nz = env_f64("SNOWPEN_EXP_NZ", 75.0) as usize;
@@ -573,4 +565,34 @@ fn rg_trends_field() {
         &strip(friction_runs),
         &out.join("penetration_sweep_friction"),
     );
+}
+
+/// The experiments by name.
+const EXPERIMENTS: &[(&str, fn())] = &[
+    ("rg_baseline_and_trends", rg_baseline_and_trends),
+    (
+        "rg_control_without_probe_contact",
+        rg_control_without_probe_contact,
+    ),
+    ("rg_single_run", rg_single_run),
+    ("rg_displacement_field", rg_displacement_field),
+    ("rg_trends_field", rg_trends_field),
+];
+
+fn main() {
+    let names: Vec<String> = std::env::args().skip(1).collect();
+    let known = || EXPERIMENTS.iter().map(|e| e.0).collect::<Vec<_>>().join(", ");
+    if names.is_empty() {
+        eprintln!("usage: penetration_experiments NAME… ({})", known());
+        std::process::exit(2);
+    }
+    for name in &names {
+        match EXPERIMENTS.iter().find(|e| e.0 == name) {
+            Some((_, run)) => run(),
+            None => {
+                eprintln!("unknown experiment {name} (known: {})", known());
+                std::process::exit(2);
+            }
+        }
+    }
 }

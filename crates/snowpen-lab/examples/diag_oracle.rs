@@ -2,7 +2,7 @@
 //! threshold classify the voxels? The filter is fitted to the ground truth (an oracle).
 //!
 //! ```text
-//! cargo run --release -p snowpen-segment --example diag_oracle -- [--size 128] [--snr 4] [--presets rg,df,fc] [--radius 2,3]
+//! cargo run --release -p snowpen-lab --example diag_oracle -- [--size 128] [--snr 4] [--presets rg,df,fc] [--radius 2,3]
 //! ```
 //! For each preset a *training* sample (seed 2) gives the least-squares linear predictor of the
 //! true ice indicator from the raw grey values of the (2r+1)³ cube around a voxel (plus a
@@ -20,8 +20,7 @@ use nalgebra::{DMatrix, DVector};
 use ndarray::Array3;
 use snowpen_core::Phase;
 
-mod common;
-use common::{arg, each_default_segmentation, numbers, preset_named, sample};
+use snowpen_lab::segment::{arg, each_default_segmentation, numbers, preset_named, sample};
 
 /// Voxels (k, j, i) at least `r` from the border and more than 3 voxels from a true bubble.
 fn eligible(truth: &Array3<u8>, r: usize) -> Array3<bool> {

@@ -1,7 +1,7 @@
 //! Diagnosis of the misclassified voxels on synthetic samples (where the errors are).
 //!
 //! ```text
-//! cargo run --release -p snowpen-segment --example diag_segment -- [--size 128] [--snr 1000,4] [--presets rg,df,fc]
+//! cargo run --release -p snowpen-lab --example diag_segment -- [--size 128] [--snr 1000,4] [--presets rg,df,fc]
 //! ```
 //! For each sample and method, the misclassified ice/non-ice voxels (% of all voxels) split into
 //! false negatives (true ice labelled non-ice) and false positives, and into disjoint categories,
@@ -19,8 +19,7 @@ use snowpen_core::{NoProgress, Volume};
 use snowpen_segment::{run, SegmentParams};
 use snowpen_synth::{generate, Preset, SynthParams};
 
-mod common;
-use common::{arg, params_from, sample};
+use snowpen_lab::segment::{arg, params_from, sample};
 
 struct Categories {
     near_bubble: Array3<bool>,

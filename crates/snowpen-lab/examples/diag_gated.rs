@@ -2,7 +2,7 @@
 //! data image, gated off where the surface is strongly curved, with its displacement undone.
 //!
 //! ```text
-//! cargo run --release -p snowpen-segment --example diag_gated -- [--size 128] [--snr 4] [--presets rg,df,fc] [--sigma-t 1,1.5] [--kappa0 0.2,0.4] [--strength 1,0.8]
+//! cargo run --release -p snowpen-lab --example diag_gated -- [--size 128] [--snr 4] [--presets rg,df,fc] [--sigma-t 1,1.5] [--kappa0 0.2,0.4] [--strength 1,0.8]
 //! ```
 //! The data image of the default pipeline is rebuilt from public pieces (Van Cittert with the
 //! estimated PSF, the automatic smoothing σ_ds of the default run), then: `u_t = g·(Δu − u_nn)`
@@ -18,8 +18,7 @@ use rayon::prelude::*;
 use snowpen_segment::deblur::van_cittert;
 use snowpen_segment::filter::gaussian_filter_in_place;
 
-mod common;
-use common::{
+use snowpen_lab::segment::{
     accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, numbers,
     segment_preprocessed, tangential_laplacian_at,
 };

@@ -2,7 +2,7 @@
 //! Gaussian data smoothing.
 //!
 //! ```text
-//! cargo run --release -p snowpen-segment --example diag_nlm -- [--size 128] [--snr 4] [--presets rg,df,fc] [--h 0.3,0.5] [--patch 2] [--search 2] [--order before,after]
+//! cargo run --release -p snowpen-lab --example diag_nlm -- [--size 128] [--snr 4] [--presets rg,df,fc] [--h 0.3,0.5] [--patch 2] [--search 2] [--order before,after]
 //! ```
 //! NL-means (Buades, Coll & Morel 2005): every voxel becomes the weighted mean of the voxels of
 //! its search cube (half-width `--search`), weighted by `exp(−max(d² − 2σ², 0)/h²)` with d² the
@@ -18,8 +18,7 @@ use ndarray::{Array3, Axis, Zip};
 use rayon::prelude::*;
 use snowpen_segment::deblur::{noise_gain, van_cittert};
 
-mod common;
-use common::{
+use snowpen_lab::segment::{
     accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, numbers,
     segment_preprocessed,
 };

@@ -218,7 +218,7 @@ fn run_case(s: &Sample, case: &Case, depth_m: f64) -> Outcome {
         snapshot_count: 0,
         checkpoint_interval_s: 0.0,
         // The energy watchdog fires on round-off at the start of unsettled synthetic scenes
-        // (see scene/experiments.rs); runs are checked by their outputs instead.
+        // (see snowpen-lab examples/penetration_experiments.rs); runs are checked by their outputs instead.
         watchdog_interval_steps: 0,
         young_modulus_pa: env_f64("STUDY_E_PA", 1e8),
         active_zone: k.active_zone,
@@ -581,7 +581,7 @@ fn main() {
         })
         .unwrap_or_default();
     println!("Sample: synthetic RG (snowpen_synth::synth64_params, seed 2026) at {n_vox}³ × 10 µm, ground-truth labels and bonds; push {:.0} µm.", depth_m * 1e6);
-    println!("Machine: {cpu}, {} logical CPUs (shared); date {date}; command `cargo xtask study` (= cargo run --release -p snowpen --example study).\n", std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0));
+    println!("Machine: {cpu}, {} logical CPUs (shared); date {date}; command `cargo xtask study` (= cargo run --release -p snowpen-lab --example study).\n", std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0));
     println!("Shot-noise windows: {SHOT_WINDOW_MM} mm, 50 % overlap, full windows only (reference: {} windows).\n", reference.windows);
     print!("{table}");
 }

@@ -2,7 +2,7 @@
 //! curvature-compensated area prior, move the default segmentation towards the truth?
 //!
 //! ```text
-//! cargo run --release -p snowpen-segment --example diag_icm -- [--size 128] [--snr 4] [--presets rg,df,fc] [--beta 0.1,0.3] [--sweeps 4] [--kappa-sigma 2]
+//! cargo run --release -p snowpen-lab --example diag_icm -- [--size 128] [--snr 4] [--presets rg,df,fc] [--beta 0.1,0.3] [--sweeps 4] [--kappa-sigma 2]
 //! ```
 //! Energy over the binary ice labels x (bubble voxels of the default result fixed):
 //! `J(x) = ½‖K(a + Δx + (μ_b − a)B) − f‖²/σ_n² + β·(Crofton area(x) − Σ_p κ_p x_p)`, with K the
@@ -17,8 +17,7 @@ use ndarray::{Array3, Zip};
 use snowpen_core::voxel::CROFTON_26;
 use snowpen_segment::filter::{gaussian_filter_in_place, kernel};
 
-mod common;
-use common::{
+use snowpen_lab::segment::{
     accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, numbers,
     tangential_laplacian_at,
 };

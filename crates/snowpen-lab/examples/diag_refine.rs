@@ -2,7 +2,7 @@
 //! Gauss–Newton fit of a smooth displacement field to the *blurred* image.
 //!
 //! ```text
-//! cargo run --release -p snowpen-segment --example diag_refine -- [--size 128] [--snr 4] [--presets rg,df,fc] [--rho 1.0,1.5] [--rho0 1.0] [--iters 3]
+//! cargo run --release -p snowpen-lab --example diag_refine -- [--size 128] [--snr 4] [--presets rg,df,fc] [--rho 1.0,1.5] [--rho0 1.0] [--iters 3]
 //! ```
 //! Start: the default pipeline's ice mask x₀ → signed distance φ (voxels, positive in ice, ±½ on
 //! the voxels next to the surface), smoothed by a Gaussian `rho0` (removes the noise wiggles of
@@ -18,8 +18,7 @@ use ndarray::{Array3, Zip};
 use snowpen_core::voxel::{edt, Outside};
 use snowpen_segment::filter::gaussian_filter_in_place;
 
-mod common;
-use common::{accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, numbers};
+use snowpen_lab::segment::{accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, numbers};
 
 fn smooth_step(phi: f32) -> f32 {
     if phi <= -1.0 {
