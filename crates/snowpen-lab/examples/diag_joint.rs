@@ -32,7 +32,9 @@ use snowpen_segment::filter::{gaussian_filter, gaussian_filter_in_place};
 use snowpen_segment::{minimise_binary_tv, TvOptions};
 use snowpen_synth::SynthParams;
 
-use snowpen_lab::segment::{accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, preset_named};
+use snowpen_lab::segment::{
+    accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, preset_named,
+};
 
 /// Forward differences along the 13 Crofton directions: `(D u)_e,p = u_q − u_p`, q = p + e
 /// (0 when q is outside).

@@ -18,7 +18,9 @@ use ndarray::{Array3, Zip};
 use snowpen_core::voxel::{edt, Outside};
 use snowpen_segment::filter::gaussian_filter_in_place;
 
-use snowpen_lab::segment::{accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, numbers};
+use snowpen_lab::segment::{
+    accuracy_row, arg, cpu_seconds, each_default_segmentation, levels, numbers,
+};
 
 fn smooth_step(phi: f32) -> f32 {
     if phi <= -1.0 {

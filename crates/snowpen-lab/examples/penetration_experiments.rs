@@ -198,8 +198,7 @@ fn rg_baseline_and_trends() {
     if pnt.exists() {
         let measured = snowpen_post::Profile::from_pnt(&pnt).unwrap();
         let sim =
-            snowpen_post::Profile::from_csv(&cohesion_runs[1].1.join(files::FORCE_BINNED))
-                .unwrap();
+            snowpen_post::Profile::from_csv(&cohesion_runs[1].1.join(files::FORCE_BINNED)).unwrap();
         snowpen_post::sim::plot_superposition(
             &sim,
             &measured,
@@ -581,7 +580,13 @@ const EXPERIMENTS: &[(&str, fn())] = &[
 
 fn main() {
     let names: Vec<String> = std::env::args().skip(1).collect();
-    let known = || EXPERIMENTS.iter().map(|e| e.0).collect::<Vec<_>>().join(", ");
+    let known = || {
+        EXPERIMENTS
+            .iter()
+            .map(|e| e.0)
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
     if names.is_empty() {
         eprintln!("usage: penetration_experiments NAME… ({})", known());
         std::process::exit(2);
