@@ -1,17 +1,17 @@
 //! Hard cases of the penetration DEM (issue 8): every case must end stable, or stopped with an
 //! error whose message names the cause — never NaN, never silent garbage.
 //!
-//! Each test assembles a scene with `snowpen::scene::assemble` (or runs the whole
+//! Each test assembles a scene with `snowpen_penetration::assemble` (or runs the whole
 //! `run_penetration`), drives the `snowpen-dem` solver itself so that every step can be checked
 //! (finite positions, velocities, forces and energy budget; kinetic energy bounded by the initial
 //! mechanical energy plus the work put in), and asserts the outcome expected for the case.
-//! Run: `cargo test -p snowpen --test hard_cases` (add `-- --nocapture` for the numbers).
+//! Run: `cargo test -p snowpen-penetration --test hard_cases` (add `-- --nocapture` for the numbers).
 
-use snowpen::scene::forcelog::read_force_log;
-use snowpen::scene::run::files;
-use snowpen::scene::{assemble, run_penetration, Scene, SceneError, SceneParams};
 use snowpen_core::{Clump, NoProgress, Packing, PackingBond, Sphere, ICE_DENSITY_KG_M3};
 use snowpen_dem::{DemError, DemParams, EnergyBudget, Solver, State, ValidDemParams};
+use snowpen_penetration::forcelog::read_force_log;
+use snowpen_penetration::run::files;
+use snowpen_penetration::{assemble, run_penetration, RunControl, Scene, SceneError, SceneParams};
 use std::f64::consts::PI;
 
 // ---------------------------------------------------------------------------------------------
@@ -122,7 +122,10 @@ fn quick_params() -> SceneParams {
         snapshot_count: 2,
         moving_average_samples: 5,
         smp_spacing_mm: 0.002,
-        checkpoint_interval_s: 0.0,
+        run: RunControl {
+            checkpoint_interval_s: 0.0,
+            ..RunControl::default()
+        },
         ..SceneParams::default()
     }
 }

@@ -11,9 +11,9 @@
 //! and trend experiments (`rg_displacement_field`, `rg_trends_field`) have gravity, E = 1e9 Pa and
 //! their own knobs (see their docs). Results: docs/penetration.md.
 
-use snowpen::scene::run::files;
-use snowpen::scene::{assemble, run_penetration, PenetrationSummary, SceneParams};
 use snowpen_core::{NoProgress, Packing};
+use snowpen_penetration::run::files;
+use snowpen_penetration::{assemble, run_penetration, PenetrationSummary, RunControl, SceneParams};
 use snowpen_post::plot::{Chart, Figure, Series, PALETTE};
 use std::path::PathBuf;
 
@@ -79,7 +79,10 @@ fn base_params() -> SceneParams {
         target_depth_m: Some(env_f64("SNOWPEN_EXP_DEPTH_MM", 0.8) * 1e-3),
         snapshot_count: 4,
         moving_average_samples: 30,
-        checkpoint_interval_s: 0.0,
+        run: RunControl {
+            checkpoint_interval_s: 0.0,
+            ..RunControl::default()
+        },
         ..SceneParams::default()
     }
 }

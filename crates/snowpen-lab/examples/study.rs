@@ -8,17 +8,18 @@
 //! `docs/img/study_pareto.{png,svg}` and `docs/img/study_curves.{png,svg}` and prints a Markdown
 //! table with machine, command and date.
 //!
-//! The push loop is the one of `scene::run_penetration` (same scene assembly, same depth and
-//! force definitions, same stop criterion) without its files, plots and checkpoints, so the
-//! runtime measured is the DEM's.
+//! The push is `snowpen_penetration::Push`, the driver of `run_penetration` (same scene
+//! assembly, same depth and force definitions, same stop criterion), observed in memory
+//! without files, plots and checkpoints, so the runtime measured is the DEM's.
 //!
 //! Options (environment): `STUDY_OUT` (output dir, default `docs/img` of the workspace),
 //! `STUDY_ONLY` (comma-separated run labels to run, for iterating), `STUDY_VOX` (grid edge,
 //! default 48), `STUDY_DEPTH_MM` (push depth below the top, default 0.2), `STUDY_E_PA`
 //! (Young's modulus, default 1e8).
 
-use snowpen::scene::{assemble, SceneParams};
 use snowpen_core::{NoProgress, Packing};
+use snowpen_penetration::forcelog::ForceRecord;
+use snowpen_penetration::{assemble, Push, PushObserver, RunControl, SceneError, SceneParams};
 use snowpen_post::plot::{Chart, Figure, Series, PALETTE};
 use snowpen_post::shotnoise::{median, shot_noise, ShotNoiseParams};
 use snowpen_post::signal::{bin_to_spacing, force_stats, moving_average};
@@ -204,6 +205,22 @@ fn correlation_length_mm(f: &[f64], spacing_mm: f64) -> Option<f64> {
     None
 }
 
+/// The force curve of a push, in memory: tip depth [mm] and F_z [N] (the f32 of the force
+/// log) of every push step.
+#[derive(Default)]
+struct Curve {
+    depth_mm: Vec<f64>,
+    fz: Vec<f64>,
+}
+
+impl PushObserver for Curve {
+    fn pushed(&mut self, _push: &Push, record: &ForceRecord) -> Result<(), SceneError> {
+        self.depth_mm.push(record.depth_m * 1e3);
+        self.fz.push(record.force_n[2] as f64);
+        Ok(())
+    }
+}
+
 fn run_case(s: &Sample, case: &Case, depth_m: f64) -> Outcome {
     let k = &case.knobs;
     let cpu0 = cpu_time_s();
@@ -216,7 +233,10 @@ fn run_case(s: &Sample, case: &Case, depth_m: f64) -> Outcome {
         probe_speed_m_per_s: SMP_SPEED_M_S * k.speed_factor,
         target_depth_m: Some(depth_m),
         snapshot_count: 0,
-        checkpoint_interval_s: 0.0,
+        run: RunControl {
+            checkpoint_interval_s: 0.0,
+            ..RunControl::default()
+        },
         // The energy watchdog fires on round-off at the start of unsettled synthetic scenes
         // (see snowpen-lab examples/penetration_experiments.rs); runs are checked by their outputs instead.
         watchdog_interval_steps: 0,
@@ -226,11 +246,8 @@ fn run_case(s: &Sample, case: &Case, depth_m: f64) -> Outcome {
     }
     .check()
     .expect("valid scene parameters");
-    let mut scene = assemble(&p, &params).expect("scene");
-    let mut solver = snowpen_dem::Solver::new(params.dem());
-    let state = &mut scene.state;
-    solver.prepare(state).expect("prepare");
-    let top = scene.top_z_m;
+    let mut push = Push::new(assemble(&p, &params).expect("scene"), &params).expect("prepare");
+    let (state, scene) = (&push.state, &push.scene);
     eprintln!(
         "  {}: packing {:.1} s, {} spheres, dt {:.2e} s, ~{:.0} steps",
         case.label,
@@ -240,22 +257,11 @@ fn run_case(s: &Sample, case: &Case, depth_m: f64) -> Outcome {
         (scene.target_depth_m + scene.start_gap_m)
             / (params.get().probe_speed_m_per_s * state.time_step_s)
     );
-    let tip = |st: &snowpen_dem::State| st.probe.as_ref().map(|p| p.tip_position_m[2]).unwrap();
-    let mut depth_mm = Vec::new();
-    let mut fz = Vec::new();
-    let mut steps = 0u64;
-    loop {
-        let depth = top - tip(state);
-        if depth >= scene.target_depth_m {
-            break;
-        }
-        solver.step(state).expect("DEM step");
-        steps += 1;
-        let f = state.probe.as_ref().map(|p| p.force_n).unwrap();
-        // run_penetration logs the force as f32.
-        depth_mm.push(depth * 1e3);
-        fz.push(f[2] as f32 as f64);
-    }
+    let mut curve = Curve::default();
+    push.run(&mut curve).expect("DEM push");
+    let Curve { depth_mm, fz } = curve;
+    let (state, scene) = (&push.state, &push.scene);
+    let steps = push.progress.push_steps;
     let wall_s = t0.elapsed().as_secs_f64();
     let cpu_s = cpu_time_s() - cpu0;
     let binned = bin_to_spacing(&depth_mm, &fz, 0.004134).expect("binning");

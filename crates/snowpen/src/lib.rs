@@ -8,7 +8,8 @@
 //! - [`pipeline`]: the stage chain run through the cache;
 //! - [`commands`]: parallel parameter sweeps, `penetrate` on an external packing, `smp` batches;
 //! - [`progress`]: progress bars (one per stage, or a shared set for concurrent variants);
-//! - [`scene`]: assembly of the cone-penetration DEM scene from a packing (owned by `post`).
+//!
+//! The cone-penetration scene the `dem` stage and `penetrate` run is `snowpen-penetration`.
 #![warn(missing_docs)]
 
 pub mod cache;
@@ -17,6 +18,5 @@ pub mod config;
 pub mod interrupt;
 pub mod pipeline;
 pub mod progress;
-pub mod scene;
 pub mod stages;
 pub mod store;

@@ -1,8 +1,8 @@
 //! The report of a sweep: its table (CSV and terminal text) and its overlay and trend plots.
 
 use super::sweep::{action_word, SweepRow, SweepSummary, VariantStatus};
-use crate::scene;
 use anyhow::{Context, Result};
+use snowpen_penetration as scene;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 

@@ -1,4 +1,4 @@
-//! `dem` stage: the cone-penetration scene ([`crate::scene`]) on the packing stage's output.
+//! `dem` stage: the cone-penetration scene (`snowpen-penetration`) on the packing stage's output.
 //!
 //! The scene writes its outputs (force log, binned `distance_mm,force_N` curve, broken bonds,
 //! displacements, plots, VTU series, summary) and its checkpoints into the stage's scratch
@@ -10,11 +10,11 @@ use super::{boxed, version};
 use crate::cache::{Resolved, Stage, StageContext};
 use crate::config::{canonical_value, Config};
 use crate::pipeline::BuildContext;
-use crate::scene::{self, SceneParams, ValidSceneParams};
 use crate::store;
 use anyhow::{bail, Context, Result};
 use serde_json::Value;
 use snowpen_core::Packing;
+use snowpen_penetration::{self as scene, SceneParams, ValidSceneParams};
 use std::path::Path;
 
 /// The `[dem]` parameters of a configuration.
@@ -40,9 +40,6 @@ pub fn from_params(params: SceneParams) -> Result<DemStage> {
     let valid = params.check().context("section [dem]")?;
     Ok(DemStage { params, valid })
 }
-
-/// Parameters that steer how the run is executed but not its result; kept out of the key.
-const RUN_CONTROL: &[&str] = &["checkpoint_interval_s", "stop_after_steps"];
 
 /// Runs the penetration of `packing` into `ctx` (shared by the dem stage and `penetrate`).
 pub fn penetrate(packing: &Packing, valid: &ValidSceneParams, ctx: &StageContext) -> Result<Value> {
@@ -88,16 +85,43 @@ impl Stage for DemStage {
         version(scene::SCENE_VERSION * 100 + snowpen_dem::STAGE_VERSION)
     }
     fn params(&self) -> Value {
-        let mut v = canonical_value(&self.params).unwrap_or(Value::Null);
-        if let Value::Object(m) = &mut v {
-            for k in RUN_CONTROL {
-                m.remove(*k);
-            }
-        }
-        v
+        // Run control (`SceneParams::run`) is not part of the key.
+        canonical_value(&self.params.key_value()).unwrap_or(Value::Null)
     }
     fn run(&self, inputs: &[Resolved], ctx: &StageContext) -> Result<Value> {
         let packing = super::packing::read(&inputs[0].dir)?;
         penetrate(&packing, &self.valid, ctx)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The DEM knobs are reachable from `[dem]`, change the stage's key, and the run control
+    /// does not; a misspelt key is still refused.
+    #[test]
+    fn dem_section_reaches_the_dem_knobs_and_keys_without_run_control() {
+        let stage = |text: &str| {
+            let p = params(&Config::from_toml_str(text).unwrap()).unwrap();
+            from_params(p).unwrap()
+        };
+        let base = stage("[dem]\n");
+        let knobs =
+            stage("[dem]\nverlet_skin_fraction = 0.3\nmoment_law = true\nsleep_steps = 9\n");
+        let dem = knobs.valid.dem();
+        assert_eq!(dem.verlet_skin_fraction, 0.3);
+        assert!(dem.moment_law);
+        assert_eq!(dem.sleep_steps, 9);
+        assert_ne!(knobs.params(), base.params());
+        let run = stage("[dem]\ncheckpoint_interval_s = 5\nstop_after_steps = 10\n");
+        assert_eq!(run.params.run.stop_after_steps, Some(10));
+        assert_eq!(run.params(), base.params());
+        let e = params(&Config::from_toml_str("[dem]\nverlet_skin = 0.3\n").unwrap()).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("unknown parameter `dem.verlet_skin`"),
+            "{e}"
+        );
     }
 }

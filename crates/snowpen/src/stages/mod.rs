@@ -9,7 +9,7 @@
 //! | segment | `snowpen-segment` | `[segment]`    | `phases.npy` (u8) + `summary.json`         |
 //! | grains  | `snowpen-grains`  | `[grains]`     | `grains.npy` (u32), `grain_props.json`, `bonds.json/.csv` |
 //! | packing | `snowpen-packing` | `[packing]`    | `spheres.csv`, `bonds.csv`, `clumps.csv`, `bond_pairs.csv` |
-//! | dem     | [`crate::scene`] + `snowpen-dem` | `[dem]` | `probe_force_binned.csv` (`distance_mm,force_N`), `probe_force.bin`, plots, VTU + `.pvd` |
+//! | dem     | `snowpen-penetration` + `snowpen-dem` | `[dem]` | `probe_force_binned.csv` (`distance_mm,force_N`), `probe_force.bin`, plots, VTU + `.pvd` |
 //! | post    | `snowpen-post`    | `[post]`       | `simulated_{samples,shotnoise,P2015,CR2020}.csv`, profile plot |
 
 use crate::cache::Stage;

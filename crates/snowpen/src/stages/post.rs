@@ -10,10 +10,10 @@ use super::{boxed, version};
 use crate::cache::{Resolved, Stage, StageContext};
 use crate::config::{canonical_value, Config};
 use crate::pipeline::BuildContext;
-use crate::scene;
 use crate::store;
 use anyhow::{Context, Result};
 use serde_json::{json, Value};
+use snowpen_penetration as scene;
 use snowpen_post::{AnalysisParams, Profile, ValidAnalysisParams};
 
 /// The `[post]` parameters of a configuration.

@@ -304,7 +304,10 @@ fn penetration_run_writes_consistent_outputs_and_resumes_bit_for_bit() {
     // Interrupted after 200 push steps, then resumed: the same force log, bit for bit.
     let part_dir = dir.path().join("part");
     let stop = SceneParams {
-        stop_after_steps: Some(200),
+        run: RunControl {
+            stop_after_steps: Some(200),
+            ..RunControl::default()
+        },
         ..small_params()
     }
     .check()
@@ -510,7 +513,10 @@ fn settling_resumes_bit_for_bit_after_an_interruption() {
     // Interrupted in the middle of the settling, resumed: the same run, bit for bit.
     let part_dir = dir.path().join("part");
     let stop = SceneParams {
-        stop_after_steps: Some(120),
+        run: RunControl {
+            stop_after_steps: Some(120),
+            ..RunControl::default()
+        },
         ..settle.clone()
     }
     .check()
@@ -552,7 +558,10 @@ fn settling_resumes_bit_for_bit_after_an_interruption() {
     // Interrupted exactly at the end of the settling (before the first push step).
     let edge_dir = dir.path().join("edge");
     let stop_edge = SceneParams {
-        stop_after_steps: Some(full.settle_steps),
+        run: RunControl {
+            stop_after_steps: Some(full.settle_steps),
+            ..RunControl::default()
+        },
         ..settle
     }
     .check()
@@ -625,4 +634,86 @@ fn anchored_layers_hold_exactly_the_boundary_clumps_fixed() {
         }
     }
     assert!(moved_free > 0, "the push moved no free grain");
+}
+
+/// The push driver under a plain in-memory observer sees exactly the records the file run logs
+/// (same steps, same bits), and stops where an observer asks it to.
+#[test]
+fn push_observer_sees_the_logged_force_records_and_can_stop_the_run() {
+    #[derive(Default)]
+    struct Records(Vec<forcelog::ForceRecord>, Option<u64>);
+    impl PushObserver for Records {
+        fn pause(&mut self, steps_this_call: u64) -> Pause {
+            match self.1 {
+                Some(n) if steps_this_call >= n => Pause::Stop,
+                _ => Pause::No,
+            }
+        }
+        fn pushed(&mut self, _push: &Push, r: &forcelog::ForceRecord) -> Result<(), SceneError> {
+            self.0.push(*r);
+            Ok(())
+        }
+    }
+    let packing = lattice(1e-4, 3);
+    let params = small_params().check().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let summary = run_penetration(&packing, &params, dir.path(), &NoProgress).unwrap();
+    let logged = read_force_log(&dir.path().join(files::FORCE_LOG)).unwrap();
+
+    let mut push = Push::new(assemble(&packing, &params).unwrap(), &params).unwrap();
+    let mut seen = Records::default();
+    assert!(push.run(&mut seen).unwrap());
+    assert_eq!(seen.0, logged);
+    assert_eq!(push.progress.push_steps, summary.push_steps);
+    assert_eq!(
+        push.progress.first_contact_depth_m,
+        summary.first_contact_depth_m
+    );
+
+    let mut push = Push::new(assemble(&packing, &params).unwrap(), &params).unwrap();
+    let mut stopped = Records(Vec::new(), Some(7));
+    assert!(!push.run(&mut stopped).unwrap());
+    assert_eq!(push.progress.push_steps, 7);
+    assert_eq!(stopped.0[..], logged[..7]);
+}
+
+/// One default per parameter: the scene's defaults give exactly the DEM's defaults; the DEM
+/// knobs reach the DEM; the key leaves out the run control, and only that.
+#[test]
+fn dem_params_defaults_knobs_and_key() {
+    let d = SceneParams::default();
+    assert_eq!(d.dem_params(), DemParams::default());
+    let knobs = SceneParams {
+        verlet_skin_fraction: Some(0.35),
+        moment_law: Some(true),
+        sleep_steps: Some(7),
+        sleep_speed_m_per_s: Some(1e-4),
+        active_zone_radius_m: Some(2e-3),
+        ..SceneParams::default()
+    };
+    let dem = knobs.dem_params();
+    assert_eq!(dem.verlet_skin_fraction, 0.35);
+    assert!(dem.moment_law);
+    assert_eq!(dem.sleep_steps, 7);
+    assert_eq!(dem.sleep_speed_m_s, Some(1e-4));
+    assert_eq!(dem.active_zone_radius_m, Some(2e-3));
+    assert_ne!(knobs.key_value(), d.key_value());
+
+    let key = d.key_value();
+    let keys = key.as_object().unwrap();
+    assert!(keys.contains_key("young_modulus_pa") && keys.contains_key("snapshot_count"));
+    assert!(!keys.contains_key("checkpoint_interval_s") && !keys.contains_key("stop_after_steps"));
+    // Unset knobs stay out of the key (cached entries from before they existed stay valid).
+    assert!(!keys.contains_key("moment_law") && !keys.contains_key("verlet_skin_fraction"));
+    let run_only = SceneParams {
+        run: RunControl {
+            checkpoint_interval_s: 1.0,
+            stop_after_steps: Some(3),
+        },
+        ..SceneParams::default()
+    };
+    assert_eq!(run_only.key_value(), key);
+    // Every field but the run control is in the key: as many keys as serialised fields.
+    let all = serde_json::to_value(&d).unwrap();
+    assert_eq!(keys.len() + 2, all.as_object().unwrap().len());
 }

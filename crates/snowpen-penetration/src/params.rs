@@ -1,15 +1,21 @@
 //! Parameters of the penetration scene, with documented defaults and validation.
 
-use super::SceneError;
+use crate::SceneError;
 use serde::{Deserialize, Serialize};
 use snowpen_dem::DemParams;
 
-/// Parameters of the cone-penetration scene (units in the names).
+/// Parameters of the cone-penetration scene (units in the names): the `[dem]` section.
 ///
 /// Defaults follow the reference study where it states them (σ = 1 MPa, μ = 0.2, damping 0.2,
-/// time-step safety 0.5, 60° cone, 20 mm/s) and Yade/DEM defaults elsewhere.
+/// time-step safety 0.5, 60° cone, 20 mm/s) and the DEM's own defaults
+/// ([`DemParams::default`], the one place they are written) elsewhere. The DEM knobs that are
+/// `Option`s here are unset by default, which means the DEM's default.
+///
+/// Everything but [`SceneParams::run`] shapes the result and is part of the cache key and the
+/// checkpoint key ([`SceneParams::key_value`]). Unknown keys are refused by the driver's
+/// configuration reader (serde's `deny_unknown_fields` does not work with the flattened `run`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(default)]
 pub struct SceneParams {
     /// Young's modulus E of ice spheres, walls and probe [Pa]. Default 1e9 (a reduced ice
     /// modulus, as DEM studies of snow use; real ice ≈ 9 GPa). Sphere pair kn = E·R₁R₂·2/(R₁+R₂).
@@ -81,34 +87,94 @@ pub struct SceneParams {
     /// VTU snapshots at evenly spaced probe depths, including the start and the end. Default 6;
     /// 0 = none.
     pub snapshot_count: u32,
+    /// Steps between two checks of the DEM watchdog (0 = off). Default: the DEM's (100).
+    pub watchdog_interval_steps: u64,
+    /// DEM active zone: far, resting clumps sleep (see `docs/dem.md`). Default false (measured:
+    /// no speed-up on the bonded-bed benchmark, probe-force error up to 5–14 % of the mean).
+    pub active_zone: bool,
+    /// Active-zone radius in probe radii (around the probe axis and tip). Default: the DEM's (4).
+    pub active_zone_radius_factor: f64,
+    /// Active-zone radius [m], overriding `active_zone_radius_factor`. Unset: the DEM's default.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub active_zone_radius_m: Option<f64>,
+    /// Speed below which a clump may sleep [m/s]. Unset: the DEM's default (1e-3 × the fastest
+    /// prescribed speed); 0 = no clump ever sleeps.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sleep_speed_m_per_s: Option<f64>,
+    /// Net force below which a clump may sleep [N]. Unset: the DEM's default (0.1 × the clump's
+    /// weight); 0 = no clump ever sleeps.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sleep_force_n: Option<f64>,
+    /// Consecutive calm steps before a clump sleeps. Unset: the DEM's default (50).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sleep_steps: Option<u32>,
+    /// Verlet skin as a fraction of the mean sphere radius. Unset: the DEM's default (0.2).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub verlet_skin_fraction: Option<f64>,
+    /// Fixed time step [s] instead of `time_step_safety` × the critical step. Unset (default):
+    /// the safety rule.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub time_step_s: Option<f64>,
+    /// Speed above which the watchdog stops the run [m/s]. Unset: the DEM's default (100 × the
+    /// largest prescribed speed, at least 1 m/s).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub watchdog_max_speed_m_per_s: Option<f64>,
+    /// Yade's anti-ratcheting relative velocity for sphere pairs. Unset: the DEM's default (on).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub avoid_granular_ratcheting: Option<bool>,
+    /// A broken bond remembers its reference overlap. Unset: the DEM's default (on).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub broken_bonds_keep_reference_overlap: Option<bool>,
+    /// Bending and twisting moments on intact bonds. Unset: the DEM's default (off).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub moment_law: Option<bool>,
+    /// Rolling stiffness factor αKr (kr = αKr·R1·R2·ks). Unset: the DEM's default (2).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rolling_stiffness_factor: Option<f64>,
+    /// Twisting stiffness factor αKtw (ktw = αKtw·R1·R2·ks). Unset: the DEM's default (2).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub twisting_stiffness_factor: Option<f64>,
+    /// How the run is executed, not what it computes: kept out of the cache and checkpoint keys.
+    #[serde(flatten)]
+    pub run: RunControl,
+}
+
+/// Run control of the scene: how a run is executed, never what it computes. The one list of
+/// what the cache and checkpoint keys leave out ([`SceneParams::key_value`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RunControl {
     /// Wall-clock seconds between checkpoints (0 = never). Default 300.
     pub checkpoint_interval_s: f64,
-    /// Steps between two checks of the DEM watchdog (0 = off). Default 100.
-    pub watchdog_interval_steps: u64,
     /// Stop after this many DEM steps of this call (settling and push together) and return an
     /// unfinished summary (with a checkpoint), as if interrupted. Default `None`. For tests and
     /// time-boxed batches.
     pub stop_after_steps: Option<u64>,
-    /// DEM active zone: far, resting clumps sleep (see `docs/dem.md`). Default false (measured:
-    /// no speed-up on the bonded-bed benchmark, probe-force error up to 5–14 % of the mean).
-    pub active_zone: bool,
-    /// Active-zone radius in probe radii (around the probe axis and tip). Default 4.
-    pub active_zone_radius_factor: f64,
+}
+
+impl Default for RunControl {
+    fn default() -> Self {
+        RunControl {
+            checkpoint_interval_s: 300.0,
+            stop_after_steps: None,
+        }
+    }
 }
 
 impl Default for SceneParams {
     fn default() -> Self {
+        let dem = DemParams::default();
         SceneParams {
-            young_modulus_pa: 1e9,
-            stiffness_ratio: 0.3,
-            friction: 0.2,
-            probe_friction: 0.1,
-            wall_friction: 0.2,
+            young_modulus_pa: dem.young_modulus_pa,
+            stiffness_ratio: dem.stiffness_ratio,
+            friction: dem.friction_coefficient,
+            probe_friction: dem.probe_friction_coefficient,
+            wall_friction: dem.wall_friction_coefficient,
             cohesion_pa: 1e6,
             shear_cohesion_ratio: 1.0,
-            damping: 0.2,
-            time_step_safety: 0.5,
-            gravity_m_s2: 9.81,
+            damping: dem.damping,
+            time_step_safety: dem.time_step_safety,
+            gravity_m_s2: -dem.gravity_m_s2[2],
             probe_radius_m: None,
             probe_apex_angle_deg: 60.0,
             probe_apex_radius_m: None,
@@ -125,11 +191,22 @@ impl Default for SceneParams {
             smp_spacing_mm: 0.004134,
             moving_average_samples: 300,
             snapshot_count: 6,
-            checkpoint_interval_s: 300.0,
-            watchdog_interval_steps: 100,
-            stop_after_steps: None,
-            active_zone: false,
-            active_zone_radius_factor: 4.0,
+            watchdog_interval_steps: dem.watchdog_interval_steps,
+            active_zone: dem.active_zone,
+            active_zone_radius_factor: dem.active_zone_radius_factor,
+            active_zone_radius_m: None,
+            sleep_speed_m_per_s: None,
+            sleep_force_n: None,
+            sleep_steps: None,
+            verlet_skin_fraction: None,
+            time_step_s: None,
+            watchdog_max_speed_m_per_s: None,
+            avoid_granular_ratcheting: None,
+            broken_bonds_keep_reference_overlap: None,
+            moment_law: None,
+            rolling_stiffness_factor: None,
+            twisting_stiffness_factor: None,
+            run: RunControl::default(),
         }
     }
 }
@@ -176,8 +253,10 @@ fn non_negative(field: &'static str, v: f64) -> Result<(), SceneError> {
 }
 
 impl SceneParams {
-    /// The DEM parameters of this scene.
+    /// The DEM parameters of this scene: the one place they are derived (unset knobs keep the
+    /// DEM's defaults).
     pub fn dem_params(&self) -> DemParams {
+        let d = DemParams::default();
         DemParams {
             young_modulus_pa: self.young_modulus_pa,
             stiffness_ratio: self.stiffness_ratio,
@@ -187,11 +266,44 @@ impl SceneParams {
             damping: self.damping,
             gravity_m_s2: [0.0, 0.0, -self.gravity_m_s2],
             time_step_safety: self.time_step_safety,
+            time_step_s: self.time_step_s.or(d.time_step_s),
+            verlet_skin_fraction: self.verlet_skin_fraction.unwrap_or(d.verlet_skin_fraction),
             watchdog_interval_steps: self.watchdog_interval_steps,
+            watchdog_max_speed_m_s: self.watchdog_max_speed_m_per_s.or(d.watchdog_max_speed_m_s),
+            avoid_granular_ratcheting: self
+                .avoid_granular_ratcheting
+                .unwrap_or(d.avoid_granular_ratcheting),
+            broken_bonds_keep_reference_overlap: self
+                .broken_bonds_keep_reference_overlap
+                .unwrap_or(d.broken_bonds_keep_reference_overlap),
+            moment_law: self.moment_law.unwrap_or(d.moment_law),
+            rolling_stiffness_factor: self
+                .rolling_stiffness_factor
+                .unwrap_or(d.rolling_stiffness_factor),
+            twisting_stiffness_factor: self
+                .twisting_stiffness_factor
+                .unwrap_or(d.twisting_stiffness_factor),
             active_zone: self.active_zone,
+            active_zone_radius_m: self.active_zone_radius_m.or(d.active_zone_radius_m),
             active_zone_radius_factor: self.active_zone_radius_factor,
-            ..DemParams::default()
+            sleep_speed_m_s: self.sleep_speed_m_per_s.or(d.sleep_speed_m_s),
+            sleep_force_n: self.sleep_force_n.or(d.sleep_force_n),
+            sleep_steps: self.sleep_steps.unwrap_or(d.sleep_steps),
+            allow_unstable_time_step: d.allow_unstable_time_step,
         }
+    }
+
+    /// The parameters that shape the result, as JSON: all but [`SceneParams::run`]. Keys of the
+    /// dem stage's cache entries and of the run's checkpoints.
+    pub fn key_value(&self) -> serde_json::Value {
+        let mut v = serde_json::to_value(self).unwrap_or(serde_json::Value::Null);
+        let run = serde_json::to_value(&self.run).unwrap_or(serde_json::Value::Null);
+        if let (Some(m), Some(r)) = (v.as_object_mut(), run.as_object()) {
+            for k in r.keys() {
+                m.remove(k);
+            }
+        }
+        v
     }
 
     /// Checks every field; the error names the field and the allowed range.
@@ -211,7 +323,7 @@ impl SceneParams {
                 message: "a periodic sample has no lateral faces to anchor; set it to 0 or turn lateral_periodic off".into(),
             });
         }
-        non_negative("checkpoint_interval_s", self.checkpoint_interval_s)?;
+        non_negative("checkpoint_interval_s", self.run.checkpoint_interval_s)?;
         if let Some(r) = self.probe_radius_m {
             positive("probe_radius_m", r)?;
         }

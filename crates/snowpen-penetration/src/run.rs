@@ -1,12 +1,15 @@
-//! Running the penetration: optional settling, the constant-speed push, streaming outputs,
-//! snapshots, checkpoints and the final post-processing.
+//! A penetration run with files: the [`Push`] under the file observers (force log, VTU
+//! snapshots, checkpoints, progress), then the post-processed outputs (binned curve, broken
+//! bonds, displacements, plots, ParaView series, summary).
 
-use super::assemble::{assemble, Scene};
-use super::forcelog::{read_force_log, ForceLogWriter, ForceRecord};
-use super::{SceneError, ValidSceneParams, SCENE_VERSION};
+use crate::assemble::{assemble, Scene};
+use crate::checkpoint::{load_checkpoint, run_key, Checkpointer};
+use crate::forcelog::{read_force_log, ForceLogWriter, ForceRecord};
+use crate::push::{clump_positions, spheres_of, Pause, Push, PushObserver};
+use crate::{io, SceneError, ValidSceneParams};
 use serde::{Deserialize, Serialize};
 use snowpen_core::{Packing, Progress};
-use snowpen_dem::{BreakMode, Solver, State, FLAG_ACTIVE, FLAG_BONDED, V3};
+use snowpen_dem::{BreakMode, State, FLAG_ACTIVE, FLAG_BONDED, V3};
 use snowpen_post::signal::{bin_to_spacing, force_stats, ForceStats};
 use snowpen_post::vtk::{
     probe_surface, write_pvd, write_snapshot, PvdEntry, SnapshotBond, SnapshotSphere,
@@ -17,7 +20,7 @@ use std::time::Instant;
 
 /// File names written by [`run_penetration`] in its output directory.
 pub mod files {
-    /// Per-step force log (binary, see [`super::super::forcelog`]).
+    /// Per-step force log (binary, see [`crate::forcelog`]).
     pub const FORCE_LOG: &str = "probe_force.bin";
     /// Force binned to the SMP spacing: `distance_mm,force_N` (depth below the sample top, F_z).
     pub const FORCE_BINNED: &str = "probe_force_binned.csv";
@@ -79,73 +82,6 @@ pub struct PenetrationSummary {
     pub files: Vec<PathBuf>,
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct CheckpointProgress {
-    scene_version: u32,
-    key: String,
-    /// File (in the checkpoint directory) holding the DEM state this progress belongs to.
-    #[serde(default)]
-    state_file: String,
-    /// False while settling (checkpoints taken then resume the settling); absent in
-    /// checkpoints written before settling was resumable, which were all taken during the push.
-    #[serde(default = "settle_done_default")]
-    settle_done: bool,
-    settle_steps: u64,
-    push_steps: u64,
-    records: u64,
-    next_snapshot: u32,
-    pvd: Vec<(f64, u32, String)>,
-    initial_clump_m: Vec<[f64; 3]>,
-    initial_spheres: Vec<([f64; 3], f64)>,
-    top_z_m: f64,
-    push_start_time_s: f64,
-    critical_time_step_s: f64,
-    first_contact_depth_m: Option<f64>,
-    wall_time_s: f64,
-}
-
-fn settle_done_default() -> bool {
-    true
-}
-
-/// Records the start-of-push reference (positions, top, time) used by the outputs.
-fn record_push_start(prog: &mut CheckpointProgress, state: &State) {
-    prog.initial_clump_m = state
-        .clumps
-        .position_m
-        .iter()
-        .map(|c| [c[0], c[1], c[2]])
-        .collect();
-    prog.initial_spheres = spheres_of(state);
-    prog.push_start_time_s = state.time_s;
-}
-
-fn io(path: &Path, e: std::io::Error) -> SceneError {
-    SceneError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    }
-}
-
-fn run_key(packing: &Packing, params: &ValidSceneParams) -> Result<String, SceneError> {
-    let mut p = params.get().clone();
-    // Run-control fields do not change the physics.
-    p.stop_after_steps = None;
-    p.checkpoint_interval_s = 0.0;
-    let text = serde_json::to_string(&(SCENE_VERSION, &p, packing))
-        .map_err(|e| SceneError::Resume(e.to_string()))?;
-    Ok(blake3::hash(text.as_bytes()).to_hex().to_string())
-}
-
-fn spheres_of(state: &State) -> Vec<([f64; 3], f64)> {
-    let s = &state.spheres;
-    s.position_m
-        .iter()
-        .zip(&s.radius_m)
-        .map(|(p, r)| ([p[0], p[1], p[2]], *r))
-        .collect()
-}
-
 /// With a periodic cell, shifts each (initial, final) position pair by the whole periods that
 /// bring the initial position nearest the probe axis, so radial distances from the axis are
 /// minimum-image distances. Displacements (final − initial) are unchanged: the DEM never wraps
@@ -178,11 +114,10 @@ pub(crate) fn near_axis(
 fn summary_so_far(
     completed: bool,
     resumed: bool,
-    prog: &CheckpointProgress,
-    state: &State,
-    scene: &Scene,
+    push: &Push,
     reached_depth_m: f64,
 ) -> PenetrationSummary {
+    let (prog, state, scene) = (&push.progress, &push.state, &push.scene);
     PenetrationSummary {
         completed,
         resumed,
@@ -205,14 +140,6 @@ fn summary_so_far(
         displacement_decay_radius_probe_radii: None,
         files: Vec::new(),
     }
-}
-
-fn tip_z(state: &State) -> f64 {
-    state
-        .probe
-        .as_ref()
-        .map(|p| p.tip_position_m[2])
-        .unwrap_or(f64::NAN)
 }
 
 fn write_snapshot_files(
@@ -289,40 +216,89 @@ fn write_snapshot_files(
     Ok(())
 }
 
-/// Writes a checkpoint so that a kill at any moment leaves a consistent (state, progress) pair:
-/// the state goes to a step-numbered file first, then `progress.json` (which names that file) is
-/// replaced atomically, and only then are older state files removed.
-fn save_checkpoint(dir: &Path, state: &State, prog: &CheckpointProgress) -> Result<(), SceneError> {
-    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
-    let state_file = format!("state-{:012}.json", state.step_count);
-    state.save_checkpoint(&dir.join(&state_file))?;
-    let mut prog = prog.clone();
-    prog.state_file = state_file.clone();
-    let tmp = dir.join("progress.json.tmp");
-    let text = serde_json::to_string(&prog).map_err(|e| SceneError::Resume(e.to_string()))?;
-    std::fs::write(&tmp, text).map_err(|e| io(&tmp, e))?;
-    let dst = dir.join("progress.json");
-    std::fs::rename(&tmp, &dst).map_err(|e| io(&dst, e))?;
-    // Older states are no longer referenced; removing them is best-effort.
-    if let Ok(entries) = std::fs::read_dir(dir) {
-        for e in entries.flatten() {
-            let name = e.file_name().to_string_lossy().into_owned();
-            if name.starts_with("state") && name.ends_with(".json") && name != state_file {
-                let _ = std::fs::remove_file(e.path());
-            }
-        }
-    }
-    Ok(())
+/// The observers of a run with files: the force log, the VTU snapshots at evenly spaced depths,
+/// the checkpoints and the progress bars.
+struct FileOutputs<'a> {
+    out_dir: &'a Path,
+    log_path: PathBuf,
+    /// Records of the log to keep on resuming a push (None: start a new log).
+    resume_log_records: Option<u64>,
+    log: Option<ForceLogWriter>,
+    snapshot_count: u32,
+    next_snapshot: u32,
+    pvd: Vec<(f64, u32, String)>,
+    checkpointer: Checkpointer,
+    progress: &'a dyn Progress,
 }
 
-fn load_checkpoint(dir: &Path, key: &str) -> Option<(State, CheckpointProgress)> {
-    let text = std::fs::read_to_string(dir.join("progress.json")).ok()?;
-    let prog: CheckpointProgress = serde_json::from_str(&text).ok()?;
-    if prog.key != key || prog.scene_version != SCENE_VERSION || prog.state_file.is_empty() {
-        return None;
+impl FileOutputs<'_> {
+    /// Tip depth [m] of snapshot `k`: the first at the start, the last at the target depth.
+    fn snapshot_depth(&self, scene: &Scene, k: u32) -> f64 {
+        let (target, gap, n) = (scene.target_depth_m, scene.start_gap_m, self.snapshot_count);
+        if n <= 1 {
+            target
+        } else if k == 0 {
+            f64::NEG_INFINITY
+        } else {
+            -gap + (target + gap) * k as f64 / (n - 1) as f64
+        }
     }
-    let state = State::load_checkpoint(&dir.join(&prog.state_file)).ok()?;
-    Some((state, prog))
+}
+
+impl PushObserver for FileOutputs<'_> {
+    fn begin(&mut self, phase: &str, total: u64, done: u64) {
+        self.progress.begin(phase, total);
+        self.progress.advance(done);
+    }
+    fn stepped(&mut self, steps: u64) {
+        if steps.is_multiple_of(1000) {
+            self.progress.advance(1000);
+        }
+    }
+    fn pause(&mut self, steps_this_call: u64) -> Pause {
+        self.checkpointer.due(steps_this_call)
+    }
+    fn checkpoint(&mut self, push: &Push) -> Result<(), SceneError> {
+        let records = match self.log.as_mut() {
+            Some(log) => {
+                log.flush()?;
+                log.records
+            }
+            None => 0,
+        };
+        self.checkpointer
+            .save(push, records, self.next_snapshot, &self.pvd)
+    }
+    fn push_started(&mut self, _push: &Push) -> Result<(), SceneError> {
+        self.log = Some(match self.resume_log_records {
+            Some(n) => ForceLogWriter::resume(&self.log_path, n)?,
+            None => ForceLogWriter::create(&self.log_path)?,
+        });
+        Ok(())
+    }
+    fn at_depth(&mut self, push: &Push, depth_m: f64) -> Result<(), SceneError> {
+        while self.next_snapshot < self.snapshot_count
+            && depth_m >= self.snapshot_depth(&push.scene, self.next_snapshot)
+        {
+            write_snapshot_files(
+                self.out_dir,
+                self.next_snapshot,
+                &push.scene,
+                &push.state,
+                &mut self.pvd,
+            )?;
+            self.next_snapshot += 1;
+        }
+        Ok(())
+    }
+    fn pushed(&mut self, _push: &Push, record: &ForceRecord) -> Result<(), SceneError> {
+        match self.log.as_mut() {
+            Some(log) => log.push(*record),
+            None => Err(SceneError::ForceLog(
+                "a force record came before the push started".into(),
+            )),
+        }
+    }
 }
 
 /// Runs the penetration of `packing` with `params`, writing every output into `out_dir`.
@@ -359,189 +335,59 @@ fn run_penetration_on_worker(
     std::fs::create_dir_all(out_dir).map_err(|e| io(out_dir, e))?;
     let ck_dir = out_dir.join(files::CHECKPOINT_DIR);
     let key = run_key(packing, params)?;
-    let mut scene = assemble(packing, params)?;
-    let mut solver = Solver::new(params.dem());
+    let scene = assemble(packing, params)?;
     let log_path = out_dir.join(files::FORCE_LOG);
-
-    let (mut state, mut prog, resumed) = match load_checkpoint(&ck_dir, &key) {
-        Some((state, prog)) => (state, prog, true),
+    let (mut push, resumed_from) = match load_checkpoint(&ck_dir, &key) {
+        Some((state, ck)) => (
+            Push::resume(scene, params, state, ck.push.clone()),
+            Some(ck),
+        ),
         None => {
-            let mut state = std::mem::take(&mut scene.state);
-            let est = solver.prepare(&mut state)?;
-            let settle_done = p.settle_time_s <= 0.0;
-            if !settle_done {
-                // Settling under gravity with the probe at rest above the sample.
-                if let Some(pr) = state.probe.as_mut() {
-                    pr.velocity_m_s = Default::default();
-                }
-            }
-            let mut prog = CheckpointProgress {
-                scene_version: SCENE_VERSION,
-                key: key.clone(),
-                state_file: String::new(),
-                settle_done,
-                settle_steps: 0,
-                push_steps: 0,
-                records: 0,
-                next_snapshot: 0,
-                pvd: Vec::new(),
-                initial_clump_m: Vec::new(),
-                initial_spheres: Vec::new(),
-                top_z_m: scene.top_z_m,
-                push_start_time_s: state.time_s,
-                critical_time_step_s: est.critical_s,
-                first_contact_depth_m: None,
-                wall_time_s: 0.0,
-            };
-            if settle_done {
-                record_push_start(&mut prog, &state);
-            }
+            let push = Push::new(scene, params)?;
             let _ = std::fs::remove_dir_all(&ck_dir);
-            (state, prog, false)
+            (push, None)
         }
     };
-    // A checkpoint taken during the push already has its force log.
-    let resumed_in_push = resumed && prog.settle_done;
-    let mut last_ck = Instant::now();
-    let started = Instant::now();
-    let wall_before = prog.wall_time_s;
-    let mut steps_this_call = 0u64;
-    let mut completed = true;
-    let checkpoint_due = |steps_this_call: u64, last_ck: &Instant| -> (bool, bool) {
-        let stop_now = p.stop_after_steps.is_some_and(|n| steps_this_call >= n);
-        let ck_due = p.checkpoint_interval_s > 0.0
-            && last_ck.elapsed().as_secs_f64() >= p.checkpoint_interval_s;
-        (stop_now, ck_due)
-    };
-
-    // Settling (resumable: the checkpoint records the steps done).
-    if !prog.settle_done {
-        let n = (p.settle_time_s / state.time_step_s).ceil() as u64;
-        progress.begin("settling", n);
-        progress.advance(prog.settle_steps.min(n));
-        while prog.settle_steps < n {
-            let (stop_now, ck_due) = checkpoint_due(steps_this_call, &last_ck);
-            if stop_now || ck_due {
-                prog.wall_time_s = wall_before + started.elapsed().as_secs_f64();
-                save_checkpoint(&ck_dir, &state, &prog)?;
-                last_ck = Instant::now();
-                if stop_now {
-                    completed = false;
-                    break;
-                }
-            }
-            solver.step(&mut state)?;
-            steps_this_call += 1;
-            prog.settle_steps += 1;
-            if prog.settle_steps % 1000 == 0 {
-                progress.advance(1000);
-            }
-        }
-        if completed {
-            // Re-place the probe above the settled top and start the push from there.
-            let top = spheres_of(&state)
-                .iter()
-                .map(|(c, r)| c[2] + r)
-                .fold(f64::NEG_INFINITY, f64::max);
-            prog.top_z_m = top;
-            if let Some(pr) = state.probe.as_mut() {
-                pr.velocity_m_s = [0.0, 0.0, -p.probe_speed_m_per_s].into();
-                pr.tip_position_m[2] = top + scene.start_gap_m;
-            }
-            state.verlet.dirty = true;
-            prog.settle_done = true;
-            record_push_start(&mut prog, &state);
-        }
-    }
-    if !completed {
-        prog.wall_time_s = wall_before + started.elapsed().as_secs_f64();
-        return Ok(summary_so_far(false, resumed, &prog, &state, &scene, 0.0));
-    }
-    let mut log = if resumed_in_push {
-        ForceLogWriter::resume(&log_path, prog.records)?
-    } else {
-        ForceLogWriter::create(&log_path)?
-    };
-    scene.top_z_m = prog.top_z_m;
-    let top = prog.top_z_m;
-    let target = scene.target_depth_m;
-    let gap = scene.start_gap_m;
-    let dt = state.time_step_s;
-    let n_snap = p.snapshot_count;
-    let snapshot_depth = |k: u32| -> f64 {
-        if n_snap <= 1 {
-            target
-        } else if k == 0 {
-            f64::NEG_INFINITY
-        } else {
-            -gap + (target + gap) * k as f64 / (n_snap - 1) as f64
-        }
-    };
-    let total_steps = ((target + gap) / (p.probe_speed_m_per_s * dt)).ceil() as u64;
-    progress.begin("penetration", total_steps);
-    progress.advance(prog.push_steps.min(total_steps));
-    loop {
-        let depth = top - tip_z(&state);
-        while prog.next_snapshot < n_snap && depth >= snapshot_depth(prog.next_snapshot) {
-            write_snapshot_files(out_dir, prog.next_snapshot, &scene, &state, &mut prog.pvd)?;
-            prog.next_snapshot += 1;
-        }
-        if depth >= target {
-            break;
-        }
-        let (stop_now, ck_due) = checkpoint_due(steps_this_call, &last_ck);
-        if stop_now || ck_due {
-            log.flush()?;
-            prog.records = log.records;
-            prog.wall_time_s = wall_before + started.elapsed().as_secs_f64();
-            save_checkpoint(&ck_dir, &state, &prog)?;
-            last_ck = Instant::now();
-            if stop_now {
-                completed = false;
-                break;
-            }
-        }
-        let t = state.time_s;
-        solver.step(&mut state)?;
-        steps_this_call += 1;
-        prog.push_steps += 1;
-        let f = state
-            .probe
+    let resumed = resumed_from.is_some();
+    let mut outputs = FileOutputs {
+        out_dir,
+        log_path: log_path.clone(),
+        // A checkpoint taken during the push already has its force log.
+        resume_log_records: resumed_from
             .as_ref()
-            .map(|pr| pr.force_n)
-            .unwrap_or([0.0; 3]);
-        if prog.first_contact_depth_m.is_none() && f.iter().any(|&x| x != 0.0) {
-            prog.first_contact_depth_m = Some(depth);
-        }
-        log.push(ForceRecord {
-            time_s: t,
-            depth_m: depth,
-            force_n: [f[0] as f32, f[1] as f32, f[2] as f32],
-            broken_bonds: state.bond_breaks.len() as u32,
-        })?;
-        if prog.push_steps % 1000 == 0 {
-            progress.advance(1000);
-        }
+            .filter(|ck| ck.push.settle_done)
+            .map(|ck| ck.records),
+        log: None,
+        snapshot_count: p.snapshot_count,
+        next_snapshot: resumed_from.as_ref().map_or(0, |ck| ck.next_snapshot),
+        pvd: resumed_from.map(|ck| ck.pvd).unwrap_or_default(),
+        checkpointer: Checkpointer {
+            dir: ck_dir.clone(),
+            key,
+            interval_s: p.run.checkpoint_interval_s,
+            stop_after_steps: p.run.stop_after_steps,
+            last: Instant::now(),
+        },
+        progress,
+    };
+    let completed = push.run(&mut outputs)?;
+    if !push.progress.settle_done {
+        // Stopped while settling: nothing is written but the checkpoint.
+        return Ok(summary_so_far(false, resumed, &push, 0.0));
     }
-    log.flush()?;
-    drop(log);
-    prog.records = prog.push_steps;
-    prog.wall_time_s = wall_before + started.elapsed().as_secs_f64();
+    if let Some(mut log) = outputs.log.take() {
+        log.flush()?;
+    }
     let mut written = vec![log_path.clone()];
 
     // The summary as far as the push goes; the post-processed fields are filled in below.
-    let mut summary = summary_so_far(
-        completed,
-        resumed,
-        &prog,
-        &state,
-        &scene,
-        top - tip_z(&state),
-    );
+    let mut summary = summary_so_far(completed, resumed, &push, push.depth_m());
     if !completed {
         summary.files = written;
         return Ok(summary);
     }
+    let (state, scene, prog) = (&push.state, &push.scene, &push.progress);
+    let (gap, target) = (scene.start_gap_m, scene.target_depth_m);
 
     // --- outputs -------------------------------------------------------------------------
     let records = read_force_log(&log_path)?;
@@ -594,13 +440,8 @@ fn run_penetration_on_worker(
     written.push(bb_path);
 
     // Grain displacements.
-    let final_clump: Vec<[f64; 3]> = state
-        .clumps
-        .position_m
-        .iter()
-        .map(|c| [c[0], c[1], c[2]])
-        .collect();
-    let (initial_near, final_near) = near_axis(&scene, &prog.initial_clump_m, &final_clump);
+    let final_clump = clump_positions(state);
+    let (initial_near, final_near) = near_axis(scene, &prog.initial_clump_m, &final_clump);
     let disp = snowpen_post::sim::radial_displacements(&initial_near, &final_near, scene.axis_xy_m);
     let disp_path = out_dir.join(files::DISPLACEMENT);
     {
@@ -645,10 +486,10 @@ fn run_penetration_on_worker(
         scene.probe_radius_m,
         &out_dir.join("penetration_displacement"),
     )?);
-    let final_spheres = spheres_of(&state);
+    let final_spheres = spheres_of(state);
     let centres = |v: &[([f64; 3], f64)]| v.iter().map(|(c, _)| *c).collect::<Vec<_>>();
     let (c0, c1) = near_axis(
-        &scene,
+        scene,
         &centres(&prog.initial_spheres),
         &centres(&final_spheres),
     );
@@ -664,7 +505,7 @@ fn run_penetration_on_worker(
 
     // ParaView series.
     let pvd_path = out_dir.join(files::PVD);
-    let entries: Vec<PvdEntry> = prog
+    let entries: Vec<PvdEntry> = outputs
         .pvd
         .iter()
         .map(|(t, part, f)| PvdEntry {
@@ -687,65 +528,4 @@ fn run_penetration_on_worker(
     std::fs::write(&sum_path, text).map_err(|e| io(&sum_path, e))?;
     let _ = std::fs::remove_dir_all(&ck_dir);
     Ok(summary)
-}
-
-#[cfg(test)]
-mod checkpoint_tests {
-    use super::*;
-
-    fn progress(push_steps: u64) -> CheckpointProgress {
-        CheckpointProgress {
-            scene_version: SCENE_VERSION,
-            key: "k".into(),
-            state_file: String::new(),
-            settle_done: true,
-            settle_steps: 0,
-            push_steps,
-            records: push_steps,
-            next_snapshot: 0,
-            pvd: Vec::new(),
-            initial_clump_m: Vec::new(),
-            initial_spheres: Vec::new(),
-            top_z_m: 0.0,
-            push_start_time_s: 0.0,
-            critical_time_step_s: 1e-8,
-            first_contact_depth_m: None,
-            wall_time_s: 0.0,
-        }
-    }
-
-    /// Regression: a kill between writing the new state and replacing `progress.json` used to
-    /// pair the old progress with the new state (both had fixed names).
-    #[test]
-    fn kill_between_state_and_progress_resumes_a_consistent_pair() {
-        let dir = tempfile::tempdir().unwrap();
-        let state = State {
-            step_count: 100,
-            ..State::default()
-        };
-        save_checkpoint(dir.path(), &state, &progress(100)).unwrap();
-        // Simulate the next checkpoint dying after its state file was written.
-        let later = State {
-            step_count: 200,
-            ..State::default()
-        };
-        later
-            .save_checkpoint(&dir.path().join("state-000000000200.json"))
-            .unwrap();
-        let (loaded, prog) = load_checkpoint(dir.path(), "k").unwrap();
-        assert_eq!(prog.push_steps, 100);
-        assert_eq!(loaded.step_count, 100);
-        // A completed checkpoint replaces the pair and removes unreferenced states.
-        save_checkpoint(dir.path(), &later, &progress(200)).unwrap();
-        let (loaded, prog) = load_checkpoint(dir.path(), "k").unwrap();
-        assert_eq!((loaded.step_count, prog.push_steps), (200, 200));
-        let states: Vec<_> = std::fs::read_dir(dir.path())
-            .unwrap()
-            .flatten()
-            .filter(|e| e.file_name().to_string_lossy().starts_with("state"))
-            .collect();
-        assert_eq!(states.len(), 1);
-        // A different key is not resumed.
-        assert!(load_checkpoint(dir.path(), "other").is_none());
-    }
 }

@@ -14,7 +14,7 @@
 //!
 //! numpy: `np.fromfile(f, dtype=[('t','<f8'),('depth','<f8'),('fx','<f4'),('fy','<f4'),('fz','<f4'),('broken','<u4')], offset=16)`.
 
-use super::SceneError;
+use crate::SceneError;
 use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::Path;
 

@@ -1,6 +1,6 @@
 //! Assembly of a DEM [`State`] from a [`Packing`]: clumps, σ·A/N bonds, walls and the probe.
 
-use super::{SceneError, ValidSceneParams};
+use crate::{SceneError, ValidSceneParams};
 use snowpen_core::Packing;
 use snowpen_dem::{BondSpec, ClumpSpec, PeriodicCell, Probe, State, Wall};
 use std::collections::BTreeMap;

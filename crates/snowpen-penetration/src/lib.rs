@@ -1,8 +1,14 @@
-//! The cone-penetration DEM scene: assembly from a packing, the push, and its outputs.
+//! The cone-penetration DEM scene of snowpen: assembly from a packing, the push, and its
+//! outputs. The `dem` stage and the `penetrate` command run it through [`run_penetration`]`(&Packing,
+//! &ValidSceneParams, out_dir, progress)`; studies drive the same [`Push`] with observers of
+//! their own.
 //!
-//! Owned by the post-processing engineer; the driver wires it into the `dem` stage and the
-//! `penetrate` command. Entry point: [`run_penetration`]`(&Packing, &ValidSceneParams, out_dir,
-//! progress)`.
+//! - [`params`]: the `[dem]` parameters (one name and one default each; run control apart);
+//! - [`assemble`](mod@assemble): packing → DEM [`State`](snowpen_dem::State) (clumps, bonds,
+//!   walls, probe);
+//! - [`push`]: the one push driver (settling, then the push) and its observer interface;
+//! - [`run`]: the run with files (force log, snapshots, checkpoints, progress, outputs);
+//! - [`checkpoint`]: resumable checkpoints; [`forcelog`]: the per-step force log.
 //!
 //! # Scene rules
 //! - One rigid clump per packing clump (mass, centre of mass and principal inertia from the
@@ -31,14 +37,17 @@
 #![allow(clippy::too_many_arguments)]
 
 pub mod assemble;
+pub mod checkpoint;
 pub mod forcelog;
 pub mod params;
+pub mod push;
 pub mod run;
 #[cfg(test)]
 mod tests;
 
 pub use assemble::{assemble, Scene};
-pub use params::{SceneParams, ValidSceneParams};
+pub use params::{RunControl, SceneParams, ValidSceneParams};
+pub use push::{Pause, Push, PushObserver, PushProgress};
 pub use run::{run_penetration, PenetrationSummary};
 
 /// Version of the scene's outputs (part of the DEM stage's cache key; bump when outputs change).
@@ -79,4 +88,12 @@ pub enum SceneError {
     /// A checkpoint could not be used.
     #[error("resume: {0}")]
     Resume(String),
+}
+
+/// The [`SceneError::Io`] of a file operation on `path`.
+pub(crate) fn io(path: &std::path::Path, e: std::io::Error) -> SceneError {
+    SceneError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    }
 }

@@ -1,0 +1,332 @@
+//! The push driver: the one loop that moves the probe through a scene.
+//!
+//! [`Push`] owns the DEM state of an assembled [`Scene`] and runs its two phases:
+//! 1. settling under gravity for `settle_time_s` with the probe at rest (skipped when 0); the
+//!    probe is then re-placed `start_gap_m` above the settled top;
+//! 2. the push at `probe_speed_m_per_s` until the tip is `target_depth_m` below the top.
+//!
+//! What is done with the run is up to a [`PushObserver`]: the force log, snapshots, checkpoints
+//! and progress bars of [`crate::run_penetration`] are observers, and so is the in-memory force
+//! record of a study. The driver's own counters ([`PushProgress`]) are what a checkpoint must
+//! keep to resume the run bit for bit.
+
+use crate::assemble::Scene;
+use crate::forcelog::ForceRecord;
+use crate::{SceneError, ValidSceneParams};
+use serde::{Deserialize, Serialize};
+use snowpen_dem::{Solver, State};
+use std::time::Instant;
+
+/// The counters of a push run: enough, with the DEM state, to resume it exactly.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PushProgress {
+    /// False while settling; absent in checkpoints written before settling was resumable,
+    /// which were all taken during the push.
+    #[serde(default = "settle_done_default")]
+    pub settle_done: bool,
+    /// Steps of the settling phase done.
+    pub settle_steps: u64,
+    /// Steps of the push done.
+    pub push_steps: u64,
+    /// Clump positions at the start of the push [m].
+    pub initial_clump_m: Vec<[f64; 3]>,
+    /// Sphere centres [m] and radii [m] at the start of the push.
+    pub initial_spheres: Vec<([f64; 3], f64)>,
+    /// Sample top (highest sphere top) the depths are measured from [m].
+    pub top_z_m: f64,
+    /// Simulated time at the start of the push [s].
+    pub push_start_time_s: f64,
+    /// Critical time step estimate at the start [s].
+    pub critical_time_step_s: f64,
+    /// Tip depth of the first non-zero probe force [m] (None: not yet touched).
+    pub first_contact_depth_m: Option<f64>,
+    /// Wall-clock time of the DEM steps over all resumed parts [s].
+    pub wall_time_s: f64,
+}
+
+fn settle_done_default() -> bool {
+    true
+}
+
+/// What an observer asks for before a step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Pause {
+    /// Go on.
+    No,
+    /// Take a checkpoint ([`PushObserver::checkpoint`]), then go on.
+    Checkpoint,
+    /// Take a checkpoint and stop this call; the run is unfinished.
+    Stop,
+}
+
+/// Watches a [`Push`]; every method has a do-nothing default.
+pub trait PushObserver {
+    /// A phase (`"settling"`, `"penetration"`) begins: `total` steps, `done` of them already
+    /// done by an earlier, resumed call.
+    fn begin(&mut self, _phase: &str, _total: u64, _done: u64) {}
+    /// A step of the current phase is done; `steps` is the phase's count so far.
+    fn stepped(&mut self, _steps: u64) {}
+    /// Before each step: whether to checkpoint or stop. `steps_this_call` counts the steps of
+    /// this call of [`Push::run`] (settling and push together).
+    fn pause(&mut self, _steps_this_call: u64) -> Pause {
+        Pause::No
+    }
+    /// Save what is needed to resume from the current state.
+    fn checkpoint(&mut self, _push: &Push) -> Result<(), SceneError> {
+        Ok(())
+    }
+    /// The push phase starts (after settling, or on resuming a run that had finished it).
+    fn push_started(&mut self, _push: &Push) -> Result<(), SceneError> {
+        Ok(())
+    }
+    /// Before each push step and once after the last, with the tip depth below the top [m].
+    fn at_depth(&mut self, _push: &Push, _depth_m: f64) -> Result<(), SceneError> {
+        Ok(())
+    }
+    /// After each push step, with the probe force of that step.
+    fn pushed(&mut self, _push: &Push, _record: &ForceRecord) -> Result<(), SceneError> {
+        Ok(())
+    }
+}
+
+/// Several observers, called in order; the strongest [`Pause`] wins.
+impl PushObserver for [&mut dyn PushObserver] {
+    fn begin(&mut self, phase: &str, total: u64, done: u64) {
+        self.iter_mut().for_each(|o| o.begin(phase, total, done));
+    }
+    fn stepped(&mut self, steps: u64) {
+        self.iter_mut().for_each(|o| o.stepped(steps));
+    }
+    fn pause(&mut self, steps_this_call: u64) -> Pause {
+        self.iter_mut()
+            .map(|o| o.pause(steps_this_call))
+            .max()
+            .unwrap_or(Pause::No)
+    }
+    fn checkpoint(&mut self, push: &Push) -> Result<(), SceneError> {
+        self.iter_mut().try_for_each(|o| o.checkpoint(push))
+    }
+    fn push_started(&mut self, push: &Push) -> Result<(), SceneError> {
+        self.iter_mut().try_for_each(|o| o.push_started(push))
+    }
+    fn at_depth(&mut self, push: &Push, depth_m: f64) -> Result<(), SceneError> {
+        self.iter_mut().try_for_each(|o| o.at_depth(push, depth_m))
+    }
+    fn pushed(&mut self, push: &Push, record: &ForceRecord) -> Result<(), SceneError> {
+        self.iter_mut().try_for_each(|o| o.pushed(push, record))
+    }
+}
+
+/// Sphere centres [m] and radii [m] of a state.
+pub fn spheres_of(state: &State) -> Vec<([f64; 3], f64)> {
+    let s = &state.spheres;
+    s.position_m
+        .iter()
+        .zip(&s.radius_m)
+        .map(|(p, r)| ([p[0], p[1], p[2]], *r))
+        .collect()
+}
+
+/// Clump positions [m] of a state.
+pub fn clump_positions(state: &State) -> Vec<[f64; 3]> {
+    state
+        .clumps
+        .position_m
+        .iter()
+        .map(|c| [c[0], c[1], c[2]])
+        .collect()
+}
+
+/// The settling and push phases of a scene (see the module doc).
+pub struct Push {
+    /// The assembled scene (its `state` is moved into [`Push::state`]).
+    pub scene: Scene,
+    /// The DEM state.
+    pub state: State,
+    /// The counters.
+    pub progress: PushProgress,
+    solver: Solver,
+    settle_time_s: f64,
+    probe_speed_m_per_s: f64,
+}
+
+impl Push {
+    /// A fresh run of `scene`: the solver prepared (time step, contacts), the probe at rest if
+    /// the scene settles first.
+    pub fn new(mut scene: Scene, params: &ValidSceneParams) -> Result<Push, SceneError> {
+        let p = params.get();
+        let mut solver = Solver::new(params.dem());
+        let mut state = std::mem::take(&mut scene.state);
+        let est = solver.prepare(&mut state)?;
+        let settle_done = p.settle_time_s <= 0.0;
+        if !settle_done {
+            // Settling under gravity with the probe at rest above the sample.
+            if let Some(pr) = state.probe.as_mut() {
+                pr.velocity_m_s = Default::default();
+            }
+        }
+        let mut progress = PushProgress {
+            settle_done,
+            settle_steps: 0,
+            push_steps: 0,
+            initial_clump_m: Vec::new(),
+            initial_spheres: Vec::new(),
+            top_z_m: scene.top_z_m,
+            push_start_time_s: state.time_s,
+            critical_time_step_s: est.critical_s,
+            first_contact_depth_m: None,
+            wall_time_s: 0.0,
+        };
+        if settle_done {
+            record_push_start(&mut progress, &state);
+        }
+        Ok(Push {
+            scene,
+            state,
+            progress,
+            solver,
+            settle_time_s: p.settle_time_s,
+            probe_speed_m_per_s: p.probe_speed_m_per_s,
+        })
+    }
+
+    /// A run resumed from a checkpoint's state and counters (`scene` assembled from the same
+    /// packing and parameters).
+    pub fn resume(
+        mut scene: Scene,
+        params: &ValidSceneParams,
+        state: State,
+        progress: PushProgress,
+    ) -> Push {
+        scene.state = State::default();
+        Push {
+            scene,
+            state,
+            progress,
+            solver: Solver::new(params.dem()),
+            settle_time_s: params.get().settle_time_s,
+            probe_speed_m_per_s: params.get().probe_speed_m_per_s,
+        }
+    }
+
+    /// Tip height [m] (NaN without a probe).
+    pub fn tip_z_m(&self) -> f64 {
+        self.state
+            .probe
+            .as_ref()
+            .map(|p| p.tip_position_m[2])
+            .unwrap_or(f64::NAN)
+    }
+
+    /// Tip depth below the sample top [m] (negative above it).
+    pub fn depth_m(&self) -> f64 {
+        self.progress.top_z_m - self.tip_z_m()
+    }
+
+    /// Steps the whole push takes (from the start gap to the target depth).
+    pub fn push_step_count(&self) -> u64 {
+        let s = &self.scene;
+        ((s.target_depth_m + s.start_gap_m) / (self.probe_speed_m_per_s * self.state.time_step_s))
+            .ceil() as u64
+    }
+
+    /// Runs what is left of both phases under `obs`. Returns true when the target depth was
+    /// reached, false when an observer stopped the run ([`Pause::Stop`], after its checkpoint).
+    pub fn run(&mut self, obs: &mut dyn PushObserver) -> Result<bool, SceneError> {
+        let started = Instant::now();
+        let wall_before = self.progress.wall_time_s;
+        let mut steps_this_call = 0u64;
+        let mut completed = true;
+        // Checkpoints (if asked for) before the step; true = stop now.
+        let pause = |push: &mut Push, obs: &mut dyn PushObserver, steps: u64| {
+            let p = obs.pause(steps);
+            if p == Pause::No {
+                return Ok(false);
+            }
+            push.progress.wall_time_s = wall_before + started.elapsed().as_secs_f64();
+            obs.checkpoint(push)?;
+            Ok::<bool, SceneError>(p == Pause::Stop)
+        };
+
+        if !self.progress.settle_done {
+            let n = (self.settle_time_s / self.state.time_step_s).ceil() as u64;
+            obs.begin("settling", n, self.progress.settle_steps.min(n));
+            while self.progress.settle_steps < n {
+                if pause(self, obs, steps_this_call)? {
+                    completed = false;
+                    break;
+                }
+                self.solver.step(&mut self.state)?;
+                steps_this_call += 1;
+                self.progress.settle_steps += 1;
+                obs.stepped(self.progress.settle_steps);
+            }
+            if completed {
+                self.place_probe_on_settled_top();
+            }
+        }
+        if completed {
+            obs.push_started(self)?;
+            self.scene.top_z_m = self.progress.top_z_m;
+            let total = self.push_step_count();
+            obs.begin("penetration", total, self.progress.push_steps.min(total));
+            loop {
+                let depth = self.depth_m();
+                obs.at_depth(self, depth)?;
+                if depth >= self.scene.target_depth_m {
+                    break;
+                }
+                if pause(self, obs, steps_this_call)? {
+                    completed = false;
+                    break;
+                }
+                let t = self.state.time_s;
+                self.solver.step(&mut self.state)?;
+                steps_this_call += 1;
+                self.progress.push_steps += 1;
+                let f = self
+                    .state
+                    .probe
+                    .as_ref()
+                    .map(|pr| pr.force_n)
+                    .unwrap_or([0.0; 3]);
+                if self.progress.first_contact_depth_m.is_none() && f.iter().any(|&x| x != 0.0) {
+                    self.progress.first_contact_depth_m = Some(depth);
+                }
+                let record = ForceRecord {
+                    time_s: t,
+                    depth_m: depth,
+                    force_n: [f[0] as f32, f[1] as f32, f[2] as f32],
+                    broken_bonds: self.state.bond_breaks.len() as u32,
+                };
+                obs.pushed(self, &record)?;
+                obs.stepped(self.progress.push_steps);
+            }
+        }
+        self.progress.wall_time_s = wall_before + started.elapsed().as_secs_f64();
+        Ok(completed)
+    }
+
+    /// End of settling: the probe goes `start_gap_m` above the settled top, moving down.
+    fn place_probe_on_settled_top(&mut self) {
+        let top = spheres_of(&self.state)
+            .iter()
+            .map(|(c, r)| c[2] + r)
+            .fold(f64::NEG_INFINITY, f64::max);
+        self.progress.top_z_m = top;
+        if let Some(pr) = self.state.probe.as_mut() {
+            pr.velocity_m_s = [0.0, 0.0, -self.probe_speed_m_per_s].into();
+            pr.tip_position_m[2] = top + self.scene.start_gap_m;
+        }
+        self.state.verlet.dirty = true;
+        self.progress.settle_done = true;
+        record_push_start(&mut self.progress, &self.state);
+    }
+}
+
+/// Records the start-of-push reference (positions, time) used by the outputs.
+fn record_push_start(progress: &mut PushProgress, state: &State) {
+    progress.initial_clump_m = clump_positions(state);
+    progress.initial_spheres = spheres_of(state);
+    progress.push_start_time_s = state.time_s;
+}
