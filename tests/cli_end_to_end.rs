@@ -708,7 +708,7 @@ fn sweep_reports_an_invalid_variant_and_finishes_the_others() {
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("no variant of the sweep is valid") && err.contains("`fricton`"),
+        err.contains("no variant of the sweep is valid") && err.contains("`dem.fricton`"),
         "{err}"
     );
 }
