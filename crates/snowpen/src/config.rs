@@ -189,7 +189,7 @@ fn unknown_keys(
     for (k, v) in raw {
         let path = format!("{prefix}.{k}");
         match known.and_then(|t| t.get(k)) {
-            None => out.push(format!("`{path}`")),
+            None => out.push(format!("`{k}` (`{path}`)")),
             Some(kv) => {
                 if let (Some(rt), Some(kt)) = (v.as_table(), kv.as_table()) {
                     unknown_keys(rt, Some(kt), &path, out);

@@ -120,7 +120,7 @@ mod tests {
         let e = params(&Config::from_toml_str("[dem]\nverlet_skin = 0.3\n").unwrap()).unwrap_err();
         assert!(
             e.to_string()
-                .contains("unknown parameter `dem.verlet_skin`"),
+                .contains("unknown parameter `verlet_skin` (`dem.verlet_skin`)"),
             "{e}"
         );
     }
