@@ -3,7 +3,8 @@
 //! xtask is a thin dispatcher so that it builds even when a stage crate is mid-change:
 //! each benchmark is an example of the crate it measures, run in release mode.
 //!
-//! - `cargo xtask bench <topic> [args…]`: run `examples/bench_<topic>.rs` of the owning crate.
+//! - `cargo xtask bench <topic> [args…]`: run `examples/bench_<topic>.rs` of the owning crate
+//!   (a `-` in the topic is a `_` in the example name: `dem-snow` → `bench_dem_snow`).
 //! - `cargo xtask fixtures`: regenerate the committed fixtures in `fixtures/`.
 //! - `cargo xtask study [args…]`: the speed-against-error study (`docs/speed-vs-error.md`),
 //!   an example of `snowpen-lab`.
@@ -18,6 +19,8 @@ const BENCHES: &[(&str, &str)] = &[
     ("packing", "snowpen-packing"),
     ("dem", "snowpen-dem"),
     ("post", "snowpen-post"),
+    // Snow-like DEM scenes through the whole chain, and the comparison with Yade (issue 14).
+    ("dem-snow", "snowpen-lab"),
 ];
 
 fn cargo_run(package: &str, example: &str, args: &[String]) -> ExitCode {
@@ -64,7 +67,9 @@ fn main() -> ExitCode {
                 return usage();
             };
             match BENCHES.iter().find(|(t, _)| t == topic) {
-                Some((t, krate)) => cargo_run(krate, &format!("bench_{t}"), &args[2..]),
+                Some((t, krate)) => {
+                    cargo_run(krate, &format!("bench_{}", t.replace('-', "_")), &args[2..])
+                }
                 None => usage(),
             }
         }
