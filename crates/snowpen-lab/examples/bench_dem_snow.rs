@@ -13,7 +13,11 @@
 //! `snowpen penetrate` (release binary next to this example) and Yade
 //! (`crates/snowpen-dem/bench/yade_snow.py`) at the same fixed time step, with 1 and 2 threads,
 //! alternating snowpen/Yade, and prints ns per sphere-step and per contact-step of the stepping
-//! loop and of the whole process; then the physics check on the first scene (mean and std of
+//! loop and of the whole process (`/usr/bin/time -v`). Stepping loop: Yade's `O.run` alone;
+//! snowpen's is its dem stage's wall time (stage manifest) minus that of a one-step run of the
+//! same scene (assembly and outputs), as the CLI reports no finer timing. The CSV import of
+//! snowpen (voxelised clump masses) is cached across the runs of a scene and done by the first;
+//! contacts per step are the scene's initial contacts (`scene.json`) for both codes; then the physics check on the first scene (mean and std of
 //! the binned probe force after first contact, broken bond contacts) over several realisations
 //! (start height perturbed by a few nm). See docs/BENCHMARKS.md.
 use anyhow::{anyhow, bail, Context, Result};
@@ -220,8 +224,8 @@ fn close_pairs(p: &Packing, reach: f64) -> Vec<(usize, usize, f64)> {
     let cell = 2.0 * rmax + reach;
     let mut lo = [f64::INFINITY; 3];
     for x in s {
-        for a in 0..3 {
-            lo[a] = lo[a].min(x.center_m[a]);
+        for (l, c) in lo.iter_mut().zip(&x.center_m) {
+            *l = l.min(*c);
         }
     }
     let key =
@@ -498,6 +502,15 @@ mod compare {
         fn ns_contact(&self) -> f64 {
             1e9 * self.loop_s / (self.steps as f64 * self.contacts as f64)
         }
+        /// CPU time per sphere-step: Yade's loop alone, snowpen's whole process (an upper bound
+        /// for its loop: the CLI reports no CPU time of the loop).
+        fn cpu_ns_sphere(&self) -> f64 {
+            let cpu = match self.code {
+                "yade" => self.extra["loop_cpu_s"].as_f64().unwrap_or(f64::NAN),
+                _ => self.process_cpu_s,
+            };
+            1e9 * cpu / (self.steps as f64 * self.spheres as f64)
+        }
         fn ns_sphere_process(&self) -> f64 {
             1e9 * self.process_wall_s / (self.steps as f64 * self.spheres as f64)
         }
@@ -566,24 +579,44 @@ mod compare {
         )
     }
 
+    /// Keys of the dem stage entries in a run directory.
+    fn dem_keys(wd: &Path) -> std::collections::BTreeSet<String> {
+        std::fs::read_dir(wd.join("stages/dem"))
+            .map(|d| {
+                d.flatten()
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
+
+    /// Runs `snowpen penetrate`. The run directory is shared by the runs of one scene, so the
+    /// import of the CSVs (voxelised clump masses: about 40 s at 5 k spheres) is done once, by
+    /// the first run, and cached; every run gets its own dem stage through a distinct
+    /// `moving_average_samples` (`run_index`; it only sets the window of the force plot).
     fn run_snowpen(
         t: &Tools,
         scene: &Path,
         threads: usize,
         push: &Push,
         tag: &str,
+        run_index: usize,
     ) -> Result<RunResult> {
-        let wd = t.scratch.join(format!("snowpen-wd-{tag}"));
+        let name = scene
+            .file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let wd = t.scratch.join(format!("snowpen-wd-{name}"));
         let out = t.scratch.join(format!("snowpen-out-{tag}"));
-        let _ = std::fs::remove_dir_all(&wd);
         let _ = std::fs::remove_dir_all(&out);
         std::fs::create_dir_all(&t.scratch)?;
+        let before = dem_keys(&wd);
         let cfg = t.scratch.join(format!("snowpen-{tag}.toml"));
         std::fs::write(
             &cfg,
             format!(
-                "[dem]\nyoung_modulus_pa = {:?}\nstart_gap_m = {:?}\ntarget_depth_m = {:?}\nsnapshot_count = 0\ncheckpoint_interval_s = 0.0\n",
-                push.young_pa, push.start_gap_m, push.target_depth_m
+                "[dem]\nyoung_modulus_pa = {:?}\nstart_gap_m = {:?}\ntarget_depth_m = {:?}\nsnapshot_count = 0\ncheckpoint_interval_s = 0.0\nmoving_average_samples = {}\n",
+                push.young_pa, push.start_gap_m, push.target_depth_m, 300 + run_index
             ),
         )?;
         let o = Command::new("/usr/bin/time")
@@ -611,6 +644,21 @@ mod compare {
             bail!("snowpen penetrate failed ({}):\n{stderr}", o.status);
         }
         let (wall, cpu, rss) = time_v(&stderr);
+        // The summary carries no wall-clock field; the dem stage's manifest has the stage's wall
+        // time (assembly, steps, outputs). The caller subtracts that of a one-step run.
+        let new: Vec<String> = dem_keys(&wd).difference(&before).cloned().collect();
+        let [key] = new.as_slice() else {
+            bail!(
+                "{}: expected one new dem stage entry, found {new:?}",
+                wd.display()
+            );
+        };
+        let manifest_path = wd.join("stages/dem").join(key).join("manifest.json");
+        let manifest: Value = serde_json::from_str(
+            &std::fs::read_to_string(&manifest_path)
+                .with_context(|| format!("cannot read {}", manifest_path.display()))?,
+        )?;
+        let dem_stage_s = manifest["wall_time_s"].as_f64().unwrap_or(f64::NAN);
         let sum_path = out.join("penetration_summary.json");
         let sum: Value = serde_json::from_str(
             &std::fs::read_to_string(&sum_path)
@@ -623,7 +671,7 @@ mod compare {
             threads,
             steps: sum["push_steps"].as_u64().unwrap_or(0),
             spheres: sum["spheres"].as_u64().unwrap_or(0) as usize,
-            loop_s: g("wall_time_s"),
+            loop_s: dem_stage_s,
             process_wall_s: wall,
             process_cpu_s: cpu,
             max_rss_kib: rss,
@@ -631,7 +679,10 @@ mod compare {
             broken_bond_contacts: sum["broken_bonds"].as_u64().unwrap_or(0) as usize,
             dt_s: g("time_step_s"),
             start_gap_m: push.start_gap_m,
-            extra: json!({ "critical_time_step_s": g("critical_time_step_s") }),
+            extra: json!({
+                "critical_time_step_s": g("critical_time_step_s"),
+                "dem_stage_wall_s": dem_stage_s,
+            }),
             ..Default::default()
         };
         if push.force_csv {
@@ -641,7 +692,6 @@ mod compare {
             let keep = t.scratch.join(format!("force-{tag}.csv"));
             std::fs::copy(out.join("probe_force_binned.csv"), keep)?;
         }
-        let _ = std::fs::remove_dir_all(&wd);
         Ok(r)
     }
 
@@ -773,15 +823,15 @@ mod compare {
             .parent()
             .and_then(Path::parent)
             .ok_or_else(|| anyhow!("cannot locate the target directory from {}", exe.display()))?;
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let st = Command::new(cargo)
-            .args(["build", "--release", "-p", "snowpen", "--bin", "snowpen"])
-            .status()?;
-        if !st.success() {
-            bail!("cargo build --release -p snowpen failed");
+        let snowpen = release.join("snowpen");
+        if !snowpen.is_file() {
+            bail!(
+                "{} not found: build it first with `cargo build --release -p snowpen --bin snowpen`",
+                snowpen.display()
+            );
         }
         let tools = Tools {
-            snowpen: release.join("snowpen"),
+            snowpen,
             yade_script: Path::new(env!("CARGO_MANIFEST_DIR"))
                 .join("../snowpen-dem/bench/yade_snow.py"),
             scratch: out.join("runs"),
@@ -832,7 +882,8 @@ mod compare {
                 dt_s: None,
                 force_csv: false,
             };
-            let mut first = run_snowpen(&tools, scene, 2, &probe, &format!("{name}-dt"))?;
+            let mut first =
+                run_snowpen(&tools, scene, 2, &probe, &format!("{name}-dt"), all.len())?;
             first.kind = "dt";
             all.push(first.clone());
             let dt = first.dt_s;
@@ -857,7 +908,8 @@ mod compare {
                 for rep in 0..o.repeats {
                     for &th in &o.threads {
                         let tag = format!("{name}-speed-t{th}-r{rep}");
-                        let mut a = run_snowpen(&tools, scene, th, &push, &tag)?;
+                        let mut a = run_snowpen(&tools, scene, th, &push, &tag, all.len())?;
+                        a.loop_s -= first.loop_s;
                         a.contacts = contacts;
                         a.kind = "speed";
                         let mut p = push.clone();
@@ -891,7 +943,8 @@ mod compare {
                     };
                     let tag = format!("{name}-physics-{k}");
                     let th = o.physics_threads;
-                    let mut a = run_snowpen(&tools, scene, th, &push, &tag)?;
+                    let mut a = run_snowpen(&tools, scene, th, &push, &tag, all.len())?;
+                    a.loop_s -= first.loop_s;
                     a.contacts = contacts;
                     a.kind = "physics";
                     let mut p = push.clone();
@@ -917,7 +970,7 @@ mod compare {
     /// Prints (and writes `summary.md`) the speed table and the physics comparison.
     fn summarise(all: &[RunResult], o: &Opts, out: &Path) -> Result<()> {
         let mut md = String::new();
-        md.push_str("| scene | spheres | contacts | threads | snowpen ns/sphere-step | Yade ns/sphere-step | ratio (median, range) | snowpen ns/contact-step | Yade ns/contact-step | whole process ns/sphere-step snowpen / Yade |\n|---|---|---|---|---|---|---|---|---|---|\n");
+        md.push_str("| scene | spheres | contacts | threads | snowpen ns/sphere-step | Yade ns/sphere-step | ratio (median, range) | snowpen ns/contact-step | Yade ns/contact-step | whole process ns/sphere-step snowpen / Yade | CPU ns/sphere-step snowpen process / Yade loop |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
         let mut scenes: Vec<&str> = all.iter().map(|r| r.scene.as_str()).collect();
         scenes.dedup();
         for sc in &scenes {
@@ -947,12 +1000,13 @@ mod compare {
                     .fold((f64::INFINITY, 0.0f64), |(l, h), &x| (l.min(x), h.max(x)));
                 let rmed = median(&mut ratios);
                 md.push_str(&format!(
-                    "| {} | {} | {} | {th} | {:.1} | {:.1} | {:.2} ({:.2}–{:.2}) | {:.1} | {:.1} | {:.1} / {:.1} |\n",
+                    "| {} | {} | {} | {th} | {:.1} | {:.1} | {:.2} ({:.2}–{:.2}) | {:.1} | {:.1} | {:.1} / {:.1} | {:.1} / {:.1} |\n",
                     Path::new(sc).file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
                     a[0].spheres, a[0].contacts,
                     m(&a, RunResult::ns_sphere), m(&b, RunResult::ns_sphere), rmed, rmin, rmax,
                     m(&a, RunResult::ns_contact), m(&b, RunResult::ns_contact),
                     m(&a, RunResult::ns_sphere_process), m(&b, RunResult::ns_sphere_process),
+                    m(&a, RunResult::cpu_ns_sphere), m(&b, RunResult::cpu_ns_sphere),
                 ));
             }
         }
