@@ -5,7 +5,7 @@
 # usage: yade -jTHREADS -n -x yade_snow.py --scene DIR --dt DT (--steps N | --target-depth-m D)
 #        [--tolerance-m 1e-9] [--young-pa 1e8] [--start-gap-m G] [--force-csv PATH] [...]
 #
-# Physics, as snowpen's scene (crates/snowpen/src/scene/assemble.rs) and yade_bed.py:
+# Physics, as snowpen's scene (crates/snowpen-penetration/src/assemble.rs) and yade_bed.py:
 # - one clump per clump id of spheres.csv (one-sphere clumps are plain spheres); clump mass and
 #   principal moments scaled to the voxelised values of clump_mass.csv (what snowpen computes on
 #   import), Yade's own principal axes and centre of mass kept;
