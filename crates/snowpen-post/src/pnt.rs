@@ -13,12 +13,19 @@
 //! are reported as `None` rather than trusted.
 
 use crate::error::{PostError, Result};
+use crate::profile::MAX_PROFILE_DISTANCE_MM;
 use byteorder::{BigEndian, ByteOrder};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// Size of the `.pnt` header in bytes; force samples start here.
 pub const PNT_HEADER_BYTES: usize = 512;
+
+/// Smallest sample spacing a `.pnt` may declare [mm] (the SMP records every ≈ 0.004 mm).
+pub const MIN_PNT_SPACING_MM: f32 = 1e-4;
+
+/// Largest sample spacing a `.pnt` may declare [mm].
+pub const MAX_PNT_SPACING_MM: f32 = 1.0;
 
 /// A calendar timestamp as stored in the header (device clock, no time zone; snowmicropyn
 /// treats it as UTC).
@@ -159,11 +166,14 @@ pub fn parse_pnt(bytes: &[u8], path: &Path) -> Result<(PntHeader, Vec<i16>)> {
     let f32_at = |o: usize| BigEndian::read_f32(&h[o..o + 4]);
 
     let spatial_resolution_mm = f32_at(6);
-    if !(spatial_resolution_mm.is_finite() && spatial_resolution_mm > 0.0) {
+    if !(MIN_PNT_SPACING_MM..=MAX_PNT_SPACING_MM).contains(&spatial_resolution_mm) {
         return Err(bad(
             "samples.spatialres (byte 6, f32 mm)",
-            "a finite positive sample spacing".into(),
-            format!("{spatial_resolution_mm}"),
+            format!(
+                "a sample spacing in [{MIN_PNT_SPACING_MM}, {MAX_PNT_SPACING_MM}] mm \
+                 (damaged header?)"
+            ),
+            format!("{spatial_resolution_mm} mm"),
         ));
     }
     let force_conversion_n_per_count = f32_at(10);
@@ -175,14 +185,22 @@ pub fn parse_pnt(bytes: &[u8], path: &Path) -> Result<(PntHeader, Vec<i16>)> {
         ));
     }
     let force_sample_count = i32_at(358);
-    if force_sample_count < 0 {
+    if force_sample_count < 1 {
         return Err(bad(
             "samples.force.count (byte 358, i32)",
-            "a non-negative sample count".into(),
+            "at least one force sample".into(),
             format!("{force_sample_count}"),
         ));
     }
     let n = force_sample_count as usize;
+    let depth_mm = n.saturating_sub(1) as f64 * spatial_resolution_mm as f64;
+    if depth_mm > MAX_PROFILE_DISTANCE_MM {
+        return Err(bad(
+            "samples.force.count (byte 358, i32) × samples.spatialres (byte 6)",
+            format!("a recorded depth of at most {MAX_PROFILE_DISTANCE_MM} mm"),
+            format!("{n} samples × {spatial_resolution_mm} mm = {depth_mm} mm"),
+        ));
+    }
     let needed = PNT_HEADER_BYTES + 2 * n;
     if bytes.len() < needed {
         return Err(bad(

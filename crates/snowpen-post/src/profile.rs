@@ -12,6 +12,11 @@ use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+/// Largest distance magnitude a profile may hold [mm] (10 m: deeper than any snowpack an SMP
+/// or a simulation records). Larger values are a damaged file or a unit mix-up, refused by
+/// [`Profile::check`] and the readers with the file and column named.
+pub const MAX_PROFILE_DISTANCE_MM: f64 = 10_000.0;
+
 /// Where a profile came from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum ProfileSource {
@@ -113,12 +118,20 @@ impl Profile {
 
     /// Reads a CSV profile (see the module docs for the accepted headers).
     pub fn from_csv(path: &Path) -> Result<Profile> {
-        let text = std::fs::read_to_string(path).map_err(|e| PostError::io(path, e))?;
+        let bytes = std::fs::read(path).map_err(|e| PostError::io(path, e))?;
         let bad = |line: u64, message: String| PostError::BadCsv {
             path: path.to_path_buf(),
             line,
             message,
         };
+        let text = std::str::from_utf8(&bytes).map_err(|e| {
+            let at = e.valid_up_to();
+            let line = bytes[..at].iter().filter(|&&b| b == b'\n').count() as u64 + 1;
+            bad(
+                line,
+                format!("not UTF-8 text (invalid byte at offset {at})"),
+            )
+        })?;
         let mut lines = text
             .lines()
             .enumerate()
@@ -161,6 +174,16 @@ impl Profile {
                 if !v.is_finite() {
                     return Err(bad(ln, format!("{what} `{s}` is not finite")));
                 }
+                if c == dcol && v.abs() > MAX_PROFILE_DISTANCE_MM {
+                    return Err(bad(
+                        ln,
+                        format!(
+                            "{what} `{s}` mm is outside ±{MAX_PROFILE_DISTANCE_MM} mm \
+                             (column `{}`)",
+                            names[dcol]
+                        ),
+                    ));
+                }
                 Ok(v)
             };
             distance_mm.push(get(dcol, "distance")?);
@@ -198,7 +221,8 @@ impl Profile {
         }
     }
 
-    /// Checks lengths, finiteness and monotonic distance.
+    /// Checks lengths, finiteness, the distance range (±[`MAX_PROFILE_DISTANCE_MM`]) and
+    /// monotonic distance.
     pub fn check(&self) -> Result<()> {
         let bad = |message: String| PostError::BadSignal {
             what: self.name.clone(),
@@ -221,6 +245,16 @@ impl Profile {
             .position(|v| !v.is_finite())
         {
             return Err(bad(format!("non-finite value at position {i}")));
+        }
+        if let Some(i) = self
+            .distance_mm
+            .iter()
+            .position(|d| d.abs() > MAX_PROFILE_DISTANCE_MM)
+        {
+            return Err(bad(format!(
+                "distance {} mm at sample {i} is outside ±{MAX_PROFILE_DISTANCE_MM} mm",
+                self.distance_mm[i]
+            )));
         }
         if let Some(i) = self.distance_mm.windows(2).position(|w| w[1] < w[0]) {
             return Err(bad(format!(

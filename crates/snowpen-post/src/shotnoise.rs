@@ -98,28 +98,67 @@ pub struct ShotNoiseWindow {
     pub element_size_mm: Option<f64>,
 }
 
+/// Most shot-noise windows one analysis may produce; more means a window far too small for the
+/// recorded length (or a damaged distance column), and is refused before anything is allocated.
+pub const MAX_SHOT_NOISE_WINDOWS: usize = 10_000_000;
+
 /// The window centres and sample ranges `(centre_mm, first_index, end_index)` of a sorted
-/// distance series.
+/// distance series: centres `first + k · step` (step = window × (1 − overlap)) for every k with
+/// a centre before the last distance.
+///
+/// The number of windows is computed up front and the loop runs over that integer count, so
+/// no input can make it spin: a count above [`MAX_SHOT_NOISE_WINDOWS`], or a step too small to
+/// move the centre at the magnitude of the distances, is an error.
 pub fn windows(
     distance_mm: &[f64],
     window_mm: f64,
     overlap_percent: f64,
-) -> Vec<(f64, usize, usize)> {
+) -> Result<Vec<(f64, usize, usize)>> {
     let (Some(&first), Some(&last)) = (distance_mm.first(), distance_mm.last()) else {
-        return Vec::new();
+        return Ok(Vec::new());
     };
     let step = window_mm - window_mm * overlap_percent / 100.0;
-    let mut out = Vec::new();
-    let mut centre = first;
-    while centre < last {
-        let begin = centre - window_mm / 2.0;
-        let end = centre + window_mm / 2.0;
-        let i0 = distance_mm.partition_point(|&d| d < begin);
-        let i1 = distance_mm.partition_point(|&d| d < end);
-        out.push((centre, i0, i1));
-        centre += step;
+    let bad = |message: String| PostError::BadSignal {
+        what: "shot-noise windows".into(),
+        message,
+    };
+    if !(first.is_finite() && last.is_finite() && step.is_finite() && step > 0.0) {
+        return Err(bad(format!(
+            "distances {first}..{last} mm with a step of {step} mm: need finite distances \
+             and a positive step"
+        )));
     }
-    out
+    if first + step == first || last + step == last {
+        return Err(bad(format!(
+            "a window step of {step} mm does not move a centre at {} mm (distances too large \
+             for the window)",
+            first.abs().max(last.abs())
+        )));
+    }
+    let centre = |k: usize| first + k as f64 * step;
+    // Estimate, then fix the count so that exactly the centres `< last` are kept.
+    let estimate = ((last - first) / step).ceil();
+    if estimate.is_nan() || estimate > MAX_SHOT_NOISE_WINDOWS as f64 {
+        return Err(bad(format!(
+            "{estimate} windows of {window_mm} mm (step {step} mm) over {first}..{last} mm; \
+             at most {MAX_SHOT_NOISE_WINDOWS} are allowed"
+        )));
+    }
+    let mut count = estimate.max(0.0) as usize;
+    while count > 0 && centre(count - 1) >= last {
+        count -= 1;
+    }
+    while count < MAX_SHOT_NOISE_WINDOWS && centre(count) < last {
+        count += 1;
+    }
+    Ok((0..count)
+        .map(|k| {
+            let c = centre(k);
+            let i0 = distance_mm.partition_point(|&d| d < c - window_mm / 2.0);
+            let i1 = distance_mm.partition_point(|&d| d < c + window_mm / 2.0);
+            (c, i0, i1)
+        })
+        .collect())
 }
 
 // The workspace's median (`None` for an empty slice), re-exported where the shot-noise code and
@@ -189,7 +228,7 @@ pub fn shot_noise(
             message: format!("median sample spacing is {spacing} mm; must be > 0"),
         });
     }
-    Ok(windows(distance_mm, p.window_mm, p.overlap_percent)
+    Ok(windows(distance_mm, p.window_mm, p.overlap_percent)?
         .into_iter()
         .map(|(centre, i0, i1)| {
             let f = &force_n[i0..i1];
@@ -266,7 +305,7 @@ mod tests {
     #[test]
     fn windows_follow_snowmicropyn_rules() {
         let d: Vec<f64> = (0..11).map(|i| i as f64 * 0.5).collect(); // 0..5 mm
-        let w = windows(&d, 2.0, 50.0);
+        let w = windows(&d, 2.0, 50.0).unwrap();
         let centres: Vec<f64> = w.iter().map(|x| x.0).collect();
         assert_eq!(centres, vec![0.0, 1.0, 2.0, 3.0, 4.0]);
         // centre 0: [-1, 1) → samples 0, 0.5; centre 2: [1, 3) → 1, 1.5, 2, 2.5.

@@ -47,6 +47,9 @@ pub struct BinnedCurve {
     pub empty_bins: usize,
 }
 
+/// Most bins [`bin_to_spacing`] makes; a depth range needing more is refused before allocating.
+pub const MAX_BINS: usize = 10_000_000;
+
 /// Bins `(depth_mm, force_n)` samples (depth ≥ 0, any order) into bins of `spacing_mm`, averaging
 /// the force in each bin. Samples at negative depth (before contact) are ignored.
 pub fn bin_to_spacing(depth_mm: &[f64], force_n: &[f64], spacing_mm: f64) -> Result<BinnedCurve> {
@@ -74,7 +77,17 @@ pub fn bin_to_spacing(depth_mm: &[f64], force_n: &[f64], spacing_mm: f64) -> Res
         if d < 0.0 {
             continue;
         }
-        let k = (d / spacing_mm).floor() as usize;
+        let k = (d / spacing_mm).floor();
+        if k.is_nan() || k >= MAX_BINS as f64 {
+            return Err(PostError::BadSignal {
+                what: "binning".into(),
+                message: format!(
+                    "depth {d} mm at a spacing of {spacing_mm} mm needs bin {k}; at most \
+                     {MAX_BINS} bins are allowed"
+                ),
+            });
+        }
+        let k = k as usize;
         if k >= sums.len() {
             sums.resize(k + 1, 0.0);
             counts.resize(k + 1, 0);
