@@ -895,6 +895,18 @@ fn penetrate_external_packing_and_smp_on_its_curve() {
         .unwrap();
     let s = parse(&out);
     assert_eq!(stage_names(&s), ["packing", "dem", "post"]);
+    // Every listed bond of our own packing is kept, and the summary says so.
+    let listed = std::fs::read_to_string(pk.join("bonds.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    let info = &stage(&s, "packing")["info"];
+    assert!(listed > 0);
+    assert_eq!(info["bonds_listed"], listed, "{info}");
+    assert_eq!(info["bonds_kept"], listed, "{info}");
+    assert_eq!(info["bonds_lost"], 0, "{info}");
+    assert!(info["contacts_per_bond"].as_f64().unwrap() >= 1.0, "{info}");
     let curve = out_dir.join("probe_force_binned.csv");
     let text = std::fs::read_to_string(&curve).unwrap();
     assert!(text.starts_with("distance_mm,force_N\n"), "{text}");

@@ -1,14 +1,19 @@
 //! Packing files: the plain external CSV form and the full packing directory of the cache.
 //!
 //! # External CSV form (packings made by other tools, and ours for them)
-//! - spheres file, header `x_m,y_m,z_m,r_m,clump`: centre [m], radius [m] (> 0), clump id (u32).
+//! - spheres file, header `x_m,y_m,z_m,r_m,clump`: centre [m] (|x|, |y|, |z| ≤
+//!   [`MAX_COORDINATE_M`]), radius [m] (within [`RADIUS_RANGE_M`]), clump id (u32).
 //! - bonds file, header `clump_a,clump_b,area_m2`: two distinct clump ids of the spheres file and
 //!   the bond area [m²] (≥ 0). Each unordered pair at most once; stored with a < b.
 //!
 //! Reading it ([`read_external_csv`]) makes a full [`Packing`]: spheres grouped by clump (stable:
 //! file order within a clump), clump mass/inertia from the voxelised union of each clump's
 //! spheres ([`crate::rigid::clump_from_spheres`]), sphere pairs of every bond recomputed with a
-//! distance tolerance (no label grid, so no interface test).
+//! distance tolerance (no label grid, so no interface test). The tolerance always includes the
+//! round-off of the gap ([`ROUND_OFF_ULPS`] ulps of the pair's coordinates and radii), so spheres
+//! that exactly touch in the tool that wrote them stay bonded; a user tolerance adds to it.
+//! [`BondCounts`] tells how many listed bonds were kept, and [`require_all_bonds`] turns a lost
+//! bond into an error.
 //!
 //! # Packing directory ([`write_packing`] / [`read_packing`])
 //! `spheres.csv` and `bonds.csv` (external form) plus `clumps.csv`
@@ -17,10 +22,11 @@
 //! sphere indices = 0-based rows of spheres.csv) and `lost_bonds.csv` (`clump_a,clump_b`).
 //! Floats are written in Rust's shortest round-trip form, so a write → read is exact.
 
+use crate::index::PointIndex;
 use crate::rigid::clump_from_spheres;
-use crate::stage::find_bond_pairs;
 use crate::PackingError;
 use rayon::prelude::*;
+use serde::Serialize;
 use snowpen_core::{Clump, Packing, PackingBond, Sphere};
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::Write;
@@ -127,6 +133,12 @@ fn csv_err(path: &Path, e: csv::Error) -> PackingError {
     }
 }
 
+/// Largest coordinate magnitude a spheres file may hold [m] (a snow sample is centimetres).
+pub const MAX_COORDINATE_M: f64 = 1e3;
+
+/// Range of the sphere radius a spheres file may hold [m]: 1 nm to 1 m.
+pub const RADIUS_RANGE_M: (f64, f64) = (1e-9, 1.0);
+
 fn read_spheres(path: &Path) -> Result<Vec<Sphere>, PackingError> {
     let t = Table::read(path, SPHERES_HEADER)?;
     let mut out = Vec::with_capacity(t.rows.len());
@@ -135,8 +147,29 @@ fn read_spheres(path: &Path) -> Result<Vec<Sphere>, PackingError> {
         if r <= 0.0 {
             return Err(t.err(row.0, 3, format!("radius must be > 0, found {r}")));
         }
+        if !(RADIUS_RANGE_M.0..=RADIUS_RANGE_M.1).contains(&r) {
+            return Err(t.err(
+                row.0,
+                3,
+                format!(
+                    "radius {r} m is outside {} .. {} m (a unit mix-up?)",
+                    RADIUS_RANGE_M.0, RADIUS_RANGE_M.1
+                ),
+            ));
+        }
+        let mut c = [0.0; 3];
+        for (k, v) in c.iter_mut().enumerate() {
+            *v = t.f64_at(row, k)?;
+            if v.abs() > MAX_COORDINATE_M {
+                return Err(t.err(
+                    row.0,
+                    k,
+                    format!("coordinate {v} m is outside ±{MAX_COORDINATE_M} m"),
+                ));
+            }
+        }
         out.push(Sphere {
-            center_m: [t.f64_at(row, 0)?, t.f64_at(row, 1)?, t.f64_at(row, 2)?],
+            center_m: c,
             radius_m: r,
             clump: t.u32_at(row, 4)?,
         });
@@ -191,8 +224,66 @@ fn group(spheres: &[Sphere]) -> BTreeMap<u32, std::ops::Range<usize>> {
     ranges
 }
 
+/// Round-off allowance of a gap, in units of the f64 epsilon times the pair's scale
+/// `max|c_i| + max|c_j| + r_i + r_j` (coordinates and radii in metres): a gap computed from
+/// coordinates and radii each rounded once (writing them) and a distance rounded a few times
+/// (differences, squares, sum, square root) is off by at most a few ulps of that scale.
+pub const ROUND_OFF_ULPS: f64 = 8.0;
+
+/// The gap `|c_i − c_j| − r_i − r_j` [m] and its round-off allowance [m].
+fn gap_and_slack(a: &Sphere, b: &Sphere) -> (f64, f64) {
+    let d: Vec<f64> = (0..3).map(|k| b.center_m[k] - a.center_m[k]).collect();
+    let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+    let max_abs = |c: &[f64; 3]| c.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let scale = max_abs(&a.center_m) + max_abs(&b.center_m) + a.radius_m + b.radius_m;
+    (
+        dist - a.radius_m - b.radius_m,
+        ROUND_OFF_ULPS * f64::EPSILON * scale,
+    )
+}
+
+/// Sphere pairs `(i in a, j in b)` (global indices, sorted) of every listed bond, in the order
+/// of `bonds`: gap ≤ `tolerance_m` + round-off allowance.
+fn external_bond_pairs(
+    s: &[Sphere],
+    ranges: &BTreeMap<u32, std::ops::Range<usize>>,
+    bonds: &[(u32, u32, f64)],
+    tolerance_m: f64,
+) -> Vec<Vec<(u32, u32)>> {
+    bonds
+        .par_iter()
+        .map(|&(a, b, _)| {
+            let (ra, rb) = (ranges[&a].clone(), ranges[&b].clone());
+            let centres: Vec<[f64; 3]> = s[rb.clone()].iter().map(|x| x.center_m).collect();
+            let index = PointIndex::new(&centres);
+            let r_max_b = s[rb.clone()].iter().map(|x| x.radius_m).fold(0.0, f64::max);
+            let c_max_b = centres.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+            let mut pairs = Vec::new();
+            for i in ra {
+                let si = &s[i];
+                let c_max_i = si.center_m.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                // Search radius: largest centre distance any pair could be accepted at.
+                let slack_max =
+                    ROUND_OFF_ULPS * f64::EPSILON * (c_max_i + c_max_b + si.radius_m + r_max_b);
+                let reach = (si.radius_m + r_max_b + tolerance_m + slack_max) * (1.0 + 1e-12);
+                for k in index.within(&si.center_m, reach) {
+                    let j = rb.start + k as usize;
+                    let (gap, slack) = gap_and_slack(si, &s[j]);
+                    if gap <= tolerance_m + slack {
+                        pairs.push((i as u32, j as u32));
+                    }
+                }
+            }
+            pairs.sort_unstable();
+            pairs
+        })
+        .collect()
+}
+
 /// Reads a packing in the external CSV form (see the module docs). `bonds` may be `None`
-/// (no bond). `tolerance_m`: sphere pairs of a bond are those with gap ≤ tolerance [m].
+/// (no bond). `tolerance_m`: sphere pairs of a bond are those with gap ≤ tolerance [m] plus the
+/// round-off allowance ([`ROUND_OFF_ULPS`]). A listed bond without any pair goes to
+/// `lost_bonds`; see [`require_all_bonds`].
 pub fn read_external_csv(
     spheres: &Path,
     bonds: Option<&Path>,
@@ -218,13 +309,147 @@ pub fn read_external_csv(
         .par_iter()
         .map(|(&id, r)| clump_from_spheres(id, &s[(*r).clone()]))
         .collect();
-    let (with, lost) = find_bond_pairs(&s, &ranges, bond_list.into_iter(), tolerance_m, None);
+    let found = external_bond_pairs(&s, &ranges, &bond_list, tolerance_m);
+    let (mut with, mut lost) = (Vec::new(), Vec::new());
+    for ((a, b, area), sphere_pairs) in bond_list.into_iter().zip(found) {
+        if sphere_pairs.is_empty() {
+            lost.push((a, b));
+        } else {
+            with.push(PackingBond {
+                a,
+                b,
+                area_m2: area,
+                sphere_pairs,
+            });
+        }
+    }
     Ok(Packing {
         spheres: s,
         clumps,
         bonds: with,
         lost_bonds: lost,
     })
+}
+
+/// How many bonds of a packing were listed, kept (found ≥ 1 sphere pair) and lost, and their
+/// sphere-pair contacts.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct BondCounts {
+    /// Bonds listed (kept + lost).
+    pub listed: usize,
+    /// Bonds with at least one sphere pair.
+    pub kept: usize,
+    /// Bonds without a sphere pair.
+    pub lost: usize,
+    /// Sphere pairs over all kept bonds.
+    pub contacts: usize,
+    /// Mean sphere pairs per kept bond (0 without bonds).
+    pub contacts_per_bond: f64,
+}
+
+impl BondCounts {
+    /// Counts the bonds of `packing`.
+    pub fn of(packing: &Packing) -> Self {
+        let kept = packing.bonds.len();
+        let contacts: usize = packing.bonds.iter().map(|b| b.sphere_pairs.len()).sum();
+        BondCounts {
+            listed: kept + packing.lost_bonds.len(),
+            kept,
+            lost: packing.lost_bonds.len(),
+            contacts,
+            contacts_per_bond: if kept == 0 {
+                0.0
+            } else {
+                contacts as f64 / kept as f64
+            },
+        }
+    }
+}
+
+/// An error naming the bonds file and the first lost bonds if any listed bond of `packing`
+/// found no sphere pair.
+pub fn require_all_bonds(packing: &Packing, bonds_file: &Path) -> Result<(), PackingError> {
+    if packing.lost_bonds.is_empty() {
+        return Ok(());
+    }
+    let c = BondCounts::of(packing);
+    let first: Vec<String> = packing
+        .lost_bonds
+        .iter()
+        .take(5)
+        .map(|(a, b)| format!("({a}, {b})"))
+        .collect();
+    Err(PackingError::BadFile {
+        path: bonds_file.to_path_buf(),
+        message: format!(
+            "{} of {} listed bonds find no sphere pair within the bond tolerance (first: {}{}); \
+             the clumps of such a bond do not touch",
+            c.lost,
+            c.listed,
+            first.join(", "),
+            if c.lost > 5 { ", …" } else { "" }
+        ),
+    })
+}
+
+/// Checks the invariants every packing this module returns must hold: finite spheres with
+/// r > 0 grouped by ascending clump id; one clump per id with finite mass > 0, finite centre
+/// and moments ≥ 0; bonds `a < b` between existing clumps with a finite area ≥ 0 and sphere
+/// pairs of spheres of those clumps; lost bonds between existing clumps. `what` names the
+/// packing in the error.
+pub fn check_packing(p: &Packing, what: &Path) -> Result<(), PackingError> {
+    let bad = |message: String| {
+        Err(PackingError::BadFile {
+            path: what.to_path_buf(),
+            message,
+        })
+    };
+    for (i, s) in p.spheres.iter().enumerate() {
+        if !(s.center_m.iter().all(|v| v.is_finite()) && s.radius_m.is_finite() && s.radius_m > 0.0)
+        {
+            return bad(format!("sphere {i} is not finite with r > 0: {s:?}"));
+        }
+        if i > 0 && s.clump < p.spheres[i - 1].clump {
+            return bad(format!("sphere {i} breaks the grouping by clump"));
+        }
+    }
+    let ranges = group(&p.spheres);
+    if ranges.len() != p.clumps.len() {
+        return bad(format!(
+            "{} clumps for {} clump ids of the spheres",
+            p.clumps.len(),
+            ranges.len()
+        ));
+    }
+    for c in &p.clumps {
+        let finite = c.center_of_mass_m.iter().all(|v| v.is_finite())
+            && c.principal_moments_kg_m2
+                .iter()
+                .all(|v| v.is_finite() && *v >= 0.0)
+            && c.principal_axes.iter().flatten().all(|v| v.is_finite());
+        if !(ranges.contains_key(&c.id) && c.mass_kg.is_finite() && c.mass_kg > 0.0 && finite) {
+            return bad(format!("clump {} is invalid: {c:?}", c.id));
+        }
+    }
+    for b in &p.bonds {
+        if !(b.a < b.b && ranges.contains_key(&b.a) && ranges.contains_key(&b.b)) {
+            return bad(format!("bond ({}, {}) is invalid", b.a, b.b));
+        }
+        if !(b.area_m2.is_finite() && b.area_m2 >= 0.0) || b.sphere_pairs.is_empty() {
+            return bad(format!("bond ({}, {}): bad area or no pair", b.a, b.b));
+        }
+        for &(i, j) in &b.sphere_pairs {
+            if !(ranges[&b.a].contains(&(i as usize)) && ranges[&b.b].contains(&(j as usize))) {
+                return bad(format!("bond ({}, {}): pair ({i}, {j})", b.a, b.b));
+            }
+        }
+    }
+    for (a, b) in &p.lost_bonds {
+        if !(a < b && ranges.contains_key(a) && ranges.contains_key(b)) {
+            return bad(format!("lost bond ({a}, {b}) is invalid"));
+        }
+    }
+    Ok(())
 }
 
 fn create(path: &Path) -> Result<std::io::BufWriter<std::fs::File>, PackingError> {

@@ -56,7 +56,10 @@ pub mod select;
 mod stage;
 
 pub use error::PackingError;
-pub use io::{read_external_csv, read_packing, write_external_csv, write_packing};
+pub use io::{
+    read_external_csv, read_packing, require_all_bonds, write_external_csv, write_packing,
+    BondCounts,
+};
 pub use params::{ConnectMode, DeletionRule, PackingParams, ValidPackingParams};
 pub use stage::{run, GrainReport, PackingInput, PackingOutput, PackingReport};
 

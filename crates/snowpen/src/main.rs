@@ -103,9 +103,14 @@ enum Command {
         /// Bonds CSV (optional: no bonds).
         #[arg(long, value_name = "B.csv")]
         bonds: Option<PathBuf>,
-        /// Sphere pairs of a bond are those with a gap ≤ this [m].
+        /// Sphere pairs of a bond are those with a gap ≤ this [m], in addition to the
+        /// round-off of the gap (a few ulps of the coordinates and radii, always allowed).
         #[arg(long, value_name = "M", default_value_t = 0.0)]
         bond_tolerance_m: f64,
+        /// Run even if a listed bond finds no sphere pair (it is then left out; counted in
+        /// the summary). Without it such a bond is an error.
+        #[arg(long)]
+        allow_lost_bonds: bool,
         /// Copy the force curve, plots and summaries here.
         #[arg(long, value_name = "DIR")]
         out: Option<PathBuf>,
@@ -320,6 +325,7 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
             spheres,
             bonds,
             bond_tolerance_m,
+            allow_lost_bonds,
             out,
             cfg,
         } => {
@@ -330,11 +336,23 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
                 spheres,
                 bonds.as_deref(),
                 *bond_tolerance_m,
+                *allow_lost_bonds,
                 &wd,
                 out.as_deref(),
                 cli.quiet,
             )?;
             print_summary(cli, &summary)?;
+            if let (false, Some(p)) = (cli.json || cli.quiet, summary.stages.first()) {
+                let i = &p.info;
+                println!(
+                    "bonds: {} listed, {} kept, {} lost; {} sphere-pair contacts ({:.2} per bond)",
+                    i["bonds_listed"],
+                    i["bonds_kept"],
+                    i["bonds_lost"],
+                    i["bond_contacts"],
+                    i["contacts_per_bond"].as_f64().unwrap_or(0.0)
+                );
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Smp { files, out, cfg } => {

@@ -16,12 +16,19 @@ pub struct ExternalPacking {
     spheres: PathBuf,
     bonds: Option<PathBuf>,
     tolerance_m: f64,
+    allow_lost_bonds: bool,
     digest: String,
 }
 
 impl ExternalPacking {
     /// Digests the files now (edits invalidate the cache).
-    pub fn new(spheres: &Path, bonds: Option<&Path>, tolerance_m: f64) -> Result<Self> {
+    /// Unless `allow_lost_bonds`, a listed bond that finds no sphere pair is an error.
+    pub fn new(
+        spheres: &Path,
+        bonds: Option<&Path>,
+        tolerance_m: f64,
+        allow_lost_bonds: bool,
+    ) -> Result<Self> {
         if !(tolerance_m.is_finite() && tolerance_m >= 0.0) {
             bail!("--bond-tolerance-m must be ≥ 0, got {tolerance_m}");
         }
@@ -35,6 +42,7 @@ impl ExternalPacking {
             spheres: spheres.to_path_buf(),
             bonds: bonds.map(Path::to_path_buf),
             tolerance_m,
+            allow_lost_bonds,
             digest: h.finalize().to_hex().to_string(),
         })
     }
@@ -48,7 +56,12 @@ impl Stage for ExternalPacking {
         stages::version(snowpen_packing::STAGE_VERSION)
     }
     fn params(&self) -> Value {
-        json!({ "external_csv_blake3": self.digest, "bond_tolerance_m": self.tolerance_m })
+        json!({
+            "external_csv_blake3": self.digest,
+            "bond_tolerance_m": self.tolerance_m,
+            "bond_round_off_ulps": snowpen_packing::io::ROUND_OFF_ULPS,
+            "allow_lost_bonds": self.allow_lost_bonds,
+        })
     }
     fn run(&self, _inputs: &[Resolved], ctx: &StageContext) -> Result<Value> {
         let packing = snowpen_packing::read_external_csv(
@@ -56,11 +69,24 @@ impl Stage for ExternalPacking {
             self.bonds.as_deref(),
             self.tolerance_m,
         )?;
+        if let (false, Some(b)) = (self.allow_lost_bonds, &self.bonds) {
+            if let Err(e) = snowpen_packing::require_all_bonds(&packing, b) {
+                bail!(
+                    "{e}; raise --bond-tolerance-m, or pass --allow-lost-bonds to run without them"
+                );
+            }
+        }
         snowpen_packing::write_packing(ctx.out_dir, &packing)?;
+        let c = snowpen_packing::BondCounts::of(&packing);
         Ok(json!({
             "spheres": packing.spheres.len(),
             "clumps": packing.clumps.len(),
             "bonds": packing.bonds.len(),
+            "bonds_listed": c.listed,
+            "bonds_kept": c.kept,
+            "bonds_lost": c.lost,
+            "bond_contacts": c.contacts,
+            "contacts_per_bond": c.contacts_per_bond,
             "source_spheres_csv": self.spheres,
             "source_bonds_csv": self.bonds,
         }))
@@ -69,11 +95,13 @@ impl Stage for ExternalPacking {
 
 /// Runs the penetration scene on an external packing through the cache; copies the force
 /// curve, plots and summary into `out` if given. Returns the run summary.
+#[allow(clippy::too_many_arguments)]
 pub fn penetrate(
     config: &Config,
     spheres: &Path,
     bonds: Option<&Path>,
     tolerance_m: f64,
+    allow_lost_bonds: bool,
     workdir: &Path,
     out: Option<&Path>,
     quiet: bool,
@@ -82,7 +110,7 @@ pub fn penetrate(
     // A full snowpen.toml is accepted; only [dem] and [post] matter here.
     config.check_sections(&crate::pipeline::known_sections())?;
     let (cache, cleaned) = Cache::open(workdir)?;
-    let ext = ExternalPacking::new(spheres, bonds, tolerance_m)?;
+    let ext = ExternalPacking::new(spheres, bonds, tolerance_m, allow_lost_bonds)?;
     let dem_stage = dem::from_params(dem::params(config)?)?;
     let post_stage = stages::post::build(&crate::pipeline::BuildContext {
         config,
