@@ -7,7 +7,8 @@
 //! - voxel geometry used by several stages ([`voxel`]): exact Euclidean distance transform,
 //!   connected-component labelling, unbiased (Cauchy–Crofton) surface area;
 //! - interfaces between labelled regions ([`interfaces`]): per-pair cut and rim pair counts,
-//!   the one bond-area, normal, centroid and neck measurement used by all stages.
+//!   the one bond-area, normal, centroid and neck measurement used by all stages;
+//! - test support for the input fuzzing of every reader crate ([`fuzz`]).
 //!
 //! # Conventions (all crates follow them)
 //! - Arrays are indexed `(z, y, x)` (C order, x fastest), like numpy and most µCT stacks.
@@ -19,6 +20,7 @@
 #![warn(missing_docs)]
 
 pub mod artifacts;
+pub mod fuzz;
 pub mod interfaces;
 pub mod progress;
 pub mod volume;

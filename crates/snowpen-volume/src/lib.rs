@@ -15,8 +15,12 @@
 //! which one was used, and [`VolumeIoError::MissingVoxelSize`] is returned when the header has
 //! none. ImageJ calibration is reported but only used when the caller explicitly trusts it.
 //!
-//! Every read allocates the final array once and decodes straight into it. Every writer is
-//! atomic: it writes a temporary file in the destination directory and renames it.
+//! Every read allocates the final array once and decodes straight into it, after checking that
+//! the size the header declares is justified: uncompressed data (raw, NPY) must be present in
+//! the file, and compressed TIFF/PNG data may expand at most [`MAX_EXPANSION`] times the bytes
+//! of the files read; any allocation must also fit in the memory available (Linux
+//! `MemAvailable`). Refusals happen before anything is allocated. Every writer is atomic: it
+//! writes a temporary file in the destination directory and renames it.
 #![warn(missing_docs)]
 
 mod atomic;
@@ -46,7 +50,7 @@ pub use npy_io::{sidecar_path, write_npy, NpySidecar, SIDECAR_FORMAT};
 pub use ops::stack_z;
 pub use png_io::write_png_dir;
 pub use raw_io::{write_mhd, write_nrrd};
-pub use sample::{AnyVolume, ByteOrder, Sample, SampleType};
+pub use sample::{AnyVolume, ByteOrder, Sample, SampleType, MAX_EXPANSION};
 pub use slices::{natural_cmp, sorted_slice_files};
 pub use tiff_io::{write_tiff, write_tiff_dir, TiffWriteOptions};
 
@@ -185,6 +189,38 @@ pub struct ImportedVolume {
     pub header_voxel_size_m: Option<[f64; 3]>,
     /// Things the user should know ("ImageJ unit=inch reported, not applied", numbering gaps…).
     pub notes: Vec<String>,
+}
+
+impl ImportedVolume {
+    /// Checks the invariants every volume [`read_volume`] returns must hold: at least one voxel
+    /// along each axis, a finite voxel size > 0, a finite origin, finite samples (f32), and at
+    /// least one data file that exists.
+    pub fn check(&self) -> Result<()> {
+        let first = self.files.first().cloned().unwrap_or_default();
+        let bad = |detail: String| VolumeIoError::Header {
+            path: first.clone(),
+            detail,
+        };
+        let shape = self.volume.shape();
+        if shape.contains(&0) {
+            return Err(bad(format!("empty volume: shape (z, y, x) = {shape:?}")));
+        }
+        let v = self.volume.voxel_size_m();
+        if v.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
+            return Err(bad(format!("voxel size {v:?} m is not finite and > 0")));
+        }
+        let o = self.volume.origin_m();
+        if o.iter().any(|x| !x.is_finite()) {
+            return Err(bad(format!("origin {o:?} m is not finite")));
+        }
+        if let AnyVolume::F32(f) = &self.volume {
+            check_finite(&first, f)?;
+        }
+        if self.files.is_empty() || self.files.iter().any(|f| !f.exists()) {
+            return Err(bad(format!("data files {:?} missing", self.files)));
+        }
+        Ok(())
+    }
 }
 
 /// Geometry stated by a file header.

@@ -6,7 +6,9 @@ use std::path::{Path, PathBuf};
 
 use crate::atomic::write_dir_atomic;
 use crate::error::{io_err, Result, VolumeIoError};
-use crate::sample::{alloc_zeroed, as_bytes_mut, AnyVolume, Sample, SampleType};
+use crate::sample::{
+    alloc_zeroed, as_bytes_mut, check_justified, total_bytes, AnyVolume, Sample, SampleType,
+};
 use crate::slices::{numbering_notes, sorted_slice_files};
 use crate::tiff_io::digits;
 use crate::{RawImport, Volume};
@@ -209,6 +211,12 @@ fn decode_all<T: Sample>(
     progress: &dyn Progress,
 ) -> Result<Volume<T>> {
     progress.begin("read PNG slices", shape[0] as u64);
+    check_justified(
+        &files[0],
+        shape,
+        std::mem::size_of::<T>(),
+        total_bytes(files),
+    )?;
     let mut data = alloc_zeroed::<T>(&files[0], shape)?;
     let page_len = shape[1] * shape[2];
     let buf = data.as_slice_mut().expect("fresh array is contiguous");

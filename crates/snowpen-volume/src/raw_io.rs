@@ -112,11 +112,28 @@ fn three<T: Copy>(path: &Path, key: &str, v: Vec<T>) -> Result<[T; 3]> {
     }
 }
 
+/// `v` if all three values are finite, else an error naming `key`.
+fn finite3(path: &Path, key: &str, v: [f64; 3]) -> Result<[f64; 3]> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(v)
+    } else {
+        Err(header_err(
+            path,
+            format!("{key}: values must be finite, found {v:?}"),
+        ))
+    }
+}
+
 /// Reads raw samples into the final array (one allocation), checking the data size first.
 fn read_raw(header: &Path, spec: &RawSpec, progress: &dyn Progress) -> Result<AnyVolume> {
     let path = &spec.data_file;
     let len = std::fs::metadata(path)
-        .map_err(io_err(path, "stat data file"))?
+        .map_err(|e| {
+            header_err(
+                header,
+                format!("data file {} named by the header: {e}", path.display()),
+            )
+        })?
         .len();
     let [nx, ny, nz] = spec.dims_xyz;
     let bps = spec.sample.bytes();
@@ -384,10 +401,10 @@ pub(crate) fn read_mhd(path: &Path, progress: &dyn Progress) -> Result<RawImport
         .or_else(|| get("position"))
         .or_else(|| get("origin"))
     {
-        Some(v) => Some(three(
+        Some(v) => Some(finite3(
             path,
             "Offset",
-            parse_numbers::<f64>(path, "Offset", v)?,
+            three(path, "Offset", parse_numbers::<f64>(path, "Offset", v)?)?,
         )?),
         None => None,
     };
@@ -645,7 +662,10 @@ pub(crate) fn read_nrrd(path: &Path, progress: &dyn Progress) -> Result<RawImpor
                 .zip(spacing_raw)
                 .map(|(m, r)| m[0] / r[0])
                 .unwrap_or(1e-3);
-            o.first().map(|o| o.map(|x| x * scale))
+            match o.first() {
+                Some(o) => Some(finite3(path, "space origin", o.map(|x| x * scale))?),
+                None => None,
+            }
         }
         None => None,
     };

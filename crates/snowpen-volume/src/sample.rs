@@ -195,6 +195,49 @@ pub(crate) fn ensure_available(path: &Path, bytes: u64) -> crate::Result<()> {
     }
 }
 
+/// Largest ratio of decoded volume bytes to the bytes of the files read that TIFF and PNG
+/// readers accept: above the largest expansion of their compressions (deflate ≤ 1032:1, LZW
+/// < 4096:1 with 12-bit codes, PackBits ≤ 64:1), so only a header lying about the image size
+/// is refused.
+pub const MAX_EXPANSION: u64 = 4096;
+
+/// Fails with [`VolumeIoError::OutOfMemory`] if a volume of `shape_zyx` samples of `sample_bytes`
+/// bytes is more than [`MAX_EXPANSION`] × `input_bytes` (+ 64 KiB): the header declares more
+/// data than the files can hold.
+pub(crate) fn check_justified(
+    path: &Path,
+    shape_zyx: [usize; 3],
+    sample_bytes: usize,
+    input_bytes: u64,
+) -> crate::Result<()> {
+    let bytes = shape_zyx
+        .iter()
+        .try_fold(sample_bytes as u64, |a, &b| a.checked_mul(b as u64));
+    let limit = input_bytes
+        .saturating_mul(MAX_EXPANSION)
+        .saturating_add(1 << 16);
+    match bytes {
+        Some(b) if b <= limit => Ok(()),
+        b => Err(VolumeIoError::OutOfMemory {
+            path: path.to_path_buf(),
+            bytes: b.unwrap_or(u64::MAX),
+            detail: format!(
+                "the header declares shape (z, y, x) = {shape_zyx:?} of {sample_bytes}-byte \
+                 samples, more than {MAX_EXPANSION} × the {input_bytes} bytes of the file(s) \
+                 can hold (corrupt image size?)"
+            ),
+        }),
+    }
+}
+
+/// Total size [bytes] of `files` (0 for a file that cannot be read).
+pub(crate) fn total_bytes(files: &[std::path::PathBuf]) -> u64 {
+    files
+        .iter()
+        .map(|f| std::fs::metadata(f).map(|m| m.len()).unwrap_or(0))
+        .sum()
+}
+
 /// Allocates the final zeroed array once (lazily zeroed pages from the allocator).
 ///
 /// Fails with [`VolumeIoError::OutOfMemory`] instead of aborting when the shape (e.g. from a

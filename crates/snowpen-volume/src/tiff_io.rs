@@ -17,7 +17,9 @@ use tiff::TiffError;
 use crate::atomic::{write_all, write_dir_atomic, write_file_atomic};
 use crate::error::{io_err, Result, VolumeIoError};
 use crate::imagej::ImageJInfo;
-use crate::sample::{alloc_zeroed, AnyVolume, ByteOrder, Sample, SampleType};
+use crate::sample::{
+    alloc_zeroed, check_justified, total_bytes, AnyVolume, ByteOrder, Sample, SampleType,
+};
 use crate::slices::{numbering_notes, sorted_slice_files};
 use crate::{RawImport, Volume};
 use snowpen_core::Progress;
@@ -423,6 +425,8 @@ fn decode_pages<T: TiffSample>(
     progress: &dyn Progress,
 ) -> Result<Volume<T>> {
     progress.begin("read TIFF pages", shape[0] as u64);
+    let input = total_bytes(&[path.to_path_buf()]);
+    check_justified(path, shape, std::mem::size_of::<T>(), input)?;
     let mut data = alloc_zeroed::<T>(path, shape)?;
     let page_len = shape[1] * shape[2];
     let buf = data.as_slice_mut().expect("fresh array is contiguous");
@@ -521,6 +525,12 @@ fn decode_files<T: TiffSample>(
     progress: &dyn Progress,
 ) -> Result<Volume<T>> {
     progress.begin("read TIFF slices", shape[0] as u64);
+    check_justified(
+        &files[0],
+        shape,
+        std::mem::size_of::<T>(),
+        total_bytes(files),
+    )?;
     let mut data = alloc_zeroed::<T>(&files[0], shape)?;
     let page_len = shape[1] * shape[2];
     let buf = data.as_slice_mut().expect("fresh array is contiguous");

@@ -234,8 +234,10 @@ impl Pipeline {
             .map(|s| {
                 Ok((
                     s,
-                    (s.build)(&ctx)
-                        .with_context(|| format!("configuration of stage {}", s.name))?,
+                    (s.build)(&ctx).with_context(|| match &self.config.source {
+                        Some(f) => format!("configuration of stage {} ({})", s.name, f.display()),
+                        None => format!("configuration of stage {}", s.name),
+                    })?,
                 ))
             })
             .collect()
