@@ -14,8 +14,12 @@
 //!
 //! Concurrency: temporary names carry a per-process sequence number before the pid
 //! ([`unique_suffix`]), so threads of one process (a parallel sweep) never share one; and
-//! [`Cache::ensure`] holds an in-process lock per output directory, so two threads asking for the
-//! same key compute it once (the second one reuses it). Different keys run fully in parallel.
+//! [`Cache::ensure`] holds, per output directory, an in-process lock and then an exclusive file
+//! lock on `<workdir>/stages/<stage>/.lock-<key>` ([`std::fs::File::lock`]; the kernel drops it
+//! when the process dies, even by `kill -9`). So two threads, or two snowpen processes on one
+//! workdir (two terminals, array tasks on a shared file system with working `flock`), asking
+//! for the same key compute it once: the others wait, then reuse it. Different keys run fully
+//! in parallel.
 
 use crate::config::{canonical_string, diff_params};
 use crate::interrupt;
@@ -382,8 +386,10 @@ impl Cache {
         progress: &dyn Progress,
         force: bool,
     ) -> Result<Outcome> {
-        let lock = key_lock(&self.stage_dir(stage.name()).join(Self::key(stage, inputs)));
+        let key = Self::key(stage, inputs);
+        let lock = key_lock(&self.stage_dir(stage.name()).join(&key));
         let _held = lock.lock().unwrap_or_else(|p| p.into_inner());
+        let _file_lock = self.lock_key(stage.name(), &key)?;
         let mut reasons = match self.check(stage, inputs)? {
             Freshness::Fresh(resolved) if !force => {
                 return Ok(Outcome {
@@ -402,6 +408,24 @@ impl Cache {
             action: Action::Computed,
             reasons,
         })
+    }
+
+    /// Takes the exclusive file lock of one key (blocking until another process releases it);
+    /// released when the returned file is dropped or the process ends.
+    fn lock_key(&self, stage: &str, key: &str) -> Result<std::fs::File> {
+        let sdir = self.stage_dir(stage);
+        std::fs::create_dir_all(&sdir)
+            .with_context(|| format!("cannot create {}", sdir.display()))?;
+        let path = sdir.join(format!(".lock-{key}"));
+        let f = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .with_context(|| format!("cannot open lock file {}", path.display()))?;
+        f.lock()
+            .with_context(|| format!("cannot lock {}", path.display()))?;
+        Ok(f)
     }
 
     /// Runs the stage into a temporary directory and commits it with a rename.
@@ -982,7 +1006,7 @@ mod tests {
         let left: Vec<_> = std::fs::read_dir(cache.stage_dir("post"))
             .unwrap()
             .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-            .filter(|n| !n.starts_with(".partial-"))
+            .filter(|n| !n.starts_with(".partial-") && !n.starts_with(".lock-"))
             .collect();
         assert!(left.is_empty(), "{left:?}");
     }
@@ -1029,7 +1053,7 @@ mod tests {
         let names: Vec<String> = std::fs::read_dir(cache.stage_dir("dem"))
             .unwrap()
             .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-            .filter(|n| !n.starts_with(".partial-"))
+            .filter(|n| !n.starts_with(".partial-") && !n.starts_with(".lock-"))
             .collect();
         assert_eq!(names.len(), 5, "{names:?}");
         assert!(names.iter().all(|n| !n.starts_with('.')), "{names:?}");
