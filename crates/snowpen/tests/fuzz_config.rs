@@ -183,5 +183,8 @@ fn regression_stage_check_errors_name_the_config_file() {
         .and_then(|c| build(c, &dir.path().join("work")))
         .unwrap_err();
     let m = format!("{e:#}");
-    assert!(m.contains("bad.toml") && m.contains("packing") && m.contains('d'), "{m}");
+    assert!(
+        m.contains("bad.toml") && m.contains("packing") && m.contains('d'),
+        "{m}"
+    );
 }
