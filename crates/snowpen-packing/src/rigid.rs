@@ -143,11 +143,9 @@ pub const CELLS_PER_MIN_RADIUS: f64 = 8.0;
 /// Upper bound on the cells per axis of [`clump_from_spheres`]'s grid (the cell grows if needed).
 pub const MAX_CELLS_PER_AXIS: f64 = 96.0;
 
-/// Rigid-body properties of clump `id` made of `spheres` (all of that clump), from the voxelised
-/// union of the spheres: cubic cells of edge h = max(r_min / 8, L_max / 96) (L_max: longest edge
-/// of the clump's bounding box) over the bounding box; a cell counts if its centre lies in at
-/// least one sphere. Ice density. Relative mass error is O(h / r): ≈ 1 % for two overlapping spheres at h = r/8 (tested).
-pub fn clump_from_spheres(id: u32, spheres: &[Sphere]) -> Clump {
+/// The cell grid of [`clump_from_spheres`]: lower corner [m], cell edge h [m] and cells per axis
+/// over the bounding box of the spheres.
+fn clump_grid(spheres: &[Sphere]) -> ([f64; 3], f64, [usize; 3]) {
     let r_min = spheres
         .iter()
         .map(|s| s.radius_m)
@@ -162,9 +160,16 @@ pub fn clump_from_spheres(id: u32, spheres: &[Sphere]) -> Clump {
     }
     let l_max = (0..3).map(|a| hi[a] - lo[a]).fold(0.0, f64::max);
     let h = (r_min / CELLS_PER_MIN_RADIUS).max(l_max / MAX_CELLS_PER_AXIS);
-    let n: Vec<usize> = (0..3)
-        .map(|a| ((hi[a] - lo[a]) / h).ceil().max(1.0) as usize)
-        .collect();
+    let n = [0, 1, 2].map(|a| ((hi[a] - lo[a]) / h).ceil().max(1.0) as usize);
+    (lo, h, n)
+}
+
+/// Rigid-body properties of clump `id` made of `spheres` (all of that clump), from the voxelised
+/// union of the spheres: cubic cells of edge h = max(r_min / 8, L_max / 96) (L_max: longest edge
+/// of the clump's bounding box) over the bounding box; a cell counts if its centre lies in at
+/// least one sphere. Ice density. Relative mass error is O(h / r): ≈ 1 % for two overlapping spheres at h = r/8 (tested).
+pub fn clump_from_spheres(id: u32, spheres: &[Sphere]) -> Clump {
+    let (lo, h, n) = clump_grid(spheres);
     // Row by row: each sphere covers one run of cells of a row; the runs are marked in a mask
     // (the exact centre-in-sphere test decides the ends), then the row's cells are added in
     // order. Cost ∝ rows × spheres + covered cells, instead of one nearest-sphere query per cell.
@@ -314,23 +319,7 @@ mod tests {
                 .collect();
             let c = clump_from_spheres(3, &spheres);
             // Brute force on the same grid.
-            let r_min = spheres
-                .iter()
-                .map(|s| s.radius_m)
-                .fold(f64::INFINITY, f64::min);
-            let mut lo = [f64::INFINITY; 3];
-            let mut hi = [f64::NEG_INFINITY; 3];
-            for s in &spheres {
-                for a in 0..3 {
-                    lo[a] = lo[a].min(s.center_m[a] - s.radius_m);
-                    hi[a] = hi[a].max(s.center_m[a] + s.radius_m);
-                }
-            }
-            let l_max = (0..3).map(|a| hi[a] - lo[a]).fold(0.0, f64::max);
-            let h = (r_min / CELLS_PER_MIN_RADIUS).max(l_max / MAX_CELLS_PER_AXIS);
-            let n: Vec<usize> = (0..3)
-                .map(|a| ((hi[a] - lo[a]) / h).ceil().max(1.0) as usize)
-                .collect();
+            let (lo, h, n) = clump_grid(&spheres);
             let mut mom = Moments::default();
             for k in 0..n[2] {
                 for j in 0..n[1] {
