@@ -5,8 +5,9 @@
 //! The pass reads only the contact results and the clump's own members, and writes only the
 //! clump and its members, so clumps are independent: the work is split into fixed chunks of
 //! [`BODY_CHUNK`] clumps, each with its own statistics, reduced in chunk order (same bits for
-//! any number of threads). Fusing accumulation, integration and member placement into one pass
-//! saves two fork–joins and two sweeps over the spheres per step.
+//! any number of threads). This one pass replaces five parallel regions of the earlier solver
+//! (Verlet sweep, sphere loads, clump sums, clump integration, member placement) and its three
+//! sweeps over the spheres.
 
 use super::*;
 
