@@ -8,7 +8,8 @@
 //!   connected-component labelling, unbiased (Cauchy–Crofton) surface area;
 //! - interfaces between labelled regions ([`interfaces`]): per-pair cut and rim pair counts,
 //!   the one bond-area, normal, centroid and neck measurement used by all stages;
-//! - test support for the input fuzzing of every reader crate ([`fuzz`]).
+//! - test support for the input fuzzing of every reader crate ([`fuzz`]) and for the
+//!   interruption tests ([`hold`]: stop at a named point so a test can kill the process there).
 //!
 //! # Conventions (all crates follow them)
 //! - Arrays are indexed `(z, y, x)` (C order, x fastest), like numpy and most µCT stacks.
@@ -21,6 +22,7 @@
 
 pub mod artifacts;
 pub mod fuzz;
+pub mod hold;
 pub mod interfaces;
 pub mod progress;
 pub mod volume;

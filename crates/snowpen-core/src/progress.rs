@@ -8,6 +8,10 @@ pub trait Progress: Sync {
     fn begin(&self, stage: &str, total: u64);
     /// `n` more units of work are done.
     fn advance(&self, n: u64);
+    /// A short status beside the bar (e.g. the depth reached); replaces the previous one.
+    fn status(&self, _text: &str) {}
+    /// A line the user should read (e.g. a cost estimate), printed above the bars.
+    fn note(&self, _text: &str) {}
 }
 
 /// A [`Progress`] that ignores everything (tests, library use).

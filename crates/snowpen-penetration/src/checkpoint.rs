@@ -1,7 +1,8 @@
 //! Checkpoints of a penetration run: the DEM state and the counters of the [`Push`] and of the
 //! file observers, written so that a kill at any moment leaves a consistent pair, and the
-//! schedule that takes them on a wall-clock interval or stops the run after a number
-//! of steps (`run.checkpoint_interval_s`, `run.stop_after_steps`).
+//! schedule that takes them on a wall-clock interval or a step interval, or stops the run after
+//! a number of steps (`run.checkpoint_interval_s`, `run.checkpoint_interval_steps`,
+//! `run.stop_after_steps`).
 
 use crate::push::{Pause, Push, PushProgress};
 use crate::{io, SceneError, ValidSceneParams, SCENE_VERSION};
@@ -53,7 +54,25 @@ pub(crate) fn save_checkpoint(
     prog.state_file = state_file.clone();
     let tmp = dir.join("progress.json.tmp");
     let text = serde_json::to_string(&prog).map_err(|e| SceneError::Resume(e.to_string()))?;
-    std::fs::write(&tmp, text).map_err(|e| io(&tmp, e))?;
+    {
+        // Written in two halves with the test hold point between them (`snowpen_core::hold`):
+        // a kill there leaves a new state file and a half-written `progress.json.tmp`.
+        use std::io::Write;
+        let mut f = std::fs::File::create(&tmp).map_err(|e| io(&tmp, e))?;
+        let (a, b) = text.as_bytes().split_at(text.len() / 2);
+        f.write_all(a).map_err(|e| io(&tmp, e))?;
+        if snowpen_core::hold::matches(
+            "checkpoint-write",
+            prog.push.settle_steps + prog.push.push_steps,
+        ) {
+            f.sync_all().map_err(|e| io(&tmp, e))?;
+            snowpen_core::hold::point(
+                "checkpoint-write",
+                prog.push.settle_steps + prog.push.push_steps,
+            );
+        }
+        f.write_all(b).map_err(|e| io(&tmp, e))?;
+    }
     let dst = dir.join("progress.json");
     std::fs::rename(&tmp, &dst).map_err(|e| io(&dst, e))?;
     // Older states are no longer referenced; removing them is best-effort.
@@ -79,12 +98,13 @@ pub(crate) fn load_checkpoint(dir: &Path, key: &str) -> Option<(State, Checkpoin
     Some((state, prog))
 }
 
-/// Takes checkpoints every `interval_s` of wall-clock time (0 = never) and stops the run after
-/// `stop_after_steps` steps of this call.
+/// Takes checkpoints every `interval_s` of wall-clock time and every `interval_steps` steps of
+/// this call (0 = never, each) and stops the run after `stop_after_steps` steps of this call.
 pub(crate) struct Checkpointer {
     pub dir: PathBuf,
     pub key: String,
     pub interval_s: f64,
+    pub interval_steps: u64,
     pub stop_after_steps: Option<u64>,
     pub last: Instant,
 }
@@ -116,7 +136,11 @@ impl Checkpointer {
     pub fn due(&self, steps_this_call: u64) -> Pause {
         if self.stop_after_steps.is_some_and(|n| steps_this_call >= n) {
             Pause::Stop
-        } else if self.interval_s > 0.0 && self.last.elapsed().as_secs_f64() >= self.interval_s {
+        } else if (self.interval_steps > 0
+            && steps_this_call > 0
+            && steps_this_call.is_multiple_of(self.interval_steps))
+            || (self.interval_s > 0.0 && self.last.elapsed().as_secs_f64() >= self.interval_s)
+        {
             Pause::Checkpoint
         } else {
             Pause::No

@@ -8,7 +8,8 @@
 //!   walls, probe);
 //! - [`push`]: the one push driver (settling, then the push) and its observer interface;
 //! - [`run`]: the run with files (force log, snapshots, checkpoints, progress, outputs);
-//! - [`checkpoint`]: resumable checkpoints; [`forcelog`]: the per-step force log.
+//! - [`checkpoint`]: resumable checkpoints; [`forcelog`]: the per-step force log;
+//! - [`cost`]: the cost estimate printed before a run and the refusal above the limit.
 //!
 //! # Scene rules
 //! - One rigid clump per packing clump (mass, centre of mass and principal inertia from the
@@ -38,6 +39,7 @@
 
 pub mod assemble;
 pub mod checkpoint;
+pub mod cost;
 pub mod forcelog;
 pub mod params;
 pub mod push;
@@ -46,6 +48,7 @@ pub mod run;
 mod tests;
 
 pub use assemble::{assemble, Scene};
+pub use cost::CostEstimate;
 pub use params::{RunControl, SceneParams, ValidSceneParams};
 pub use push::{Pause, Push, PushObserver, PushProgress};
 pub use run::{run_penetration, PenetrationSummary};
@@ -88,6 +91,9 @@ pub enum SceneError {
     /// A checkpoint could not be used.
     #[error("resume: {0}")]
     Resume(String),
+    /// The run's estimated wall time exceeds `[dem] max_estimated_wall_time_h`.
+    #[error("{0}")]
+    CostLimit(String),
 }
 
 /// The [`SceneError::Io`] of a file operation on `path`.

@@ -150,6 +150,13 @@ pub struct RunControl {
     /// unfinished summary (with a checkpoint), as if interrupted. Default `None`. For tests and
     /// time-boxed batches.
     pub stop_after_steps: Option<u64>,
+    /// Also checkpoint every this many DEM steps of this call (0 = never). Default 0. Puts the
+    /// checkpoints at known steps (the interruption tests; reproducible batch schedules).
+    pub checkpoint_interval_steps: u64,
+    /// Refuse a run whose estimated wall time exceeds this [h] (see
+    /// [`crate::cost`]: steps × spheres × the cost per sphere-step measured over the first
+    /// steps). Default 24; `inf` = no limit.
+    pub max_estimated_wall_time_h: f64,
 }
 
 impl Default for RunControl {
@@ -157,6 +164,8 @@ impl Default for RunControl {
         RunControl {
             checkpoint_interval_s: 300.0,
             stop_after_steps: None,
+            checkpoint_interval_steps: 0,
+            max_estimated_wall_time_h: 24.0,
         }
     }
 }
@@ -324,6 +333,16 @@ impl SceneParams {
             });
         }
         non_negative("checkpoint_interval_s", self.run.checkpoint_interval_s)?;
+        if self.run.max_estimated_wall_time_h.is_nan() || self.run.max_estimated_wall_time_h <= 0.0
+        {
+            return Err(SceneError::Param {
+                field: "max_estimated_wall_time_h",
+                message: format!(
+                    "must be > 0 (inf = no limit), got {}",
+                    self.run.max_estimated_wall_time_h
+                ),
+            });
+        }
         if let Some(r) = self.probe_radius_m {
             positive("probe_radius_m", r)?;
         }

@@ -11,6 +11,7 @@
 //! keep to resume the run bit for bit.
 
 use crate::assemble::Scene;
+use crate::cost::{CostEstimate, CALIBRATION_MIN_S, CALIBRATION_MIN_STEPS};
 use crate::forcelog::ForceRecord;
 use crate::{SceneError, ValidSceneParams};
 use serde::{Deserialize, Serialize};
@@ -71,6 +72,11 @@ pub trait PushObserver {
     fn pause(&mut self, _steps_this_call: u64) -> Pause {
         Pause::No
     }
+    /// The cost of the run: once before the first step (counts and memory), once the cost per
+    /// sphere-step is measured ([`crate::cost`]). An error refuses the run.
+    fn estimate(&mut self, _push: &Push, _estimate: &CostEstimate) -> Result<(), SceneError> {
+        Ok(())
+    }
     /// Save what is needed to resume from the current state.
     fn checkpoint(&mut self, _push: &Push) -> Result<(), SceneError> {
         Ok(())
@@ -102,6 +108,9 @@ impl PushObserver for [&mut dyn PushObserver] {
             .map(|o| o.pause(steps_this_call))
             .max()
             .unwrap_or(Pause::No)
+    }
+    fn estimate(&mut self, push: &Push, estimate: &CostEstimate) -> Result<(), SceneError> {
+        self.iter_mut().try_for_each(|o| o.estimate(push, estimate))
     }
     fn checkpoint(&mut self, push: &Push) -> Result<(), SceneError> {
         self.iter_mut().try_for_each(|o| o.checkpoint(push))
@@ -223,11 +232,53 @@ impl Push {
         self.progress.top_z_m - self.tip_z_m()
     }
 
+    /// DEM steps of the run done so far (settling and push, over all resumed parts).
+    pub fn steps_done(&self) -> u64 {
+        self.progress.settle_steps + self.progress.push_steps
+    }
+
     /// Steps the whole push takes (from the start gap to the target depth).
     pub fn push_step_count(&self) -> u64 {
         let s = &self.scene;
         ((s.target_depth_m + s.start_gap_m) / (self.probe_speed_m_per_s * self.state.time_step_s))
             .ceil() as u64
+    }
+
+    /// Steps of the settling phase (0 without settling).
+    pub fn settle_step_count(&self) -> u64 {
+        if self.settle_time_s > 0.0 {
+            (self.settle_time_s / self.state.time_step_s).ceil() as u64
+        } else {
+            0
+        }
+    }
+
+    /// Steps of the whole run: settling and push (the push's count does not depend on where
+    /// settling leaves the top: it is the distance start gap + target depth over v·Δt).
+    pub fn total_step_count(&self) -> u64 {
+        self.settle_step_count() + self.push_step_count()
+    }
+
+    /// Calls [`PushObserver::estimate`] once the calibration of the cost is complete (or
+    /// `force`d at the end of a call that was shorter); `cal` becomes None then.
+    fn calibrate(
+        &self,
+        cal: &mut Option<(CostEstimate, Instant)>,
+        obs: &mut dyn PushObserver,
+        steps_this_call: u64,
+        force: bool,
+    ) -> Result<(), SceneError> {
+        let Some((before, t0)) = cal.as_ref() else {
+            return Ok(());
+        };
+        let wall = t0.elapsed().as_secs_f64();
+        let ready = steps_this_call >= CALIBRATION_MIN_STEPS && wall >= CALIBRATION_MIN_S;
+        if (ready || force) && steps_this_call > 0 {
+            let measured = before.measured(steps_this_call, wall);
+            *cal = None;
+            obs.estimate(self, &measured)?;
+        }
+        Ok(())
     }
 
     /// Runs what is left of both phases under `obs`. Returns true when the target depth was
@@ -237,6 +288,15 @@ impl Push {
         let wall_before = self.progress.wall_time_s;
         let mut steps_this_call = 0u64;
         let mut completed = true;
+        // The cost estimate: counts now, the measured cost after the first steps.
+        let total_steps = self.total_step_count();
+        let before = CostEstimate::before(
+            total_steps,
+            total_steps.saturating_sub(self.steps_done()),
+            self.state.spheres.len(),
+        );
+        obs.estimate(self, &before)?;
+        let mut cal = Some((before, Instant::now()));
         // Checkpoints (if asked for) before the step; true = stop now.
         let pause = |push: &mut Push, obs: &mut dyn PushObserver, steps: u64| {
             let p = obs.pause(steps);
@@ -256,10 +316,12 @@ impl Push {
                     completed = false;
                     break;
                 }
+                snowpen_core::hold::point("dem-step", self.steps_done());
                 self.solver.step(&mut self.state)?;
                 steps_this_call += 1;
                 self.progress.settle_steps += 1;
                 obs.stepped(self.progress.settle_steps);
+                self.calibrate(&mut cal, obs, steps_this_call, false)?;
             }
             if completed {
                 self.place_probe_on_settled_top();
@@ -280,6 +342,7 @@ impl Push {
                     completed = false;
                     break;
                 }
+                snowpen_core::hold::point("dem-step", self.steps_done());
                 let t = self.state.time_s;
                 self.solver.step(&mut self.state)?;
                 steps_this_call += 1;
@@ -301,8 +364,10 @@ impl Push {
                 };
                 obs.pushed(self, &record)?;
                 obs.stepped(self.progress.push_steps);
+                self.calibrate(&mut cal, obs, steps_this_call, false)?;
             }
         }
+        self.calibrate(&mut cal, obs, steps_this_call, true)?;
         self.progress.wall_time_s = wall_before + started.elapsed().as_secs_f64();
         Ok(completed)
     }

@@ -4,6 +4,7 @@
 
 use crate::assemble::{assemble, Scene};
 use crate::checkpoint::{load_checkpoint, run_key, Checkpointer};
+use crate::cost::{human_duration, CostEstimate};
 use crate::forcelog::{read_force_log, ForceLogWriter, ForceRecord};
 use crate::push::{clump_positions, spheres_of, Pause, Push, PushObserver};
 use crate::{io, SceneError, ValidSceneParams};
@@ -78,6 +79,9 @@ pub struct PenetrationSummary {
     /// Radius [probe radii] beyond which the mean grain displacement stays below 5 % of its
     /// maximum (None if undetermined).
     pub displacement_decay_radius_probe_radii: Option<f64>,
+    /// The cost estimate of this call, measured over its first steps ([`crate::cost`]);
+    /// machine- and load-dependent like `wall_time_s`.
+    pub cost_estimate: Option<CostEstimate>,
     /// Files written.
     pub files: Vec<PathBuf>,
 }
@@ -138,6 +142,7 @@ fn summary_so_far(
         force: None,
         mean_lateral_force_n: 0.0,
         displacement_decay_radius_probe_radii: None,
+        cost_estimate: None,
         files: Vec::new(),
     }
 }
@@ -229,6 +234,10 @@ struct FileOutputs<'a> {
     pvd: Vec<(f64, u32, String)>,
     checkpointer: Checkpointer,
     progress: &'a dyn Progress,
+    /// `[dem] max_estimated_wall_time_h`.
+    max_estimated_wall_time_h: f64,
+    /// The latest cost estimate of this call.
+    estimate: Option<CostEstimate>,
 }
 
 impl FileOutputs<'_> {
@@ -258,6 +267,21 @@ impl PushObserver for FileOutputs<'_> {
     fn pause(&mut self, steps_this_call: u64) -> Pause {
         self.checkpointer.due(steps_this_call)
     }
+    fn estimate(&mut self, _push: &Push, estimate: &CostEstimate) -> Result<(), SceneError> {
+        self.progress.note(&estimate.describe());
+        self.estimate = Some(estimate.clone());
+        let limit_s = self.max_estimated_wall_time_h * 3600.0;
+        match estimate.estimated_wall_time_s {
+            Some(w) if w > limit_s => Err(SceneError::CostLimit(format!(
+                "refused: the estimated wall time {} exceeds the limit of {} h ({}); raise it with `max_estimated_wall_time_h` in [dem] (e.g. --set dem.max_estimated_wall_time_h={}), or make the scene cheaper (fewer spheres, a shorter push, a larger time step)",
+                human_duration(w),
+                self.max_estimated_wall_time_h,
+                estimate.describe(),
+                (w / 3600.0 * 2.0).ceil().max(1.0)
+            ))),
+            _ => Ok(()),
+        }
+    }
     fn checkpoint(&mut self, push: &Push) -> Result<(), SceneError> {
         let records = match self.log.as_mut() {
             Some(log) => {
@@ -277,6 +301,13 @@ impl PushObserver for FileOutputs<'_> {
         Ok(())
     }
     fn at_depth(&mut self, push: &Push, depth_m: f64) -> Result<(), SceneError> {
+        if push.progress.push_steps.is_multiple_of(1000) {
+            self.progress.status(&format!(
+                "depth {:.3} of {:.3} mm",
+                depth_m * 1e3,
+                push.scene.target_depth_m * 1e3
+            ));
+        }
         while self.next_snapshot < self.snapshot_count
             && depth_m >= self.snapshot_depth(&push.scene, self.next_snapshot)
         {
@@ -365,15 +396,20 @@ fn run_penetration_on_worker(
             dir: ck_dir.clone(),
             key,
             interval_s: p.run.checkpoint_interval_s,
+            interval_steps: p.run.checkpoint_interval_steps,
             stop_after_steps: p.run.stop_after_steps,
             last: Instant::now(),
         },
         progress,
+        max_estimated_wall_time_h: p.run.max_estimated_wall_time_h,
+        estimate: None,
     };
     let completed = push.run(&mut outputs)?;
     if !push.progress.settle_done {
         // Stopped while settling: nothing is written but the checkpoint.
-        return Ok(summary_so_far(false, resumed, &push, 0.0));
+        let mut summary = summary_so_far(false, resumed, &push, 0.0);
+        summary.cost_estimate = outputs.estimate.take();
+        return Ok(summary);
     }
     if let Some(mut log) = outputs.log.take() {
         log.flush()?;
@@ -382,6 +418,7 @@ fn run_penetration_on_worker(
 
     // The summary as far as the push goes; the post-processed fields are filled in below.
     let mut summary = summary_so_far(completed, resumed, &push, push.depth_m());
+    summary.cost_estimate = outputs.estimate.take();
     if !completed {
         summary.files = written;
         return Ok(summary);

@@ -1,5 +1,6 @@
 //! Tests of the penetration scene (small DEM runs, well under a second each).
 
+use super::checkpoint::Checkpointer;
 use super::forcelog::read_force_log;
 use super::run::files;
 use super::*;
@@ -702,18 +703,137 @@ fn dem_params_defaults_knobs_and_key() {
     let key = d.key_value();
     let keys = key.as_object().unwrap();
     assert!(keys.contains_key("young_modulus_pa") && keys.contains_key("snapshot_count"));
-    assert!(!keys.contains_key("checkpoint_interval_s") && !keys.contains_key("stop_after_steps"));
+    for k in [
+        "checkpoint_interval_s",
+        "stop_after_steps",
+        "checkpoint_interval_steps",
+        "max_estimated_wall_time_h",
+    ] {
+        assert!(!keys.contains_key(k), "{k} is run control, not in the key");
+    }
     // Unset knobs stay out of the key (cached entries from before they existed stay valid).
     assert!(!keys.contains_key("moment_law") && !keys.contains_key("verlet_skin_fraction"));
     let run_only = SceneParams {
         run: RunControl {
             checkpoint_interval_s: 1.0,
             stop_after_steps: Some(3),
+            checkpoint_interval_steps: 7,
+            max_estimated_wall_time_h: 2.0,
         },
         ..SceneParams::default()
     };
     assert_eq!(run_only.key_value(), key);
     // Every field but the run control is in the key: as many keys as serialised fields.
     let all = serde_json::to_value(&d).unwrap();
-    assert_eq!(keys.len() + 2, all.as_object().unwrap().len());
+    assert_eq!(keys.len() + 4, all.as_object().unwrap().len());
+}
+
+/// The cost guard (issue #17 item 6): the estimate arrives before the first step with the
+/// exact number of steps the run then takes (settling + push), its measured cost follows
+/// after some steps, and a run whose estimate exceeds the limit is refused with a message
+/// naming the option, before any output is written.
+#[test]
+fn cost_estimate_counts_the_steps_before_the_run_and_refuses_above_the_limit() {
+    #[derive(Default)]
+    struct Estimates(Vec<(u64, CostEstimate)>);
+    impl PushObserver for Estimates {
+        fn estimate(&mut self, push: &Push, e: &CostEstimate) -> Result<(), SceneError> {
+            self.0.push((push.steps_done(), e.clone()));
+            Ok(())
+        }
+    }
+    let packing = lattice(1e-4, 3);
+    let settle = SceneParams {
+        settle_time_s: 5e-5,
+        ..small_params()
+    };
+    let params = settle.clone().check().unwrap();
+    let mut push = Push::new(assemble(&packing, &params).unwrap(), &params).unwrap();
+    let mut seen = Estimates::default();
+    assert!(push.run(&mut seen).unwrap());
+    let done = push.progress.settle_steps + push.progress.push_steps;
+    assert!(push.progress.settle_steps > 10 && push.progress.push_steps > 10);
+    assert_eq!(seen.0.len(), 2, "one estimate before, one measured");
+    let (at, before) = &seen.0[0];
+    assert_eq!(*at, 0, "the first estimate comes before the first step");
+    assert_eq!(before.steps, done, "estimated vs exact step count");
+    assert_eq!((before.steps_left, before.spheres), (done, 27));
+    assert_eq!(before.sphere_steps_left, (done * 27) as f64);
+    assert!(before.ns_per_sphere_step.is_none() && before.estimated_wall_time_s.is_none());
+    let (at, measured) = &seen.0[1];
+    assert!(*at >= crate::cost::CALIBRATION_MIN_STEPS && *at <= done);
+    assert_eq!(measured.calibration_steps, *at);
+    assert!(measured.ns_per_sphere_step.unwrap() > 0.0);
+    assert_eq!(measured.steps, done);
+
+    // The same through `run_penetration`: the summary carries the estimate.
+    let dir = tempfile::tempdir().unwrap();
+    let s = run_penetration(&packing, &params, &dir.path().join("ok"), &NoProgress).unwrap();
+    let e = s.cost_estimate.expect("summary has the estimate");
+    assert_eq!(e.steps, s.settle_steps + s.push_steps);
+
+    // A limit below any possible estimate: refused, the option named, no outputs written.
+    let tiny = SceneParams {
+        run: RunControl {
+            max_estimated_wall_time_h: 1e-12,
+            ..RunControl::default()
+        },
+        ..settle
+    }
+    .check()
+    .unwrap();
+    let out = dir.path().join("refused");
+    let err = run_penetration(&packing, &tiny, &out, &NoProgress).unwrap_err();
+    let msg = err.to_string();
+    assert!(matches!(err, SceneError::CostLimit(_)), "{msg}");
+    assert!(
+        msg.contains("max_estimated_wall_time_h") && msg.contains("estimated wall time"),
+        "{msg}"
+    );
+    assert!(!out.join(files::SUMMARY).exists());
+    assert!(!out.join(files::FORCE_BINNED).exists());
+    // A limit of 0 or NaN is refused by the check.
+    for bad in [0.0, f64::NAN, -1.0] {
+        let p = SceneParams {
+            run: RunControl {
+                max_estimated_wall_time_h: bad,
+                ..RunControl::default()
+            },
+            ..SceneParams::default()
+        };
+        let e = p.check().unwrap_err().to_string();
+        assert!(e.contains("max_estimated_wall_time_h"), "{e}");
+    }
+}
+
+/// `checkpoint_interval_steps` puts the checkpoints at known steps: before steps 10, 20, 30 of
+/// the call, and the stop at 35 takes its own.
+#[test]
+fn checkpoint_interval_steps_checkpoints_at_multiples_of_the_interval() {
+    struct Count(Checkpointer, Vec<u64>);
+    impl PushObserver for Count {
+        fn pause(&mut self, steps_this_call: u64) -> Pause {
+            self.0.due(steps_this_call)
+        }
+        fn checkpoint(&mut self, push: &Push) -> Result<(), SceneError> {
+            self.1.push(push.steps_done());
+            Ok(())
+        }
+    }
+    let packing = lattice(1e-4, 3);
+    let params = small_params().check().unwrap();
+    let mut push = Push::new(assemble(&packing, &params).unwrap(), &params).unwrap();
+    let mut c = Count(
+        Checkpointer {
+            dir: std::path::PathBuf::new(),
+            key: String::new(),
+            interval_s: 0.0,
+            interval_steps: 10,
+            stop_after_steps: Some(35),
+            last: std::time::Instant::now(),
+        },
+        Vec::new(),
+    );
+    assert!(!push.run(&mut c).unwrap());
+    assert_eq!(c.1, [10, 20, 30, 35]);
 }

@@ -517,6 +517,11 @@ impl Cache {
         sync_dir(&tmp);
 
         interrupt::critical(|| -> Result<()> {
+            // Test hold points (`snowpen_core::hold`): kill -9 just before and just after the
+            // rename that publishes the output.
+            let hold =
+                |when: &str| snowpen_core::hold::point(&format!("{when}:{}", stage.name()), 0);
+            hold("commit-before");
             if final_dir.exists() {
                 let trash = sdir.join(format!(".trash-{key}-{suffix}"));
                 std::fs::rename(&final_dir, &trash).with_context(|| {
@@ -535,6 +540,7 @@ impl Cache {
                 }
             }
             sync_dir(&sdir);
+            hold("commit-after");
             let _ = std::fs::remove_dir_all(&scratch);
             Ok(())
         })?;

@@ -6,10 +6,14 @@
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use snowpen_core::Progress;
 
-/// One progress bar per stage, showing the current phase, position and ETA.
+/// One progress bar per stage, showing the current phase (or a status such as the depth
+/// reached), position and ETA.
 pub struct BarProgress {
     bar: ProgressBar,
     stage: String,
+    /// Label of the notes this bar prints (`stage`, or the variant label in a set).
+    label: String,
+    quiet: bool,
 }
 
 impl BarProgress {
@@ -21,7 +25,7 @@ impl BarProgress {
             ProgressDrawTarget::stderr()
         };
         let bar = ProgressBar::with_draw_target(Some(0), target);
-        Self::styled(bar, stage, stage, 8)
+        Self::styled(bar, stage, stage, 8, quiet)
     }
 
     /// A bar for `stage` drawn in a shared set (one line per concurrently running stage),
@@ -32,10 +36,10 @@ impl BarProgress {
         } else {
             multi.add(ProgressBar::new(0))
         };
-        Self::styled(bar, label, stage, 16)
+        Self::styled(bar, label, stage, 16, quiet)
     }
 
-    fn styled(bar: ProgressBar, label: &str, stage: &str, width: usize) -> Self {
+    fn styled(bar: ProgressBar, label: &str, stage: &str, width: usize, quiet: bool) -> Self {
         let template = format!(
             "{{prefix:>{width}}} {{msg:<24}} [{{bar:30}}] {{percent:>3}}% {{elapsed_precise}} ETA {{eta}}"
         );
@@ -48,6 +52,8 @@ impl BarProgress {
         Self {
             bar,
             stage: stage.to_string(),
+            label: label.to_string(),
+            quiet,
         }
     }
 
@@ -71,5 +77,17 @@ impl Progress for BarProgress {
 
     fn advance(&self, n: u64) {
         self.bar.inc(n);
+    }
+
+    fn status(&self, text: &str) {
+        self.bar.set_message(text.to_string());
+    }
+
+    /// Printed on stderr whether or not stderr is a terminal (the bars are drawn only on one),
+    /// unless `--quiet`.
+    fn note(&self, text: &str) {
+        if !self.quiet {
+            self.bar.suspend(|| eprintln!("{}: {text}", self.label));
+        }
     }
 }
