@@ -128,6 +128,63 @@ fn final_curve(summary: &Value) -> Option<Vec<u8>> {
     Some(std::fs::read(dir.join(name)).unwrap())
 }
 
+/// JSON fields that differ between an interrupted and an uninterrupted run by design: times,
+/// memory and dates of this machine, the DEM cost estimate measured on it, and `resumed` (which
+/// records the interruption itself).
+const NOT_COMPARED: &[&str] = &[
+    "wall_time_s",
+    "total_wall_time_s",
+    "runtime_s",
+    "timings_s",
+    "peak_memory_bytes",
+    "date_utc",
+    "cost_estimate",
+    "resumed",
+];
+
+/// `value` without the fields of [`NOT_COMPARED`], at any depth.
+fn comparable(value: &Value) -> Value {
+    match value {
+        Value::Object(m) => Value::Object(
+            m.iter()
+                .filter(|(k, _)| !NOT_COMPARED.contains(&k.as_str()))
+                .map(|(k, v)| (k.clone(), comparable(v)))
+                .collect(),
+        ),
+        Value::Array(a) => Value::Array(a.iter().map(comparable).collect()),
+        v => v.clone(),
+    }
+}
+
+/// Starts `cmd` held at `point` (`snowpen_core::hold`), waits until `count` threads of it are
+/// held there and returns the child. Panics if the process ends (or is not there within two
+/// minutes) first: a test that could not interrupt fails.
+fn spawn_held(mut cmd: Command, marker: &Path, point: &str, count: usize) -> std::process::Child {
+    let _ = std::fs::remove_file(marker);
+    let mut child = cmd
+        .env("SNOWPEN_TEST_HOLD", point)
+        .env("SNOWPEN_TEST_HOLD_MARKER", marker)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    loop {
+        let held = std::fs::read_to_string(marker).unwrap_or_default();
+        if held.lines().count() >= count {
+            return child;
+        }
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("could not interrupt: the run ended ({status}) before {count} threads reached {point}");
+        }
+        assert!(
+            t0.elapsed().as_secs() < 120,
+            "could not interrupt: {point} not reached"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+}
+
 #[test]
 fn full_run_then_everything_is_reused() {
     let r = Run::new();
@@ -271,111 +328,93 @@ fn corrupted_artifact_is_recomputed() {
     );
 }
 
+/// kill -9 in the DEM between two checkpoints (taken every 10 steps; killed before step 15),
+/// then a rerun: every stage's outputs equal the uninterrupted run's, JSON included with only
+/// the fields of [`NOT_COMPARED`] left out.
 #[test]
 fn killed_run_resumes_to_the_same_result() {
     // Reference: an uninterrupted run.
     let reference = Run::new();
     let ref_summary = reference.run(&[]);
     let names = stage_names(&ref_summary);
-    let victim = if names.iter().any(|n| n == "dem") {
-        "dem"
-    } else {
-        names.last().unwrap().as_str()
-    };
+    assert!(names.iter().any(|n| n == "dem"), "{names:?}");
+    let dem = &stage(&ref_summary, "dem")["info"];
+    let steps = dem["settle_steps"].as_u64().unwrap() + dem["push_steps"].as_u64().unwrap();
+    assert!(
+        steps > 20,
+        "{steps} DEM steps: too few to kill between checkpoints"
+    );
 
-    // Interrupted run: kill -9 once the victim stage has started, and for the DEM once it has
-    // written a checkpoint (so that the rerun resumes from it).
     let r = Run::new();
-    let mut child = r
-        .command(&[])
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let stage_dir = r.workdir().join("stages").join(victim);
-    let t0 = std::time::Instant::now();
-    let mut killed_mid_stage = false;
-    // An entry of the stage directory starting with `prefix` that holds `file` (if not empty).
-    let has_entry = |prefix: &str, file: &str| {
-        std::fs::read_dir(&stage_dir)
-            .map(|rd| {
-                rd.filter_map(|e| e.ok()).any(|e| {
-                    e.file_name().to_string_lossy().starts_with(prefix)
-                        && (file.is_empty() || e.path().join(file).is_file())
-                })
-            })
-            .unwrap_or(false)
-    };
-    loop {
-        if child.try_wait().unwrap().is_some() {
-            break; // finished before we caught it: still a valid (if weaker) test
-        }
-        let ready = if victim == "dem" {
-            has_entry(".partial-", "checkpoint/progress.json")
-        } else {
-            has_entry(".tmp-", "")
-        };
-        if ready {
-            child.kill().unwrap();
-            child.wait().unwrap();
-            killed_mid_stage = true;
-            break;
-        }
-        assert!(
-            t0.elapsed().as_secs() < 120,
-            "run did not reach stage {victim}"
-        );
-        std::thread::sleep(std::time::Duration::from_millis(2));
-    }
-    eprintln!("killed mid-stage {victim}: {killed_mid_stage}");
-    if killed_mid_stage {
-        // The killed stage left no committed output.
-        let committed: Vec<_> = std::fs::read_dir(&stage_dir)
-            .unwrap()
-            .filter_map(|e| e.ok())
-            .map(|e| e.file_name().to_string_lossy().into_owned())
-            .filter(|n| !n.starts_with('.'))
-            .collect();
-        assert!(
-            committed.is_empty(),
-            "half-written output committed: {committed:?}"
-        );
-    }
-    let resumed = r.run(&[]);
-    if killed_mid_stage {
-        assert_eq!(stage(&resumed, victim)["action"], "computed");
-        if victim == "dem" {
-            assert_eq!(
-                stage(&resumed, "dem")["info"]["resumed"],
-                true,
-                "the DEM resumed from its checkpoint"
-            );
-        }
-        let cleaned = resumed["cleaned_leftovers"].as_array().unwrap();
-        assert!(
-            !cleaned.is_empty(),
-            "the killed run's temporary directory is cleaned"
-        );
-    }
+    let sets = [
+        "--set",
+        "dem.checkpoint_interval_steps=10",
+        "--set",
+        "dem.checkpoint_interval_s=0",
+    ];
+    let marker = r.dir.path().join("held");
+    let mut child = spawn_held(r.command(&sets), &marker, "dem-step@15", 1);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    // Killed mid-stage: nothing committed, and the checkpoint of step 10 is there.
+    let stage_dir = r.workdir().join("stages").join("dem");
+    let committed: Vec<_> = std::fs::read_dir(&stage_dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| !n.starts_with('.'))
+        .collect();
+    assert!(
+        committed.is_empty(),
+        "half-written output committed: {committed:?}"
+    );
+    let key = stage(&ref_summary, "dem")["key"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let progress: Value = serde_json::from_slice(
+        &std::fs::read(stage_dir.join(format!(".partial-{key}/checkpoint/progress.json"))).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(
+        progress["settle_steps"].as_u64().unwrap() + progress["push_steps"].as_u64().unwrap(),
+        10
+    );
+
+    let resumed = r.run(&sets);
+    assert_eq!(stage(&resumed, "dem")["action"], "computed");
+    assert_eq!(
+        stage(&resumed, "dem")["info"]["resumed"],
+        true,
+        "the DEM resumed from its checkpoint"
+    );
+    let cleaned = resumed["cleaned_leftovers"].as_array().unwrap();
+    assert!(
+        !cleaned.is_empty(),
+        "the killed run's temporary directory is cleaned"
+    );
     assert_eq!(stage_names(&resumed), names);
     for s in &names {
-        assert_eq!(
-            stage(&resumed, s)["key"],
-            stage(&ref_summary, s)["key"],
-            "stage {s}"
-        );
-        let a = &stage(&resumed, s)["dir"];
-        let b = &stage(&ref_summary, s)["dir"];
-        for f in stage(&ref_summary, s)["outputs"].as_array().unwrap() {
+        let (a, b) = (stage(&resumed, s), stage(&ref_summary, s));
+        assert_eq!(a["key"], b["key"], "stage {s}");
+        assert_eq!(comparable(&a["info"]), comparable(&b["info"]), "stage {s}");
+        let da = Path::new(a["dir"].as_str().unwrap());
+        let db = Path::new(b["dir"].as_str().unwrap());
+        assert_eq!(a["outputs"], b["outputs"], "stage {s}");
+        for f in b["outputs"].as_array().unwrap() {
             let f = f.as_str().unwrap();
+            let x = std::fs::read(da.join(f)).unwrap();
+            let y = std::fs::read(db.join(f)).unwrap();
             if f.ends_with(".json") {
-                continue; // summaries may hold wall times
+                let x: Value = serde_json::from_slice(&x).unwrap();
+                let y: Value = serde_json::from_slice(&y).unwrap();
+                assert_eq!(comparable(&x), comparable(&y), "stage {s} file {f}");
+            } else {
+                assert!(
+                    x == y,
+                    "stage {s} file {f} differs between interrupted and uninterrupted runs"
+                );
             }
-            let x = std::fs::read(Path::new(a.as_str().unwrap()).join(f)).unwrap();
-            let y = std::fs::read(Path::new(b.as_str().unwrap()).join(f)).unwrap();
-            assert!(
-                x == y,
-                "stage {s} file {f} differs between interrupted and uninterrupted runs"
-            );
         }
     }
     assert_eq!(final_curve(&resumed), final_curve(&ref_summary));
@@ -730,43 +769,27 @@ fn ctrl_c_stops_a_parallel_sweep_with_nothing_half_written() {
     };
     let before = committed();
     let args = ["sweep", "--jobs", "2", "--set", "dem.friction=0.15,0.35"];
-    let mut child = Command::new(BIN)
-        .arg("--workdir")
+    let mut cmd = Command::new(BIN);
+    cmd.arg("--workdir")
         .arg(r.workdir())
         .args(args)
         .env("RAYON_NUM_THREADS", "2")
-        .stdin(std::process::Stdio::null())
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
+        .stdin(std::process::Stdio::null());
+    // Both variants held inside their DEM, before its second step: then Ctrl-C.
+    let marker = r.dir.path().join("held");
+    let mut child = spawn_held(cmd, &marker, "dem-step@1", 2);
+    let running = std::fs::read_dir(&dem_dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with(".tmp-"))
+        .count();
+    assert_eq!(running, 2, "both variants are running");
+    let ok = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
         .unwrap();
-    let t0 = std::time::Instant::now();
-    let mut interrupted = false;
-    while child.try_wait().unwrap().is_none() {
-        let running = std::fs::read_dir(&dem_dir)
-            .map(|rd| {
-                rd.filter_map(|e| e.ok())
-                    .filter(|e| e.file_name().to_string_lossy().starts_with(".tmp-"))
-                    .count()
-            })
-            .unwrap_or(0);
-        if running == 2 {
-            let ok = Command::new("kill")
-                .args(["-INT", &child.id().to_string()])
-                .status()
-                .unwrap();
-            assert!(ok.success());
-            interrupted = true;
-            break;
-        }
-        assert!(t0.elapsed().as_secs() < 60, "the variants did not start");
-        std::thread::sleep(std::time::Duration::from_millis(1));
-    }
+    assert!(ok.success());
     let status = child.wait().unwrap();
-    if !interrupted {
-        eprintln!("the sweep finished before both variants were seen running");
-        return;
-    }
     assert_eq!(status.code(), Some(130), "{status}");
     // Neither variant committed a half-written output, and no sweep summary was published.
     assert_eq!(committed(), before);
@@ -939,42 +962,16 @@ fn penetrate_external_packing_and_smp_on_its_curve() {
 #[test]
 fn ctrl_c_exits_130_and_keeps_finished_stages() {
     let r = Run::new();
-    let mut child = r
-        .command(&[])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
     let dem_dir = r.workdir().join("stages").join("dem");
-    let t0 = std::time::Instant::now();
-    let mut interrupted = false;
-    while child.try_wait().unwrap().is_none() {
-        let started = std::fs::read_dir(&dem_dir)
-            .map(|rd| {
-                rd.filter_map(|e| e.ok())
-                    .any(|e| e.file_name().to_string_lossy().starts_with(".tmp-"))
-            })
-            .unwrap_or(false);
-        if started {
-            let ok = Command::new("kill")
-                .args(["-INT", &child.id().to_string()])
-                .status()
-                .unwrap();
-            assert!(ok.success());
-            interrupted = true;
-            break;
-        }
-        assert!(
-            t0.elapsed().as_secs() < 120,
-            "run did not reach the dem stage"
-        );
-        std::thread::sleep(std::time::Duration::from_millis(2));
-    }
+    // Held inside the DEM, before its second step: then Ctrl-C.
+    let marker = r.dir.path().join("held");
+    let mut child = spawn_held(r.command(&[]), &marker, "dem-step@1", 1);
+    let ok = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(ok.success());
     let status = child.wait().unwrap();
-    if !interrupted {
-        eprintln!("the run finished before it could be interrupted");
-        return;
-    }
     assert_eq!(status.code(), Some(130), "{status}");
     // Nothing half-written is committed, and every stage before dem is committed and reused.
     let committed: Vec<_> = std::fs::read_dir(&dem_dir)

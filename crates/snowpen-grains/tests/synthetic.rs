@@ -163,9 +163,17 @@ fn every_ice_voxel_labelled_grains_connected_volumes_conserved() {
     }
 }
 
+/// Same bits with 1, 2 and 3 threads on a volume large enough that every parallel loop of the
+/// pipeline splits into ≥ 4 pieces: 64 × 128 × 128 = 2²⁰ voxels is 4 chunks of the watershed's
+/// 2¹⁸-voxel rank-table chunks; the z-slice loops (EDT lanes, interfaces, adjacency peaks,
+/// moments) have 64 slices and the per-grain and per-bond loops ≥ 4 × 3 items each.
 #[test]
-fn same_bits_for_one_and_two_threads() {
-    let micro = synth(Preset::Rg, 64, 3);
+fn same_bits_for_one_two_and_three_threads_on_a_volume_of_four_chunks() {
+    let mut p = SynthParams::preset(Preset::Rg);
+    p.shape_zyx_vox = [64, 128, 128];
+    p.seed = 3;
+    let micro = generate_microstructure(&p.check().unwrap(), &NoProgress).unwrap();
+    assert!(micro.ice.data.len() >= 4 << 18);
     let run_in = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -173,11 +181,32 @@ fn same_bits_for_one_and_two_threads() {
             .unwrap();
         pool.install(|| grains(&micro.ice))
     };
-    let (a, b) = (run_in(1), run_in(2));
-    assert_eq!(a.labels.data, b.labels.data);
-    assert_eq!(format!("{:?}", a.grains), format!("{:?}", b.grains));
-    assert_eq!(format!("{:?}", a.bonds), format!("{:?}", b.bonds));
-    assert_eq!(format!("{:?}", a.summary), format!("{:?}", b.summary));
+    let a = run_in(1);
+    assert!(
+        a.grains.len() >= 12 && a.bonds.len() >= 12,
+        "{} grains, {} bonds",
+        a.grains.len(),
+        a.bonds.len()
+    );
+    for threads in [2, 3] {
+        let b = run_in(threads);
+        assert!(a.labels.data == b.labels.data, "{threads} threads: labels");
+        assert_eq!(
+            format!("{:?}", a.grains),
+            format!("{:?}", b.grains),
+            "{threads} threads"
+        );
+        assert_eq!(
+            format!("{:?}", a.bonds),
+            format!("{:?}", b.bonds),
+            "{threads} threads"
+        );
+        assert_eq!(
+            format!("{:?}", a.summary),
+            format!("{:?}", b.summary),
+            "{threads} threads"
+        );
+    }
 }
 
 /// Permuting the input axes permutes the output: the same partition of the ice (up to

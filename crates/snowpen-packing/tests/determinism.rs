@@ -21,9 +21,17 @@ fn pack(micro: &Microstructure, params: &PackingParams) -> PackingOutput {
     run(&input, &params.check().unwrap(), &NoProgress).unwrap()
 }
 
+/// Same packing bits with 1, 2 and 3 threads. Every parallel loop of the packing runs over
+/// grains (thinning, bond-sphere repair, metrics), bonds (sphere pairs) or z-slices
+/// (interfaces), with one item per task at least: a sample with ≥ 4 × 3 of each splits each
+/// loop into ≥ 4 tasks for 2 and 3 threads.
 #[test]
-fn identical_packing_for_one_and_two_threads() {
-    let micro = sample(Preset::Fc, 48);
+fn identical_packing_for_one_two_and_three_threads() {
+    // 64³ voxels of 10 µm with 40 µm grains: dozens of grains and bonds.
+    let mut sp = SynthParams::preset(Preset::Rg);
+    sp.shape_zyx_vox = [64, 64, 64];
+    sp.mean_grain_radius_um = 40.0;
+    let micro = generate_microstructure(&sp.check().unwrap(), &NoProgress).unwrap();
     let params = PackingParams::default();
     let in_pool = |n: usize| {
         rayon::ThreadPoolBuilder::new()
@@ -32,14 +40,35 @@ fn identical_packing_for_one_and_two_threads() {
             .unwrap()
             .install(|| pack(&micro, &params))
     };
-    let (a, b) = (in_pool(1), in_pool(2));
-    // Debug formatting of floats round-trips exactly: equal strings = equal bits.
-    assert_eq!(format!("{:?}", a.packing), format!("{:?}", b.packing));
-    let mut ra = a.report.clone();
-    let mut rb = b.report.clone();
-    (ra.runtime_s, rb.runtime_s) = (0.0, 0.0);
-    (ra.timings_s, rb.timings_s) = (Default::default(), Default::default());
-    assert_eq!(format!("{ra:?}"), format!("{rb:?}"));
+    let a = in_pool(1);
+    assert!(
+        a.packing.clumps.len() >= 12
+            && a.packing.bonds.len() >= 12
+            && micro.labels.data.dim().0 >= 12,
+        "{} clumps, {} bonds",
+        a.packing.clumps.len(),
+        a.packing.bonds.len()
+    );
+    eprintln!(
+        "{} clumps, {} bonds, {} spheres",
+        a.packing.clumps.len(),
+        a.packing.bonds.len(),
+        a.packing.spheres.len()
+    );
+    for threads in [2, 3] {
+        let b = in_pool(threads);
+        // Debug formatting of floats round-trips exactly: equal strings = equal bits.
+        assert_eq!(
+            format!("{:?}", a.packing),
+            format!("{:?}", b.packing),
+            "{threads} threads"
+        );
+        let mut ra = a.report.clone();
+        let mut rb = b.report.clone();
+        (ra.runtime_s, rb.runtime_s) = (0.0, 0.0);
+        (ra.timings_s, rb.timings_s) = (Default::default(), Default::default());
+        assert_eq!(format!("{ra:?}"), format!("{rb:?}"), "{threads} threads");
+    }
 }
 
 /// Spheres per grain over a (R_min × D) grid; `table[r][d][grain]`.

@@ -1,0 +1,7 @@
+//! `distance_mm,force_N` profile CSVs: any bytes.
+#![no_main]
+#[path = "common.rs"]
+mod common;
+libfuzzer_sys::fuzz_target!(|data: &[u8]| {
+    common::profile(&common::write_case("csv", "case.csv", data));
+});
