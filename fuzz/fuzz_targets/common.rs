@@ -33,17 +33,17 @@ pub fn assert_names(err: &str, name: &str) {
 /// and the whole analysis (which may refuse naming the profile).
 pub fn profile(path: &Path) {
     let name = path.file_name().unwrap().to_string_lossy().into_owned();
-    match snowpen_post::Profile::read(path) {
+    match snowpen_smp::Profile::read(path) {
         Err(e) => assert_names(&e.to_string(), &name),
         Ok(p) => {
             p.check().expect("an accepted profile passes its check");
-            let params = snowpen_post::AnalysisParams {
+            let params = snowpen_smp::AnalysisParams {
                 plots: false,
                 ..Default::default()
             }
             .check()
             .unwrap();
-            let _ = snowpen_post::analyse::analyse_loaded(&p, &path.with_extension("out"), &params);
+            let _ = snowpen_smp::analyse::analyse_loaded(&p, &path.with_extension("out"), &params);
         }
     }
 }

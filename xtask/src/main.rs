@@ -18,7 +18,6 @@ const BENCHES: &[(&str, &str)] = &[
     ("grains", "snowpen-grains"),
     ("packing", "snowpen-packing"),
     ("dem", "snowpen-dem"),
-    ("post", "snowpen-post"),
     // Snow-like DEM scenes through the whole chain, and the comparison with Yade (issue 14).
     ("dem-snow", "snowpen-lab"),
 ];

@@ -571,7 +571,7 @@ mod compare {
         let Some(k) = force_n.iter().position(|&f| f != 0.0) else {
             return (None, None, None);
         };
-        let s = snowpen_post::signal::force_stats(&force_n[k..]);
+        let s = snowpen_smp::signal::force_stats(&force_n[k..]);
         (
             s.as_ref().map(|s| s.mean_n),
             s.as_ref().map(|s| s.std_n),
@@ -686,7 +686,7 @@ mod compare {
             ..Default::default()
         };
         if push.force_csv {
-            let p = snowpen_post::Profile::from_csv(&out.join("probe_force_binned.csv"))?;
+            let p = snowpen_smp::Profile::from_csv(&out.join("probe_force_binned.csv"))?;
             (r.mean_force_n, r.std_force_n, r.first_contact_mm) =
                 mean_std_after_contact(&p.distance_mm, &p.force_n);
             let keep = t.scratch.join(format!("force-{tag}.csv"));
@@ -774,7 +774,7 @@ mod compare {
                 d.push(num(1)? * 1e3);
                 f.push(num(4)?);
             }
-            let b = snowpen_post::signal::bin_to_spacing(&d, &f, SPACING_MM)?;
+            let b = snowpen_smp::signal::bin_to_spacing(&d, &f, SPACING_MM)?;
             (r.mean_force_n, r.std_force_n, r.first_contact_mm) =
                 mean_std_after_contact(&b.distance_mm, &b.force_n);
             let _ = std::fs::remove_file(force_csv.with_extension("csv.raw"));

@@ -14,7 +14,7 @@
 use snowpen_core::{NoProgress, Packing};
 use snowpen_penetration::run::files;
 use snowpen_penetration::{assemble, run_penetration, PenetrationSummary, RunControl, SceneParams};
-use snowpen_post::plot::{Chart, Figure, Series, PALETTE};
+use snowpen_viz::plot::{Chart, Figure, Series, PALETTE};
 use std::path::PathBuf;
 
 fn env_f64(name: &str, default: f64) -> f64 {
@@ -114,8 +114,8 @@ fn overlay(title: &str, runs: &[(String, PathBuf)], stem: &std::path::Path) {
         ..Default::default()
     };
     for (k, (label, dir)) in runs.iter().enumerate() {
-        let p = snowpen_post::Profile::from_csv(&dir.join(files::FORCE_BINNED)).unwrap();
-        let ma = snowpen_post::signal::moving_average(&p.force_n, 30);
+        let p = snowpen_smp::Profile::from_csv(&dir.join(files::FORCE_BINNED)).unwrap();
+        let ma = snowpen_smp::signal::moving_average(&p.force_n, 30);
         chart.series.push(Series::line(
             label,
             p.distance_mm.iter().copied().zip(ma).collect(),
@@ -199,10 +199,10 @@ fn rg_baseline_and_trends() {
     let pnt = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../../../shared/data/snowmicropyn/S37M0876.pnt");
     if pnt.exists() {
-        let measured = snowpen_post::Profile::from_pnt(&pnt).unwrap();
+        let measured = snowpen_smp::Profile::from_pnt(&pnt).unwrap();
         let sim =
-            snowpen_post::Profile::from_csv(&cohesion_runs[1].1.join(files::FORCE_BINNED)).unwrap();
-        snowpen_post::sim::plot_superposition(
+            snowpen_smp::Profile::from_csv(&cohesion_runs[1].1.join(files::FORCE_BINNED)).unwrap();
+        snowpen_penetration::analysis::plot_superposition(
             &sim,
             &measured,
             measured.surface_mm.unwrap_or(0.0),
@@ -371,7 +371,7 @@ fn rg_displacement_field() {
         .iter()
         .map(|c| [c[0], c[1], c[2]])
         .collect();
-    let control = snowpen_post::sim::radial_displacements(&x0, &x_control, axis);
+    let control = snowpen_penetration::analysis::radial_displacements(&x0, &x_control, axis);
 
     // Probe run displacements, from its CSV (same clump order as the assembled scene).
     let text = std::fs::read_to_string(dir.join(files::DISPLACEMENT)).unwrap();

@@ -20,9 +20,9 @@
 use snowpen_core::{NoProgress, Packing};
 use snowpen_penetration::forcelog::ForceRecord;
 use snowpen_penetration::{assemble, Push, PushObserver, RunControl, SceneError, SceneParams};
-use snowpen_post::plot::{Chart, Figure, Series, PALETTE};
-use snowpen_post::shotnoise::{median, shot_noise, ShotNoiseParams};
-use snowpen_post::signal::{bin_to_spacing, force_stats, moving_average};
+use snowpen_smp::shotnoise::{median, shot_noise, ShotNoiseParams};
+use snowpen_smp::signal::{bin_to_spacing, force_stats, moving_average};
+use snowpen_viz::plot::{Chart, Figure, Series, PALETTE};
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -285,7 +285,7 @@ fn run_case(s: &Sample, case: &Case, depth_m: f64) -> Outcome {
                 && w.distance_mm + SHOT_WINDOW_MM / 2.0 <= last
         })
         .collect();
-    let med = |get: fn(&snowpen_post::ShotNoiseWindow) -> Option<f64>| {
+    let med = |get: fn(&snowpen_smp::ShotNoiseWindow) -> Option<f64>| {
         let v: Vec<f64> = full.iter().filter_map(|w| get(w)).collect();
         if v.len() == full.len() {
             median(&v)

@@ -9,7 +9,9 @@
 //! - [`push`]: the one push driver (settling, then the push) and its observer interface;
 //! - [`run`]: the run with files (force log, snapshots, checkpoints, progress, outputs);
 //! - [`checkpoint`]: resumable checkpoints; [`forcelog`]: the per-step force log;
-//! - [`cost`]: the cost estimate printed before a run and the refusal above the limit.
+//! - [`cost`]: the cost estimate printed before a run and the refusal above the limit;
+//! - [`analysis`]: analysis and plots of a run (grain displacement vs radial distance, broken
+//!   bonds vs depth, force–depth, slice views).
 //!
 //! # Scene rules
 //! - One rigid clump per packing clump (mass, centre of mass and principal inertia from the
@@ -37,6 +39,7 @@
 //! VTU snapshots + `penetration.pvd`, `penetration_summary.json`; `checkpoint/` while running.
 #![allow(clippy::too_many_arguments)]
 
+pub mod analysis;
 pub mod assemble;
 pub mod checkpoint;
 pub mod cost;
@@ -73,9 +76,12 @@ pub enum SceneError {
     /// The DEM refused the scene or stopped the run.
     #[error(transparent)]
     Dem(#[from] snowpen_dem::DemError),
-    /// Writing outputs or plots failed.
+    /// Binning or writing the force profile failed.
     #[error(transparent)]
-    Post(#[from] snowpen_post::PostError),
+    Smp(#[from] snowpen_smp::SmpError),
+    /// Drawing a plot or writing a VTK snapshot failed.
+    #[error(transparent)]
+    Viz(#[from] snowpen_viz::VizError),
     /// A file operation failed.
     #[error("{path}: {source}")]
     Io {

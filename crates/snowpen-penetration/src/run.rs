@@ -11,8 +11,8 @@ use crate::{io, SceneError, ValidSceneParams};
 use serde::{Deserialize, Serialize};
 use snowpen_core::{Packing, Progress};
 use snowpen_dem::{BreakMode, State, FLAG_ACTIVE, FLAG_BONDED, V3};
-use snowpen_post::signal::{bin_to_spacing, force_stats, ForceStats};
-use snowpen_post::vtk::{
+use snowpen_smp::signal::{bin_to_spacing, force_stats, ForceStats};
+use snowpen_viz::vtk::{
     probe_surface, write_pvd, write_snapshot, PvdEntry, SnapshotBond, SnapshotSphere,
 };
 use std::io::Write;
@@ -432,7 +432,7 @@ fn run_penetration_on_worker(
     let fz: Vec<f64> = records.iter().map(|r| r.force_n[2] as f64).collect();
     let binned = bin_to_spacing(&depth_mm, &fz, p.smp_spacing_mm)?;
     let binned_path = out_dir.join(files::FORCE_BINNED);
-    snowpen_post::profile::write_samples_csv(&binned_path, &binned.distance_mm, &binned.force_n)?;
+    snowpen_smp::profile::write_samples_csv(&binned_path, &binned.distance_mm, &binned.force_n)?;
     written.push(binned_path);
     let below: Vec<&ForceRecord> = records.iter().filter(|r| r.depth_m >= 0.0).collect();
     let mean_lateral = if below.is_empty() {
@@ -479,7 +479,7 @@ fn run_penetration_on_worker(
     // Grain displacements.
     let final_clump = clump_positions(state);
     let (initial_near, final_near) = near_axis(scene, &prog.initial_clump_m, &final_clump);
-    let disp = snowpen_post::sim::radial_displacements(&initial_near, &final_near, scene.axis_xy_m);
+    let disp = crate::analysis::radial_displacements(&initial_near, &final_near, scene.axis_xy_m);
     let disp_path = out_dir.join(files::DISPLACEMENT);
     {
         let f = std::fs::File::create(&disp_path).map_err(|e| io(&disp_path, e))?;
@@ -501,24 +501,24 @@ fn run_penetration_on_worker(
         w.flush().map_err(e)?;
     }
     written.push(disp_path);
-    let binned_disp = snowpen_post::sim::bin_by_radius(&disp, 0.5 * scene.probe_radius_m);
-    let decay = snowpen_post::sim::decay_radius(&binned_disp, scene.probe_radius_m, 0.05);
+    let binned_disp = crate::analysis::bin_by_radius(&disp, 0.5 * scene.probe_radius_m);
+    let decay = crate::analysis::decay_radius(&binned_disp, scene.probe_radius_m, 0.05);
 
     // Plots.
     let window = p.moving_average_samples.min(binned.force_n.len().max(1));
-    written.extend(snowpen_post::sim::plot_force_depth(
+    written.extend(crate::analysis::plot_force_depth(
         &binned.distance_mm,
         &binned.force_n,
         window,
         "simulated penetration: force on the probe",
         &out_dir.join("penetration_force"),
     )?);
-    written.extend(snowpen_post::sim::plot_broken_bonds(
+    written.extend(crate::analysis::plot_broken_bonds(
         &break_depth_mm,
         target * 1e3,
         &out_dir.join("penetration_broken_bonds"),
     )?);
-    written.extend(snowpen_post::sim::plot_displacement(
+    written.extend(crate::analysis::plot_displacement(
         &disp,
         scene.probe_radius_m,
         &out_dir.join("penetration_displacement"),
@@ -533,7 +533,7 @@ fn run_penetration_on_worker(
     let with_radius = |c: Vec<[f64; 3]>, v: &[([f64; 3], f64)]| -> Vec<([f64; 3], f64)> {
         c.into_iter().zip(v).map(|(c, (_, r))| (c, *r)).collect()
     };
-    written.extend(snowpen_post::sim::plot_slice(
+    written.extend(crate::analysis::plot_slice(
         &with_radius(c0, &prog.initial_spheres),
         &with_radius(c1, &final_spheres),
         scene.axis_xy_m[1],

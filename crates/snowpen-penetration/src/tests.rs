@@ -266,7 +266,7 @@ fn penetration_run_writes_consistent_outputs_and_resumes_bit_for_bit() {
         "first contact at {first} m, before reaching the top"
     );
     // The binned CSV reads back as an SMP-like profile with the log's mean per bin.
-    let prof = snowpen_post::Profile::from_csv(&full_dir.join(files::FORCE_BINNED)).unwrap();
+    let prof = snowpen_smp::Profile::from_csv(&full_dir.join(files::FORCE_BINNED)).unwrap();
     let bin0: Vec<f64> = log
         .iter()
         .filter(|r| r.depth_m >= 0.0 && r.depth_m * 1e3 < 0.002)
@@ -277,11 +277,10 @@ fn penetration_run_writes_consistent_outputs_and_resumes_bit_for_bit() {
     let stats = summary.force.unwrap();
     assert!(stats.peak_n > 0.0 && stats.mean_n > 0.0);
     // VTU snapshots parse back with the scene's spheres and bonds.
-    let pvd = snowpen_post::vtk::read_pvd(&full_dir.join(files::PVD)).unwrap();
+    let pvd = snowpen_viz::vtk::read_pvd(&full_dir.join(files::PVD)).unwrap();
     assert_eq!(pvd.len(), 9); // 3 snapshots × (spheres, bonds, probe)
     let last_bonds = pvd.iter().rev().find(|e| e.part == 1).unwrap();
-    let g =
-        snowpen_post::vtk::UnstructuredGrid::read_vtu(&full_dir.join(&last_bonds.file)).unwrap();
+    let g = snowpen_viz::vtk::UnstructuredGrid::read_vtu(&full_dir.join(&last_bonds.file)).unwrap();
     assert_eq!(g.cells.len(), summary.bonds);
     let broken = g
         .cell_array("state")
@@ -490,7 +489,7 @@ fn near_axis_uses_the_minimum_image_and_keeps_displacements() {
     for k in 0..3 {
         assert!(((bi[0][k] - ai[0][k]) - (b[k] - a[k])).abs() < 1e-18);
     }
-    let d = snowpen_post::sim::radial_displacements(&ai, &bi, scene.axis_xy_m);
+    let d = crate::analysis::radial_displacements(&ai, &bi, scene.axis_xy_m);
     assert!((d[0].r_m - (0.09f64 + 0.04).sqrt() * l).abs() < 1e-15);
 }
 

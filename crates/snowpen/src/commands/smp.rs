@@ -55,10 +55,10 @@ pub fn smp(config: &Config, files: &[PathBuf], out: &Path) -> Result<(Vec<Value>
                     f.display()
                 ));
             }
-            snowpen_post::Profile::read(f)
+            snowpen_smp::Profile::read(f)
                 .and_then(|mut p| {
                     p.name = name.clone();
-                    snowpen_post::analyse::analyse_loaded(&p, out, &valid)
+                    snowpen_smp::analyse::analyse_loaded(&p, out, &valid)
                 })
                 .map_err(|e| e.to_string())
         })

@@ -154,7 +154,7 @@ pub fn format_sweep(s: &SweepSummary) -> String {
 /// ≥ 100× is plotted against log10 of its value. Nothing is drawn if no key is numeric or no
 /// variant succeeded.
 pub(super) fn trend_plot(rows: &[SweepRow], stem: &Path) -> Result<Vec<PathBuf>> {
-    use snowpen_post::plot::{Chart, Figure, Series, PALETTE};
+    use snowpen_viz::plot::{Chart, Figure, Series, PALETTE};
     let ok: Vec<&SweepRow> = rows
         .iter()
         .filter(|r| r.status == VariantStatus::Ok && r.mean_force_n.is_some())
@@ -242,7 +242,7 @@ pub(super) fn overlay_plot(rows: &[SweepRow], stem: &Path) -> Result<Vec<PathBuf
     if rows.iter().all(|r| r.dem_dir.is_none()) {
         return Ok(Vec::new());
     }
-    use snowpen_post::plot::{Chart, Figure, Series, PALETTE};
+    use snowpen_viz::plot::{Chart, Figure, Series, PALETTE};
     let mut chart = Chart {
         title: "sweep: probe force vs depth (moving average)".into(),
         x_label: "depth [mm]".into(),
@@ -254,10 +254,10 @@ pub(super) fn overlay_plot(rows: &[SweepRow], stem: &Path) -> Result<Vec<PathBuf
             continue;
         };
         let curve = dem_dir.join(scene::run::files::FORCE_BINNED);
-        let p = snowpen_post::Profile::from_csv(&curve)
+        let p = snowpen_smp::Profile::from_csv(&curve)
             .with_context(|| format!("cannot read {}", curve.display()))?;
         let window = (p.force_n.len() / 10).max(1);
-        let ma = snowpen_post::signal::moving_average(&p.force_n, window);
+        let ma = snowpen_smp::signal::moving_average(&p.force_n, window);
         let label = r
             .overrides
             .iter()

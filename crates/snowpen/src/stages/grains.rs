@@ -96,7 +96,7 @@ impl Stage for GrainsStage {
         std::fs::write(dir.join("bonds.csv"), bonds_csv(&out.bonds))
             .with_context(|| format!("cannot write {}", dir.join("bonds.csv").display()))?;
         let (k, slice, (nz, ny, nx)) = super::middle_z_slice(&out.labels.data);
-        snowpen_post::plot::grain_slice_png(
+        snowpen_viz::plot::grain_slice_png(
             &dir.join(SLICE_FIGURE),
             &slice,
             nx,

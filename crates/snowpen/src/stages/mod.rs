@@ -10,7 +10,7 @@
 //! | grains  | `snowpen-grains`  | `[grains]`     | `grains.npy` (u32), `grain_props.json`, `bonds.json/.csv` |
 //! | packing | `snowpen-packing` | `[packing]`    | `spheres.csv`, `bonds.csv`, `clumps.csv`, `bond_pairs.csv` |
 //! | dem     | `snowpen-penetration` + `snowpen-dem` | `[dem]` | `probe_force_binned.csv` (`distance_mm,force_N`), `probe_force.bin`, plots, VTU + `.pvd` |
-//! | post    | `snowpen-post`    | `[post]`       | `simulated_{samples,shotnoise,P2015,CR2020}.csv`, profile plot |
+//! | post    | `snowpen-smp`     | `[post]`       | `simulated_{samples,shotnoise,P2015,CR2020}.csv`, profile plot |
 
 use crate::cache::Stage;
 use crate::config::Config;

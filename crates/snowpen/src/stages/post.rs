@@ -1,4 +1,4 @@
-//! `post` stage: SMP-style analysis of the simulated curve with `snowpen-post` (the same
+//! `post` stage: SMP-style analysis of the simulated curve with `snowpen-smp` (the same
 //! analysis `snowpen smp` runs on measured `.pnt` files): samples CSV, shot-noise CSV, P2015 and
 //! CR2020 density/SSA CSVs and a profile plot, named `simulated_*`.
 //!
@@ -14,7 +14,7 @@ use crate::store;
 use anyhow::{Context, Result};
 use serde_json::{json, Value};
 use snowpen_penetration as scene;
-use snowpen_post::{AnalysisParams, Profile, ValidAnalysisParams};
+use snowpen_smp::{AnalysisParams, Profile, ValidAnalysisParams};
 
 /// The `[post]` parameters of a configuration.
 pub fn params(config: &Config) -> Result<AnalysisParams> {
@@ -39,7 +39,7 @@ impl Stage for PostStage {
         "post"
     }
     fn version(&self) -> u32 {
-        version(snowpen_post::STAGE_VERSION)
+        version(snowpen_smp::STAGE_VERSION)
     }
     fn params(&self) -> Value {
         canonical_value(&self.params).unwrap_or(Value::Null)
@@ -49,7 +49,7 @@ impl Stage for PostStage {
         let loaded = Profile::from_csv(&curve)
             .with_context(|| format!("cannot read {}", curve.display()))?;
         let profile = Profile::from_samples("simulated", loaded.distance_mm, loaded.force_n)?;
-        let info = match snowpen_post::analyse::analyse_loaded(&profile, ctx.out_dir, &self.valid) {
+        let info = match snowpen_smp::analyse::analyse_loaded(&profile, ctx.out_dir, &self.valid) {
             Ok(report) => {
                 let mut v = serde_json::to_value(&report)?;
                 if let Value::Object(m) = &mut v {

@@ -79,7 +79,7 @@ impl Stage for SegmentStage {
         store::write_grid(ctx.out_dir, "phases", &out.phases, "uint8")?;
         store::write_report(&ctx.out_dir.join("summary.json"), &out.summary)?;
         let (k, phase_slice, (nz, ny, nx)) = super::middle_z_slice(&out.phases.data);
-        snowpen_post::plot::phase_slice_png(
+        snowpen_viz::plot::phase_slice_png(
             &ctx.out_dir.join(SLICE_FIGURE),
             &grey_slice,
             &phase_slice,

@@ -1,7 +1,7 @@
 //! Analyse SMP profiles from the command line (what `snowpen smp` does):
-//! `cargo run -p snowpen-post --example smp -- OUT_DIR FILE.pnt [FILE.csv …]`.
+//! `cargo run -p snowpen-smp --example smp -- OUT_DIR FILE.pnt [FILE.csv …]`.
 
-use snowpen_post::{analyse_profiles, AnalysisParams};
+use snowpen_smp::{analyse_profiles, AnalysisParams};
 use std::path::PathBuf;
 
 fn main() {

@@ -1,7 +1,7 @@
 //! Signal utilities for force–depth curves: moving average, binning to the SMP spacing,
 //! summary statistics and plot decimation.
 
-use crate::error::{PostError, Result};
+use crate::error::{Result, SmpError};
 use serde::{Deserialize, Serialize};
 
 /// Sample spacing of the SMP [mm] (0.004134 mm in the real files).
@@ -54,13 +54,13 @@ pub const MAX_BINS: usize = 10_000_000;
 /// the force in each bin. Samples at negative depth (before contact) are ignored.
 pub fn bin_to_spacing(depth_mm: &[f64], force_n: &[f64], spacing_mm: f64) -> Result<BinnedCurve> {
     if !(spacing_mm.is_finite() && spacing_mm > 0.0) {
-        return Err(PostError::BadParam {
+        return Err(SmpError::BadParam {
             field: "spacing_mm",
             message: format!("must be finite and > 0, got {spacing_mm}"),
         });
     }
     if depth_mm.len() != force_n.len() {
-        return Err(PostError::BadSignal {
+        return Err(SmpError::BadSignal {
             what: "binning".into(),
             message: format!("{} depths but {} forces", depth_mm.len(), force_n.len()),
         });
@@ -69,7 +69,7 @@ pub fn bin_to_spacing(depth_mm: &[f64], force_n: &[f64], spacing_mm: f64) -> Res
     let mut counts: Vec<u32> = Vec::new();
     for (&d, &f) in depth_mm.iter().zip(force_n) {
         if !(d.is_finite() && f.is_finite()) {
-            return Err(PostError::BadSignal {
+            return Err(SmpError::BadSignal {
                 what: "binning".into(),
                 message: format!("non-finite sample (depth {d} mm, force {f} N)"),
             });
@@ -79,7 +79,7 @@ pub fn bin_to_spacing(depth_mm: &[f64], force_n: &[f64], spacing_mm: f64) -> Res
         }
         let k = (d / spacing_mm).floor();
         if k.is_nan() || k >= MAX_BINS as f64 {
-            return Err(PostError::BadSignal {
+            return Err(SmpError::BadSignal {
                 what: "binning".into(),
                 message: format!(
                     "depth {d} mm at a spacing of {spacing_mm} mm needs bin {k}; at most \

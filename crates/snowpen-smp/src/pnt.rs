@@ -12,7 +12,7 @@
 //! [`PntHeader::longitude_deg`] apply them. Out-of-range coordinates and impossible timestamps
 //! are reported as `None` rather than trusted.
 
-use crate::error::{PostError, Result};
+use crate::error::{Result, SmpError};
 use crate::profile::MAX_PROFILE_DISTANCE_MM;
 use byteorder::{BigEndian, ByteOrder};
 use serde::{Deserialize, Serialize};
@@ -147,7 +147,7 @@ fn valid_timestamp(t: PntTimestamp) -> Option<PntTimestamp> {
 ///
 /// Returns the header and the raw `i16` force samples.
 pub fn parse_pnt(bytes: &[u8], path: &Path) -> Result<(PntHeader, Vec<i16>)> {
-    let bad = |field: &'static str, expected: String, found: String| PostError::BadPnt {
+    let bad = |field: &'static str, expected: String, found: String| SmpError::BadPnt {
         path: path.to_path_buf(),
         field,
         expected,
@@ -253,7 +253,7 @@ pub fn parse_pnt(bytes: &[u8], path: &Path) -> Result<(PntHeader, Vec<i16>)> {
 
 /// Reads a `.pnt` file from disk (header and raw samples).
 pub fn read_pnt(path: &Path) -> Result<(PntHeader, Vec<i16>)> {
-    let bytes = std::fs::read(path).map_err(|e| PostError::io(path, e))?;
+    let bytes = std::fs::read(path).map_err(|e| SmpError::io(path, e))?;
     parse_pnt(&bytes, path)
 }
 

@@ -1,10 +1,10 @@
-//! The error type of the post-processing crate.
+//! The error type of the SMP science crate.
 
 use std::path::PathBuf;
 
-/// Everything that can go wrong while reading, analysing or writing profiles and snapshots.
+/// Everything that can go wrong while reading, analysing or writing profiles.
 #[derive(Debug, thiserror::Error)]
-pub enum PostError {
+pub enum SmpError {
     /// A file could not be read or written.
     #[error("{path}: {source}")]
     Io {
@@ -58,28 +58,15 @@ pub enum PostError {
         /// The file concerned.
         path: PathBuf,
     },
-    /// Drawing a plot failed.
-    #[error("plot {path}: {message}")]
-    Plot {
-        /// The plot file.
-        path: PathBuf,
-        /// The backend's message.
-        message: String,
-    },
-    /// A VTK (VTU/PVD) file could not be parsed.
-    #[error("{path}: VTK parse error: {message}")]
-    BadVtk {
-        /// The file concerned.
-        path: PathBuf,
-        /// What is wrong.
-        message: String,
-    },
+    /// A figure could not be drawn or written.
+    #[error(transparent)]
+    Viz(#[from] snowpen_viz::VizError),
 }
 
-impl PostError {
+impl SmpError {
     /// Wraps an I/O error with the path it concerns.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        PostError::Io {
+        SmpError::Io {
             path: path.into(),
             source,
         }
@@ -87,4 +74,4 @@ impl PostError {
 }
 
 /// Result alias of this crate.
-pub type Result<T, E = PostError> = std::result::Result<T, E>;
+pub type Result<T, E = SmpError> = std::result::Result<T, E>;

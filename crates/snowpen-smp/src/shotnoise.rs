@@ -14,7 +14,7 @@
 //! advances by `window·(1 − overlap/100)` (accumulated by repeated addition) while it is below
 //! the last distance; a window holds the samples with `centre − w/2 ≤ z < centre + w/2`.
 
-use crate::error::{PostError, Result};
+use crate::error::{Result, SmpError};
 use serde::{Deserialize, Serialize};
 
 /// Projected area of the 5 mm SMP cone [mm²] = π (2.5 mm)².
@@ -57,19 +57,19 @@ impl ShotNoiseParams {
     /// Checks ranges. Overlap 100 % is refused (the window would never advance).
     pub fn check(&self) -> Result<ValidShotNoiseParams> {
         if !(self.window_mm.is_finite() && self.window_mm > 0.0) {
-            return Err(PostError::BadParam {
+            return Err(SmpError::BadParam {
                 field: "window_mm",
                 message: format!("must be finite and > 0, got {}", self.window_mm),
             });
         }
         if !(self.overlap_percent > 0.0 && self.overlap_percent < 100.0) {
-            return Err(PostError::BadParam {
+            return Err(SmpError::BadParam {
                 field: "overlap_percent",
                 message: format!("must lie in (0, 100), got {}", self.overlap_percent),
             });
         }
         if !(self.cone_area_mm2.is_finite() && self.cone_area_mm2 > 0.0) {
-            return Err(PostError::BadParam {
+            return Err(SmpError::BadParam {
                 field: "cone_area_mm2",
                 message: format!("must be finite and > 0, got {}", self.cone_area_mm2),
             });
@@ -118,7 +118,7 @@ pub fn windows(
         return Ok(Vec::new());
     };
     let step = window_mm - window_mm * overlap_percent / 100.0;
-    let bad = |message: String| PostError::BadSignal {
+    let bad = |message: String| SmpError::BadSignal {
         what: "shot-noise windows".into(),
         message,
     };
@@ -210,7 +210,7 @@ pub fn shot_noise(
     params: &ValidShotNoiseParams,
 ) -> Result<Vec<ShotNoiseWindow>> {
     if distance_mm.len() != force_n.len() || distance_mm.len() < 2 {
-        return Err(PostError::BadSignal {
+        return Err(SmpError::BadSignal {
             what: "shot-noise input".into(),
             message: format!(
                 "need ≥ 2 samples with one force per distance, got {} distances and {} forces",
@@ -223,7 +223,7 @@ pub fn shot_noise(
     let diffs: Vec<f64> = distance_mm.windows(2).map(|w| w[1] - w[0]).collect();
     let spacing = median(&diffs).expect("at least one difference");
     if spacing.is_nan() || spacing <= 0.0 {
-        return Err(PostError::BadSignal {
+        return Err(SmpError::BadSignal {
             what: "shot-noise input".into(),
             message: format!("median sample spacing is {spacing} mm; must be > 0"),
         });

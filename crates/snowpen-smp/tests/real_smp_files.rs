@@ -1,8 +1,8 @@
 //! Tests on the real SMP files in `../shared/data` (read in place, never copied into the repo)
 //! and snowmicropyn's golden outputs for S37M0876.pnt.
 
-use snowpen_post::output::read_table_csv;
-use snowpen_post::{analyse_profiles, AnalysisParams, Parameterization, Profile};
+use snowpen_smp::output::read_table_csv;
+use snowpen_smp::{analyse_profiles, AnalysisParams, Parameterization, Profile};
 use std::path::PathBuf;
 
 fn data(rel: &str) -> PathBuf {
@@ -27,7 +27,7 @@ const SNEX: [&str; 3] = [
 #[test]
 fn s37m0876_header_and_samples() {
     let p = Profile::from_pnt(&data(S37)).unwrap();
-    let snowpen_post::profile::ProfileSource::Pnt(h) = &p.source else {
+    let snowpen_smp::profile::ProfileSource::Pnt(h) = &p.source else {
         panic!()
     };
     assert_eq!(h.force_sample_count, 199_106);
@@ -56,7 +56,7 @@ fn snowex_files_use_hemisphere_flags_and_their_own_counts() {
     let counts = [229_900, 229_900, 224_086];
     for (f, n) in SNEX.iter().zip(counts) {
         let p = Profile::from_pnt(&data(f)).unwrap();
-        let snowpen_post::profile::ProfileSource::Pnt(h) = &p.source else {
+        let snowpen_smp::profile::ProfileSource::Pnt(h) = &p.source else {
             panic!()
         };
         assert_eq!(p.len(), n, "{f}");

@@ -11,14 +11,14 @@
 //!
 //! A failing input gives an `Err` in its slot; the other inputs are still analysed.
 
-use crate::error::{PostError, Result};
+use crate::error::{Result, SmpError};
 use crate::output::{write_density_ssa_csv, write_shot_noise_csv};
 use crate::parameterization::Parameterization;
-use crate::plot::{Chart, Figure, Series, PALETTE};
 use crate::profile::Profile;
 use crate::shotnoise::{shot_noise, ShotNoiseParams};
 use crate::signal::{decimate_min_max, force_stats, moving_average, ForceStats};
 use serde::{Deserialize, Serialize};
+use snowpen_viz::plot::{Chart, Figure, Series, PALETTE};
 use std::path::{Path, PathBuf};
 
 /// Parameters of [`analyse_profiles`].
@@ -52,7 +52,7 @@ impl AnalysisParams {
     pub fn check(&self) -> Result<ValidAnalysisParams> {
         self.shot_noise.check()?;
         if !(self.moving_average_mm.is_finite() && self.moving_average_mm >= 0.0) {
-            return Err(PostError::BadParam {
+            return Err(SmpError::BadParam {
                 field: "moving_average_mm",
                 message: format!("must be finite and ≥ 0, got {}", self.moving_average_mm),
             });
@@ -88,7 +88,7 @@ pub fn analyse_loaded(
 ) -> Result<ProfileReport> {
     let p = &params.0;
     profile.check()?;
-    std::fs::create_dir_all(out_dir).map_err(|e| PostError::io(out_dir, e))?;
+    std::fs::create_dir_all(out_dir).map_err(|e| SmpError::io(out_dir, e))?;
     let name = &profile.name;
     let mut files = Vec::new();
 

@@ -5,7 +5,7 @@
 //! Mono (Bitstream Vera / DejaVu licence, `assets/DejaVu-LICENSE.txt`), compiled in with
 //! `include_bytes!`.
 
-use crate::error::{PostError, Result};
+use crate::error::{Result, VizError};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -298,15 +298,15 @@ impl Figure {
         let png = stem.with_extension("png");
         let svg = stem.with_extension("svg");
         if let Some(dir) = stem.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| PostError::io(dir, e))?;
+            std::fs::create_dir_all(dir).map_err(|e| VizError::io(dir, e))?;
         }
         self.draw(BitMapBackend::new(&png, (self.width, self.height)).into_drawing_area())
-            .map_err(|message| PostError::Plot {
+            .map_err(|message| VizError::Plot {
                 path: png.clone(),
                 message,
             })?;
         self.draw(SVGBackend::new(&svg, (self.width, self.height)).into_drawing_area())
-            .map_err(|message| PostError::Plot {
+            .map_err(|message| VizError::Plot {
                 path: svg.clone(),
                 message,
             })?;
@@ -353,7 +353,7 @@ fn write_slice_png(
 ) -> Result<PathBuf> {
     let n = width * height;
     if n == 0 || given != n {
-        return Err(PostError::Plot {
+        return Err(VizError::Plot {
             path: path.into(),
             message: format!(
                 "slice of {width} × {height} pixels needs {n} values per grid, got {given}"
@@ -362,7 +362,7 @@ fn write_slice_png(
     }
     ensure_font();
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| PostError::io(dir, e))?;
+        std::fs::create_dir_all(dir).map_err(|e| VizError::io(dir, e))?;
     }
     let scale = (512 / width.max(height)).clamp(1, 8) as u32;
     let (header, gap) = (28u32, 8u32);
@@ -392,7 +392,7 @@ fn write_slice_png(
         }
         root.present().map_err(|e| e.to_string())
     };
-    draw().map_err(|message| PostError::Plot {
+    draw().map_err(|message| VizError::Plot {
         path: path.into(),
         message,
     })?;
@@ -414,7 +414,7 @@ pub fn phase_slice_png(
     title: &str,
 ) -> Result<PathBuf> {
     if grey.len() != phases.len() {
-        return Err(PostError::Plot {
+        return Err(VizError::Plot {
             path: path.into(),
             message: format!(
                 "slice: {} grey values but {} phases",

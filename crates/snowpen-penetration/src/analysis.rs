@@ -4,11 +4,11 @@
 //!
 //! Coordinates are `[x, y, z]` in metres, +z up, the probe axis vertical through `axis_xy_m`.
 
-use crate::error::Result;
-use crate::plot::{colormap, Chart, Figure, Series, SeriesKind, PALETTE};
-use crate::profile::Profile;
-use crate::signal::{decimate_min_max, moving_average};
 use serde::{Deserialize, Serialize};
+use snowpen_smp::profile::Profile;
+use snowpen_smp::signal::{decimate_min_max, moving_average};
+use snowpen_viz::plot::{colormap, Chart, Figure, Series, SeriesKind, PALETTE};
+use snowpen_viz::Result;
 use std::path::{Path, PathBuf};
 
 /// Displacement of one grain relative to the probe axis.
@@ -314,7 +314,7 @@ pub fn plot_slice(
         }
     };
     let all: Vec<([f64; 3], f64)> = before.iter().chain(after).copied().collect();
-    let xr = crate::plot::Chart {
+    let xr = snowpen_viz::plot::Chart {
         series: vec![section(&all, false)],
         ..Default::default()
     };

@@ -6,7 +6,7 @@
 //! (`Depth (mm)`, `Force (N)` among other columns): it picks the first column whose name starts
 //! with `distance` or `depth` and the first whose name starts with `force`.
 
-use crate::error::{PostError, Result};
+use crate::error::{Result, SmpError};
 use crate::pnt::{read_pnt, PntHeader};
 use serde::{Deserialize, Serialize};
 use std::io::Write;
@@ -118,8 +118,8 @@ impl Profile {
 
     /// Reads a CSV profile (see the module docs for the accepted headers).
     pub fn from_csv(path: &Path) -> Result<Profile> {
-        let bytes = std::fs::read(path).map_err(|e| PostError::io(path, e))?;
-        let bad = |line: u64, message: String| PostError::BadCsv {
+        let bytes = std::fs::read(path).map_err(|e| SmpError::io(path, e))?;
+        let bad = |line: u64, message: String| SmpError::BadCsv {
             path: path.to_path_buf(),
             line,
             message,
@@ -200,7 +200,7 @@ impl Profile {
             ground_mm,
         };
         p.check().map_err(|e| match e {
-            PostError::BadSignal { message, .. } => bad(0, message),
+            SmpError::BadSignal { message, .. } => bad(0, message),
             other => other,
         })?;
         Ok(p)
@@ -215,7 +215,7 @@ impl Profile {
         match ext.as_str() {
             "pnt" => Profile::from_pnt(path),
             "csv" | "txt" => Profile::from_csv(path),
-            _ => Err(PostError::UnsupportedInput {
+            _ => Err(SmpError::UnsupportedInput {
                 path: path.to_path_buf(),
             }),
         }
@@ -224,7 +224,7 @@ impl Profile {
     /// Checks lengths, finiteness, the distance range (±[`MAX_PROFILE_DISTANCE_MM`]) and
     /// monotonic distance.
     pub fn check(&self) -> Result<()> {
-        let bad = |message: String| PostError::BadSignal {
+        let bad = |message: String| SmpError::BadSignal {
             what: self.name.clone(),
             message,
         };
@@ -285,9 +285,9 @@ impl Profile {
 
 /// Writes `distance_mm,force_N` rows (shortest round-trip formatting) to `path`.
 pub fn write_samples_csv(path: &Path, distance_mm: &[f64], force_n: &[f64]) -> Result<()> {
-    let f = std::fs::File::create(path).map_err(|e| PostError::io(path, e))?;
+    let f = std::fs::File::create(path).map_err(|e| SmpError::io(path, e))?;
     let mut w = std::io::BufWriter::new(f);
-    let io = |e| PostError::io(path, e);
+    let io = |e| SmpError::io(path, e);
     writeln!(w, "distance_mm,force_N").map_err(io)?;
     for (d, f) in distance_mm.iter().zip(force_n) {
         writeln!(w, "{d},{f}").map_err(io)?;

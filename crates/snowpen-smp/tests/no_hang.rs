@@ -4,8 +4,8 @@
 //! under a time limit, so a hang fails the test instead of stalling the suite.
 
 use byteorder::{BigEndian, ByteOrder};
-use snowpen_post::shotnoise::{windows, MAX_SHOT_NOISE_WINDOWS};
-use snowpen_post::{analyse_profile, AnalysisParams, Profile};
+use snowpen_smp::shotnoise::{windows, MAX_SHOT_NOISE_WINDOWS};
+use snowpen_smp::{analyse_profile, AnalysisParams, Profile};
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::time::Duration;
@@ -72,7 +72,7 @@ fn pnt_whose_depth_exceeds_the_cap_is_refused() {
     // Spacing 1 mm (allowed) × 20 000 samples = 20 m, above the 10 m cap.
     let mut b = pnt_bytes(20_000);
     BigEndian::write_f32(&mut b[6..10], 1.0);
-    let e = snowpen_post::pnt::parse_pnt(&b, Path::new("deep.pnt"))
+    let e = snowpen_smp::pnt::parse_pnt(&b, Path::new("deep.pnt"))
         .unwrap_err()
         .to_string();
     assert!(

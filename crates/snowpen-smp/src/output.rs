@@ -8,7 +8,7 @@
 //! Values use Rust's shortest round-trip formatting; an undefined value is an empty field
 //! (pandas' default for NaN), never the text `NaN`.
 
-use crate::error::{PostError, Result};
+use crate::error::{Result, SmpError};
 use crate::parameterization::{DensitySsa, Parameterization};
 use crate::shotnoise::ShotNoiseWindow;
 use std::io::Write;
@@ -19,9 +19,9 @@ fn opt(v: Option<f64>) -> String {
 }
 
 fn write_lines(path: &Path, header: &str, rows: impl Iterator<Item = String>) -> Result<()> {
-    let f = std::fs::File::create(path).map_err(|e| PostError::io(path, e))?;
+    let f = std::fs::File::create(path).map_err(|e| SmpError::io(path, e))?;
     let mut w = std::io::BufWriter::new(f);
-    let io = |e| PostError::io(path, e);
+    let io = |e| SmpError::io(path, e);
     writeln!(w, "{header}").map_err(io)?;
     for r in rows {
         writeln!(w, "{r}").map_err(io)?;
@@ -71,12 +71,12 @@ pub type Table = (Vec<String>, Vec<Vec<Option<f64>>>);
 /// Reads a table written by [`write_density_ssa_csv`] (or snowmicropyn's reference CSVs):
 /// returns the header names and rows with `None` for empty fields.
 pub fn read_table_csv(path: &Path) -> Result<Table> {
-    let text = std::fs::read_to_string(path).map_err(|e| PostError::io(path, e))?;
+    let text = std::fs::read_to_string(path).map_err(|e| SmpError::io(path, e))?;
     let mut lines = text
         .lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty());
-    let (_, header) = lines.next().ok_or_else(|| PostError::BadCsv {
+    let (_, header) = lines.next().ok_or_else(|| SmpError::BadCsv {
         path: path.to_path_buf(),
         line: 0,
         message: "empty file".into(),
@@ -86,7 +86,7 @@ pub fn read_table_csv(path: &Path) -> Result<Table> {
     for (i, l) in lines {
         let cells: Vec<&str> = l.split(',').map(str::trim).collect();
         if cells.len() != names.len() {
-            return Err(PostError::BadCsv {
+            return Err(SmpError::BadCsv {
                 path: path.to_path_buf(),
                 line: i as u64 + 1,
                 message: format!("{} fields, header has {}", cells.len(), names.len()),
@@ -98,7 +98,7 @@ pub fn read_table_csv(path: &Path) -> Result<Table> {
                 if c.is_empty() {
                     Ok(None)
                 } else {
-                    c.parse::<f64>().map(Some).map_err(|_| PostError::BadCsv {
+                    c.parse::<f64>().map(Some).map_err(|_| SmpError::BadCsv {
                         path: path.to_path_buf(),
                         line: i as u64 + 1,
                         message: format!("`{c}` is not a number"),

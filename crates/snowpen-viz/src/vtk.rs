@@ -10,7 +10,7 @@
 //!
 //! Floats are written with Rust's shortest round-trip formatting, so a parse gives the same bits.
 
-use crate::error::{PostError, Result};
+use crate::error::{Result, VizError};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -159,17 +159,17 @@ impl UnstructuredGrid {
 
     /// Writes the grid to `path` (after [`Self::check`]).
     pub fn write_vtu(&self, path: &Path) -> Result<()> {
-        self.check().map_err(|message| PostError::BadVtk {
+        self.check().map_err(|message| VizError::BadVtk {
             path: path.to_path_buf(),
             message,
         })?;
-        std::fs::write(path, self.to_vtu_string()).map_err(|e| PostError::io(path, e))
+        std::fs::write(path, self.to_vtu_string()).map_err(|e| VizError::io(path, e))
     }
 
     /// Reads a `.vtu` written by [`Self::write_vtu`].
     pub fn read_vtu(path: &Path) -> Result<UnstructuredGrid> {
-        let text = std::fs::read_to_string(path).map_err(|e| PostError::io(path, e))?;
-        Self::parse_vtu(&text).map_err(|message| PostError::BadVtk {
+        let text = std::fs::read_to_string(path).map_err(|e| VizError::io(path, e))?;
+        Self::parse_vtu(&text).map_err(|message| VizError::BadVtk {
             path: path.to_path_buf(),
             message,
         })
@@ -484,13 +484,13 @@ pub fn write_pvd(path: &Path, entries: &[PvdEntry]) -> Result<()> {
         );
     }
     s.push_str("  </Collection>\n</VTKFile>\n");
-    std::fs::write(path, s).map_err(|e| PostError::io(path, e))
+    std::fs::write(path, s).map_err(|e| VizError::io(path, e))
 }
 
 /// Reads a `.pvd` written by [`write_pvd`].
 pub fn read_pvd(path: &Path) -> Result<Vec<PvdEntry>> {
-    let text = std::fs::read_to_string(path).map_err(|e| PostError::io(path, e))?;
-    let bad = |message: String| PostError::BadVtk {
+    let text = std::fs::read_to_string(path).map_err(|e| VizError::io(path, e))?;
+    let bad = |message: String| VizError::BadVtk {
         path: path.to_path_buf(),
         message,
     };

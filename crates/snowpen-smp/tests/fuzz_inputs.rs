@@ -8,8 +8,8 @@
 
 use byteorder::{BigEndian, ByteOrder};
 use snowpen_core::fuzz::{self, mutate_bytes, mutate_text, FuzzRng, Fuzzer, Verdict};
-use snowpen_post::analyse::analyse_loaded;
-use snowpen_post::{AnalysisParams, Profile};
+use snowpen_smp::analyse::analyse_loaded;
+use snowpen_smp::{AnalysisParams, Profile};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -97,7 +97,7 @@ fn read_and_analyse(path: PathBuf, out: PathBuf, is_pnt: bool) -> Verdict {
 }
 
 fn keep_dir() -> PathBuf {
-    Path::new(env!("CARGO_TARGET_TMPDIR")).join("fuzz-failures/snowpen-post")
+    Path::new(env!("CARGO_TARGET_TMPDIR")).join("fuzz-failures/snowpen-smp")
 }
 
 #[test]
@@ -153,7 +153,7 @@ fn fuzz_pnt_and_profile_csv() {
 fn regression_pnt_with_zero_force_samples_is_refused() {
     let mut b = pnt_seed(10);
     BigEndian::write_i32(&mut b[358..362], 0);
-    let e = snowpen_post::pnt::parse_pnt(&b, Path::new("zero.pnt"))
+    let e = snowpen_smp::pnt::parse_pnt(&b, Path::new("zero.pnt"))
         .unwrap_err()
         .to_string();
     assert!(

@@ -1,4 +1,4 @@
-//! Post-processing of measured and simulated SMP force–distance signals.
+//! SMP science: measured and simulated SnowMicroPen force–distance signals.
 //!
 //! - [`pnt`]: reader for SnowMicroPen `.pnt` files; [`profile`]: a force–distance profile and
 //!   its `distance_mm,force_N` CSV form;
@@ -6,29 +6,27 @@
 //!   2012, detrended as in Proksch 2015); [`parameterization`]: P2015 and CR2020 density/SSA;
 //!   these reproduce snowmicropyn's golden outputs to 1e-6;
 //! - [`signal`]: moving average, binning of simulated forces to the SMP spacing, summary stats;
-//! - [`plot`]: PNG + SVG plots with an embedded font (no system fonts needed);
-//! - [`vtk`]: VTU (UnstructuredGrid) snapshots and `.pvd` series, with a parser;
-//! - [`sim`]: analysis of simulated runs (grain displacement vs radial distance, broken bonds
-//!   vs depth, slice views);
-//! - [`analyse`]: the batch entry point [`analyse_profiles`] behind `snowpen smp`.
+//! - [`output`]: the shot-noise and density/SSA CSV tables;
+//! - [`analyse`]: the batch entry point [`analyse_profiles`] behind `snowpen smp` (its figures
+//!   are drawn with `snowpen-viz`).
+//!
+//! Figures and VTK output live in `snowpen-viz`, which knows nothing of this crate; the
+//! analysis of simulated penetration runs lives in `snowpen-penetration`.
 #![warn(missing_docs)]
 
 pub mod analyse;
 pub mod error;
 pub mod output;
 pub mod parameterization;
-pub mod plot;
 pub mod pnt;
 pub mod profile;
 pub mod shotnoise;
 pub mod signal;
-pub mod sim;
-pub mod vtk;
 
 pub use analyse::{
     analyse_profile, analyse_profiles, AnalysisParams, ProfileReport, ValidAnalysisParams,
 };
-pub use error::{PostError, Result};
+pub use error::{Result, SmpError};
 pub use parameterization::{DensitySsa, Parameterization};
 pub use profile::Profile;
 pub use shotnoise::{ShotNoiseParams, ShotNoiseWindow};
