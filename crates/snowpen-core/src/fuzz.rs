@@ -273,6 +273,9 @@ pub struct TargetStats {
     pub failures: usize,
     /// Longest case.
     pub slowest: Duration,
+    /// Peak resident memory of the process while this target's cases ran [KiB] (Linux: the
+    /// peak is reset when the worker turns to another target), if known.
+    pub peak_rss_kib: Option<u64>,
 }
 
 /// One queued case.
@@ -283,8 +286,9 @@ struct Pending {
     run: Box<dyn FnOnce() -> Verdict + Send>,
 }
 
-/// What a worker reports per case: (index in the batch, verdict or panic message, time).
-type Done = (usize, Result<Verdict, String>, Duration);
+/// What a worker reports per case: (index in the batch, verdict or panic message, time, peak
+/// resident memory since the worker turned to this case's target [KiB]).
+type Done = (usize, Result<Verdict, String>, Duration, Option<u64>);
 
 /// Cases run per batch on one worker thread.
 const BATCH: usize = 256;
@@ -302,6 +306,8 @@ pub struct Fuzzer {
     targets: Vec<(String, TargetStats)>,
     problems: Vec<String>,
     slowest: (Duration, String),
+    /// Target of the last case run (a new worker resets the peak memory only on a change).
+    last_target: Option<String>,
 }
 
 impl Fuzzer {
@@ -315,6 +321,7 @@ impl Fuzzer {
             targets: Vec::new(),
             problems: Vec::new(),
             slowest: (Duration::ZERO, String::new()),
+            last_target: None,
         }
     }
 
@@ -349,11 +356,12 @@ impl Fuzzer {
         let mut meta = Vec::with_capacity(batch.len());
         let mut runs = std::collections::VecDeque::with_capacity(batch.len());
         for (i, p) in batch.into_iter().enumerate() {
+            runs.push_back((i, p.target.clone(), p.run));
             meta.push((p.target, p.label, p.owned));
-            runs.push_back((i, p.run));
         }
         let queue = std::sync::Arc::new(std::sync::Mutex::new(runs));
-        let mut results: Vec<Option<(Result<Verdict, String>, Duration)>> =
+        #[allow(clippy::type_complexity)]
+        let mut results: Vec<Option<(Result<Verdict, String>, Duration, Option<u64>)>> =
             (0..meta.len()).map(|_| None).collect();
         while results.iter().any(Option::is_none) {
             // A worker takes cases one by one; `current` tells the watchdog what it runs.
@@ -361,9 +369,15 @@ impl Fuzzer {
             let (tx, rx) = mpsc::channel::<Done>();
             {
                 let (queue, current) = (queue.clone(), current.clone());
+                let mut last_target = self.last_target.clone();
                 std::thread::spawn(move || loop {
                     let next = queue.lock().unwrap_or_else(|p| p.into_inner()).pop_front();
-                    let Some((i, run)) = next else { break };
+                    let Some((i, target, run)) = next else { break };
+                    if last_target.as_deref() != Some(target.as_str()) {
+                        // Peak memory per target: reset the process's peak (Linux).
+                        let _ = std::fs::write("/proc/self/clear_refs", "5");
+                        last_target = Some(target);
+                    }
                     let t0 = Instant::now();
                     *current.lock().unwrap_or_else(|p| p.into_inner()) = Some((i, t0));
                     let r =
@@ -374,14 +388,14 @@ impl Fuzzer {
                                 .unwrap_or_default()
                         });
                     *current.lock().unwrap_or_else(|p| p.into_inner()) = None;
-                    if tx.send((i, r, t0.elapsed())).is_err() {
+                    if tx.send((i, r, t0.elapsed(), peak_rss_kib())).is_err() {
                         break;
                     }
                 });
             }
             loop {
                 match rx.recv_timeout(Duration::from_millis(50)) {
-                    Ok((i, r, took)) => results[i] = Some((r, took)),
+                    Ok((i, r, took, peak)) => results[i] = Some((r, took, peak)),
                     Err(mpsc::RecvTimeoutError::Disconnected) => break,
                     Err(mpsc::RecvTimeoutError::Timeout) => {
                         let cur = *current.lock().unwrap_or_else(|p| p.into_inner());
@@ -394,6 +408,7 @@ impl Fuzzer {
                                         self.limit
                                     ))),
                                     t0.elapsed(),
+                                    None,
                                 ));
                                 break;
                             }
@@ -403,8 +418,12 @@ impl Fuzzer {
             }
         }
         for ((target, label, owned), r) in meta.into_iter().zip(results) {
-            let (r, took) = r.expect("every case has a result");
+            let (r, took, peak) = r.expect("every case has a result");
             self.record(&target, &label, &owned, r, took);
+            if let Some(t) = self.targets.iter_mut().find(|t| t.0 == target) {
+                t.1.peak_rss_kib = t.1.peak_rss_kib.max(peak);
+            }
+            self.last_target = Some(target);
             for p in &owned {
                 let _ = if p.is_dir() {
                     std::fs::remove_dir_all(p)
@@ -490,14 +509,15 @@ impl Fuzzer {
         for (name, s) in &self.targets {
             println!(
                 "fuzz {name:<18} {:>6} cases {:>6} accepted {:>6} rejected {} panics {} hangs \
-                 {} failures, slowest {:.1} ms",
+                 {} failures, slowest {:.1} ms, peak RSS {} KiB",
                 s.cases,
                 s.accepted,
                 s.rejected,
                 s.panics,
                 s.hangs,
                 s.failures,
-                s.slowest.as_secs_f64() * 1e3
+                s.slowest.as_secs_f64() * 1e3,
+                s.peak_rss_kib.map_or("?".into(), |k| k.to_string())
             );
         }
         println!(

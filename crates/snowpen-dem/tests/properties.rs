@@ -222,6 +222,13 @@ fn same_bits_with_one_two_and_three_threads_on_a_bed_split_into_many_chunks() {
             one.contacts.len()
         );
         assert!(one.spheres.len() >= 4 * 1024);
+        eprintln!(
+            "zone {zone}: {} clumps, {} spheres, {} sphere contacts, {} boundary contacts",
+            one.clumps.len(),
+            one.spheres.len(),
+            one.contacts.len(),
+            one.boundary_contacts.len()
+        );
         assert!(
             !one.bond_breaks.is_empty(),
             "zone {zone}: no bond broke; probe force {:?}, active contacts {}",
