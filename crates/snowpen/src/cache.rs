@@ -5,7 +5,7 @@
 //! ```text
 //! <workdir>/stages/<stage>/<key>/manifest.json     one finished computation of a stage
 //! <workdir>/stages/<stage>/<key>/<artifact files>
-//! <workdir>/stages/<stage>/.tmp-<key>-<seq>-<pid>/ being written (ignored, cleaned when stale)
+//! <workdir>/stages/<stage>/.tmp-<key>-<seq>-<pid>/ being written (ignored; cleaned once its key's lock is free)
 //! <workdir>/stages/<stage>/.partial-<key>/         checkpoints of an unfinished run of <key>
 //! ```
 //! `<key>` = first 16 hex digits of blake3(stage name, [`Stage::version`], canonical parameters,
@@ -181,7 +181,7 @@ pub enum Freshness {
 }
 
 /// What [`Cache::ensure`] did.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Action {
     /// The cached output was verified and reused.
@@ -242,12 +242,21 @@ impl Cache {
                 if !(name.starts_with(".tmp-") || name.starts_with(".trash-")) {
                     continue;
                 }
-                let pid = name.rsplit('-').next().and_then(|p| p.parse::<u32>().ok());
-                let alive = match pid {
-                    Some(p) if p == me => true,
-                    Some(p) => Path::new(&format!("/proc/{p}")).exists(),
-                    None => false,
+                // The writer of `.tmp-<key>-…` / `.trash-<key>-…` holds the key's lock while the
+                // directory exists; on a shared file system it may be a process on another
+                // machine (whose pid means nothing here), so the lock decides, not the pid.
+                let key = name
+                    .trim_start_matches(".tmp-")
+                    .trim_start_matches(".trash-")
+                    .split('-')
+                    .next()
+                    .unwrap_or_default();
+                let _held = match self.try_lock_key(&stage, key)? {
+                    Some(f) => f,
+                    None => continue,
                 };
+                let pid = name.rsplit('-').next().and_then(|p| p.parse::<u32>().ok());
+                let alive = pid == Some(me);
                 if !alive {
                     std::fs::remove_dir_all(&entry).with_context(|| {
                         format!(
@@ -408,6 +417,40 @@ impl Cache {
             action: Action::Computed,
             reasons,
         })
+    }
+
+    /// Takes the exclusive file lock of key `key` in stage directory `sdir` if nobody holds it
+    /// (`None`: another process, or another thread of this one, holds it).
+    fn try_lock_key(&self, sdir: &Path, key: &str) -> Result<Option<std::fs::File>> {
+        let path = sdir.join(format!(".lock-{key}"));
+        let f = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .with_context(|| format!("cannot open lock file {}", path.display()))?;
+        match f.try_lock() {
+            Ok(()) => Ok(Some(f)),
+            Err(std::fs::TryLockError::WouldBlock) => Ok(None),
+            Err(std::fs::TryLockError::Error(e)) => {
+                Err(e).with_context(|| format!("cannot lock {}", path.display()))
+            }
+        }
+    }
+
+    /// Whether some process (here or on another machine sharing the file system) holds the lock
+    /// of `stage`/`key` right now, i.e. is checking or computing it.
+    pub fn is_locked(&self, stage: &str, key: &str) -> Result<bool> {
+        let sdir = self.stage_dir(stage);
+        if !sdir.join(format!(".lock-{key}")).exists() {
+            return Ok(false);
+        }
+        Ok(self.try_lock_key(&sdir, key)?.is_none())
+    }
+
+    /// The directory that keeps the checkpoints of an unfinished computation of `stage`/`key`.
+    pub fn partial_dir(&self, stage: &str, key: &str) -> PathBuf {
+        self.stage_dir(stage).join(format!(".partial-{key}"))
     }
 
     /// Takes the exclusive file lock of one key (blocking until another process releases it);
@@ -979,6 +1022,30 @@ mod tests {
             std::fs::read_to_string(o.resolved.file("out.txt")).unwrap(),
             "2\n"
         );
+    }
+
+    /// On a shared file system the writer of a temporary directory may be a process on another
+    /// machine, whose pid is dead here: its directory is kept while it holds the key's lock,
+    /// removed once the lock is free; `is_locked` tells the two apart.
+    #[test]
+    fn temporary_directory_of_a_lock_holder_elsewhere_is_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        let (cache, _) = Cache::open(dir.path()).unwrap();
+        let key = Cache::key(&Toy::new("dem", 1.0), &[]);
+        let sdir = cache.stage_dir("dem");
+        let remote = sdir.join(format!(".tmp-{key}-0-4294967295"));
+        std::fs::create_dir_all(&remote).unwrap();
+        assert!(!cache.is_locked("dem", &key).unwrap());
+        // The "other machine": a separate open file description holding the lock.
+        let holder = cache.lock_key("dem", &key).unwrap();
+        assert!(cache.is_locked("dem", &key).unwrap());
+        let (_, cleaned) = Cache::open(dir.path()).unwrap();
+        assert!(cleaned.is_empty() && remote.exists(), "{cleaned:?}");
+        drop(holder);
+        assert!(!cache.is_locked("dem", &key).unwrap());
+        let (_, cleaned) = Cache::open(dir.path()).unwrap();
+        assert_eq!(cleaned, vec![remote.clone()]);
+        assert!(!remote.exists());
     }
 
     #[test]

@@ -69,7 +69,8 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
-    /// What is cached for the last run's configuration: fresh or stale, and why.
+    /// What is cached for the last run's configuration: fresh or stale, and why; and for each
+    /// sweep written with `--slurm`, which variants are done, running, queued or failed.
     Status,
     /// Generate a small synthetic sample and run the whole chain on it.
     Demo {
@@ -84,15 +85,47 @@ enum Command {
     /// variant failed (the others still finish).
     Sweep {
         /// A swept parameter with its comma-separated values (repeatable).
-        #[arg(long = "set", value_name = "SECTION.KEY=V1,V2,…", required = true)]
+        #[arg(long = "set", value_name = "SECTION.KEY=V1,V2,…", required_unless_present = "plan")]
         set: Vec<String>,
         /// Variants run at once (default: min(variants, cores); cores from RAYON_NUM_THREADS or
         /// the machine). Results do not depend on it.
         #[arg(long, short, value_name = "N")]
         jobs: Option<usize>,
-        /// Only tell, per variant, which stages are cached and which would be computed.
+        /// Only tell, per variant, which stages are cached and which would be computed; with
+        /// `--slurm`, print the job scripts instead of writing them.
         #[arg(long)]
         dry_run: bool,
+        /// Write the sweep as Slurm jobs over this run directory (shared stages, an array of
+        /// variant tasks, a collect job) into `<workdir>/sweeps/array-<id>/` (docs/cluster.md).
+        #[arg(long, conflicts_with_all = ["only", "collect", "plan"])]
+        slurm: bool,
+        /// With `--slurm`: also submit the jobs (runs the directory's submit.sh, which calls sbatch).
+        #[arg(long, requires = "slurm")]
+        submit: bool,
+        /// With `--slurm`: an extra or overriding sbatch option, long form, for every job or for one
+        /// (`shared:`, `variants:`, `collect:` prefix), e.g. `--slurm-opt=--partition=short`,
+        /// `--slurm-opt=variants:--time=02:00:00` (repeatable).
+        #[arg(long = "slurm-opt", value_name = "[JOB:]--OPTION=VALUE", requires = "slurm", allow_hyphen_values = true)]
+        slurm_opt: Vec<String>,
+        /// With `--slurm`: variants per array task (default 1).
+        #[arg(long, value_name = "N", requires = "slurm")]
+        slurm_batch: Option<usize>,
+        /// With `--slurm`: a shell file whose lines every job runs before snowpen (module loads,
+        /// conda activation).
+        #[arg(long, value_name = "FILE", requires = "slurm")]
+        slurm_setup: Option<PathBuf>,
+        /// Run the sweep of an array directory written by `--slurm` (its run record and `--set`
+        /// lists) instead of the last run's.
+        #[arg(long, value_name = "DIR")]
+        plan: Option<PathBuf>,
+        /// Run only part of the sweep and record it for `--collect`: `shared` (the stages every
+        /// variant shares) or variant numbers (`3`, `1-4`, `2,5`; 1-based). What an array task runs.
+        #[arg(long, value_name = "shared|K[-L],…", requires = "plan")]
+        only: Option<String>,
+        /// Write the summary table, plots and JSON from the records the `--only` runs left and
+        /// the cache (computes nothing). What the collect job runs.
+        #[arg(long, requires = "plan", conflicts_with = "only")]
+        collect: bool,
     },
     /// Run the penetration on an external packing (CSV form: spheres `x_m,y_m,z_m,r_m,clump`,
     /// bonds `clump_a,clump_b,area_m2`), then the SMP analysis of the simulated curve.
@@ -255,8 +288,18 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
             let config = Config::from_toml_str(&record.config_toml)?;
             let pipeline = Pipeline::new(config, record.source.clone(), &wd)?;
             let lines = pipeline.status()?;
+            let arrays = snowpen::commands::slurm::array_status(&wd)?;
             if cli.json {
-                println!("{}", serde_json::to_string_pretty(&lines)?);
+                if arrays.is_empty() {
+                    println!("{}", serde_json::to_string_pretty(&lines)?);
+                } else {
+                    println!(
+                        "{}",
+                        serde_json::to_string_pretty(
+                            &serde_json::json!({ "stages": lines, "sweep_arrays": arrays })
+                        )?
+                    );
+                }
             } else {
                 println!(
                     "run directory {} (source: {})",
@@ -275,13 +318,100 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
                 if !missing.is_empty() {
                     println!("not available in this build yet: {}", missing.join(", "));
                 }
+                print!("{}", snowpen::commands::slurm::format_array_status(&arrays));
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Sweep { set, jobs, dry_run } => {
+        Command::Sweep {
+            set,
+            jobs,
+            dry_run,
+            slurm,
+            submit,
+            slurm_opt,
+            slurm_batch,
+            slurm_setup,
+            plan,
+            only,
+            collect,
+        } => {
+            use snowpen::commands::slurm as sl;
+            if let Some(dir) = plan {
+                let p = sl::ArrayPlan::load(dir)?;
+                if !set.is_empty() {
+                    bail!("--plan {} carries its own --set lists; give none", dir.display());
+                }
+                let wd = cli.workdir.clone().unwrap_or_else(|| p.workdir.clone());
+                let config = Config::from_toml_str(&p.record.config_toml)?;
+                if let Some(part) = only {
+                    let part = snowpen::commands::parse_part(part, p.variants)?;
+                    let s = snowpen::commands::sweep_part(
+                        &config,
+                        &p.record.source,
+                        &wd,
+                        &p.sets,
+                        dir,
+                        &part,
+                        cli.quiet,
+                    )?;
+                    if cli.json {
+                        println!("{}", serde_json::to_string_pretty(&s)?);
+                    }
+                    let failed = s
+                        .variants
+                        .iter()
+                        .filter(|(_, st)| *st != snowpen::commands::VariantStatus::Ok)
+                        .count();
+                    if failed > 0 {
+                        eprintln!("error: {failed} of the variants run here failed (see their records in {})", dir.join("tasks").display());
+                        return Ok(ExitCode::FAILURE);
+                    }
+                    return Ok(ExitCode::SUCCESS);
+                }
+                if !*collect {
+                    bail!("--plan needs --only or --collect (to run the whole sweep here, use `snowpen sweep --set …`)");
+                }
+                let summary = snowpen::commands::sweep_collect(
+                    &config,
+                    &p.record.source,
+                    &wd,
+                    &p.sets,
+                    dir,
+                    cli.quiet,
+                )?;
+                return report_sweep(cli, &summary);
+            }
             let wd = workdir(cli, "snowpen-run");
             let record = RunRecord::load(&wd)?;
             let config = Config::from_toml_str(&record.config_toml)?;
+            if *slurm {
+                let setup = match slurm_setup {
+                    Some(f) => Some(
+                        std::fs::read_to_string(f)
+                            .with_context(|| format!("cannot read --slurm-setup {}", f.display()))?,
+                    ),
+                    None => None,
+                };
+                let opts = sl::SlurmOptions {
+                    opts: slurm_opt.clone(),
+                    batch: *slurm_batch,
+                    setup,
+                    exe: None,
+                };
+                let scripts = sl::write_array(&record, &wd, set, &opts, *dry_run)?;
+                if cli.json {
+                    println!("{}", serde_json::to_string_pretty(&scripts)?);
+                } else if !cli.quiet || *dry_run {
+                    print!("{}", sl::format_array(&scripts, *dry_run));
+                }
+                if *submit && !*dry_run {
+                    let out = sl::submit(&scripts.dir)?;
+                    if !cli.quiet && !cli.json {
+                        print!("{out}");
+                    }
+                }
+                return Ok(ExitCode::SUCCESS);
+            }
             if *dry_run {
                 let plan = snowpen::commands::sweep_plan(&config, &record.source, &wd, set)?;
                 if cli.json {
@@ -296,30 +426,7 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
                 quiet: cli.quiet,
             };
             let summary = snowpen::commands::sweep(&config, &record.source, &wd, set, &opts)?;
-            if cli.json {
-                println!("{}", serde_json::to_string_pretty(&summary)?);
-            } else if !cli.quiet {
-                print!("{}", snowpen::commands::format_sweep(&summary));
-            }
-            for r in &summary.rows {
-                if let Some(e) = &r.error {
-                    let name: Vec<String> = r
-                        .overrides
-                        .iter()
-                        .map(|(k, v)| format!("{k}={v}"))
-                        .collect();
-                    eprintln!(
-                        "error: sweep variant #{} ({}) failed: {e}",
-                        r.variant,
-                        name.join(" ")
-                    );
-                }
-            }
-            Ok(if summary.failed > 0 {
-                ExitCode::FAILURE
-            } else {
-                ExitCode::SUCCESS
-            })
+            report_sweep(cli, &summary)
         }
         Command::Penetrate {
             spheres,
@@ -394,6 +501,33 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+fn report_sweep(cli: &Cli, summary: &snowpen::commands::SweepSummary) -> Result<ExitCode> {
+    if cli.json {
+        println!("{}", serde_json::to_string_pretty(summary)?);
+    } else if !cli.quiet {
+        print!("{}", snowpen::commands::format_sweep(summary));
+    }
+    for r in &summary.rows {
+        if let Some(e) = &r.error {
+            let name: Vec<String> = r
+                .overrides
+                .iter()
+                .map(|(k, v)| format!("{k}={v}"))
+                .collect();
+            eprintln!(
+                "error: sweep variant #{} ({}) failed: {e}",
+                r.variant,
+                name.join(" ")
+            );
+        }
+    }
+    Ok(if summary.failed > 0 {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 fn describe(s: &Source) -> String {

@@ -103,7 +103,7 @@ pub fn steps_for(source: &Source) -> Vec<&'static StepDef> {
 }
 
 /// Report of one stage in a run.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct StageReport {
     /// Stage name.
     pub stage: String,
@@ -144,7 +144,7 @@ impl StageReport {
 }
 
 /// Summary of a `run`/`demo`/`stage` invocation (`--json` prints it).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RunSummary {
     /// The run directory.
     pub workdir: PathBuf,

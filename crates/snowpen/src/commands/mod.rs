@@ -1,5 +1,5 @@
 //! The commands beyond a plain run, one module per job: [`mod@sweep`] (parameter sweeps on the
-//! cached packing; its table and plots in [`sweep_report`]), [`mod@penetrate`] (penetration of
+//! cached packing; its table and plots in [`sweep_report`]; as Slurm jobs in [`slurm`]), [`mod@penetrate`] (penetration of
 //! an external packing) and [`mod@smp`] (SMP analysis of `.pnt` or simulated CSV files). The
 //! parallel runner the batches share is [`run_parallel`].
 
@@ -8,6 +8,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 pub mod penetrate;
+pub mod slurm;
 pub mod smp;
 pub mod sweep;
 pub mod sweep_report;
@@ -15,8 +16,9 @@ pub mod sweep_report;
 pub use penetrate::{penetrate, ExternalPacking};
 pub use smp::{expand_smp_inputs, smp, smp_output_names};
 pub use sweep::{
-    expand_sweep, format_sweep_plan, sweep, sweep_plan, SweepOptions, SweepPlanLine, SweepRow,
-    SweepSummary, VariantStatus, MAX_SWEEP_VARIANTS,
+    expand_sweep, format_sweep_plan, parse_part, sweep, sweep_collect, sweep_layout, sweep_part,
+    sweep_plan, SweepLayout, SweepOptions, SweepPart, SweepPlanLine, SweepRow, SweepSummary,
+    TaskRecord, VariantStatus, MAX_SWEEP_VARIANTS,
 };
 pub use sweep_report::{format_sweep, sweep_csv};
 

@@ -9,13 +9,13 @@ use crate::config::{canonical_string, parse_sweep, Config};
 use crate::pipeline::{Pipeline, RunOptions, RunSummary, SharedBars, Source, StageReport};
 use anyhow::{bail, Context, Result};
 use indicatif::MultiProgress;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// One variant of a sweep and what it gave.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct SweepRow {
     /// Position of the variant in the sweep (1-based, cartesian-product order).
     pub variant: usize,
@@ -49,7 +49,7 @@ pub struct SweepRow {
 }
 
 /// Outcome of one sweep variant.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum VariantStatus {
     /// Every stage of the variant finished.
@@ -141,39 +141,30 @@ struct Prepared {
     signature: Vec<String>,
 }
 
-/// Runs every variant of a sweep through the cache and writes the table and overlay plots
-/// into `<workdir>/sweeps/<time>/`.
-///
-/// 1. Every variant's configuration is checked first; an invalid variant is reported (with its
-///    parameters) and the others still run. If none is valid, the first error is returned.
-/// 2. The leading stages all variants share (for a `dem.*` sweep: source → packing) are
-///    computed or reused once, with every core.
-/// 3. The remaining stages of the variants (dem, post) run `jobs` at a time, each variant in its
-///    own rayon pool of `max(1, cores / jobs)` threads. The stages are deterministic for any
-///    thread count, so the results do not depend on `jobs`. A failing variant is reported and
-///    the others finish.
-///
-/// Nothing is half-written on an interruption: stage outputs are committed atomically by the
-/// cache, and the sweep directory is written under a temporary name and renamed when complete.
-pub fn sweep(
-    base: &Config,
-    source: &Source,
-    workdir: &Path,
-    sets: &[String],
-    opts: &SweepOptions,
-) -> Result<SweepSummary> {
-    let t0 = Instant::now();
-    let quiet = opts.quiet;
-    if opts.jobs == Some(0) {
-        bail!("--jobs must be ≥ 1");
-    }
-    let variants = expand_sweep(sets)?;
-    let sweeps_dir = workdir.join("sweeps");
-    std::fs::create_dir_all(&sweeps_dir)
-        .with_context(|| format!("cannot create {}", sweeps_dir.display()))?;
-    clean_sweep_leftovers(&sweeps_dir)?;
+/// A sweep configured and checked: its variants, and the stages they share.
+struct SweepPrep {
+    variants: Vec<Vec<(String, toml::Value)>>,
+    prepared: Vec<std::result::Result<Prepared, String>>,
+    /// Number of leading stages every valid variant shares.
+    split: usize,
+    /// Stage names of the chain.
+    step_names: Vec<String>,
+}
 
-    // 1. Configure and check every variant before running any.
+impl SweepPrep {
+    /// The valid variants: (variant index, prepared run).
+    fn valid(&self) -> Vec<(usize, &Prepared)> {
+        self.prepared
+            .iter()
+            .enumerate()
+            .filter_map(|(i, p)| p.as_ref().ok().map(|p| (i, p)))
+            .collect()
+    }
+}
+
+/// Configures and checks every variant (step 1 of [`sweep`]) and finds the shared stages.
+fn prepare(base: &Config, source: &Source, workdir: &Path, sets: &[String]) -> Result<SweepPrep> {
+    let variants = expand_sweep(sets)?;
     let mut prepared: Vec<std::result::Result<Prepared, String>> = Vec::new();
     for v in &variants {
         let mut c = base.clone();
@@ -205,91 +196,101 @@ pub fn sweep(
             signature,
         }));
     }
-    // The valid variants: (variant index, prepared run).
-    let valid: Vec<(usize, &Prepared)> = prepared
-        .iter()
-        .enumerate()
-        .filter_map(|(i, p)| p.as_ref().ok().map(|p| (i, p)))
-        .collect();
+    let mut prep = SweepPrep {
+        variants,
+        prepared,
+        split: 0,
+        step_names: Vec::new(),
+    };
+    let valid = prep.valid();
     let Some(&(_, first)) = valid.first() else {
-        let e = prepared[0].as_ref().err().cloned().unwrap_or_default();
+        let e = prep.prepared[0].as_ref().err().cloned().unwrap_or_default();
         bail!(
             "no variant of the sweep is valid ({} variants); variant #1 ({}): {e}",
-            variants.len(),
-            describe(&variants[0])
+            prep.variants.len(),
+            describe(&prep.variants[0])
         );
     };
-
-    // 2. The leading stages every valid variant shares: computed or reused once.
-    // A stage is shared while its name, version and parameters are equal in every variant and
-    // no swept key belongs to its section (a swept run-control key such as
-    // dem.stop_after_steps is not in the stage's key but must still run per variant).
-    let step_names: Vec<&str> = first
+    // The leading stages every valid variant shares. A stage is shared while its name, version
+    // and parameters are equal in every variant and no swept key belongs to its section (a
+    // swept run-control key such as dem.stop_after_steps is not in the stage's key but must
+    // still run per variant).
+    let step_names: Vec<String> = first
         .signature
         .iter()
-        .map(|s| s.split(':').next().unwrap_or_default())
+        .map(|s| s.split(':').next().unwrap_or_default().to_string())
         .collect();
-    let swept_sections: Vec<&str> = variants[0]
+    let swept_sections: Vec<&str> = prep.variants[0]
         .iter()
         .map(|(k, _)| k.split('.').next().unwrap_or_default())
         .collect();
     let split = (0..step_names.len())
         .find(|&k| {
-            swept_sections.contains(&step_names[k])
+            swept_sections.contains(&step_names[k].as_str())
                 || valid
                     .iter()
                     .any(|(_, p)| p.signature[k] != first.signature[k])
         })
         .unwrap_or(step_names.len());
-    let mut shared: Vec<Outcome> = Vec::new();
-    if split > 0 {
-        let until = step_names[split - 1].to_string();
-        let (_, outcomes) = first
-            .pipeline
-            .run_with(
-                &RunOptions {
-                    until: Some(until),
-                    quiet,
-                    skip_result_links: true,
-                    ..Default::default()
-                },
-                &[],
-            )
-            .context("the stages shared by every variant of the sweep")?;
-        shared = outcomes;
-    }
+    prep.split = split;
+    prep.step_names = step_names;
+    Ok(prep)
+}
 
-    // 3. The variants' own stages, `jobs` at a time.
-    let cores = rayon::current_num_threads().max(1);
-    let jobs = opts
-        .jobs
-        .unwrap_or_else(|| valid.len().min(cores))
-        .clamp(1, valid.len());
-    let threads_per_job = (cores / jobs).max(1);
+/// Computes or reuses the stages every variant shares (step 2 of [`sweep`]), with every core.
+fn run_shared(prep: &SweepPrep, quiet: bool) -> Result<Vec<Outcome>> {
+    if prep.split == 0 {
+        return Ok(Vec::new());
+    }
+    let (_, first) = prep.valid()[0];
+    let until = prep.step_names[prep.split - 1].clone();
+    let (_, outcomes) = first
+        .pipeline
+        .run_with(
+            &RunOptions {
+                until: Some(until),
+                quiet,
+                skip_result_links: true,
+                ..Default::default()
+            },
+            &[],
+        )
+        .context("the stages shared by every variant of the sweep")?;
+    Ok(outcomes)
+}
+
+/// Runs the own stages of the variants `which` (indices into `prep.variants`, all valid),
+/// `jobs` at a time with `threads` threads each (step 3 of [`sweep`]). Results in `which` order.
+fn run_variants(
+    prep: &SweepPrep,
+    shared: &[Outcome],
+    which: &[usize],
+    jobs: usize,
+    threads: usize,
+    quiet: bool,
+) -> Result<Vec<Result<(RunSummary, f64)>>> {
     let multi = if quiet {
         MultiProgress::with_draw_target(indicatif::ProgressDrawTarget::hidden())
     } else {
         MultiProgress::new()
     };
-    let total = variants.len();
+    let total = prep.variants.len();
+    let split = prep.split;
     let say = |line: String| {
         if !quiet {
             multi.suspend(|| eprintln!("{line}"));
         }
     };
-    say(format!(
-        "sweep: {} variants ({} valid), {jobs} at a time × {threads_per_job} thread{} each",
-        total,
-        valid.len(),
-        if threads_per_job == 1 { "" } else { "s" }
-    ));
-    let results = run_parallel(valid.len(), jobs, threads_per_job, |slot| {
-        let (i, prep) = valid[slot];
-        let name = describe(&variants[i]);
+    run_parallel(which.len(), jobs, threads, |slot| {
+        let i = which[slot];
+        let prep_i = prep.prepared[i]
+            .as_ref()
+            .map_err(|e| anyhow::anyhow!("invalid parameters: {e}"))?;
+        let name = describe(&prep.variants[i]);
         let label = format!("#{}/{total}", i + 1);
         say(format!("{label} {name}: started"));
         let t = Instant::now();
-        let r = prep.pipeline.run_with(
+        let r = prep_i.pipeline.run_with(
             &RunOptions {
                 quiet,
                 bars: Some(SharedBars {
@@ -299,7 +300,7 @@ pub fn sweep(
                 skip_result_links: true,
                 ..Default::default()
             },
-            &shared,
+            shared,
         );
         let wall = t.elapsed().as_secs_f64();
         match &r {
@@ -315,78 +316,90 @@ pub fn sweep(
             Err(e) => say(format!("{label} {name}: FAILED after {wall:.2} s: {e:#}")),
         }
         r.map(|(s, _)| (s, wall))
-    })?;
-    let mut by_variant: Vec<Option<Result<(RunSummary, f64)>>> = (0..total).map(|_| None).collect();
-    for (slot, r) in results.into_iter().enumerate() {
-        by_variant[valid[slot].0] = Some(r);
-    }
+    })
+}
 
-    // Rows in variant order.
-    let mut rows = Vec::new();
-    let mut runs = Vec::new();
-    for (i, v) in variants.iter().enumerate() {
-        let overrides = v
-            .iter()
-            .map(|(k, val)| (k.clone(), val.to_string()))
-            .collect();
-        let mut row = SweepRow {
-            variant: i + 1,
-            overrides,
-            status: VariantStatus::Failed,
-            error: None,
-            mean_force_n: None,
-            std_force_n: None,
-            peak_force_n: None,
-            broken_bonds: None,
-            dem_wall_time_s: None,
-            variant_wall_time_s: 0.0,
-            dem_reused: false,
-            packing_reused: false,
-            dem_dir: None,
-            post_dir: None,
-        };
-        let failure = match (&prepared[i], by_variant[i].take()) {
-            (Err(e), _) => Some(format!("invalid parameters: {e}")),
-            (Ok(_), Some(Ok((s, wall)))) => {
-                row.variant_wall_time_s = wall;
-                let report = |name: &str| s.stages.iter().find(|r| r.stage == name);
-                match report("dem") {
-                    Some(dem) => {
-                        let f = &dem.info["force"];
-                        row.status = VariantStatus::Ok;
-                        row.mean_force_n = f["mean_n"].as_f64();
-                        row.std_force_n = f["std_n"].as_f64();
-                        row.peak_force_n = f["peak_n"].as_f64();
-                        row.broken_bonds = dem.info["broken_bonds"].as_u64();
-                        row.dem_wall_time_s = Some(dem.wall_time_s);
-                        row.dem_reused = dem.action == Action::Reused;
-                        row.dem_dir = Some(dem.dir.clone());
-                    }
-                    None => row.error = Some("the chain has no dem stage".into()),
+/// The table row of variant `i` (0-based) from its configuration check and run result.
+fn variant_row(
+    prep: &SweepPrep,
+    i: usize,
+    result: Option<Result<(RunSummary, f64)>>,
+) -> (SweepRow, Option<RunSummary>) {
+    let overrides = prep.variants[i]
+        .iter()
+        .map(|(k, val)| (k.clone(), val.to_string()))
+        .collect();
+    let mut row = SweepRow {
+        variant: i + 1,
+        overrides,
+        status: VariantStatus::Failed,
+        error: None,
+        mean_force_n: None,
+        std_force_n: None,
+        peak_force_n: None,
+        broken_bonds: None,
+        dem_wall_time_s: None,
+        variant_wall_time_s: 0.0,
+        dem_reused: false,
+        packing_reused: false,
+        dem_dir: None,
+        post_dir: None,
+    };
+    let mut run = None;
+    let failure = match (&prep.prepared[i], result) {
+        (Err(e), _) => Some(format!("invalid parameters: {e}")),
+        (Ok(_), Some(Ok((s, wall)))) => {
+            row.variant_wall_time_s = wall;
+            let report = |name: &str| s.stages.iter().find(|r| r.stage == name);
+            match report("dem") {
+                Some(dem) => {
+                    let f = &dem.info["force"];
+                    row.status = VariantStatus::Ok;
+                    row.mean_force_n = f["mean_n"].as_f64();
+                    row.std_force_n = f["std_n"].as_f64();
+                    row.peak_force_n = f["peak_n"].as_f64();
+                    row.broken_bonds = dem.info["broken_bonds"].as_u64();
+                    row.dem_wall_time_s = Some(dem.wall_time_s);
+                    row.dem_reused = dem.action == Action::Reused;
+                    row.dem_dir = Some(dem.dir.clone());
                 }
-                row.packing_reused = report("packing").is_some_and(|r| r.action == Action::Reused);
-                row.post_dir = report("post").map(|r| r.dir.clone());
-                runs.push(Some(s));
-                None
+                None => row.error = Some("the chain has no dem stage".into()),
             }
-            (Ok(_), Some(Err(e))) => Some(format!("{e:#}")),
-            (Ok(_), None) => Some("not run".into()),
-        };
-        if let Some(e) = failure {
-            row.error = Some(e);
-            runs.push(None);
+            row.packing_reused = report("packing").is_some_and(|r| r.action == Action::Reused);
+            row.post_dir = report("post").map(|r| r.dir.clone());
+            run = Some(s);
+            None
         }
-        if row.status == VariantStatus::Ok && row.error.is_some() {
-            row.status = VariantStatus::Failed;
-        }
-        rows.push(row);
+        (Ok(_), Some(Err(e))) => Some(format!("{e:#}")),
+        (Ok(_), None) => Some("not run".into()),
+    };
+    if let Some(e) = failure {
+        row.error = Some(e);
+        run = None;
     }
+    if row.status == VariantStatus::Ok && row.error.is_some() {
+        row.status = VariantStatus::Failed;
+        run = None;
+    }
+    (row, run)
+}
+
+/// Writes the table, plots and JSON of a finished sweep into a new `<workdir>/sweeps/<time>/`
+/// (under a temporary name, renamed when complete).
+fn write_sweep_dir(
+    workdir: &Path,
+    rows: Vec<SweepRow>,
+    runs: Vec<Option<RunSummary>>,
+    shared_stages: Vec<StageReport>,
+    jobs: usize,
+    threads_per_job: usize,
+    t0: Instant,
+) -> Result<SweepSummary> {
+    let sweeps_dir = workdir.join("sweeps");
     let failed = rows
         .iter()
         .filter(|r| r.status == VariantStatus::Failed)
         .count();
-
-    // The sweep directory: written under a temporary name, renamed when complete.
     let stamp = crate::cache::utc_now_rfc3339().replace(':', "");
     let mut out = sweeps_dir.join(&stamp);
     let mut k = 2;
@@ -412,7 +425,7 @@ pub fn sweep(
     let summary = SweepSummary {
         rows,
         failed,
-        shared_stages: shared.iter().map(StageReport::from_outcome).collect(),
+        shared_stages,
         jobs,
         threads_per_job,
         wall_time_s: t0.elapsed().as_secs_f64(),
@@ -424,6 +437,396 @@ pub fn sweep(
     crate::interrupt::critical(|| std::fs::rename(&tmp, &out))
         .with_context(|| format!("cannot rename {} to {}", tmp.display(), out.display()))?;
     Ok(summary)
+}
+
+/// Creates `<workdir>/sweeps/` and removes what killed sweeps left there.
+fn open_sweeps_dir(workdir: &Path) -> Result<()> {
+    let sweeps_dir = workdir.join("sweeps");
+    std::fs::create_dir_all(&sweeps_dir)
+        .with_context(|| format!("cannot create {}", sweeps_dir.display()))?;
+    clean_sweep_leftovers(&sweeps_dir)
+}
+
+/// Runs every variant of a sweep through the cache and writes the table and overlay plots
+/// into `<workdir>/sweeps/<time>/`.
+///
+/// 1. Every variant's configuration is checked first; an invalid variant is reported (with its
+///    parameters) and the others still run. If none is valid, the first error is returned.
+/// 2. The leading stages all variants share (for a `dem.*` sweep: source → packing) are
+///    computed or reused once, with every core.
+/// 3. The remaining stages of the variants (dem, post) run `jobs` at a time, each variant in its
+///    own rayon pool of `max(1, cores / jobs)` threads. The stages are deterministic for any
+///    thread count, so the results do not depend on `jobs`. A failing variant is reported and
+///    the others finish.
+///
+/// Nothing is half-written on an interruption: stage outputs are committed atomically by the
+/// cache, and the sweep directory is written under a temporary name and renamed when complete.
+pub fn sweep(
+    base: &Config,
+    source: &Source,
+    workdir: &Path,
+    sets: &[String],
+    opts: &SweepOptions,
+) -> Result<SweepSummary> {
+    let t0 = Instant::now();
+    let quiet = opts.quiet;
+    if opts.jobs == Some(0) {
+        bail!("--jobs must be ≥ 1");
+    }
+    open_sweeps_dir(workdir)?;
+    let prep = prepare(base, source, workdir, sets)?;
+    let shared = run_shared(&prep, quiet)?;
+    let valid: Vec<usize> = prep.valid().iter().map(|(i, _)| *i).collect();
+    let cores = rayon::current_num_threads().max(1);
+    let jobs = opts
+        .jobs
+        .unwrap_or_else(|| valid.len().min(cores))
+        .clamp(1, valid.len());
+    let threads_per_job = (cores / jobs).max(1);
+    if !quiet {
+        eprintln!(
+            "sweep: {} variants ({} valid), {jobs} at a time × {threads_per_job} thread{} each",
+            prep.variants.len(),
+            valid.len(),
+            if threads_per_job == 1 { "" } else { "s" }
+        );
+    }
+    let results = run_variants(&prep, &shared, &valid, jobs, threads_per_job, quiet)?;
+    let mut by_variant: Vec<Option<Result<(RunSummary, f64)>>> =
+        (0..prep.variants.len()).map(|_| None).collect();
+    for (slot, r) in results.into_iter().enumerate() {
+        by_variant[valid[slot]] = Some(r);
+    }
+    let (rows, runs) = (0..prep.variants.len())
+        .map(|i| variant_row(&prep, i, by_variant[i].take()))
+        .unzip();
+    write_sweep_dir(
+        workdir,
+        rows,
+        runs,
+        shared.iter().map(StageReport::from_outcome).collect(),
+        jobs,
+        threads_per_job,
+        t0,
+    )
+}
+
+/// Which part of a sweep one process runs: the pieces of a sweep split into jobs
+/// (`snowpen sweep --only …`, `--collect`; see [`super::slurm`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SweepPart {
+    /// Only the stages every variant shares (`--only shared`).
+    Shared,
+    /// The shared stages (reused) and these variants (1-based numbers), one after another.
+    Variants(Vec<usize>),
+}
+
+/// Parses `--only`: `shared`, or variant numbers and ranges (`3`, `1-4`, `2,5,7-9`; 1-based).
+pub fn parse_part(text: &str, variants: usize) -> Result<SweepPart> {
+    let text = text.trim();
+    if text == "shared" {
+        return Ok(SweepPart::Shared);
+    }
+    let mut out = Vec::new();
+    for piece in text.split(',') {
+        let piece = piece.trim();
+        let num = |s: &str| -> Result<usize> {
+            let n: usize = s.trim().parse().map_err(|_| {
+                anyhow::anyhow!(
+                    "--only `{text}`: `{s}` is not a variant number (expected `shared`, or numbers and ranges such as 1-4,7)"
+                )
+            })?;
+            if n == 0 || n > variants {
+                bail!("--only `{text}`: variant {n} does not exist (the sweep has variants 1–{variants})");
+            }
+            Ok(n)
+        };
+        let (a, b) = match piece.split_once('-') {
+            Some((a, b)) => (num(a)?, num(b)?),
+            None => (num(piece)?, num(piece)?),
+        };
+        if a > b {
+            bail!("--only `{text}`: range {a}-{b} is empty");
+        }
+        for n in a..=b {
+            if !out.contains(&n) {
+                out.push(n);
+            }
+        }
+    }
+    Ok(SweepPart::Variants(out))
+}
+
+/// What one array task left for the collect job: `<array dir>/tasks/<variant>.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TaskRecord {
+    /// The variant's table row, exactly as a local sweep makes it.
+    pub row: SweepRow,
+    /// Its full run summary (`None` if it failed).
+    pub run: Option<RunSummary>,
+    /// `SLURM_JOB_ID` (and array job and task) of the process that ran it, if any.
+    pub slurm_job: Option<String>,
+    /// Host it ran on.
+    pub host: String,
+    /// When it finished (UTC).
+    pub finished_utc: String,
+}
+
+/// File names inside an array directory written by [`super::slurm`].
+pub mod array_files {
+    /// Per-variant records of the tasks ([`super::TaskRecord`]).
+    pub const TASKS: &str = "tasks";
+    /// The shared job's stage reports (what it computed or reused).
+    pub const SHARED: &str = "shared.json";
+}
+
+fn task_record_path(array_dir: &Path, variant: usize) -> PathBuf {
+    array_dir
+        .join(array_files::TASKS)
+        .join(format!("{variant}.json"))
+}
+
+/// Reads the record variant `variant` (1-based) left in `array_dir`, if any.
+pub fn read_task_record(array_dir: &Path, variant: usize) -> Result<Option<TaskRecord>> {
+    let p = task_record_path(array_dir, variant);
+    if !p.exists() {
+        return Ok(None);
+    }
+    crate::store::read_json(&p).map(Some)
+}
+
+fn slurm_job_env() -> Option<String> {
+    let get = |k: &str| std::env::var(k).ok().filter(|v| !v.is_empty());
+    match (get("SLURM_ARRAY_JOB_ID"), get("SLURM_ARRAY_TASK_ID")) {
+        (Some(a), Some(t)) => Some(format!("{a}_{t}")),
+        _ => get("SLURM_JOB_ID"),
+    }
+}
+
+/// Host name of this machine (for the task records).
+pub fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_else(|_| "unknown".into())
+}
+
+/// What [`sweep_part`] did: per variant run, its number and whether it finished.
+#[derive(Debug, Clone, Serialize)]
+pub struct PartSummary {
+    /// The shared stages (as run or reused by this process).
+    pub shared_stages: Vec<StageReport>,
+    /// Variant numbers (1-based) run and their status.
+    pub variants: Vec<(usize, VariantStatus)>,
+}
+
+/// Runs one part of a sweep (an array task, or the shared job) in `workdir` and leaves records
+/// in `array_dir` for [`sweep_collect`]:
+/// - [`SweepPart::Shared`]: computes or reuses the shared stages, records what it did;
+/// - [`SweepPart::Variants`]: reuses the shared stages (reported as the shared job did them, so
+///   the collected table is the one a local sweep writes), then runs each listed variant
+///   with every core of this process, writing `tasks/<variant>.json` after each.
+///
+/// Cached stages are reused, so a re-run (a requeued task, a re-submission) computes only what
+/// is missing, and an interrupted DEM resumes from its checkpoint.
+pub fn sweep_part(
+    base: &Config,
+    source: &Source,
+    workdir: &Path,
+    sets: &[String],
+    array_dir: &Path,
+    part: &SweepPart,
+    quiet: bool,
+) -> Result<PartSummary> {
+    let prep = prepare(base, source, workdir, sets)?;
+    let mut shared = run_shared(&prep, quiet)?;
+    let shared_path = array_dir.join(array_files::SHARED);
+    let which = match part {
+        SweepPart::Shared => {
+            let reports: Vec<StageReport> = shared.iter().map(StageReport::from_outcome).collect();
+            crate::cache::write_atomic(
+                &shared_path,
+                serde_json::to_string_pretty(&reports)?.as_bytes(),
+            )?;
+            return Ok(PartSummary {
+                shared_stages: reports,
+                variants: Vec::new(),
+            });
+        }
+        SweepPart::Variants(v) => v,
+    };
+    // Report the shared stages as the shared job did them (computed there, reused here).
+    if shared_path.exists() {
+        let by_job: Vec<StageReport> = crate::store::read_json(&shared_path)?;
+        for o in &mut shared {
+            if let Some(r) = by_job
+                .iter()
+                .find(|r| r.stage == o.resolved.stage && r.key == o.resolved.key)
+            {
+                o.action = r.action;
+                o.reasons = r.reasons.clone();
+            }
+        }
+    }
+    let tasks = array_dir.join(array_files::TASKS);
+    std::fs::create_dir_all(&tasks).with_context(|| format!("cannot create {}", tasks.display()))?;
+    let threads = rayon::current_num_threads().max(1);
+    let mut done = Vec::new();
+    for &n in which {
+        let i = n - 1;
+        let result = if prep.prepared[i].is_ok() {
+            run_variants(&prep, &shared, &[i], 1, threads, quiet)?.pop()
+        } else {
+            None
+        };
+        let (row, run) = variant_row(&prep, i, result);
+        let status = row.status;
+        let record = TaskRecord {
+            row,
+            run,
+            slurm_job: slurm_job_env(),
+            host: host_name(),
+            finished_utc: crate::cache::utc_now_rfc3339(),
+        };
+        crate::cache::write_atomic(
+            &task_record_path(array_dir, n),
+            serde_json::to_string_pretty(&record)?.as_bytes(),
+        )?;
+        done.push((n, status));
+    }
+    Ok(PartSummary {
+        shared_stages: shared.iter().map(StageReport::from_outcome).collect(),
+        variants: done,
+    })
+}
+
+/// The collect job of a sweep split into jobs: writes the same `sweeps/<time>/` table, plots
+/// and JSON as a local [`sweep`], from the tasks' records in `array_dir`. Computes nothing: a
+/// variant without a record is taken from the cache if every stage of it is cached and fresh
+/// (reused), and is otherwise a failed row saying what is missing.
+pub fn sweep_collect(
+    base: &Config,
+    source: &Source,
+    workdir: &Path,
+    sets: &[String],
+    array_dir: &Path,
+    quiet: bool,
+) -> Result<SweepSummary> {
+    let t0 = Instant::now();
+    open_sweeps_dir(workdir)?;
+    let prep = prepare(base, source, workdir, sets)?;
+    let shared_path = array_dir.join(array_files::SHARED);
+    let shared_stages: Vec<StageReport> = if shared_path.exists() {
+        crate::store::read_json(&shared_path)?
+    } else {
+        Vec::new()
+    };
+    let mut rows = Vec::new();
+    let mut runs = Vec::new();
+    for i in 0..prep.variants.len() {
+        if let Some(rec) = read_task_record(array_dir, i + 1)? {
+            rows.push(rec.row);
+            runs.push(rec.run);
+            continue;
+        }
+        let result = match &prep.prepared[i] {
+            Err(_) => None,
+            Ok(p) => {
+                let missing: Vec<String> = p
+                    .pipeline
+                    .status()?
+                    .into_iter()
+                    .filter(|l| !l.fresh)
+                    .map(|l| l.stage)
+                    .collect();
+                if missing.is_empty() {
+                    Some(
+                        p.pipeline
+                            .run_with(
+                                &RunOptions {
+                                    quiet: true,
+                                    skip_result_links: true,
+                                    ..Default::default()
+                                },
+                                &[],
+                            )
+                            .map(|(s, _)| (s, 0.0)),
+                    )
+                } else {
+                    Some(Err(anyhow::anyhow!(
+                        "its array task left no record and {} {} not cached (the task failed, was cancelled or has not run: see `snowpen status` and the task's log in {})",
+                        missing.join(", "),
+                        if missing.len() == 1 { "is" } else { "are" },
+                        array_dir.join("logs").display()
+                    )))
+                }
+            }
+        };
+        let (row, run) = variant_row(&prep, i, result);
+        rows.push(row);
+        runs.push(run);
+    }
+    if !quiet {
+        eprintln!(
+            "sweep collect: {} variants from {}",
+            rows.len(),
+            array_dir.display()
+        );
+    }
+    write_sweep_dir(workdir, rows, runs, shared_stages, 1, 1, t0)
+}
+
+/// The shape of a sweep and its cache state, without computing anything (what the Slurm
+/// scripts are written from).
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepLayout {
+    /// Stage names of the chain.
+    pub stages: Vec<String>,
+    /// Number of leading stages every variant shares.
+    pub shared: usize,
+    /// Per variant (in order): its stages' freshness, or why its parameters are invalid.
+    pub variants: Vec<std::result::Result<Vec<crate::pipeline::StatusLine>, String>>,
+}
+
+impl SweepLayout {
+    /// Whether every shared stage is cached and fresh.
+    pub fn shared_fresh(&self) -> bool {
+        self.variants.iter().flatten().next().is_some_and(|lines| {
+            lines.iter().take(self.shared).all(|l| l.fresh)
+        })
+    }
+
+    /// Variant numbers (1-based) with a stage still to compute (invalid variants excluded).
+    pub fn missing(&self) -> Vec<usize> {
+        self.variants
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| v.as_ref().is_ok_and(|l| l.iter().any(|l| !l.fresh)))
+            .map(|(i, _)| i + 1)
+            .collect()
+    }
+}
+
+/// Checks every variant and tells which stages they share and which are cached.
+pub fn sweep_layout(
+    base: &Config,
+    source: &Source,
+    workdir: &Path,
+    sets: &[String],
+) -> Result<SweepLayout> {
+    let prep = prepare(base, source, workdir, sets)?;
+    let variants = prep
+        .prepared
+        .iter()
+        .map(|p| match p {
+            Ok(p) => p.pipeline.status().map_err(|e| format!("{e:#}")),
+            Err(e) => Err(e.clone()),
+        })
+        .collect();
+    Ok(SweepLayout {
+        stages: prep.step_names.clone(),
+        shared: prep.split,
+        variants,
+    })
 }
 
 /// What a sweep would do, per variant (`snowpen sweep --dry-run`).

@@ -1,0 +1,815 @@
+//! A sweep as Slurm jobs over a shared run directory (`snowpen sweep --slurm`, docs/cluster.md).
+//!
+//! [`write_array`] writes, into `<workdir>/sweeps/array-<id>/`, three `sbatch` scripts and a
+//! `submit.sh` that submits them with Slurm's own dependencies:
+//! 1. `shared.sbatch`: the stages every variant shares (`snowpen sweep --plan DIR --only shared`),
+//!    left out when they are cached already;
+//! 2. `variants.sbatch`: a job array, one task per variant or per batch of variants
+//!    (`--only FIRST-LAST`), after the shared job succeeded (`afterok`), only for the variants
+//!    with a stage still to compute (the cache decides; a re-submission runs what is missing);
+//! 3. `collect.sbatch`: after every task ended (`afterany`), the table, plots and JSON a local
+//!    sweep writes (`--collect`), with failed variants reported as such.
+//!
+//! Scheduling, queueing, retries and requeueing are Slurm's; snowpen only computes, through the
+//! cache, whatever is missing when a task runs. `<id>` is a digest of the run record and the
+//! `--set` lists, so the same sweep always maps to the same directory. [`array_status`] reads
+//! the cache, the tasks' records and the job ids recorded by `submit.sh` (`jobs.tsv`).
+
+use super::sweep::{read_task_record, sweep_layout, SweepLayout, VariantStatus};
+use crate::cache::Cache;
+use crate::pipeline::{RunRecord, Source};
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Name of the plan file in an array directory.
+pub const PLAN: &str = "plan.json";
+/// Job ids recorded by `submit.sh`: `role<TAB>job id<TAB>UTC time`, one line per job.
+pub const JOBS: &str = "jobs.tsv";
+
+/// What the jobs of an array need to run the sweep: `<array dir>/plan.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ArrayPlan {
+    /// Digest of `record` and `sets` (the directory is `sweeps/array-<id>`).
+    pub id: String,
+    /// The run record (source and configuration) the sweep is based on, as at submission.
+    pub record: RunRecord,
+    /// The `--set` lists of the sweep.
+    pub sets: Vec<String>,
+    /// Number of variants.
+    pub variants: usize,
+    /// Variants per array task.
+    pub batch: usize,
+    /// The run directory (absolute).
+    pub workdir: PathBuf,
+}
+
+impl ArrayPlan {
+    /// Reads `<dir>/plan.json`.
+    pub fn load(dir: &Path) -> Result<Self> {
+        let p = dir.join(PLAN);
+        if !p.exists() {
+            bail!(
+                "{} is not a sweep array directory ({} missing; it is written by `snowpen sweep --slurm`)",
+                dir.display(),
+                p.display()
+            );
+        }
+        crate::store::read_json(&p)
+    }
+}
+
+/// The array directory id of a sweep: 12 hex digits of blake3(record, sets).
+pub fn array_id(record: &RunRecord, sets: &[String]) -> Result<String> {
+    let doc = serde_json::json!({ "record": record, "sets": sets });
+    let text = crate::config::canonical_string(&doc);
+    Ok(blake3::hash(text.as_bytes()).to_hex()[..12].to_string())
+}
+
+/// Options of [`write_array`].
+#[derive(Debug, Clone, Default)]
+pub struct SlurmOptions {
+    /// Extra or overriding `sbatch` options, long form (`--partition=short`), for every job, or
+    /// for one job with a `shared:`, `variants:` or `collect:` prefix. An option with the same
+    /// name as a computed one (`--time`, `--mem`, `--cpus-per-task`, …) replaces it.
+    pub opts: Vec<String>,
+    /// Variants per array task (default 1).
+    pub batch: Option<usize>,
+    /// Shell lines run by every job before snowpen (module loads, conda activation, …).
+    pub setup: Option<String>,
+    /// The snowpen executable the jobs run (default: this one).
+    pub exe: Option<PathBuf>,
+}
+
+/// Resources of one job.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Resources {
+    /// `--cpus-per-task`.
+    pub cpus: usize,
+    /// `--mem` [MiB].
+    pub mem_mib: u64,
+    /// `--time` [min].
+    pub time_min: u64,
+}
+
+/// How the variant tasks' resources were estimated.
+#[derive(Debug, Clone, Serialize)]
+pub struct Estimate {
+    /// Spheres of the shared packing, if it is cached.
+    pub spheres: Option<u64>,
+    /// Longest DEM + post wall time measured on this packing in the cache [s], if any.
+    pub measured_variant_s: Option<f64>,
+    /// Largest DEM peak memory measured on this packing [bytes], if any.
+    pub measured_peak_bytes: Option<u64>,
+    /// Per array task.
+    pub task: Resources,
+    /// For the shared job and the collect job.
+    pub shared: Resources,
+    /// For the collect job.
+    pub collect: Resources,
+    /// What the estimate could not measure (printed for the user).
+    pub notes: Vec<String>,
+}
+
+/// Time limit margin over the measured wall time of a variant (×).
+pub const TIME_MARGIN: f64 = 3.0;
+/// Memory margin over the measured peak (×), plus [`MEM_BASE_MIB`].
+pub const MEM_MARGIN: f64 = 1.5;
+/// Memory added to every estimate [MiB] (the process, the reads of the packing).
+pub const MEM_BASE_MIB: u64 = 256;
+/// Spheres per CPU of an array task: below this the DEM's second thread gains too little to
+/// be worth a core that another task could use (docs/BENCHMARKS.md: 2 threads at 5k spheres
+/// take 0.7× the wall time of one, i.e. 1.4× the node time).
+pub const SPHERES_PER_CPU: u64 = 50_000;
+
+/// Estimates the resources of the jobs from what the cache measured (docs/cluster.md):
+/// - task time: [`TIME_MARGIN`] × batch × the longest DEM + post wall time cached on this
+///   packing, + 5 min start-up, at least 10 min; 4 h per variant when nothing is measured;
+/// - task memory: [`MEM_MARGIN`] × the largest DEM peak on this packing + [`MEM_BASE_MIB`];
+///   4 GiB when nothing is measured;
+/// - task CPUs: 1 per [`SPHERES_PER_CPU`] spheres (1–8).
+pub fn estimate(cache: &Cache, layout: &SweepLayout, batch: usize) -> Estimate {
+    let mut notes = Vec::new();
+    let first = layout.variants.iter().flatten().next();
+    let packing_key = first.and_then(|lines| {
+        lines
+            .iter()
+            .find(|l| l.stage == "packing" && l.fresh)
+            .and_then(|l| l.key.clone())
+    });
+    let spheres = packing_key.as_ref().and_then(|k| {
+        cache
+            .manifests("packing")
+            .into_iter()
+            .find(|m| &m.key == k)
+            .and_then(|m| m.info["spheres"].as_u64())
+    });
+    let dems: Vec<_> = cache
+        .manifests("dem")
+        .into_iter()
+        .filter(|m| {
+            packing_key.is_some() && m.inputs.get("packing").map(|r| &r.key) == packing_key.as_ref()
+        })
+        .collect();
+    let post_s = cache
+        .manifests("post")
+        .iter()
+        .map(|m| m.wall_time_s)
+        .fold(0.0, f64::max);
+    let measured_variant_s = dems
+        .iter()
+        .map(|m| m.wall_time_s)
+        .reduce(f64::max)
+        .map(|d| d + post_s);
+    let measured_peak_bytes = dems.iter().filter_map(|m| m.peak_memory_bytes).max();
+    let time_min = match measured_variant_s {
+        Some(t) => ((TIME_MARGIN * batch as f64 * t + 300.0) / 60.0).ceil().max(10.0) as u64,
+        None => {
+            notes.push(
+                "no DEM of this packing is cached yet: time limit 4 h per variant (run one variant locally first, or give --slurm-opt=variants:--time=…)"
+                    .into(),
+            );
+            240 * batch as u64
+        }
+    };
+    let mem_mib = match measured_peak_bytes {
+        Some(b) => {
+            let mib = (MEM_MARGIN * b as f64 / 1048576.0).ceil() as u64 + MEM_BASE_MIB;
+            mib.div_ceil(64) * 64
+        }
+        None => {
+            notes.push(
+                "no DEM peak memory measured on this packing: 4096 MiB per task (give --slurm-opt=variants:--mem=…)"
+                    .into(),
+            );
+            4096
+        }
+    };
+    let cpus = spheres
+        .map(|s| s.div_ceil(SPHERES_PER_CPU).clamp(1, 8) as usize)
+        .unwrap_or(1);
+    let n = layout.variants.len() as u64;
+    Estimate {
+        spheres,
+        measured_variant_s,
+        measured_peak_bytes,
+        task: Resources {
+            cpus,
+            mem_mib,
+            time_min,
+        },
+        shared: Resources {
+            cpus: 2,
+            mem_mib: 4096,
+            time_min: 120,
+        },
+        collect: Resources {
+            cpus: 1,
+            mem_mib: 1024,
+            time_min: 10 + n.div_ceil(60),
+        },
+        notes,
+    }
+}
+
+/// The scripts of an array, written or to be written.
+#[derive(Debug, Clone, Serialize)]
+pub struct ArrayScripts {
+    /// The array directory.
+    pub dir: PathBuf,
+    /// The plan.
+    pub plan: ArrayPlan,
+    /// `shared.sbatch`, if the shared stages are not all cached.
+    pub shared: Option<String>,
+    /// `variants.sbatch`, if some variant has a stage to compute.
+    pub variants: Option<String>,
+    /// Array task indices submitted (batches with a variant to compute).
+    pub tasks: Vec<usize>,
+    /// `collect.sbatch`.
+    pub collect: String,
+    /// `submit.sh`.
+    pub submit: String,
+    /// The resource estimate.
+    pub estimate: Estimate,
+}
+
+/// Quotes `s` for a POSIX shell (single quotes).
+fn sh_quote(s: &str) -> String {
+    format!("'{}'", s.replace('\'', "'\\''"))
+}
+
+fn sh_path(p: &Path) -> String {
+    sh_quote(&p.display().to_string())
+}
+
+/// `1-4,7,9-10` from sorted numbers.
+fn ranges(v: &[usize]) -> String {
+    let mut out: Vec<String> = Vec::new();
+    let mut i = 0;
+    while i < v.len() {
+        let mut j = i;
+        while j + 1 < v.len() && v[j + 1] == v[j] + 1 {
+            j += 1;
+        }
+        out.push(if i == j {
+            v[i].to_string()
+        } else {
+            format!("{}-{}", v[i], v[j])
+        });
+        i = j + 1;
+    }
+    out.join(",")
+}
+
+/// The `#SBATCH` lines of one job: the computed ones, overridden or extended by `opts` that
+/// apply to `job` (unprefixed, or prefixed `job:`).
+fn sbatch_lines(job: &str, computed: &[(&str, String)], opts: &[String]) -> Result<String> {
+    let mut lines: Vec<(String, String)> = computed
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.clone()))
+        .collect();
+    for o in opts {
+        let (target, opt) = match o.split_once(':') {
+            Some((t, rest)) if ["shared", "variants", "collect"].contains(&t) => (Some(t), rest),
+            _ => (None, o.as_str()),
+        };
+        if target.is_some_and(|t| t != job) {
+            continue;
+        }
+        if !opt.starts_with("--") || opt.contains('\n') || opt.contains('\r') {
+            bail!(
+                "--slurm-opt `{o}`: expected one long sbatch option such as --partition=short or variants:--time=02:00:00 (short forms like -p are not accepted)"
+            );
+        }
+        let (name, value) = match opt.split_once('=') {
+            Some((n, v)) => (n.to_string(), v.to_string()),
+            None => (opt.to_string(), String::new()),
+        };
+        if ["--array", "--dependency", "--output", "--error", "--parsable"]
+            .contains(&name.as_str())
+        {
+            bail!("--slurm-opt `{o}`: {name} is set by snowpen (the array, dependencies and logs follow the sweep)");
+        }
+        match lines.iter_mut().find(|(k, _)| *k == name) {
+            Some(l) => l.1 = value,
+            None => lines.push((name, value)),
+        }
+    }
+    let mut out = String::new();
+    for (k, v) in lines {
+        if v.is_empty() {
+            let _ = writeln!(out, "#SBATCH {k}");
+        } else {
+            let _ = writeln!(out, "#SBATCH {k}={v}");
+        }
+    }
+    Ok(out)
+}
+
+fn hhmm(min: u64) -> String {
+    format!("{:02}:{:02}:00", min / 60, min % 60)
+}
+
+fn resource_lines(r: &Resources) -> Vec<(&'static str, String)> {
+    vec![
+        ("--cpus-per-task", r.cpus.to_string()),
+        ("--mem", format!("{}M", r.mem_mib)),
+        ("--time", hhmm(r.time_min)),
+    ]
+}
+
+/// Builds (and unless `dry_run` writes) the array directory of a sweep of `record` in
+/// `workdir`: plan, scripts and `submit.sh`. Nothing is submitted.
+pub fn write_array(
+    record: &RunRecord,
+    workdir: &Path,
+    sets: &[String],
+    opts: &SlurmOptions,
+    dry_run: bool,
+) -> Result<ArrayScripts> {
+    let workdir = std::path::absolute(workdir)
+        .with_context(|| format!("cannot resolve {}", workdir.display()))?;
+    let config = crate::config::Config::from_toml_str(&record.config_toml)?;
+    let layout = sweep_layout(&config, &record.source, &workdir, sets)?;
+    let n = layout.variants.len();
+    let batch = opts.batch.unwrap_or(1);
+    if batch == 0 {
+        bail!("--slurm-batch must be ≥ 1");
+    }
+    let id = array_id(record, sets)?;
+    let dir = workdir.join("sweeps").join(format!("array-{id}"));
+    let plan = ArrayPlan {
+        id: id.clone(),
+        record: record.clone(),
+        sets: sets.to_vec(),
+        variants: n,
+        batch,
+        workdir: workdir.clone(),
+    };
+    let (cache, _) = Cache::open(&workdir)?;
+    let estimate = estimate(&cache, &layout, batch);
+    let exe = match &opts.exe {
+        Some(p) => p.clone(),
+        None => std::env::current_exe().context("cannot find the path of this snowpen")?,
+    };
+    let snowpen = format!(
+        "{} --workdir {} sweep --plan {}",
+        sh_path(&exe),
+        sh_path(&workdir),
+        sh_path(&dir)
+    );
+    let setup = opts.setup.clone().unwrap_or_default();
+    let logs = dir.join("logs");
+    let short = &id[..8];
+    let header = |job: &str, what: &str, res: &Resources, extra: Vec<(&str, String)>| {
+        let mut computed = vec![
+            ("--job-name", format!("snowpen-{short}-{job}")),
+            (
+                "--output",
+                if job == "variants" {
+                    format!("{}/variants-%A_%a.out", logs.display())
+                } else {
+                    format!("{}/{job}-%j.out", logs.display())
+                },
+            ),
+            ("--open-mode", "append".to_string()),
+        ];
+        computed.extend(resource_lines(res));
+        computed.extend(extra);
+        sbatch_lines(job, &computed, &opts.opts).map(|lines| {
+            format!(
+                "#!/bin/bash\n# snowpen sweep array {id}: {what}\n# Written by `snowpen sweep --slurm` (docs/cluster.md); submit all jobs with submit.sh.\n{lines}set -euo pipefail\n{setup}{}export RAYON_NUM_THREADS=\"${{SLURM_CPUS_PER_TASK:-1}}\"\n",
+                if setup.is_empty() || setup.ends_with('\n') { "" } else { "\n" }
+            )
+        })
+    };
+
+    let shared = if layout.shared > 0 && !layout.shared_fresh() {
+        let stages = layout.stages[..layout.shared].join(", ");
+        Some(format!(
+            "{}echo \"snowpen shared stages ({stages}) on $(hostname), job ${{SLURM_JOB_ID:-}}\"\nexec {snowpen} --only shared\n",
+            header("shared", &format!("the shared stages ({stages})"), &estimate.shared, vec![])?
+        ))
+    } else {
+        None
+    };
+    let missing = layout.missing();
+    let mut tasks: Vec<usize> = missing.iter().map(|v| (v - 1) / batch + 1).collect();
+    tasks.dedup();
+    let variants = if tasks.is_empty() {
+        None
+    } else {
+        Some(format!(
+            "{}batch={batch}\nvariants={n}\nfirst=$(( (SLURM_ARRAY_TASK_ID - 1) * batch + 1 ))\nlast=$(( first + batch - 1 ))\nif [ \"$last\" -gt \"$variants\" ]; then last=$variants; fi\necho \"snowpen task ${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}} (restart ${{SLURM_RESTART_COUNT:-0}}) on $(hostname): variants $first-$last\"\nexec {snowpen} --only \"$first-$last\"\n",
+            header(
+                "variants",
+                &format!("the variants, {batch} per array task"),
+                &estimate.task,
+                vec![("--array", ranges(&tasks)), ("--requeue", String::new())]
+            )?
+        ))
+    };
+    let collect = format!(
+        "{}exec {snowpen} --collect\n",
+        header(
+            "collect",
+            "the summary table, plots and JSON",
+            &estimate.collect,
+            vec![]
+        )?
+    );
+    let mut submit = String::from(
+        "#!/bin/bash\n# Submits the jobs of this sweep array (written by `snowpen sweep --slurm`) and records\n# their ids in jobs.tsv. Run from anywhere: bash submit.sh\nset -euo pipefail\ncd \"$(dirname \"$0\")\"\nmkdir -p logs\nrecord() { printf '%s\\t%s\\t%s\\n' \"$1\" \"$2\" \"$(date -u +%Y-%m-%dT%H:%M:%SZ)\" >> jobs.tsv; echo \"$1 job $2\"; }\nsubmit() { local id; id=$(sbatch --parsable \"$@\"); echo \"${id%%;*}\"; }\n",
+    );
+    let mut after = String::new();
+    let mut collect_dep = String::new();
+    if shared.is_some() {
+        submit.push_str("shared=$(submit shared.sbatch)\nrecord shared \"$shared\"\n");
+        after = " --dependency=afterok:$shared --kill-on-invalid-dep=yes".into();
+        collect_dep = " --dependency=afterany:$shared".into();
+    }
+    if variants.is_some() {
+        let _ = writeln!(
+            submit,
+            "variants=$(submit{after} variants.sbatch)\nrecord variants \"$variants\""
+        );
+        collect_dep = " --dependency=afterany:$variants".into();
+    }
+    let _ = writeln!(
+        submit,
+        "collect=$(submit{collect_dep} collect.sbatch)\nrecord collect \"$collect\""
+    );
+
+    let scripts = ArrayScripts {
+        dir: dir.clone(),
+        plan,
+        shared,
+        variants,
+        tasks,
+        collect,
+        submit,
+        estimate,
+    };
+    if !dry_run {
+        std::fs::create_dir_all(&logs)
+            .with_context(|| format!("cannot create {}", logs.display()))?;
+        let w = |name: &str, text: &str| {
+            crate::cache::write_atomic(&dir.join(name), text.as_bytes())
+        };
+        w(PLAN, &serde_json::to_string_pretty(&scripts.plan)?)?;
+        for (name, text) in [
+            ("shared.sbatch", &scripts.shared),
+            ("variants.sbatch", &scripts.variants),
+        ] {
+            match text {
+                Some(t) => w(name, t)?,
+                None => {
+                    let p = dir.join(name);
+                    if p.exists() {
+                        std::fs::remove_file(&p)
+                            .with_context(|| format!("cannot remove {}", p.display()))?;
+                    }
+                }
+            }
+        }
+        w("collect.sbatch", &scripts.collect)?;
+        w("submit.sh", &scripts.submit)?;
+    }
+    Ok(scripts)
+}
+
+/// Human-readable account of [`write_array`] (or, with `dry_run`, the scripts themselves).
+pub fn format_array(s: &ArrayScripts, dry_run: bool) -> String {
+    let mut out = String::new();
+    let e = &s.estimate;
+    if dry_run {
+        for (name, text) in [
+            ("shared.sbatch", s.shared.as_deref()),
+            ("variants.sbatch", s.variants.as_deref()),
+            ("collect.sbatch", Some(s.collect.as_str())),
+            ("submit.sh", Some(s.submit.as_str())),
+        ] {
+            if let Some(t) = text {
+                let _ = writeln!(out, "==> {} <==\n{t}", s.dir.join(name).display());
+            }
+        }
+    }
+    let _ = writeln!(
+        out,
+        "sweep array {}: {} variants; shared job: {}; {} array task{} ({} variant{} each, {} CPU, {} MiB, {} min); collect job",
+        s.dir.display(),
+        s.plan.variants,
+        if s.shared.is_some() { "yes" } else { "no (cached)" },
+        s.tasks.len(),
+        if s.tasks.len() == 1 { "" } else { "s" },
+        s.plan.batch,
+        if s.plan.batch == 1 { "" } else { "s" },
+        e.task.cpus,
+        e.task.mem_mib,
+        e.task.time_min,
+    );
+    for n in &e.notes {
+        let _ = writeln!(out, "note: {n}");
+    }
+    if !dry_run {
+        let _ = writeln!(out, "submit with: bash {}", s.dir.join("submit.sh").display());
+    }
+    out
+}
+
+/// Submits the jobs of a written array directory (runs its `submit.sh`); returns its output.
+pub fn submit(dir: &Path) -> Result<String> {
+    let out = std::process::Command::new("bash")
+        .arg(dir.join("submit.sh"))
+        .output()
+        .with_context(|| format!("cannot run bash {}", dir.join("submit.sh").display()))?;
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    if !out.status.success() {
+        bail!(
+            "submitting {} failed ({}): {}{}",
+            dir.join("submit.sh").display(),
+            out.status,
+            stdout,
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    Ok(stdout)
+}
+
+/// State of one variant of an array, read from the cache, the task records and the queue.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum VariantState {
+    /// Every stage cached and fresh.
+    Done,
+    /// A process (on any machine sharing the workdir) holds the lock of one of its stages, or
+    /// its array task is running.
+    Running,
+    /// Its array task is waiting in the queue.
+    Queued,
+    /// Its task ran and recorded a failure.
+    Failed,
+    /// Stopped before the end (killed, time limit): a DEM checkpoint is kept; a rerun resumes.
+    Interrupted,
+    /// Invalid parameters (never runs).
+    Invalid,
+    /// Not run yet.
+    Missing,
+}
+
+/// One variant's line of `snowpen status`.
+#[derive(Debug, Clone, Serialize)]
+pub struct VariantLine {
+    /// 1-based variant number.
+    pub variant: usize,
+    /// The state.
+    pub state: VariantState,
+    /// The Slurm job (array job_task) that ran or runs it, if known.
+    pub job: Option<String>,
+    /// Error of a failed or invalid variant.
+    pub error: Option<String>,
+    /// The kept checkpoint directory of an unfinished stage, if there is one.
+    pub checkpoint: Option<PathBuf>,
+}
+
+/// One array of `snowpen status`.
+#[derive(Debug, Clone, Serialize)]
+pub struct ArrayStatus {
+    /// The array directory.
+    pub dir: PathBuf,
+    /// The recorded jobs (role, id, submission time).
+    pub jobs: Vec<(String, String, String)>,
+    /// Per variant.
+    pub variants: Vec<VariantLine>,
+}
+
+/// Recorded jobs of an array directory.
+pub fn read_jobs(dir: &Path) -> Result<Vec<(String, String, String)>> {
+    let p = dir.join(JOBS);
+    if !p.exists() {
+        return Ok(Vec::new());
+    }
+    let text =
+        std::fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?;
+    Ok(text
+        .lines()
+        .filter_map(|l| {
+            let mut f = l.split('\t');
+            Some((
+                f.next()?.to_string(),
+                f.next()?.to_string(),
+                f.next().unwrap_or_default().to_string(),
+            ))
+        })
+        .collect())
+}
+
+/// Array task states in the queue (`squeue`), by task index: `None` if squeue is not available.
+fn queued_tasks(job: &str) -> Option<Vec<(usize, String)>> {
+    let out = std::process::Command::new("squeue")
+        .args(["-h", "-r", "-j", job, "-o", "%K %t"])
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        return None;
+    }
+    Some(
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .filter_map(|l| {
+                let (k, t) = l.trim().split_once(' ')?;
+                Some((k.parse().ok()?, t.to_string()))
+            })
+            .collect(),
+    )
+}
+
+/// The state of every sweep array of `workdir` (`snowpen status`).
+pub fn array_status(workdir: &Path) -> Result<Vec<ArrayStatus>> {
+    let sweeps = workdir.join("sweeps");
+    let mut dirs: Vec<PathBuf> = match std::fs::read_dir(&sweeps) {
+        Ok(rd) => rd
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                p.file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with("array-"))
+                    && p.join(PLAN).exists()
+            })
+            .collect(),
+        Err(_) => return Ok(Vec::new()),
+    };
+    dirs.sort();
+    let (cache, _) = Cache::open(workdir)?;
+    let mut out = Vec::new();
+    for dir in dirs {
+        let plan = ArrayPlan::load(&dir)?;
+        let config = crate::config::Config::from_toml_str(&plan.record.config_toml)?;
+        let layout = sweep_layout(&config, &plan.record.source, workdir, &plan.sets)?;
+        let jobs = read_jobs(&dir)?;
+        let queue = jobs
+            .iter()
+            .rev()
+            .find(|(r, _, _)| r == "variants")
+            .and_then(|(_, id, _)| queued_tasks(id).map(|q| (id.clone(), q)));
+        let mut variants = Vec::new();
+        for (i, v) in layout.variants.iter().enumerate() {
+            let n = i + 1;
+            let record = read_task_record(&dir, n)?;
+            let task = (n - 1) / plan.batch + 1;
+            let in_queue = queue
+                .as_ref()
+                .and_then(|(id, q)| q.iter().find(|(k, _)| *k == task).map(|(_, t)| (id, t)));
+            let mut line = VariantLine {
+                variant: n,
+                state: VariantState::Missing,
+                job: record.as_ref().and_then(|r| r.slurm_job.clone()),
+                error: None,
+                checkpoint: None,
+            };
+            match v {
+                Err(e) => {
+                    line.state = VariantState::Invalid;
+                    line.error = Some(e.clone());
+                }
+                Ok(lines) if lines.iter().all(|l| l.fresh) => line.state = VariantState::Done,
+                Ok(lines) => {
+                    let locked = lines.iter().filter(|l| !l.fresh).any(|l| {
+                        l.key
+                            .as_ref()
+                            .is_some_and(|k| cache.is_locked(&l.stage, k).unwrap_or(false))
+                    });
+                    line.checkpoint = lines.iter().find_map(|l| {
+                        let dir = cache.partial_dir(&l.stage, l.key.as_ref()?);
+                        let ck = dir.join(snowpen_penetration::run::files::CHECKPOINT_DIR);
+                        std::fs::read_dir(&ck)
+                            .is_ok_and(|mut d| d.next().is_some())
+                            .then_some(dir)
+                    });
+                    let checkpoint = line.checkpoint.is_some();
+                    if let Some((id, t)) = in_queue {
+                        line.job = Some(format!("{id}_{task}"));
+                        line.state = if t == "R" || t == "CG" {
+                            VariantState::Running
+                        } else {
+                            VariantState::Queued
+                        };
+                    }
+                    if locked {
+                        line.state = VariantState::Running;
+                    } else if line.state == VariantState::Missing {
+                        if let Some(r) = record.as_ref().filter(|r| r.row.status == VariantStatus::Failed) {
+                            line.state = VariantState::Failed;
+                            line.error = r.row.error.clone();
+                        } else if checkpoint {
+                            line.state = VariantState::Interrupted;
+                        }
+                    }
+                }
+            }
+            variants.push(line);
+        }
+        out.push(ArrayStatus {
+            dir,
+            jobs,
+            variants,
+        });
+    }
+    Ok(out)
+}
+
+/// Human-readable form of [`array_status`].
+pub fn format_array_status(arrays: &[ArrayStatus]) -> String {
+    let mut out = String::new();
+    for a in arrays {
+        let count = |s: VariantState| a.variants.iter().filter(|v| v.state == s).count();
+        let _ = writeln!(
+            out,
+            "sweep array {}: {} variants: {} done, {} running, {} queued, {} failed, {} interrupted, {} not run, {} invalid",
+            a.dir.display(),
+            a.variants.len(),
+            count(VariantState::Done),
+            count(VariantState::Running),
+            count(VariantState::Queued),
+            count(VariantState::Failed),
+            count(VariantState::Interrupted),
+            count(VariantState::Missing),
+            count(VariantState::Invalid),
+        );
+        for (role, id, t) in &a.jobs {
+            let _ = writeln!(out, "  job {role:<8} {id:<10} submitted {t}");
+        }
+        for v in &a.variants {
+            let state = serde_json::to_value(v.state)
+                .ok()
+                .and_then(|s| s.as_str().map(String::from))
+                .unwrap_or_default();
+            let _ = writeln!(
+                out,
+                "  #{:<4} {state:<11} {}{}{}",
+                v.variant,
+                v.job.as_deref().unwrap_or("-"),
+                v.checkpoint
+                    .as_deref()
+                    .map(|c| format!("  checkpoint {}", c.display()))
+                    .unwrap_or_default(),
+                v.error
+                    .as_deref()
+                    .map(|e| format!("  {e}"))
+                    .unwrap_or_default()
+            );
+        }
+    }
+    out
+}
+
+/// The source of a plan, for messages.
+pub fn describe_source(s: &Source) -> String {
+    match s {
+        Source::File { path } => path.display().to_string(),
+        Source::Synth => "synthetic sample ([synth])".into(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ranges_compress_runs() {
+        assert_eq!(ranges(&[1, 2, 3, 5, 7, 8]), "1-3,5,7-8");
+        assert_eq!(ranges(&[4]), "4");
+        assert_eq!(ranges(&[]), "");
+    }
+
+    #[test]
+    fn slurm_opts_override_extend_and_target_one_job() {
+        let computed = vec![
+            ("--time", "00:10:00".to_string()),
+            ("--mem", "512M".to_string()),
+        ];
+        let opts = vec![
+            "--partition=short".to_string(),
+            "variants:--time=02:00:00".to_string(),
+            "collect:--mem=2G".to_string(),
+            "--exclusive".to_string(),
+        ];
+        let v = sbatch_lines("variants", &computed, &opts).unwrap();
+        assert_eq!(
+            v,
+            "#SBATCH --time=02:00:00\n#SBATCH --mem=512M\n#SBATCH --partition=short\n#SBATCH --exclusive\n"
+        );
+        let c = sbatch_lines("collect", &computed, &opts).unwrap();
+        assert!(c.contains("--time=00:10:00\n") && c.contains("--mem=2G\n"), "{c}");
+        for bad in ["-p short", "--array=1-3", "variants:--dependency=afterok:1", "--x\n#SBATCH --y"] {
+            let e = sbatch_lines("variants", &computed, &[bad.to_string()]).unwrap_err();
+            assert!(e.to_string().contains("--slurm-opt"), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn shell_quoting_survives_quotes() {
+        assert_eq!(sh_quote("a b"), "'a b'");
+        assert_eq!(sh_quote("it's"), "'it'\\''s'");
+    }
+}

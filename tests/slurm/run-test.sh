@@ -1,0 +1,144 @@
+#!/usr/bin/env bash
+# The Slurm test of `snowpen sweep --slurm` (issue #20), run by .ci/run:
+#
+#   1. starts a single-node Slurm cluster on this machine (tests/slurm/cluster.sh: installs
+#      Debian's slurm-wlm and munge if needed);
+#   2. runs the demo sample's chain once, then a 4-variant `dem.cohesion_pa` sweep two ways on
+#      copies of that run directory: locally with `--jobs 1`, and as a Slurm array
+#      (`--slurm --submit`: shared stages cached, so 4 array tasks and a collect job);
+#   3. cancels array task 1 with scancel in the middle of its DEM (once a checkpoint is on disk),
+#      checks that only temporary directories and the checkpoint are left and that
+#      `snowpen status` calls it interrupted, requeues it (scontrol requeue) and checks that the
+#      requeued task resumed from the checkpoint;
+#   4. checks that the collected sweep_summary.csv equals the local one byte for byte once the
+#      two timing columns are dropped, and that every variant's binned force curve is
+#      byte-identical.
+#
+# Cheap on purpose: the push is 0.1 mm instead of the demo's 0.3 mm (a few seconds of DEM per
+# variant), with a checkpoint every 0.3 s of wall time so that a kill lands mid-DEM. Where it
+# cannot run (not root, no apt-get, no Slurm) it says SKIPPED and exits 0; under CI=true that is
+# a failure instead, since CI runs as root with apt.
+#
+# Usage: tests/slurm/run-test.sh [path/to/snowpen]   (default: $CARGO_TARGET_DIR or target,
+# /debug/snowpen, as `cargo test` builds it)
+set -euo pipefail
+ROOT=$(cd "$(dirname "$0")/../.." && pwd)
+SNOWPEN=${1:-${CARGO_TARGET_DIR:-$ROOT/target}/debug/snowpen}
+CLUSTER=$ROOT/tests/slurm/cluster.sh
+
+skip() {
+    if [ "${CI:-}" = true ]; then
+        echo "FAILED: slurm test cannot run in CI: $*" >&2
+        exit 1
+    fi
+    echo "SKIPPED: slurm test: $* (it needs root and apt-get, or slurm-wlm and munge installed)"
+    exit 0
+}
+fail() { echo "FAILED: slurm test: $*" >&2; exit 1; }
+say() { printf '[slurm test %s] %s\n' "$(date -u +%H:%M:%S)" "$*"; }
+
+[ -x "$SNOWPEN" ] || fail "no snowpen binary at $SNOWPEN (build it with cargo build -p snowpen)"
+if ! command -v sbatch >/dev/null || ! command -v slurmd >/dev/null || ! command -v munged >/dev/null; then
+    why=$("$CLUSTER" can-install) || skip "slurm-wlm/munge are not installed and cannot be: $why"
+fi
+
+WORK=$(mktemp -d "${TMPDIR:-/tmp}/snowpen-slurm-test.XXXXXX")
+export SNOWPEN_SLURM_DIR=$WORK/cluster
+export SNOWPEN_SLURM_PORT=${SNOWPEN_SLURM_PORT:-6917}
+cleanup() {
+    "$CLUSTER" stop || true
+    if [ "${KEEP:-}" = 1 ]; then echo "kept $WORK"; else rm -rf "$WORK"; fi
+}
+trap cleanup EXIT
+
+say "starting the cluster"
+"$CLUSTER" start
+export SLURM_CONF=$SNOWPEN_SLURM_DIR/slurm.conf
+
+SETS=(--set dem.cohesion_pa=2e5,5e5,2e6,5e6)
+say "the demo sample's chain (once)"
+"$SNOWPEN" --quiet --workdir "$WORK/local" demo \
+    --set dem.target_depth_m=1.0e-4 --set dem.checkpoint_interval_s=0.3
+cp -a "$WORK/local" "$WORK/slurm"
+
+say "local sweep, --jobs 1"
+"$SNOWPEN" --quiet --workdir "$WORK/local" sweep "${SETS[@]}" --jobs 1
+
+say "Slurm sweep: write and submit"
+"$SNOWPEN" --workdir "$WORK/slurm" sweep "${SETS[@]}" --slurm --submit | tee "$WORK/submit.out"
+ARRAY=$(ls -d "$WORK"/slurm/sweeps/array-*)
+VARIANTS=$(awk -F'\t' '$1 == "variants" { id = $2 } END { print id }' "$ARRAY/jobs.tsv")
+COLLECT=$(awk -F'\t' '$1 == "collect" { id = $2 } END { print id }' "$ARRAY/jobs.tsv")
+[ -n "$VARIANTS" ] && [ -n "$COLLECT" ] || fail "submit.sh recorded no variants/collect job ($ARRAY/jobs.tsv)"
+grep -q '^shared' "$ARRAY/jobs.tsv" && fail "a shared job was submitted although the packing is cached"
+# Keep the collect job from starting while task 1 is cancelled and not yet requeued.
+scontrol hold "$COLLECT"
+
+say "waiting for task 1 to checkpoint its DEM"
+checkpoint=
+for _ in $(seq 600); do
+    line=$("$SNOWPEN" --workdir "$WORK/slurm" status | awk '$1 == "#1"' || true)
+    case $line in *running*checkpoint*) checkpoint=$(echo "$line" | sed 's/.*checkpoint \([^ ]*\).*/\1/'); break ;; esac
+    [ -n "$(ls "$ARRAY"/tasks/1.json 2>/dev/null)" ] && fail "task 1 finished before it could be cancelled mid-DEM (slow the DEM down: smaller dem.checkpoint_interval_s, deeper dem.target_depth_m)"
+    sleep 0.1
+done
+[ -n "$checkpoint" ] || fail "task 1 never showed a DEM checkpoint; status: $("$SNOWPEN" --workdir "$WORK/slurm" status)"
+key=${checkpoint##*/.partial-}
+say "cancelling task ${VARIANTS}_1 mid-DEM (checkpoint $checkpoint)"
+scancel "${VARIANTS}_1"
+for _ in $(seq 300); do
+    squeue -h -r -j "$VARIANTS" -o '%K %t' | grep -q '^1 ' || break
+    sleep 0.1
+done
+squeue -h -r -j "$VARIANTS" -o '%K %t' | grep -q '^1 ' && fail "task 1 did not end after scancel"
+[ -d "$WORK/slurm/stages/dem/$key" ] && fail "the cancelled DEM $key was committed"
+[ -n "$(ls -A "$checkpoint/checkpoint")" ] || fail "the cancelled task left no checkpoint in $checkpoint"
+[ -e "$ARRAY/tasks/1.json" ] && fail "the cancelled task left a task record"
+# What the kill may leave in the cache: temporary directories and the checkpoint, nothing else.
+leftover=$(find "$WORK/slurm/stages" -mindepth 2 -maxdepth 2 -name '.*' \
+    ! -name '.lock-*' ! -name '.tmp-*' ! -name ".partial-*" -print)
+[ -z "$leftover" ] || fail "unexpected leftovers after the kill: $leftover"
+"$SNOWPEN" --workdir "$WORK/slurm" status | awk '$1 == "#1"' | grep -q interrupted \
+    || fail "status does not show variant 1 as interrupted: $("$SNOWPEN" --workdir "$WORK/slurm" status)"
+
+say "requeueing task ${VARIANTS}_1"
+scontrol requeue "${VARIANTS}_1"
+# A requeued job waits out Slurm's requeue delay; start it now.
+scontrol update jobid="${VARIANTS}_1" StartTime=now
+scontrol release "$COLLECT"
+
+say "waiting for the array and the collect job"
+for _ in $(seq 1200); do
+    [ -z "$(squeue -h -j "$VARIANTS,$COLLECT" -o %i)" ] && break
+    sleep 0.25
+done
+[ -z "$(squeue -h -j "$VARIANTS,$COLLECT" -o %i)" ] || fail "jobs still queued after 300 s: $(squeue)"
+grep -q '"resumed": true' "$WORK/slurm/stages/dem/$key/manifest.json" \
+    || fail "the requeued task did not resume its DEM from the checkpoint ($WORK/slurm/stages/dem/$key/manifest.json)"
+grep -q 'restart 1' "$ARRAY"/logs/variants-*_1.out || fail "no log of the requeued run of task 1"
+
+# The summary, timing columns aside (and the force curves, whole).
+strip() {
+    awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) if ($i !~ /wall_time_s$/) keep[i] = 1 }
+             { out = ""; for (i = 1; i <= NF; i++) if (keep[i]) out = out (out == "" ? "" : ",") $i; print out }' "$1"
+}
+local_csv=$(ls "$WORK"/local/sweeps/*/sweep_summary.csv)
+slurm_csv=$(ls "$WORK"/slurm/sweeps/2*/sweep_summary.csv 2>/dev/null) || fail "the collect job wrote no summary (log: $(cat "$ARRAY"/logs/collect-*.out))"
+for f in sweep_force_overlay.svg sweep_summary.json; do
+    [ -e "$(dirname "$slurm_csv")/$f" ] || [ ! -e "$(dirname "$local_csv")/$f" ] || fail "collect did not write $f"
+done
+if ! diff <(strip "$local_csv") <(strip "$slurm_csv"); then
+    fail "the Slurm summary differs from the local one"
+fi
+[ "$(strip "$local_csv" | grep -c ',ok,')" = 4 ] || fail "not all 4 variants are ok: $(cat "$local_csv")"
+n=0
+for d in "$WORK"/local/stages/dem/*/; do
+    k=$(basename "$d")
+    cmp "$d/probe_force_binned.csv" "$WORK/slurm/stages/dem/$k/probe_force_binned.csv" \
+        || fail "force curve of dem $k differs"
+    n=$((n + 1))
+done
+[ "$n" = 5 ] || fail "expected 5 DEM results (demo + 4 variants), found $n"
+say "status after the run:"
+"$SNOWPEN" --workdir "$WORK/slurm" status | grep -A6 'sweep array'
+say "PASSED: 4-variant array equals the local --jobs 1 sweep; the cancelled and requeued task resumed and changed nothing"
