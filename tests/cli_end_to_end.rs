@@ -991,3 +991,101 @@ fn ctrl_c_exits_130_and_keeps_finished_stages() {
         assert_eq!(a, expected, "stage {s} after Ctrl-C");
     }
 }
+
+/// The table without its timing columns (`*_wall_time_s`), which differ between runs.
+fn without_timings(csv: &str) -> String {
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let keep: Vec<bool> = header.iter().map(|h| !h.ends_with("wall_time_s")).collect();
+    std::iter::once(header.join(","))
+        .chain(lines.map(|l| l.to_string()))
+        .map(|l| {
+            l.split(',')
+                .zip(&keep)
+                .filter(|(_, k)| **k)
+                .map(|(f, _)| f)
+                .collect::<Vec<_>>()
+                .join(",")
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+/// `snowpen sweep --slurm` without Slurm: the array directory's parts run by hand (what the
+/// array tasks and the collect job run: `--plan DIR --only K`, `--collect`), in the wrong order,
+/// give the table of a local `--jobs 1` sweep; a variant that has not run is a failed row
+/// naming what is missing; a re-written array after that submits only the collect job.
+#[test]
+fn sweep_array_parts_run_by_hand_give_the_local_table() {
+    let sets = ["--set", "dem.cohesion_pa=1e5,1e7"];
+    let local = Run::new();
+    local.run(&[]);
+    let mut args = sets.to_vec();
+    args.extend(["--jobs", "1"]);
+    let s = parse(&sweep(&local, &args));
+    let local_csv = std::fs::read_to_string(s["files"][0].as_str().unwrap()).unwrap();
+
+    let r = Run::new();
+    r.run(&[]);
+    let mut args = sets.to_vec();
+    args.push("--slurm");
+    let written = parse(&sweep(&r, &args));
+    let dir = PathBuf::from(written["dir"].as_str().unwrap());
+    assert!(written["shared"].is_null(), "the packing is cached: no shared job");
+    let array = std::fs::read_to_string(dir.join("variants.sbatch")).unwrap();
+    assert!(array.contains("#SBATCH --array=1-2\n"), "{array}");
+    assert!(array.contains("--only \"$first-$last\""), "{array}");
+    assert!(!dir.join("shared.sbatch").exists());
+    let submit = std::fs::read_to_string(dir.join("submit.sh")).unwrap();
+    assert!(submit.contains("--dependency=afterany:$variants collect.sbatch"), "{submit}");
+
+    let part = |extra: &[&str]| {
+        Command::new(BIN)
+            .arg("sweep")
+            .arg("--plan")
+            .arg(&dir)
+            .args(extra)
+            .env("RAYON_NUM_THREADS", "2")
+            .stdin(std::process::Stdio::null())
+            .output()
+            .unwrap()
+    };
+    let out = part(&["--only", "2"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // Variant 1 has not run: collecting now reports it, computes nothing, and fails.
+    let out = part(&["--json", "--collect"]);
+    assert!(!out.status.success());
+    let early: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(early["rows"][0]["status"], "failed");
+    let e = early["rows"][0]["error"].as_str().unwrap();
+    assert!(e.contains("left no record") && e.contains("dem"), "{e}");
+    assert_eq!(early["rows"][1]["status"], "ok");
+
+    let out = part(&["--only", "1"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let collected = parse(&part(&["--json", "--collect"]));
+    let csv = std::fs::read_to_string(collected["files"][0].as_str().unwrap()).unwrap();
+    assert_eq!(without_timings(&csv), without_timings(&local_csv));
+    assert_eq!(csv.lines().count(), 3);
+
+    // Everything is cached now: the same sweep written again submits only the collect job.
+    let again = parse(&sweep(&r, &args));
+    assert_eq!(again["dir"], written["dir"], "same sweep, same directory");
+    assert!(again["variants"].is_null() && again["tasks"] == serde_json::json!([]));
+    let submit = std::fs::read_to_string(dir.join("submit.sh")).unwrap();
+    assert!(!submit.contains("variants.sbatch") && submit.contains("collect.sbatch"));
+    let status = Command::new(BIN)
+        .arg("--workdir")
+        .arg(r.workdir())
+        .args(["--json", "status"])
+        .output()
+        .unwrap();
+    let status = parse(&status);
+    let states: Vec<&str> = status["sweep_arrays"][0]["variants"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v["state"].as_str().unwrap())
+        .collect();
+    assert_eq!(states, ["done", "done"]);
+}

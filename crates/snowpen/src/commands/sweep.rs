@@ -980,4 +980,23 @@ mod tests {
             .to_string()
             .contains("10000"));
     }
+
+    #[test]
+    fn parse_part_takes_shared_numbers_and_ranges_and_refuses_the_rest() {
+        assert_eq!(parse_part("shared", 3).unwrap(), SweepPart::Shared);
+        assert_eq!(
+            parse_part("3,1-2,2", 5).unwrap(),
+            SweepPart::Variants(vec![3, 1, 2])
+        );
+        for (bad, why) in [
+            ("0", "does not exist"),
+            ("6", "does not exist"),
+            ("4-2", "empty"),
+            ("x", "not a variant number"),
+            ("", "not a variant number"),
+        ] {
+            let e = parse_part(bad, 5).unwrap_err().to_string();
+            assert!(e.contains(why), "{bad}: {e}");
+        }
+    }
 }
