@@ -1031,13 +1031,19 @@ fn sweep_array_parts_run_by_hand_give_the_local_table() {
     args.push("--slurm");
     let written = parse(&sweep(&r, &args));
     let dir = PathBuf::from(written["dir"].as_str().unwrap());
-    assert!(written["shared"].is_null(), "the packing is cached: no shared job");
+    assert!(
+        written["shared"].is_null(),
+        "the packing is cached: no shared job"
+    );
     let array = std::fs::read_to_string(dir.join("variants.sbatch")).unwrap();
     assert!(array.contains("#SBATCH --array=1-2\n"), "{array}");
     assert!(array.contains("--only \"$first-$last\""), "{array}");
     assert!(!dir.join("shared.sbatch").exists());
     let submit = std::fs::read_to_string(dir.join("submit.sh")).unwrap();
-    assert!(submit.contains("--dependency=afterany:$variants collect.sbatch"), "{submit}");
+    assert!(
+        submit.contains("--dependency=afterany:$variants collect.sbatch"),
+        "{submit}"
+    );
 
     let part = |extra: &[&str]| {
         Command::new(BIN)
@@ -1051,7 +1057,11 @@ fn sweep_array_parts_run_by_hand_give_the_local_table() {
             .unwrap()
     };
     let out = part(&["--only", "2"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     // Variant 1 has not run: collecting now reports it, computes nothing, and fails.
     let out = part(&["--json", "--collect"]);
     assert!(!out.status.success());
@@ -1062,7 +1072,11 @@ fn sweep_array_parts_run_by_hand_give_the_local_table() {
     assert_eq!(early["rows"][1]["status"], "ok");
 
     let out = part(&["--only", "1"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let collected = parse(&part(&["--json", "--collect"]));
     let csv = std::fs::read_to_string(collected["files"][0].as_str().unwrap()).unwrap();
     assert_eq!(without_timings(&csv), without_timings(&local_csv));

@@ -50,6 +50,7 @@ cleanup() {
     if [ "${KEEP:-}" = 1 ]; then echo "kept $WORK"; else rm -rf "$WORK"; fi
 }
 trap cleanup EXIT
+trap "exit 143" INT TERM
 
 say "starting the cluster"
 "$CLUSTER" start

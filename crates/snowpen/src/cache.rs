@@ -256,15 +256,22 @@ impl Cache {
                     None => continue,
                 };
                 let pid = name.rsplit('-').next().and_then(|p| p.parse::<u32>().ok());
-                let alive = pid == Some(me);
-                if !alive {
-                    std::fs::remove_dir_all(&entry).with_context(|| {
-                        format!(
-                            "cannot remove leftover temporary directory {}",
-                            entry.display()
-                        )
-                    })?;
-                    removed.push(entry);
+                if pid == Some(me) {
+                    continue;
+                }
+                // Listed before the lock was ours: meanwhile its writer may have committed it
+                // (renamed it into place), or another process may have cleaned it.
+                match std::fs::remove_dir_all(&entry) {
+                    Ok(()) => removed.push(entry),
+                    Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                    Err(e) => {
+                        return Err(e).with_context(|| {
+                            format!(
+                                "cannot remove leftover temporary directory {}",
+                                entry.display()
+                            )
+                        })
+                    }
                 }
             }
         }

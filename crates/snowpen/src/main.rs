@@ -85,7 +85,11 @@ enum Command {
     /// variant failed (the others still finish).
     Sweep {
         /// A swept parameter with its comma-separated values (repeatable).
-        #[arg(long = "set", value_name = "SECTION.KEY=V1,V2,…", required_unless_present = "plan")]
+        #[arg(
+            long = "set",
+            value_name = "SECTION.KEY=V1,V2,…",
+            required_unless_present = "plan"
+        )]
         set: Vec<String>,
         /// Variants run at once (default: min(variants, cores); cores from RAYON_NUM_THREADS or
         /// the machine). Results do not depend on it.
@@ -105,7 +109,12 @@ enum Command {
         /// With `--slurm`: an extra or overriding sbatch option, long form, for every job or for one
         /// (`shared:`, `variants:`, `collect:` prefix), e.g. `--slurm-opt=--partition=short`,
         /// `--slurm-opt=variants:--time=02:00:00` (repeatable).
-        #[arg(long = "slurm-opt", value_name = "[JOB:]--OPTION=VALUE", requires = "slurm", allow_hyphen_values = true)]
+        #[arg(
+            long = "slurm-opt",
+            value_name = "[JOB:]--OPTION=VALUE",
+            requires = "slurm",
+            allow_hyphen_values = true
+        )]
         slurm_opt: Vec<String>,
         /// With `--slurm`: variants per array task (default 1).
         #[arg(long, value_name = "N", requires = "slurm")]
@@ -339,7 +348,10 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
             if let Some(dir) = plan {
                 let p = sl::ArrayPlan::load(dir)?;
                 if !set.is_empty() {
-                    bail!("--plan {} carries its own --set lists; give none", dir.display());
+                    bail!(
+                        "--plan {} carries its own --set lists; give none",
+                        dir.display()
+                    );
                 }
                 let wd = cli.workdir.clone().unwrap_or_else(|| p.workdir.clone());
                 let config = Config::from_toml_str(&p.record.config_toml)?;
@@ -385,13 +397,13 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
             let record = RunRecord::load(&wd)?;
             let config = Config::from_toml_str(&record.config_toml)?;
             if *slurm {
-                let setup = match slurm_setup {
-                    Some(f) => Some(
-                        std::fs::read_to_string(f)
-                            .with_context(|| format!("cannot read --slurm-setup {}", f.display()))?,
-                    ),
-                    None => None,
-                };
+                let setup =
+                    match slurm_setup {
+                        Some(f) => Some(std::fs::read_to_string(f).with_context(|| {
+                            format!("cannot read --slurm-setup {}", f.display())
+                        })?),
+                        None => None,
+                    };
                 let opts = sl::SlurmOptions {
                     opts: slurm_opt.clone(),
                     batch: *slurm_batch,

@@ -17,7 +17,7 @@
 
 use super::sweep::{read_task_record, sweep_layout, SweepLayout, VariantStatus};
 use crate::cache::Cache;
-use crate::pipeline::{RunRecord, Source};
+use crate::pipeline::RunRecord;
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -164,7 +164,9 @@ pub fn estimate(cache: &Cache, layout: &SweepLayout, batch: usize) -> Estimate {
         .map(|d| d + post_s);
     let measured_peak_bytes = dems.iter().filter_map(|m| m.peak_memory_bytes).max();
     let time_min = match measured_variant_s {
-        Some(t) => ((TIME_MARGIN * batch as f64 * t + 300.0) / 60.0).ceil().max(10.0) as u64,
+        Some(t) => ((TIME_MARGIN * batch as f64 * t + 300.0) / 60.0)
+            .ceil()
+            .max(10.0) as u64,
         None => {
             notes.push(
                 "no DEM of this packing is cached yet: time limit 4 h per variant (run one variant locally first, or give --slurm-opt=variants:--time=…)"
@@ -286,8 +288,14 @@ fn sbatch_lines(job: &str, computed: &[(&str, String)], opts: &[String]) -> Resu
             Some((n, v)) => (n.to_string(), v.to_string()),
             None => (opt.to_string(), String::new()),
         };
-        if ["--array", "--dependency", "--output", "--error", "--parsable"]
-            .contains(&name.as_str())
+        if [
+            "--array",
+            "--dependency",
+            "--output",
+            "--error",
+            "--parsable",
+        ]
+        .contains(&name.as_str())
         {
             bail!("--slurm-opt `{o}`: {name} is set by snowpen (the array, dependencies and logs follow the sweep)");
         }
@@ -454,9 +462,8 @@ pub fn write_array(
     if !dry_run {
         std::fs::create_dir_all(&logs)
             .with_context(|| format!("cannot create {}", logs.display()))?;
-        let w = |name: &str, text: &str| {
-            crate::cache::write_atomic(&dir.join(name), text.as_bytes())
-        };
+        let w =
+            |name: &str, text: &str| crate::cache::write_atomic(&dir.join(name), text.as_bytes());
         w(PLAN, &serde_json::to_string_pretty(&scripts.plan)?)?;
         for (name, text) in [
             ("shared.sbatch", &scripts.shared),
@@ -513,7 +520,11 @@ pub fn format_array(s: &ArrayScripts, dry_run: bool) -> String {
         let _ = writeln!(out, "note: {n}");
     }
     if !dry_run {
-        let _ = writeln!(out, "submit with: bash {}", s.dir.join("submit.sh").display());
+        let _ = writeln!(
+            out,
+            "submit with: bash {}",
+            s.dir.join("submit.sh").display()
+        );
     }
     out
 }
@@ -698,7 +709,10 @@ pub fn array_status(workdir: &Path) -> Result<Vec<ArrayStatus>> {
                     if locked {
                         line.state = VariantState::Running;
                     } else if line.state == VariantState::Missing {
-                        if let Some(r) = record.as_ref().filter(|r| r.row.status == VariantStatus::Failed) {
+                        if let Some(r) = record
+                            .as_ref()
+                            .filter(|r| r.row.status == VariantStatus::Failed)
+                        {
                             line.state = VariantState::Failed;
                             line.error = r.row.error.clone();
                         } else if checkpoint {
@@ -763,14 +777,6 @@ pub fn format_array_status(arrays: &[ArrayStatus]) -> String {
     out
 }
 
-/// The source of a plan, for messages.
-pub fn describe_source(s: &Source) -> String {
-    match s {
-        Source::File { path } => path.display().to_string(),
-        Source::Synth => "synthetic sample ([synth])".into(),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -800,8 +806,16 @@ mod tests {
             "#SBATCH --time=02:00:00\n#SBATCH --mem=512M\n#SBATCH --partition=short\n#SBATCH --exclusive\n"
         );
         let c = sbatch_lines("collect", &computed, &opts).unwrap();
-        assert!(c.contains("--time=00:10:00\n") && c.contains("--mem=2G\n"), "{c}");
-        for bad in ["-p short", "--array=1-3", "variants:--dependency=afterok:1", "--x\n#SBATCH --y"] {
+        assert!(
+            c.contains("--time=00:10:00\n") && c.contains("--mem=2G\n"),
+            "{c}"
+        );
+        for bad in [
+            "-p short",
+            "--array=1-3",
+            "variants:--dependency=afterok:1",
+            "--x\n#SBATCH --y",
+        ] {
             let e = sbatch_lines("variants", &computed, &[bad.to_string()]).unwrap_err();
             assert!(e.to_string().contains("--slurm-opt"), "{bad}: {e}");
         }

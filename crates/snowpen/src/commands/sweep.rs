@@ -668,7 +668,8 @@ pub fn sweep_part(
         }
     }
     let tasks = array_dir.join(array_files::TASKS);
-    std::fs::create_dir_all(&tasks).with_context(|| format!("cannot create {}", tasks.display()))?;
+    std::fs::create_dir_all(&tasks)
+        .with_context(|| format!("cannot create {}", tasks.display()))?;
     let threads = rayon::current_num_threads().max(1);
     let mut done = Vec::new();
     for &n in which {
@@ -790,9 +791,11 @@ pub struct SweepLayout {
 impl SweepLayout {
     /// Whether every shared stage is cached and fresh.
     pub fn shared_fresh(&self) -> bool {
-        self.variants.iter().flatten().next().is_some_and(|lines| {
-            lines.iter().take(self.shared).all(|l| l.fresh)
-        })
+        self.variants
+            .iter()
+            .flatten()
+            .next()
+            .is_some_and(|lines| lines.iter().take(self.shared).all(|l| l.fresh))
     }
 
     /// Variant numbers (1-based) with a stage still to compute (invalid variants excluded).
