@@ -61,7 +61,7 @@ array() {
     "$SNOWPEN" --quiet --workdir "$WORK/$name" sweep "${SETS[@]}" --slurm --submit "$@"
     wait_summary "$WORK/$name"
     report "$name" "$t0" "$(summary_time "$WORK/$name")"
-    grep -c ',ok,' "$(ls "$WORK/$name"/sweeps/2*/sweep_summary.csv)" | xargs printf '          %s of %s variants ok\n' - "$N" | sed 's/- //'
+    echo "          $(grep -c ',ok,' "$(ls "$WORK/$name"/sweeps/2*/sweep_summary.csv)") of $N variants ok"
 }
 array array-1
 B=$(( N / 10 > 1 ? N / 10 : 2 ))
