@@ -122,9 +122,24 @@ impl Config {
         let mut merged = toml::Value::try_from(P::default())
             .map_err(|e| anyhow!("section [{name}]: cannot serialise defaults: {e}"))?;
         merge(&mut merged, raw);
-        let params: P = merged
-            .try_into()
-            .map_err(|e: toml::de::Error| anyhow!("{}: {}", where_(), e.message().trim()))?;
+        let params: P = merged.try_into().map_err(|e: toml::de::Error| {
+            // Serde on a value does not say which key failed: name the first that fails alone.
+            let culprit = raw_table.iter().find_map(|(k, v)| {
+                let mut one = toml::Value::try_from(P::default()).ok()?;
+                let mut single = toml::Table::new();
+                single.insert(k.clone(), v.clone());
+                merge(&mut one, &toml::Value::Table(single));
+                one.try_into::<P>()
+                    .is_err()
+                    .then(|| format!(" (`{name}.{k}`)"))
+            });
+            anyhow!(
+                "{}: {}{}",
+                where_(),
+                e.message().trim(),
+                culprit.unwrap_or_default()
+            )
+        })?;
         // Reject keys the params struct does not know (serde would silently drop them).
         let known = toml::Value::try_from(&params)
             .map_err(|e| anyhow!("section [{name}]: cannot serialise parameters: {e}"))?;
@@ -397,6 +412,19 @@ mod tests {
         c.set("packing.dd=1").unwrap();
         let e = c.section::<P>("packing").unwrap_err().to_string();
         assert!(e.contains("packing.dd") && e.contains("r_min_vox"), "{e}");
+    }
+
+    /// A value of the wrong type is refused naming its key (serde alone does not say which).
+    #[test]
+    fn wrong_type_names_the_key() {
+        let mut c = Config::new();
+        c.set("packing.d=0.7").unwrap();
+        c.set("packing.seed=\"many\"").unwrap();
+        let e = c.section::<P>("packing").unwrap_err().to_string();
+        assert!(
+            e.contains("(`packing.seed`)") && !e.contains("packing.d`"),
+            "{e}"
+        );
     }
 
     /// A params struct without `#[serde(default)]`: partial sections still work.

@@ -567,20 +567,13 @@ fn run_chain(
     until: Option<String>,
     force: Option<String>,
 ) -> Result<ExitCode> {
-    let record = RunRecord {
-        source: source.clone(),
-        config_toml: config.to_toml_string(),
-    };
-    let pipeline = Pipeline::new(config, source, wd)?;
-    // Validate every stage's parameters before recording or running anything.
-    pipeline.build()?;
-    record.save(wd)?;
-    let summary = pipeline.run(&RunOptions {
+    let opts = RunOptions {
         until,
         force,
         quiet: cli.quiet,
         ..Default::default()
-    })?;
+    };
+    let summary = snowpen::pipeline::run_recorded(config, source, wd, &opts)?;
     print_summary(cli, &summary)?;
     Ok(ExitCode::SUCCESS)
 }

@@ -171,6 +171,19 @@ pub struct RunOptions {
     pub bars: Option<SharedBars>,
     /// Leave `<workdir>/results/` alone (a sweep's variants are not "the" run of `run.json`).
     pub skip_result_links: bool,
+    /// Report progress here instead of drawing bars (a library caller such as the Python
+    /// bindings); every stage announces itself with `begin(stage, 0)` first.
+    pub progress: Option<ExternalProgress>,
+}
+
+/// A caller's [`snowpen_core::Progress`] for [`RunOptions::progress`].
+#[derive(Clone)]
+pub struct ExternalProgress(pub std::sync::Arc<dyn snowpen_core::Progress + Send>);
+
+impl std::fmt::Debug for ExternalProgress {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("ExternalProgress")
+    }
 }
 
 /// Progress bars shared by concurrent runs (a parallel sweep): one bar per running stage.
@@ -284,6 +297,12 @@ impl Pipeline {
                 .find(|o| o.resolved.stage == step.name && o.resolved.key == key);
             let outcome = match seen {
                 Some(o) if !force => o.clone(),
+                _ if opts.progress.is_some() => {
+                    let progress = &opts.progress.as_ref().expect("checked").0;
+                    progress.begin(step.name, 0);
+                    self.cache
+                        .ensure(stage.as_ref(), &inputs, progress.as_ref(), force)?
+                }
                 _ => {
                     let bar = match &opts.bars {
                         Some(b) => BarProgress::in_set(
@@ -373,6 +392,25 @@ impl Pipeline {
         }
         Ok(lines)
     }
+}
+
+/// What `snowpen run`/`import`/`demo` do: validates every stage's parameters, records the run
+/// (`run.json`, read by `stage`, `status` and `sweep`), then runs the chain through the cache.
+pub fn run_recorded(
+    config: Config,
+    source: Source,
+    workdir: &Path,
+    opts: &RunOptions,
+) -> Result<RunSummary> {
+    let record = RunRecord {
+        source: source.clone(),
+        config_toml: config.to_toml_string(),
+    };
+    let pipeline = Pipeline::new(config, source, workdir)?;
+    // Validate every stage's parameters before recording or running anything.
+    pipeline.build()?;
+    record.save(workdir)?;
+    pipeline.run(opts)
 }
 
 /// Points `<workdir>/results/<stage>` at the stage output used by this run.

@@ -82,9 +82,15 @@ pub fn write_json<T: Serialize + ?Sized>(path: &Path, value: &T) -> Result<()> {
 /// `wall_time_s`, `timings_s`, at any depth), so that a report is a deterministic artifact like the others
 /// (the manifest keeps the wall time). Returns the value written.
 pub fn write_report<T: Serialize + ?Sized>(path: &Path, report: &T) -> Result<serde_json::Value> {
+    let v = report_value(report)?;
+    write_json(path, &v)?;
+    Ok(v)
+}
+
+/// A stage report as the JSON value [`write_report`] writes (wall-clock fields removed).
+pub fn report_value<T: Serialize + ?Sized>(report: &T) -> Result<serde_json::Value> {
     let mut v = serde_json::to_value(report)?;
     strip_timings(&mut v);
-    write_json(path, &v)?;
     Ok(v)
 }
 

@@ -8,7 +8,9 @@ use crate::store;
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
-use snowpen_volume::{read_volume, AnyVolume, ReadOptions, VoxelSizeChoice, VoxelSizeSource};
+use snowpen_volume::{
+    read_volume, AnyVolume, ImportedVolume, ReadOptions, VoxelSizeChoice, VoxelSizeSource,
+};
 use std::path::{Path, PathBuf};
 
 /// `[import]` section.
@@ -38,6 +40,29 @@ pub fn params(config: &Config) -> Result<ImportParams> {
         bail!("import.crop_start_zyx_vox and import.crop_size_zyx_vox must be given together");
     }
     Ok(p)
+}
+
+/// Reads `input` as the import stage does: the voxel size from `params` or the file's header,
+/// then the crop (applied to the returned volume).
+pub fn read_input(input: &Path, params: &ImportParams) -> Result<ImportedVolume> {
+    let choice = match params.voxel_size_um {
+        Some(um) => VoxelSizeChoice::user_isotropic_m(um * 1e-6),
+        None => VoxelSizeChoice::FromHeader {
+            trust_imagej: params.trust_imagej,
+        },
+    };
+    let mut imported = read_volume(input, &ReadOptions::new(choice)).map_err(|e| {
+        let hint = if matches!(e, snowpen_volume::VolumeIoError::MissingVoxelSize { .. }) {
+            " (give it with --voxel-size-um or import.voxel_size_um)"
+        } else {
+            ""
+        };
+        anyhow::anyhow!("{e}{hint}")
+    })?;
+    if let (Some(start), Some(size)) = (params.crop_start_zyx_vox, params.crop_size_zyx_vox) {
+        imported.volume = imported.volume.crop(start, size).context("import crop")?;
+    }
+    Ok(imported)
 }
 
 /// The import stage for one input path.
@@ -132,29 +157,10 @@ impl Stage for ImportStage {
     }
     fn run(&self, _inputs: &[Resolved], ctx: &StageContext) -> Result<Value> {
         ctx.progress.begin("read volume", 0);
-        let choice = match self.params.voxel_size_um {
-            Some(um) => VoxelSizeChoice::user_isotropic_m(um * 1e-6),
-            None => VoxelSizeChoice::FromHeader {
-                trust_imagej: self.params.trust_imagej,
-            },
-        };
-        let imported = read_volume(&self.input, &ReadOptions::new(choice)).map_err(|e| {
-            let hint = if matches!(e, snowpen_volume::VolumeIoError::MissingVoxelSize { .. }) {
-                " (give it with --voxel-size-um or import.voxel_size_um)"
-            } else {
-                ""
-            };
-            anyhow::anyhow!("{e}{hint}")
-        })?;
-        let mut volume = imported.volume;
-        if let (Some(start), Some(size)) = (
-            self.params.crop_start_zyx_vox,
-            self.params.crop_size_zyx_vox,
-        ) {
-            volume = volume.crop(start, size).context("import crop")?;
-        }
+        let imported = read_input(&self.input, &self.params)?;
+        let volume = &imported.volume;
         let out = ctx.out_dir;
-        match &volume {
+        match volume {
             AnyVolume::U8(v) => store::write_grid(out, "volume", v, "uint8")?,
             AnyVolume::U16(v) => store::write_grid(out, "volume", v, "uint16")?,
             AnyVolume::F32(v) => store::write_grid(out, "volume", v, "float32")?,
