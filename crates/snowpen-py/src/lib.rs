@@ -726,7 +726,7 @@ fn penetrate<'py>(
                 out_dir.display()
             );
         }
-        let curve = snowpen_post::Profile::from_csv(
+        let curve = snowpen_smp::Profile::from_csv(
             &out_dir.join(snowpen_penetration::run::files::FORCE_BINNED),
         )?;
         Ok(((curve.distance_mm, curve.force_n), report_value(&summary)?))

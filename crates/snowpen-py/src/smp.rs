@@ -1,12 +1,12 @@
 //! `snowpen.smp`: SMP profiles (`.pnt` files) and their shot-noise, density and SSA analysis
-//! (`snowpen-post`), on plain arrays.
+//! (`snowpen-smp`), on plain arrays.
 
 use crate::convert::{section_config, to_py, Table};
 use crate::errors::OrRaise;
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use snowpen_post::parameterization::{DensitySsa, Parameterization};
+use snowpen_smp::parameterization::{DensitySsa, Parameterization};
 use std::path::PathBuf;
 
 /// A 1-D float64 array-like as a vector (copied: the analysis needs contiguous f64).
@@ -34,8 +34,8 @@ fn floats(name: &str, v: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
 /// snowpen.SnowpenError: ...no/such/file.pnt...
 #[pyfunction]
 fn read_pnt<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
-    let (header, raw) = snowpen_post::pnt::read_pnt(&path).or_raise()?;
-    let profile = snowpen_post::Profile::from_pnt(&path).or_raise()?;
+    let (header, raw) = snowpen_smp::pnt::read_pnt(&path).or_raise()?;
+    let profile = snowpen_smp::Profile::from_pnt(&path).or_raise()?;
     let d = PyDict::new(py);
     d.set_item("distance_mm", PyArray1::from_vec(py, profile.distance_mm))?;
     d.set_item("force_N", PyArray1::from_vec(py, profile.force_n))?;
@@ -78,7 +78,7 @@ fn shot_noise<'py>(
     let post = snowpen::stages::post::params(&section_config("post", Some(&outer))?).or_param()?;
     let valid = post.shot_noise.check().or_param()?;
     let w = py
-        .detach(|| snowpen_post::shotnoise::shot_noise(&d, &f, &valid))
+        .detach(|| snowpen_smp::shotnoise::shot_noise(&d, &f, &valid))
         .or_raise()?;
     Ok(Table::new(py)
         .col("distance_mm", w.iter().map(|x| x.distance_mm).collect())?
@@ -149,11 +149,49 @@ fn cr2020<'py>(
     density_ssa(py, Parameterization::CR2020, distance_mm, force_N)
 }
 
+/// Writes a force curve sampled at a uniform spacing from 0 as an SMP `.pnt` file (what the
+/// `post` stage writes as `simulated.pnt`), so that SMP tools open it like a measurement.
+///
+/// `speed_mm_per_s`, `tip_diameter_um` and `comment` go into the header; the spacing, the force
+/// conversion (max |F| / 32000 N per count) and the sample count are derived from the samples;
+/// every other header field is zero. Returns the header as read back.
+///
+/// >>> import numpy as np, snowpen.smp, tempfile, os
+/// >>> path = os.path.join(tempfile.mkdtemp(), "sim.pnt")
+/// >>> z = np.arange(1000) * 0.004
+/// >>> h = snowpen.smp.write_pnt(path, z, 0.2 + 0.1 * np.sin(z), speed_mm_per_s=20.0)
+/// >>> back = snowpen.smp.read_pnt(path)
+/// >>> h["force_sample_count"], bool(np.abs(back["force_N"] - (0.2 + 0.1 * np.sin(z))).max() <= h["force_conversion_n_per_count"])
+/// (1000, True)
+#[pyfunction]
+#[pyo3(signature = (path, distance_mm, force_N, *, speed_mm_per_s=20.0, tip_diameter_um=5000, comment="snowpen simulation"))]
+#[allow(non_snake_case)]
+fn write_pnt<'py>(
+    py: Python<'py>,
+    path: PathBuf,
+    distance_mm: &Bound<'py, PyAny>,
+    force_N: &Bound<'py, PyAny>,
+    speed_mm_per_s: f32,
+    tip_diameter_um: i32,
+    comment: &str,
+) -> PyResult<Bound<'py, PyAny>> {
+    let d = floats("distance_mm", distance_mm)?;
+    let f = floats("force_N", force_N)?;
+    let info = snowpen_smp::pnt::SimulatedPntInfo {
+        speed_mm_per_s,
+        tip_diameter_um,
+        comment: comment.to_string(),
+    };
+    let h = snowpen_smp::pnt::write_simulated_pnt(&path, &d, &f, &info).or_raise()?;
+    to_py(py, &h)
+}
+
 /// Adds the functions to the `smp` submodule.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(read_pnt, m)?)?;
     m.add_function(wrap_pyfunction!(shot_noise, m)?)?;
     m.add_function(wrap_pyfunction!(p2015, m)?)?;
     m.add_function(wrap_pyfunction!(cr2020, m)?)?;
+    m.add_function(wrap_pyfunction!(write_pnt, m)?)?;
     Ok(())
 }

@@ -106,6 +106,8 @@ def test_penetrate_gives_the_cli_force_curve(chain, results):
     ours = dict(chain["pen_summary"])
     for s in (cli, ours):
         s.pop("files")
+        # The cost guard's estimate is measured on the machine (time per sphere-step, memory).
+        s.pop("cost_estimate", None)
     assert ours == cli
 
 

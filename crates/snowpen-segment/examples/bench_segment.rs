@@ -3,7 +3,7 @@
 //! ```text
 //! cargo run --release -p snowpen-segment --example bench_segment -- accuracy [--size 256] [--snr 2,4,8] [--presets rg,df,fc]
 //! cargo run --release -p snowpen-segment --example bench_segment -- beta [--size 128] [--snr 4] [--svg docs/img/segment_beta.svg]
-//! cargo run --release -p snowpen-segment --example bench_segment -- scale --size 512
+//! cargo run --release -p snowpen-segment --example bench_segment -- scale --size 512 [--save-raw grey.u16]
 //! ```
 //! `accuracy`: energy method and Otsu baseline on RG, DF, FC × SNR: misclassified-voxel
 //! fraction, density and SSA errors, ice components. `beta`: effective-resolution sweep (and an
@@ -353,6 +353,16 @@ fn scale(args: &[String]) {
     } else {
         grey
     };
+    // `--save-raw PATH`: the input as raw little-endian u16 (z, y, x), so that another caller
+    // (the Python package) can be timed on the same volume.
+    if let Some(path) = arg(args, "--save-raw") {
+        let bytes: Vec<u8> = grey.data.iter().flat_map(|v| v.to_le_bytes()).collect();
+        std::fs::write(&path, bytes).expect("write --save-raw");
+        eprintln!(
+            "saved {n}³ u16 input to {path} (voxel {} m)",
+            grey.voxel_size_m[0]
+        );
+    }
     let before = vm_hwm_mib();
     let (t, c) = (Instant::now(), cpu_seconds());
     let clock = StageClock {
@@ -361,6 +371,7 @@ fn scale(args: &[String]) {
     };
     let out = run(&grey, &params_with(args).check().unwrap(), &clock).unwrap();
     let (secs, cpu) = (t.elapsed().as_secs_f64(), cpu_seconds() - c);
+    eprintln!("segment run: {secs:.3} s wall, {cpu:.3} s CPU");
     eprintln!("stage wall times: {}", clock.report(secs));
     eprintln!(
         "psf: {:?}; solver: {:?}",

@@ -32,4 +32,4 @@ pub use profile::Profile;
 pub use shotnoise::{ShotNoiseParams, ShotNoiseWindow};
 
 /// Version of this stage's outputs; bump when any written file changes.
-pub const STAGE_VERSION: u32 = 1;
+pub const STAGE_VERSION: u32 = 2;

@@ -320,3 +320,167 @@ mod tests {
         assert!(h.timestamp.is_none());
     }
 }
+
+/// What the header of a simulated profile's `.pnt` states besides spacing, force conversion and
+/// sample count (which [`write_simulated_pnt`] derives from the samples).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimulatedPntInfo {
+    /// Penetration speed [mm/s] (the probe speed of the simulation).
+    pub speed_mm_per_s: f32,
+    /// Tip (cone base) diameter [µm].
+    pub tip_diameter_um: i32,
+    /// Comment naming the simulation (ASCII, at most [`PNT_COMMENT_BYTES`] bytes are kept).
+    pub comment: String,
+}
+
+/// Room for the comment in the header (bytes 154–255; its length is the i16 at byte 152).
+pub const PNT_COMMENT_BYTES: usize = 102;
+
+/// Largest raw count [`write_simulated_pnt`] uses for the largest |force| (a margin below
+/// `i16::MAX` so that rounding never overflows).
+pub const PNT_FULL_SCALE_COUNTS: f64 = 32000.0;
+
+/// Writes a simulated force curve as an SMP `.pnt` file (big-endian, 512-byte header, i16
+/// samples), so that SMP tools open it like a measurement.
+///
+/// `distance_mm` must be `i × spacing` from 0 (a curve binned to the SMP spacing, as the dem
+/// stage writes it); the spacing is stored as f32. Forces are stored as counts of the force
+/// conversion `max |F| / 32000` N (f32): every stored force is within half a conversion step
+/// (plus f32 rounding) of the given one. Set fields: spacing (byte 6), force conversion (10),
+/// speed (64), comment (152–255), sample counts (2 and 358), tip diameter (376). Every other
+/// field is zero (no timestamp, position, sensor or serial: a simulation has none). Returns
+/// the header as [`read_pnt`] reads it back.
+pub fn write_simulated_pnt(
+    path: &Path,
+    distance_mm: &[f64],
+    force_n: &[f64],
+    info: &SimulatedPntInfo,
+) -> Result<PntHeader> {
+    let bad = |field: &'static str, expected: String, found: String| SmpError::BadPnt {
+        path: path.to_path_buf(),
+        field,
+        expected,
+        found,
+    };
+    if distance_mm.len() != force_n.len() || distance_mm.len() < 2 {
+        return Err(bad(
+            "force samples",
+            "at least 2 samples, one force per distance".into(),
+            format!("{} distances, {} forces", distance_mm.len(), force_n.len()),
+        ));
+    }
+    let n = distance_mm.len();
+    let spacing = distance_mm[1] - distance_mm[0];
+    let uniform = distance_mm[0] == 0.0
+        && distance_mm
+            .iter()
+            .enumerate()
+            .all(|(i, d)| (d - i as f64 * spacing).abs() <= 1e-9 * (1.0 + d.abs()));
+    if !uniform || !(MIN_PNT_SPACING_MM as f64..=MAX_PNT_SPACING_MM as f64).contains(&spacing) {
+        return Err(bad(
+            "samples.spatialres (byte 6, f32 mm)",
+            format!(
+                "distances i × spacing from 0 with a spacing in [{MIN_PNT_SPACING_MM}, {MAX_PNT_SPACING_MM}] mm"
+            ),
+            format!("first distances {:?}", &distance_mm[..n.min(3)]),
+        ));
+    }
+    if let Some(f) = force_n.iter().find(|f| !f.is_finite()) {
+        return Err(bad("force samples", "finite forces".into(), format!("{f}")));
+    }
+    let max = force_n.iter().fold(0.0f64, |m, f| m.max(f.abs()));
+    // An all-zero curve still needs a positive conversion factor.
+    let conv = if max > 0.0 {
+        (max / PNT_FULL_SCALE_COUNTS) as f32
+    } else {
+        1e-6
+    };
+    if !(conv.is_finite() && conv > 0.0) {
+        return Err(bad(
+            "samples.conv.force (byte 10, f32 N/count)",
+            "forces whose largest magnitude gives a finite positive f32 conversion".into(),
+            format!("max |F| = {max} N"),
+        ));
+    }
+    let count = i32::try_from(n).map_err(|_| {
+        bad(
+            "samples.force.count (byte 358, i32)",
+            "at most 2^31 − 1 samples".into(),
+            format!("{n}"),
+        )
+    })?;
+    let mut h = [0u8; PNT_HEADER_BYTES];
+    BigEndian::write_i32(&mut h[2..6], count);
+    BigEndian::write_f32(&mut h[6..10], spacing as f32);
+    BigEndian::write_f32(&mut h[10..14], conv);
+    BigEndian::write_f32(&mut h[64..68], info.speed_mm_per_s);
+    let comment: Vec<u8> = info
+        .comment
+        .bytes()
+        .filter(|b| (0x20..0x7f).contains(b))
+        .take(PNT_COMMENT_BYTES)
+        .collect();
+    BigEndian::write_i16(&mut h[152..154], comment.len() as i16);
+    h[154..154 + comment.len()].copy_from_slice(&comment);
+    BigEndian::write_i32(&mut h[358..362], count);
+    BigEndian::write_i32(&mut h[376..380], info.tip_diameter_um);
+    let mut bytes = h.to_vec();
+    bytes.reserve(2 * n);
+    let c = conv as f64;
+    for f in force_n {
+        let raw = (f / c).round().clamp(i16::MIN as f64, i16::MAX as f64) as i16;
+        bytes.extend_from_slice(&raw.to_be_bytes());
+    }
+    let (header, _) = parse_pnt(&bytes, path)?;
+    std::fs::write(path, &bytes).map_err(|e| SmpError::io(path, e))?;
+    Ok(header)
+}
+
+#[cfg(test)]
+mod writer_tests {
+    use super::*;
+
+    /// Write → read gives the header fields set and every force within half a count.
+    #[test]
+    fn simulated_pnt_round_trips_within_quantisation() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sim.pnt");
+        let d: Vec<f64> = (0..500).map(|i| i as f64 * 0.004134).collect();
+        let f: Vec<f64> = d
+            .iter()
+            .map(|z| 0.3 * (z * 41.0).sin().abs() + 0.01 * z)
+            .collect();
+        let info = SimulatedPntInfo {
+            speed_mm_per_s: 500.0,
+            tip_diameter_um: 5000,
+            comment: "snowpen simulation: test".into(),
+        };
+        let h = write_simulated_pnt(&path, &d, &f, &info).unwrap();
+        let (back, raw) = read_pnt(&path).unwrap();
+        assert_eq!(back, h);
+        assert_eq!(back.force_sample_count, 500);
+        assert_eq!(back.samples_count_field, 500);
+        assert_eq!(back.spatial_resolution_mm, 0.004134f32);
+        assert_eq!(back.speed_mm_per_s, 500.0);
+        assert_eq!(back.tip_diameter_um, 5000);
+        assert_eq!(back.timestamp, None);
+        let c = back.force_conversion_n_per_count as f64;
+        let fmax = f.iter().cloned().fold(0.0, f64::max);
+        assert!(
+            (c * PNT_FULL_SCALE_COUNTS - fmax).abs() <= fmax * 1e-6,
+            "{c}"
+        );
+        for (r, x) in raw.iter().zip(&f) {
+            assert!(
+                (*r as f64 * c - x).abs() <= 0.5 * c * (1.0 + 1e-6),
+                "{r} {x}"
+            );
+        }
+        let bytes = std::fs::read(&path).unwrap();
+        let len = BigEndian::read_i16(&bytes[152..154]) as usize;
+        assert_eq!(&bytes[154..154 + len], b"snowpen simulation: test");
+        // Not sampled from 0 at a uniform spacing: refused, naming the field.
+        let e = write_simulated_pnt(&path, &[0.1, 0.2], &[1.0, 1.0], &info).unwrap_err();
+        assert!(e.to_string().contains("spatialres"), "{e}");
+    }
+}
