@@ -252,4 +252,56 @@ impl Probe {
             normal: V3::new(nr * ex, nr * ey, nh),
         }
     }
+
+    /// Highest tip height [m] at which this probe, moved along z with its axis fixed, touches
+    /// the sphere of centre `centre_m` and radius `radius_m`; `None` when the sphere lies
+    /// outside the probe's footprint (horizontal distance to the axis ≥ base radius + radius),
+    /// so that the descending probe never meets it.
+    ///
+    /// The probe is convex, so its signed distance to the centre is a convex function of the
+    /// tip height and the heights where it is ≤ `radius_m` form one interval. The result is the
+    /// upper end of that interval, found by bisection on [`Probe::surface_point`] to the last
+    /// representable bit.
+    pub fn first_touch_tip_z_m(&self, centre_m: &V3, radius_m: f64) -> Option<f64> {
+        let dx = centre_m.x - self.tip_position_m.x;
+        let dy = centre_m.y - self.tip_position_m.y;
+        let rho = (dx * dx + dy * dy).sqrt();
+        let rb = self.base_radius_m;
+        if !(rho < rb + radius_m) {
+            return None;
+        }
+        let hb = self.cone_height_m();
+        let distance_at = |tip_z: f64| {
+            let x = V3::new(
+                centre_m.x,
+                centre_m.y,
+                centre_m.z - tip_z + self.tip_position_m.z,
+            );
+            self.surface_point(&x).signed_distance_m
+        };
+        // Above: every point of the probe is at least `radius_m` above the centre.
+        let mut above = centre_m.z + radius_m;
+        // Below: the centre is inside the cone base (rho ≤ rb) or within `radius_m` of the
+        // shaft's side (rho > rb).
+        let mut below = if rho <= rb {
+            centre_m.z - hb
+        } else {
+            centre_m.z - hb - 0.5 * self.shaft_length_m
+        };
+        if distance_at(above) <= radius_m {
+            return Some(above);
+        }
+        debug_assert!(distance_at(below) <= radius_m);
+        loop {
+            let mid = 0.5 * (above + below);
+            if mid <= below || mid >= above {
+                return Some(below);
+            }
+            if distance_at(mid) <= radius_m {
+                below = mid;
+            } else {
+                above = mid;
+            }
+        }
+    }
 }

@@ -352,7 +352,7 @@ fn rg_displacement_field() {
     // Control: same assembled state, probe removed, same number of steps.
     let mut scene = assemble(&packing, &params).unwrap();
     let axis = scene.axis_xy_m;
-    let top_z = scene.top_z_m;
+    let surface_z = scene.surface_z_m;
     scene.state.probe = None;
     let mut solver = snowpen_dem::Solver::new(params.dem());
     solver.prepare(&mut scene.state).unwrap();
@@ -385,7 +385,7 @@ fn rg_displacement_field() {
         .collect();
     assert_eq!(probe.len(), control.len());
     let rp = s.probe_radius_m;
-    let tip_final_z = top_z - s.reached_depth_m;
+    let tip_final_z = surface_z - s.reached_depth_m;
     let mut table = vec![
         "| band [probe radii] | grains (above tip / all) | median \\|Δu\\| above tip [µm] | median radial Δ above tip [µm] | median vertical Δ above tip [µm] | median \\|Δu\\| all [µm] | median \\|u\\| control above tip / all [µm] | above tip: moving in control (\\|u\\| ≥ 1 µm) | median \\|Δu\\| above tip, at rest in control [µm] |".to_string(),
         "|---|---|---|---|---|---|---|---|---|".to_string(),

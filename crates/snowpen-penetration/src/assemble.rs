@@ -1,5 +1,7 @@
 //! Assembly of a DEM [`State`] from a [`Packing`]: clumps, σ·A/N bonds, walls and the probe.
 
+use crate::push::spheres_of;
+use crate::surface::surface_under_probe_z_m;
 use crate::{SceneError, ValidSceneParams};
 use snowpen_core::Packing;
 use snowpen_dem::{BondSpec, ClumpSpec, PeriodicCell, Probe, State, Wall};
@@ -20,6 +22,9 @@ pub struct Scene {
     pub axis_xy_m: [f64; 2],
     /// Height of the sample top (highest sphere top) [m].
     pub top_z_m: f64,
+    /// Height of the snow surface under the probe (the tip's height at its first touch of the
+    /// sample, [`crate::surface`]) [m]: depth 0 of the push.
+    pub surface_z_m: f64,
     /// Height of the sample bottom (lowest sphere bottom, the bottom wall) [m].
     pub bottom_z_m: f64,
     /// Lateral extents `[x_min, x_max, y_min, y_max]` of the spheres [m].
@@ -28,9 +33,9 @@ pub struct Scene {
     pub periodic: Option<PeriodicCell>,
     /// Probe base radius used [m].
     pub probe_radius_m: f64,
-    /// Gap between tip and top at the start of the push [m].
+    /// Gap between the tip and the surface under the probe at the start of the push [m].
     pub start_gap_m: f64,
-    /// Push depth below the top [m].
+    /// Push depth below the surface under the probe [m].
     pub target_depth_m: f64,
     /// Mean sphere radius [m].
     pub mean_sphere_radius_m: f64,
@@ -231,6 +236,14 @@ pub fn assemble(packing: &Packing, params: &ValidSceneParams) -> Result<Scene, S
         apex_radius,
     );
     probe.apex_angle_rad = apex;
+    let surface = surface_under_probe_z_m(&probe, &spheres_of(&state), periodic.as_ref())
+        .ok_or_else(|| {
+            bad(format!(
+                "no sphere lies within the probe's footprint (radius {probe_radius:e} m around x = {:e} m, y = {:e} m): the probe would never touch the sample",
+                axis[0], axis[1]
+            ))
+        })?;
+    probe.tip_position_m[2] = surface + gap;
     state.set_probe(probe)?;
     // The scene records the probe force itself every step (streamed to disk).
     state.probe_log_interval_steps = 0;
@@ -241,6 +254,7 @@ pub fn assemble(packing: &Packing, params: &ValidSceneParams) -> Result<Scene, S
         bond_pairs,
         axis_xy_m: axis,
         top_z_m: top,
+        surface_z_m: surface,
         bottom_z_m: bottom,
         lateral_extent_m: [lo[0], hi[0], lo[1], hi[1]],
         periodic,

@@ -11,7 +11,8 @@
 //! - [`checkpoint`]: resumable checkpoints; [`forcelog`]: the per-step force log;
 //! - [`cost`]: the cost estimate printed before a run and the refusal above the limit;
 //! - [`analysis`]: analysis and plots of a run (grain displacement vs radial distance, broken
-//!   bonds vs depth, force–depth, slice views).
+//!   bonds vs depth, force–depth, slice views);
+//! - [`surface`]: the snow surface under the probe, depth 0 of the push.
 //!
 //! # Scene rules
 //! - One rigid clump per packing clump (mass, centre of mass and principal inertia from the
@@ -27,14 +28,17 @@
 //!   `stack_copies` stacks copies of the sample along z (offset by the sphere extent height —
 //!   the packing does not carry the volume size; no bonds across copies).
 //! - Probe: cone (apex angle 60° by default) + cylindrical shaft of the same radius + rounded
-//!   apex, axis vertical through the lateral centre, tip `start_gap_m` above the highest sphere
-//!   top, moving down at `probe_speed_m_per_s` until the tip is `target_depth_m` below the top.
-//!   Optional settling under gravity first (probe at rest; it is then re-placed above the new
-//!   top); settling is checkpointed and resumes bit for bit like the push.
+//!   apex, axis vertical through the lateral centre, moving down at `probe_speed_m_per_s`.
+//!   Depth 0 is the snow surface under the probe: the tip height at which the descending probe
+//!   would first touch a sphere ([`surface`]), as an SMP measures depth from the snow surface at
+//!   the probe. The tip starts `start_gap_m` above it and stops `target_depth_m` below it. The
+//!   sample top (the highest sphere top anywhere) is reported beside it. Optional settling under
+//!   gravity first (probe at rest; the surface is then found again on the settled sample);
+//!   settling is checkpointed and resumes bit for bit like the push.
 //!
 //! # Outputs (in `out_dir`)
 //! `probe_force.bin` (every step, [`forcelog`]), `probe_force_binned.csv` (`distance_mm,force_N`,
-//! depth below the top, F_z binned to the SMP spacing), `broken_bonds.csv`,
+//! depth below the surface under the probe, F_z binned to the SMP spacing), `broken_bonds.csv`,
 //! `grain_displacement.csv`, plots `penetration_{force,broken_bonds,displacement,slice}.{png,svg}`,
 //! VTU snapshots + `penetration.pvd`, `penetration_summary.json`; `checkpoint/` while running.
 #![allow(clippy::too_many_arguments)]
@@ -47,17 +51,19 @@ pub mod forcelog;
 pub mod params;
 pub mod push;
 pub mod run;
+pub mod surface;
 #[cfg(test)]
 mod tests;
 
 pub use assemble::{assemble, Scene};
 pub use cost::CostEstimate;
 pub use params::{RunControl, SceneParams, ValidSceneParams};
-pub use push::{Pause, Push, PushObserver, PushProgress};
+pub use push::{Pause, Push, PushObserver, PushProgress, TimeStepLimit};
 pub use run::{run_penetration, PenetrationSummary};
 
 /// Version of the scene's outputs (part of the DEM stage's cache key; bump when outputs change).
-pub const SCENE_VERSION: u32 = 1;
+/// 2: depth 0 and the start of the push at the surface under the probe, not the sample top.
+pub const SCENE_VERSION: u32 = 2;
 
 /// Errors of the penetration scene.
 #[derive(Debug, thiserror::Error)]

@@ -50,11 +50,11 @@ pub struct SceneParams {
     pub probe_apex_radius_m: Option<f64>,
     /// Probe speed [m/s], downwards. Default 0.02 (SMP: 20 mm/s).
     pub probe_speed_m_per_s: f64,
-    /// Gap between the tip and the sample top at the start of the push [m]. `None` (default):
-    /// 0.05 × mean sphere radius.
+    /// Gap between the tip and the snow surface under the probe at the start of the push [m].
+    /// `None` (default): 0.05 × mean sphere radius.
     pub start_gap_m: Option<f64>,
-    /// Push depth below the sample top (highest sphere top) [m]. `None` (default): half the
-    /// (stacked) sample height.
+    /// Push depth below the snow surface under the probe ([`crate::surface`]) [m]. `None`
+    /// (default): half the (stacked) sample height.
     pub target_depth_m: Option<f64>,
     /// Fixed side walls at the lateral sphere extents. Default true (reference study). Ignored
     /// (no side walls) when `lateral_periodic` is true.

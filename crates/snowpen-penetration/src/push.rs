@@ -2,8 +2,9 @@
 //!
 //! [`Push`] owns the DEM state of an assembled [`Scene`] and runs its two phases:
 //! 1. settling under gravity for `settle_time_s` with the probe at rest (skipped when 0); the
-//!    probe is then re-placed `start_gap_m` above the settled top;
-//! 2. the push at `probe_speed_m_per_s` until the tip is `target_depth_m` below the top.
+//!    probe is then re-placed `start_gap_m` above the surface under it on the settled sample;
+//! 2. the push at `probe_speed_m_per_s` until the tip is `target_depth_m` below that surface
+//!    ([`crate::surface`]).
 //!
 //! What is done with the run is up to a [`PushObserver`]: the force log, snapshots, checkpoints
 //! and progress bars of [`crate::run_penetration`] are observers, and so is the in-memory force
@@ -13,6 +14,7 @@
 use crate::assemble::Scene;
 use crate::cost::{CostEstimate, CALIBRATION_MIN_S, CALIBRATION_MIN_STEPS};
 use crate::forcelog::ForceRecord;
+use crate::surface::surface_under_probe_z_m;
 use crate::{SceneError, ValidSceneParams};
 use serde::{Deserialize, Serialize};
 use snowpen_dem::{Solver, State};
@@ -33,16 +35,69 @@ pub struct PushProgress {
     pub initial_clump_m: Vec<[f64; 3]>,
     /// Sphere centres [m] and radii [m] at the start of the push.
     pub initial_spheres: Vec<([f64; 3], f64)>,
-    /// Sample top (highest sphere top) the depths are measured from [m].
-    pub top_z_m: f64,
+    /// Snow surface under the probe, depth 0 of the push [m] (found again after settling).
+    pub surface_z_m: f64,
+    /// Sample top (highest sphere top anywhere) [m] (found again after settling).
+    pub sample_top_z_m: f64,
     /// Simulated time at the start of the push [s].
     pub push_start_time_s: f64,
     /// Critical time step estimate at the start [s].
     pub critical_time_step_s: f64,
+    /// The body that sets the critical step (None: no stiffness anywhere).
+    #[serde(default)]
+    pub time_step_limit: Option<TimeStepLimit>,
     /// Tip depth of the first non-zero probe force [m] (None: not yet touched).
     pub first_contact_depth_m: Option<f64>,
     /// Wall-clock time of the DEM steps over all resumed parts [s].
     pub wall_time_s: f64,
+}
+
+/// The clump that sets the critical time step, described so that a user sees what sets the
+/// cost of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TimeStepLimit {
+    /// Packing clump id.
+    pub clump_id: u32,
+    /// Stack copy of the clump.
+    pub copy: u32,
+    /// Clump mass [kg].
+    pub mass_kg: f64,
+    /// Radius of an ice sphere (917 kg/m³) of the clump's mass [m].
+    pub ice_equivalent_radius_m: f64,
+    /// Member spheres.
+    pub spheres: usize,
+    /// Smallest and largest member sphere radius [m].
+    pub sphere_radius_range_m: [f64; 2],
+    /// Which stiffness sets the step: "translation" (contact stiffness over the mass) or
+    /// "rotation" (rotational stiffness over the least principal moment).
+    pub mode: String,
+}
+
+impl TimeStepLimit {
+    fn of(scene: &Scene, state: &State, est: &snowpen_dem::TimeStepEstimate) -> Option<Self> {
+        let c = est.limiting_clump? as usize;
+        let cl = &state.clumps;
+        let (a, b) = (cl.first_sphere[c] as usize, cl.first_sphere[c + 1] as usize);
+        let radii = &state.spheres.radius_m[a..b];
+        let mass = cl.mass_kg[c];
+        Some(Self {
+            clump_id: scene.clump_ids[c],
+            copy: scene.clump_copy[c],
+            mass_kg: mass,
+            ice_equivalent_radius_m: (3.0 * mass / (4.0 * std::f64::consts::PI * 917.0)).cbrt(),
+            spheres: b - a,
+            sphere_radius_range_m: [
+                radii.iter().copied().fold(f64::INFINITY, f64::min),
+                radii.iter().copied().fold(0.0, f64::max),
+            ],
+            mode: if est.limited_by_rotation {
+                "rotation"
+            } else {
+                "translation"
+            }
+            .into(),
+        })
+    }
 }
 
 fn settle_done_default() -> bool {
@@ -180,9 +235,11 @@ impl Push {
             push_steps: 0,
             initial_clump_m: Vec::new(),
             initial_spheres: Vec::new(),
-            top_z_m: scene.top_z_m,
+            surface_z_m: scene.surface_z_m,
+            sample_top_z_m: scene.top_z_m,
             push_start_time_s: state.time_s,
             critical_time_step_s: est.critical_s,
+            time_step_limit: TimeStepLimit::of(&scene, &state, &est),
             first_contact_depth_m: None,
             wall_time_s: 0.0,
         };
@@ -227,9 +284,9 @@ impl Push {
             .unwrap_or(f64::NAN)
     }
 
-    /// Tip depth below the sample top [m] (negative above it).
+    /// Tip depth below the surface under the probe [m] (negative above it).
     pub fn depth_m(&self) -> f64 {
-        self.progress.top_z_m - self.tip_z_m()
+        self.progress.surface_z_m - self.tip_z_m()
     }
 
     /// DEM steps of the run done so far (settling and push, over all resumed parts).
@@ -329,7 +386,8 @@ impl Push {
         }
         if completed {
             obs.push_started(self)?;
-            self.scene.top_z_m = self.progress.top_z_m;
+            self.scene.top_z_m = self.progress.sample_top_z_m;
+            self.scene.surface_z_m = self.progress.surface_z_m;
             let total = self.push_step_count();
             obs.begin("penetration", total, self.progress.push_steps.min(total));
             loop {
@@ -372,16 +430,22 @@ impl Push {
         Ok(completed)
     }
 
-    /// End of settling: the probe goes `start_gap_m` above the settled top, moving down.
+    /// End of settling: the probe goes `start_gap_m` above the surface under it on the settled
+    /// sample, moving down.
     fn place_probe_on_settled_top(&mut self) {
-        let top = spheres_of(&self.state)
+        let spheres = spheres_of(&self.state);
+        self.progress.sample_top_z_m = spheres
             .iter()
             .map(|(c, r)| c[2] + r)
             .fold(f64::NEG_INFINITY, f64::max);
-        self.progress.top_z_m = top;
         if let Some(pr) = self.state.probe.as_mut() {
+            // Settling cannot empty the footprint of a probe that was over the sample: fall
+            // back to the sample top only if it did (spheres that left through the sides).
+            self.progress.surface_z_m =
+                surface_under_probe_z_m(pr, &spheres, self.state.periodic.as_ref())
+                    .unwrap_or(self.progress.sample_top_z_m);
             pr.velocity_m_s = [0.0, 0.0, -self.probe_speed_m_per_s].into();
-            pr.tip_position_m[2] = top + self.scene.start_gap_m;
+            pr.tip_position_m[2] = self.progress.surface_z_m + self.scene.start_gap_m;
         }
         self.state.verlet.dirty = true;
         self.progress.settle_done = true;

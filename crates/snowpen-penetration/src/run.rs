@@ -6,7 +6,7 @@ use crate::assemble::{assemble, Scene};
 use crate::checkpoint::{load_checkpoint, run_key, Checkpointer};
 use crate::cost::{human_duration, CostEstimate};
 use crate::forcelog::{read_force_log, ForceLogWriter, ForceRecord};
-use crate::push::{clump_positions, spheres_of, Pause, Push, PushObserver};
+use crate::push::{clump_positions, spheres_of, Pause, Push, PushObserver, TimeStepLimit};
 use crate::{io, SceneError, ValidSceneParams};
 use serde::{Deserialize, Serialize};
 use snowpen_core::{Packing, Progress};
@@ -23,7 +23,8 @@ use std::time::Instant;
 pub mod files {
     /// Per-step force log (binary, see [`crate::forcelog`]).
     pub const FORCE_LOG: &str = "probe_force.bin";
-    /// Force binned to the SMP spacing: `distance_mm,force_N` (depth below the sample top, F_z).
+    /// Force binned to the SMP spacing: `distance_mm,force_N` (depth below the surface under the
+    /// probe, F_z).
     pub const FORCE_BINNED: &str = "probe_force_binned.csv";
     /// Broken-bond log.
     pub const BROKEN_BONDS: &str = "broken_bonds.csv";
@@ -52,6 +53,8 @@ pub struct PenetrationSummary {
     pub time_step_s: f64,
     /// Critical time step estimate at the start [s].
     pub critical_time_step_s: f64,
+    /// The clump that sets the critical step.
+    pub time_step_limit: Option<TimeStepLimit>,
     /// Simulated time at the end [s].
     pub simulated_time_s: f64,
     /// Wall-clock time of the DEM steps (over all resumed parts) [s].
@@ -66,7 +69,12 @@ pub struct PenetrationSummary {
     pub broken_bonds: usize,
     /// Probe base radius [m].
     pub probe_radius_m: f64,
-    /// Target depth below the sample top [m].
+    /// Height of the snow surface under the probe, depth 0 of the curve [m] (frame of the
+    /// packing).
+    pub surface_z_m: f64,
+    /// Height of the sample top (the highest sphere top anywhere) [m].
+    pub sample_top_z_m: f64,
+    /// Target depth below the surface under the probe [m].
     pub target_depth_m: f64,
     /// Tip depth reached [m].
     pub reached_depth_m: f64,
@@ -129,6 +137,7 @@ fn summary_so_far(
         push_steps: prog.push_steps,
         time_step_s: state.time_step_s,
         critical_time_step_s: prog.critical_time_step_s,
+        time_step_limit: prog.time_step_limit.clone(),
         simulated_time_s: state.time_s,
         wall_time_s: prog.wall_time_s,
         spheres: state.spheres.len(),
@@ -136,6 +145,8 @@ fn summary_so_far(
         bonds: scene.bond_pairs.len(),
         broken_bonds: state.bond_breaks.len(),
         probe_radius_m: scene.probe_radius_m,
+        surface_z_m: prog.surface_z_m,
+        sample_top_z_m: prog.sample_top_z_m,
         target_depth_m: scene.target_depth_m,
         reached_depth_m,
         first_contact_depth_m: prog.first_contact_depth_m,

@@ -215,7 +215,9 @@ fn assembly_follows_the_packing() {
     assert_eq!(s.state.walls.len(), 5);
     assert_eq!(s.axis_xy_m, [3.0 * r, 3.0 * r]);
     let probe = s.state.probe.unwrap();
-    assert_eq!(probe.tip_position_m[2], s.top_z_m + 5e-6);
+    // A sphere lies straight under the axis: the surface under the probe is the top.
+    assert!((s.surface_z_m - s.top_z_m).abs() < 1e-15);
+    assert_eq!(probe.tip_position_m[2], s.surface_z_m + 5e-6);
     // Bad inputs are refused with a reason.
     let mut bad = p.clone();
     bad.spheres[3].clump = 999;
@@ -835,4 +837,98 @@ fn checkpoint_interval_steps_checkpoints_at_multiples_of_the_interval() {
     );
     assert!(!push.run(&mut c).unwrap());
     assert_eq!(c.1, [10, 20, 30, 35]);
+}
+
+/// A lattice with one extra grain on a corner, outside the probe's footprint: the sample top is
+/// that grain's top, the snow under the probe lies 2R lower.
+fn lattice_with_a_corner_tower(r: f64) -> Packing {
+    let mut p = lattice(r, 3);
+    let m = 4.0 / 3.0 * std::f64::consts::PI * r * r * r * 917.0;
+    let c = [r, r, 7.0 * r];
+    p.spheres.push(Sphere {
+        center_m: c,
+        radius_m: r,
+        clump: 100,
+    });
+    p.clumps.push(Clump {
+        id: 100,
+        mass_kg: m,
+        center_of_mass_m: c,
+        principal_moments_kg_m2: [0.4 * m * r * r; 3],
+        principal_axes: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+    });
+    p
+}
+
+#[test]
+fn the_push_starts_at_the_snow_under_the_probe_not_at_the_sample_top() {
+    let r = 1e-4;
+    let packing = lattice_with_a_corner_tower(r);
+    let params = small_params().check().unwrap();
+    let scene = assemble(&packing, &params).unwrap();
+    // The tower (corner, 2√2 R from the axis) is outside the footprint (1.2 R + R).
+    assert!((scene.top_z_m - 8.0 * r).abs() < 1e-15);
+    // Under the axis: the middle top sphere, touched first by the (nearly sharp) apex at its
+    // top; its neighbours 2R away would meet the cone face only with the tip at
+    // 5R − (2R·cos30° − R)/sin30° ≈ 3.5R.
+    assert!(
+        (scene.surface_z_m - 6.0 * r).abs() < 1e-15,
+        "{}",
+        scene.surface_z_m
+    );
+    let tip = scene.state.probe.as_ref().unwrap().tip_position_m[2];
+    assert_eq!(tip, scene.surface_z_m + 5e-6);
+
+    let dir = tempfile::tempdir().unwrap();
+    let summary = run_penetration(&packing, &params, dir.path(), &NoProgress).unwrap();
+    assert_eq!(summary.sample_top_z_m, scene.top_z_m);
+    assert_eq!(summary.surface_z_m, scene.surface_z_m);
+    // The first force comes within one step's travel of depth 0, not 2R (the old rule's start
+    // above the tower) later.
+    let step_travel = 0.5 * summary.time_step_s;
+    let first = summary
+        .first_contact_depth_m
+        .expect("the probe touched the sample");
+    assert!(
+        (0.0..=step_travel + 1e-15).contains(&first),
+        "first contact at {first} m, one step moves the tip {step_travel} m"
+    );
+    // The push ends at the target depth below the surface, so the curve's distance 0 is the
+    // snow surface at the probe.
+    assert!(
+        summary.reached_depth_m >= 1.0e-4 && summary.reached_depth_m < 1.0e-4 + step_travel + 1e-15
+    );
+    // The time step's limit names a clump of the packing with its mass.
+    let limit = summary.time_step_limit.expect("a limiting clump");
+    assert!(packing
+        .clumps
+        .iter()
+        .any(|c| c.id == limit.clump_id && c.mass_kg == limit.mass_kg));
+    assert!((limit.ice_equivalent_radius_m - r).abs() < 1e-12 * r);
+    assert_eq!(limit.sphere_radius_range_m, [r, r]);
+}
+
+#[test]
+fn a_probe_beside_the_sample_is_refused_with_the_footprint() {
+    let r = 1e-4;
+    let mut packing = lattice(r, 1);
+    // Two grains far apart: the axis (the lateral centre) falls between them.
+    packing.spheres[0].center_m = [r, r, r];
+    let mut far = packing.spheres[0].clone();
+    far.center_m = [41.0 * r, r, r];
+    far.clump = 2;
+    packing.spheres.push(far);
+    let mut c = packing.clumps[0].clone();
+    c.id = 2;
+    c.center_of_mass_m = [41.0 * r, r, r];
+    packing.clumps.push(c);
+    packing.bonds.clear();
+    let params = SceneParams {
+        probe_radius_m: Some(2.0 * r),
+        ..small_params()
+    }
+    .check()
+    .unwrap();
+    let e = assemble(&packing, &params).unwrap_err().to_string();
+    assert!(e.contains("footprint") && e.contains("never touch"), "{e}");
 }
