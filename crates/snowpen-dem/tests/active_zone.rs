@@ -73,9 +73,11 @@ fn run(mut st: State, p: &DemParams, steps: u64) -> State {
     st
 }
 
-/// Digest of the 12×12×6 bed, 400 steps, default parameters, recorded with the code before the
-/// active zone existed (commit 4067097).
-const BASELINE_DIGEST: u64 = 0xa13d_cd54_746d_996d;
+/// Digest of the 12×12×6 bed, 400 steps, default parameters. First recorded with the code
+/// before the active zone existed (commit 4067097: 0xa13d_cd54_746d_996d, the same through
+/// session 5); re-recorded in session 6, when the critical time step's rotational bound moved to
+/// the clumps' principal axes and the default time step of this bed of 4-sphere clumps changed.
+const BASELINE_DIGEST: u64 = 0xa79f_67e4_356d_70c3;
 
 #[test]
 fn option_off_matches_pre_change_baseline() {

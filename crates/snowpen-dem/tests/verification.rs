@@ -728,3 +728,238 @@ fn energy_conserved_with_bond_moments() {
     assert!(m > 0.0);
     assert!(max_dev < 2e-2 && drift < 1e-3, "{max_dev} {drift}");
 }
+
+/// First touch of a sharp cone from its three features (apex point, cone face, base rim), each
+/// solved in closed form in the meridian plane; the first touch is the highest of them.
+fn first_touch_analytic(probe: &snowpen_dem::Probe, d: f64, zc: f64, r: f64) -> Option<f64> {
+    let a = 0.5 * probe.apex_angle_rad;
+    let (s, c) = a.sin_cos();
+    let (rb, hb) = (probe.base_radius_m, probe.cone_height_m());
+    let mut best: Option<f64> = None;
+    let mut take = |t: f64| best = Some(best.map_or(t, |b: f64| b.max(t)));
+    if d <= r {
+        take(zc + (r * r - d * d).sqrt());
+    }
+    if (d - rb).abs() <= r {
+        take(zc - hb + (r * r - (d - rb) * (d - rb)).sqrt());
+    }
+    // Face: signed distance d·cos a − zr·sin a = r with zr = zc − T, foot on the segment.
+    let zr = (d * c - r) / s;
+    let foot = d * s + zr * c;
+    if foot >= 0.0 && foot <= hb / c {
+        take(zc - zr);
+    }
+    best
+}
+
+#[test]
+fn probe_first_touch_matches_closed_form_for_a_sharp_cone() {
+    // A 1 mm cone (60°, sharp) and spheres all around its footprint, seeded.
+    let probe = snowpen_dem::Probe::smp_like([0.2e-3, -0.1e-3, 5e-3], [0.0; 3], 1e-3, 2e-3, 0.0);
+    let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+    let mut uniform = || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let (mut apex, mut face, mut rim, mut missed) = (0, 0, 0, 0);
+    for _ in 0..4000 {
+        let r = 20e-6 + 300e-6 * uniform();
+        let d = (1e-3 + r) * 1.05 * uniform();
+        let phi = 2.0 * PI * uniform();
+        let zc = 1e-3 * uniform();
+        let centre = V3::new(0.2e-3 + d * phi.cos(), -0.1e-3 + d * phi.sin(), zc);
+        let got = probe.first_touch_tip_z_m(&centre, r);
+        let want = first_touch_analytic(&probe, d, zc, r);
+        match (got, want) {
+            (Some(g), Some(w)) => {
+                assert!(
+                    (g - w).abs() <= 1e-12 * r.max(1e-3),
+                    "d {d} r {r}: {g} vs {w}"
+                );
+                if d <= r && (w - zc - (r * r - d * d).sqrt()).abs() < 1e-15 {
+                    apex += 1;
+                } else if (d - 1e-3).abs() <= r && w > zc - probe.cone_height_m() + 1e-15 {
+                    rim += 1;
+                } else {
+                    face += 1;
+                }
+            }
+            (None, None) => missed += 1,
+            other => panic!("d {d} r {r}: bisection and closed form disagree: {other:?}"),
+        }
+    }
+    // Every feature and the outside of the footprint were exercised.
+    assert!(
+        apex > 20 && face > 1000 && rim > 20 && missed > 20,
+        "{apex} {face} {rim} {missed}"
+    );
+}
+
+#[test]
+fn probe_first_touch_with_a_rounded_apex_touches_and_not_before() {
+    let probe = snowpen_dem::Probe::smp_like([0.0, 0.0, 3e-3], [0.0; 3], 1e-3, 2e-3, 50e-6);
+    let r = 100e-6;
+    // Straight below the axis: the lowest point of the rounding touches the sphere's top.
+    let t = probe
+        .first_touch_tip_z_m(&V3::new(0.0, 0.0, 1e-3), r)
+        .unwrap();
+    assert!((t - (1e-3 + r)).abs() < 1e-18, "{t}");
+    // Off axis: at the returned height the distance is r; a hair higher it is more.
+    for d in [20e-6, 60e-6, 300e-6, 999e-6, 1.05e-3] {
+        let centre = V3::new(d, 0.0, 1e-3);
+        let t = probe.first_touch_tip_z_m(&centre, r).unwrap();
+        let at = |tip_z: f64| {
+            let mut p = probe.clone();
+            p.tip_position_m.z = tip_z;
+            p.surface_point(&centre).signed_distance_m
+        };
+        assert!(
+            (at(t) - r).abs() < 1e-15,
+            "d {d}: distance {} at the touch",
+            at(t)
+        );
+        assert!(at(t + 1e-9) > r, "d {d}: touching above the first touch");
+    }
+    assert_eq!(
+        probe.first_touch_tip_z_m(&V3::new(1.2e-3, 0.0, 0.0), r),
+        None
+    );
+}
+
+/// A rod clump of five overlapping spheres (axis rotated 30° about z, so its principal axes
+/// are not the world axes), each sphere bonded to a fixed sphere straight below it.
+fn bonded_rod(time_step_s: Option<f64>, allow: bool) -> (State, Solver) {
+    let n = 5;
+    let spacing = 1.5 * R;
+    let m1 = mass();
+    let m = n as f64 * m1;
+    let offsets: Vec<f64> = (0..n).map(|i| (i as f64 - 2.0) * spacing).collect();
+    let i_long = 0.4 * m * R * R;
+    let i_trans: f64 = offsets.iter().map(|s| m1 * (0.4 * R * R + s * s)).sum();
+    let (sn, cs) = (PI / 6.0).sin_cos();
+    let axis = [cs, sn, 0.0];
+    let com = [0.0, 0.0, 5.0 * R];
+    let centre = |s: f64, dz: f64| [com[0] + s * axis[0], com[1] + s * axis[1], com[2] + dz];
+    let mut st = State::new();
+    let rod: Vec<([f64; 3], f64)> = offsets.iter().map(|&s| (centre(s, 0.0), R)).collect();
+    st.add_clump(
+        &ClumpSpec::new(m, com, [i_long, i_trans, i_trans], rod)
+            .with_principal_axes([axis, [-sn, cs, 0.0], [0.0, 0.0, 1.0]])
+            .with_velocity([1e-3, -2e-3, 3e-3], [0.5, -0.3, 0.8]),
+    )
+    .unwrap();
+    let base: Vec<([f64; 3], f64)> = offsets.iter().map(|&s| (centre(s, -2.0 * R), R)).collect();
+    st.add_clump(
+        &ClumpSpec::new(m, [0.0, 0.0, 3.0 * R], [i_long, i_trans, i_trans], base).kinematic(),
+    )
+    .unwrap();
+    let bonds: Vec<BondSpec> = (0..n as u32)
+        .map(|i| BondSpec {
+            sphere_a: i,
+            sphere_b: i + n as u32,
+            normal_strength_n: 1e9,
+            shear_strength_n: 1e9,
+        })
+        .collect();
+    st.add_bonds(&bonds).unwrap();
+    let p = DemParams {
+        time_step_s,
+        allow_unstable_time_step: allow,
+        ..params(0.0)
+    }
+    .check()
+    .unwrap();
+    let mut s = Solver::new(&p);
+    s.prepare(&mut st).unwrap();
+    (st, s)
+}
+
+/// Exact leap-frog limit 2/ω_max of the rod: ω² the eigenvalues of M⁻¹K for the six rigid-body
+/// coordinates (u, θ), K = Σ Jᵀ K_c J over the five bonds (normal kn, shear ks at the touching
+/// point, J = [I, −[p]×]), M = diag(m, m, m, I_world).
+fn bonded_rod_exact_limit(st: &State) -> f64 {
+    use nalgebra::{Matrix3, Matrix6, SMatrix};
+    let kn = E * R;
+    let ks = DemParams::default().stiffness_ratio * kn;
+    let com = st.clumps.position_m[0];
+    let z = V3::new(0.0, 0.0, 1.0);
+    let kc = kn * z * z.transpose() + ks * (Matrix3::identity() - z * z.transpose());
+    let mut k = Matrix6::<f64>::zeros();
+    for i in 0..5 {
+        let p = st.spheres.position_m[i] - R * z - com;
+        let mut j = SMatrix::<f64, 3, 6>::zeros();
+        j.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&Matrix3::identity());
+        j.fixed_view_mut::<3, 3>(0, 3)
+            .copy_from(&(-p.cross_matrix()));
+        k += j.transpose() * kc * j;
+    }
+    let q = st.clumps.orientation[0].to_rotation_matrix().into_inner();
+    let i_world = q * Matrix3::from_diagonal(&st.clumps.principal_inertia_kg_m2[0]) * q.transpose();
+    let mut mm = Matrix6::<f64>::zeros();
+    mm.fixed_view_mut::<3, 3>(0, 0)
+        .copy_from(&(st.clumps.mass_kg[0] * Matrix3::identity()));
+    mm.fixed_view_mut::<3, 3>(3, 3).copy_from(&i_world);
+    let l = mm.cholesky().unwrap().l();
+    let li = l.try_inverse().unwrap();
+    let a = li * k * li.transpose();
+    let w2 = a.symmetric_eigenvalues().max();
+    2.0 / w2.sqrt()
+}
+
+#[test]
+fn case4b_time_step_of_a_rotated_rod_clump_against_its_exact_limit() {
+    let (st, s) = bonded_rod(None, false);
+    let est = s.critical_time_step(&st);
+    let exact = bonded_rod_exact_limit(&st);
+    eprintln!(
+        "rod: estimate {:e} s ({}), exact limit {exact:e} s, ratio {:.3}",
+        est.critical_s,
+        if est.limited_by_rotation {
+            "rotation"
+        } else {
+            "translation"
+        },
+        est.critical_s / exact
+    );
+    // Below the true limit, and not needlessly far below it.
+    assert!(est.critical_s < exact, "{} vs {exact}", est.critical_s);
+    assert!(
+        est.critical_s > 0.5 * exact,
+        "{} vs {exact}",
+        est.critical_s
+    );
+
+    // The exact limit is the real one: 0.95 × it stays bounded, 1.05 × it blows up.
+    let amplitude = |dt: f64, steps: usize| -> Result<(f64, f64), DemError> {
+        let (mut st, mut s) = bonded_rod(Some(dt), true);
+        let (mut first, mut last) = (0.0f64, 0.0f64);
+        for k in 0..steps {
+            s.step(&mut st)?;
+            let w = st.clumps.angular_velocity_rad_s[0].norm();
+            if k < steps / 2 {
+                first = first.max(w);
+            } else {
+                last = last.max(w);
+            }
+        }
+        Ok((first, last))
+    };
+    let (first, last) = amplitude(0.95 * exact, 20_000).unwrap();
+    assert!(
+        last <= 1.05 * first && first > 0.0,
+        "0.95 ×: {first} → {last}"
+    );
+    let (first, last) = amplitude(est.critical_s, 20_000).unwrap();
+    assert!(
+        last <= 1.05 * first && first > 0.0,
+        "estimate: {first} → {last}"
+    );
+    match amplitude(1.05 * exact, 20_000) {
+        Err(DemError::BlowUp { .. }) => {}
+        Ok((first, last)) => assert!(last > 100.0 * first, "1.05 ×: {first} → {last}"),
+        Err(e) => panic!("unexpected error {e}"),
+    }
+}

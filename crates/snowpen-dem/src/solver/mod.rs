@@ -71,6 +71,10 @@ pub struct TimeStepEstimate {
     pub p_wave_s: f64,
     /// Clump that limits the step (None if no stiffness anywhere).
     pub limiting_clump: Option<u32>,
+    /// True if the limiting clump's rotational stiffness over its least principal moment sets
+    /// the step, false if its translational stiffness over its mass does.
+    #[serde(default)]
+    pub limited_by_rotation: bool,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -365,8 +369,13 @@ impl<L: ContactLaw> Solver<L> {
     fn timestep_diagnosis(&self, state: &State, est: &TimeStepEstimate) -> String {
         let who = match est.limiting_clump {
             Some(c) => format!(
-                "clump {c} (mass {:e} kg) with its contact stiffness limits the step",
-                state.clumps.mass_kg[c as usize]
+                "clump {c} (mass {:e} kg) with its {} contact stiffness limits the step",
+                state.clumps.mass_kg[c as usize],
+                if est.limited_by_rotation {
+                    "rotational"
+                } else {
+                    "translational"
+                }
             ),
             None => "no contact stiffness; the P-wave step is used".into(),
         };

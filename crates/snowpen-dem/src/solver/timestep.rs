@@ -15,11 +15,16 @@ impl<L: ContactLaw> Solver<L> {
         let mut kt = vec![V3::zeros(); nc];
         let mut kr = vec![V3::zeros(); nc];
         let mut kr_extra = vec![V3::zeros(); nc];
+        // Translation: the diagonal of the stiffness in world axes (the mass is isotropic).
+        // Rotation: the diagonal in the clump's principal axes, each divided by the moment about
+        // that axis (the rotation is integrated in those axes).
+        let to_body = |c: usize, v: &V3| cl.orientation[c].inverse_transform_vector(v);
         let mut add = |s: usize, n: &V3, kn: f64, ks: f64, contact: &V3| {
             let c = sp.clump[s] as usize;
             kt[c] += V3::repeat(ks) + (kn - ks) * n.component_mul(n);
-            let r = contact - cl.position_m[c];
-            let nxr = n.cross(&r);
+            let r = to_body(c, &(contact - cl.position_m[c]));
+            let nb = to_body(c, n);
+            let nxr = nb.cross(&r);
             let r2 = r.norm_squared();
             kr[c] +=
                 ks * (V3::repeat(r2) - r.component_mul(&r)) + (kn - ks) * nxr.component_mul(&nxr);
@@ -44,7 +49,8 @@ impl<L: ContactLaw> Solver<L> {
             if p.moment_law && state.contacts.state[k].flags & FLAG_BONDED != 0 {
                 let kr = p.rolling_stiffness_factor * ri * rj * ks;
                 let ktw = p.twisting_stiffness_factor * ri * rj * ks;
-                let km = V3::repeat(kr) + (ktw - kr) * n.component_mul(&n);
+                let nb = to_body(sp.clump[i] as usize, &n);
+                let km = V3::repeat(kr) + (ktw - kr) * nb.component_mul(&nb);
                 kr_extra[sp.clump[i] as usize] += km;
                 kr_extra[sp.clump[j] as usize] += km;
             }
@@ -71,13 +77,18 @@ impl<L: ContactLaw> Solver<L> {
         }
         if state.probe.is_some() {
             // Any sphere may meet the probe later: a virtual contact of kn = E·R in the
-            // worst direction, acting at the far side of the sphere.
+            // worst direction. About principal axis a its lever arm is at most the distance
+            // of the sphere's centre from that axis plus the radius.
             for s in 0..sp.len() {
                 let c = sp.clump[s] as usize;
-                let kn = e * sp.radius_m[s];
-                let arm = (sp.position_m[s] - cl.position_m[c]).norm() + sp.radius_m[s];
+                let radius = sp.radius_m[s];
+                let kn = e * radius;
+                let r = to_body(c, &(sp.position_m[s] - cl.position_m[c]));
+                let r2 = r.component_mul(&r);
+                let arm = |a: usize, b: usize| (r2[a] + r2[b]).sqrt() + radius;
+                let arms = V3::new(arm(1, 2), arm(0, 2), arm(0, 1));
                 kt[c] += V3::repeat(kn);
-                kr[c] += V3::repeat(kn * arm * arm);
+                kr[c] += kn * arms.component_mul(&arms);
             }
         }
         for (a, b) in kr.iter_mut().zip(&kr_extra) {
@@ -85,23 +96,31 @@ impl<L: ContactLaw> Solver<L> {
         }
         let mut best = f64::INFINITY;
         let mut who = None;
+        let mut by_rotation = false;
         for c in 0..nc {
             if cl.kinematic[c] {
                 continue;
             }
             let ktm = kt[c].max();
-            let krm = kr[c].max();
             let mut ratio = f64::INFINITY;
+            let mut rotation = false;
             if ktm > 0.0 {
                 ratio = ratio.min(cl.mass_kg[c] / ktm);
             }
-            if krm > 0.0 {
-                ratio = ratio.min(cl.principal_inertia_kg_m2[c].min() / krm);
+            for a in 0..3 {
+                if kr[c][a] > 0.0 {
+                    let r = cl.principal_inertia_kg_m2[c][a] / kr[c][a];
+                    if r < ratio {
+                        ratio = r;
+                        rotation = true;
+                    }
+                }
             }
             let dt = std::f64::consts::SQRT_2 * ratio.sqrt();
             if dt < best {
                 best = dt;
                 who = Some(c as u32);
+                by_rotation = rotation;
             }
         }
         let mut pw = f64::INFINITY;
@@ -124,6 +143,7 @@ impl<L: ContactLaw> Solver<L> {
             critical_s: best,
             p_wave_s: pw,
             limiting_clump: who,
+            limited_by_rotation: by_rotation,
         }
     }
 }
