@@ -2,6 +2,8 @@
 //! sphere pairs (the `packing` stage, science.md §3).
 //!
 //! # Method (per grain, in parallel; output in grain-id order)
+//! 0. **Fragments.** Grains smaller than a ball of radius R_min (by default) are merged into
+//!    the grain they are bonded to, or dropped when unbonded ([`fragments`]).
 //! 1. **Distance map.** The grain is cut out of the label grid on its bounding box with a
 //!    one-voxel margin; d(p) = exact Euclidean distance from voxel centre p to the nearest voxel
 //!    centre *not in the grain* (pore, other grain or outside the volume). The ball B(p, d(p))
@@ -45,6 +47,7 @@
 
 pub mod bonds;
 mod error;
+pub mod fragments;
 pub mod geom;
 pub mod index;
 pub mod io;
@@ -64,4 +67,5 @@ pub use params::{ConnectMode, DeletionRule, PackingParams, ValidPackingParams};
 pub use stage::{run, GrainReport, PackingInput, PackingOutput, PackingReport};
 
 /// Version of the packing stage's output; bump when outputs change (cache keys include it).
-pub const STAGE_VERSION: u32 = 1;
+/// 2: fragments below the resolution merged into their bonded neighbour ([`fragments`]).
+pub const STAGE_VERSION: u32 = 2;

@@ -67,6 +67,11 @@ pub struct PackingParams {
     /// the largest smaller radius (ignoring D and R_min), so that every bond of the grains stage
     /// keeps at least one sphere pair when the medial spheres allow it. Default **true**.
     pub keep_bonds: bool,
+    /// Fragment threshold [voxels]: grains with fewer voxels are merged into the grain they are
+    /// bonded to, or dropped when unbonded ([`crate::fragments`]), so that crumbs the packing
+    /// cannot resolve do not set the DEM's time step. `None` (default): the volume of a ball of
+    /// radius R_min, 4/3·π·R_min³; 0 turns the rule off.
+    pub min_grain_volume_vox: Option<f64>,
     /// Thinning rule for D. Default [`DeletionRule::Coverage`].
     pub rule: DeletionRule,
     /// Connectivity enforcement. Default [`ConnectMode::Bridge`].
@@ -88,6 +93,7 @@ impl Default for PackingParams {
             radius_shrink_vox: 0.0,
             medial_margin_vox: 0.5,
             keep_bonds: true,
+            min_grain_volume_vox: None,
             rule: DeletionRule::Coverage,
             connect: ConnectMode::Bridge,
             compute_metrics: true,
@@ -134,6 +140,15 @@ impl PackingParams {
                 self.radius_shrink_vox,
                 "a number in [0, 1) voxels (larger values delete one-voxel-thick parts)",
             ));
+        }
+        if let Some(v) = self.min_grain_volume_vox {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(
+                    "min_grain_volume_vox",
+                    v,
+                    "a finite number ≥ 0 (voxels; 0 = keep every grain)",
+                ));
+            }
         }
         if !(1..=4).contains(&self.metrics_supersampling) {
             return Err(bad(

@@ -1,6 +1,7 @@
 //! The `packing` stage: grain labels + grain table + bond table → [`Packing`] + [`PackingReport`].
 
 use crate::bonds::{bond_pairs, interface_voxels};
+use crate::fragments::{defragment, FragmentReport};
 use crate::index::PointIndex;
 use crate::medial::{label_boxes, Ball, GrainPatch};
 use crate::metrics::{shape_counts, ShapeCounts};
@@ -11,6 +12,7 @@ use crate::PackingError;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use snowpen_core::{Bond, GrainProps, Packing, PackingBond, Progress, Sphere, Volume};
+use std::borrow::Cow;
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::Instant;
 
@@ -99,7 +101,11 @@ pub struct PackingReport {
     pub symmetric_difference_error: Option<f64>,
     /// Area-weighted surface error Σ|S_U − S_G| / Σ S_G.
     pub surface_error: Option<f64>,
-    /// Bonds of the grains stage.
+    /// Fragments merged into their bonded neighbour or dropped before the packing
+    /// ([`crate::fragments`]); the grain and bond counts below are after this rule.
+    #[serde(default)]
+    pub fragments: FragmentReport,
+    /// Bonds of the grains stage (after fragments were merged).
     pub bond_count: usize,
     /// Bonds with at least one sphere pair.
     pub bonds_with_pairs: usize,
@@ -177,6 +183,21 @@ pub fn run(
         }
     }
 
+    // Fragments below the resolution join their bonded neighbour (or leave).
+    let sorted: Vec<GrainProps> = grains.iter().map(|g| (*g).clone()).collect();
+    let threshold_vox = p
+        .min_grain_volume_vox
+        .unwrap_or(4.0 / 3.0 * std::f64::consts::PI * p.r_min_vox.powi(3));
+    let defrag = defragment(labels, &sorted, input.bonds, threshold_vox);
+    let labels: &Volume<u32> = &defrag.labels;
+    let boxes = if matches!(defrag.labels, Cow::Owned(_)) {
+        label_boxes(labels.data.view(), max_label).0
+    } else {
+        boxes
+    };
+    let grains: Vec<&GrainProps> = defrag.grains.iter().collect();
+    let input_bonds: &[Bond] = &defrag.bonds;
+
     progress.begin("packing", grains.len() as u64);
     let mut work: Vec<GrainWork> = grains
         .par_iter()
@@ -191,7 +212,7 @@ pub fn run(
 
     // Bonds, in voxel units (centres [x, y, z] of voxel (k, j, i) at (i + ½, j + ½, k + ½)).
     let t1 = Instant::now();
-    let interfaces = if input.bonds.is_empty() {
+    let interfaces = if input_bonds.is_empty() {
         BTreeMap::new()
     } else {
         interface_voxels(labels.data.view(), |k, j, i| {
@@ -199,7 +220,7 @@ pub fn run(
         })
     };
     let bond_list: Vec<(u32, u32, f64)> =
-        input.bonds.iter().map(|b| (b.a, b.b, b.area_m2)).collect();
+        input_bonds.iter().map(|b| (b.a, b.b, b.area_m2)).collect();
     let check = Some((&interfaces, 1.0 + p.bond_tolerance_vox));
     let (spheres_vox, ranges) = assemble(&work);
     let (mut bonds, mut lost) = find_bond_pairs(
@@ -293,12 +314,13 @@ pub fn run(
         voxel_m,
         &spheres,
         reports,
-        input.bonds.len(),
+        input_bonds.len(),
         &bonds,
         &lost,
         t0,
     );
     report.lost_bonds_by_thinning = lost_by_thinning;
+    report.fragments = defrag.report.clone();
     report.bond_spheres_added = bond_spheres_added;
     report.timings_s = PhaseTimings {
         medial_and_thinning: t_thin,
@@ -588,6 +610,7 @@ fn summarise(
         symmetric_difference_error: metrics.then(|| sum(&|s| s.missed_vox + s.excess_vox) / g_vox),
         surface_error: metrics
             .then(|| sum(&|s| (s.union_area_m2 - s.grain_area_m2).abs()) / g_area),
+        fragments: FragmentReport::default(),
         bond_count,
         bonds_with_pairs: bonds.len(),
         bond_coverage: if bond_count > 0 {
