@@ -267,7 +267,8 @@ impl Probe {
         let dy = centre_m.y - self.tip_position_m.y;
         let rho = (dx * dx + dy * dy).sqrt();
         let rb = self.base_radius_m;
-        if !(rho < rb + radius_m) {
+        // (NaN inputs fail this test too.)
+        if rho.is_nan() || radius_m.is_nan() || rho >= rb + radius_m {
             return None;
         }
         let hb = self.cone_height_m();

@@ -811,7 +811,7 @@ fn probe_first_touch_with_a_rounded_apex_touches_and_not_before() {
         let centre = V3::new(d, 0.0, 1e-3);
         let t = probe.first_touch_tip_z_m(&centre, r).unwrap();
         let at = |tip_z: f64| {
-            let mut p = probe.clone();
+            let mut p = probe;
             p.tip_position_m.z = tip_z;
             p.surface_point(&centre).signed_distance_m
         };

@@ -914,7 +914,7 @@ fn a_probe_beside_the_sample_is_refused_with_the_footprint() {
     let mut packing = lattice(r, 1);
     // Two grains far apart: the axis (the lateral centre) falls between them.
     packing.spheres[0].center_m = [r, r, r];
-    let mut far = packing.spheres[0].clone();
+    let mut far = packing.spheres[0];
     far.center_m = [41.0 * r, r, r];
     far.clump = 2;
     packing.spheres.push(far);

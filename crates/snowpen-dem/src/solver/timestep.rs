@@ -107,9 +107,9 @@ impl<L: ContactLaw> Solver<L> {
             if ktm > 0.0 {
                 ratio = ratio.min(cl.mass_kg[c] / ktm);
             }
-            for a in 0..3 {
-                if kr[c][a] > 0.0 {
-                    let r = cl.principal_inertia_kg_m2[c][a] / kr[c][a];
+            for (moment, stiffness) in cl.principal_inertia_kg_m2[c].iter().zip(kr[c].iter()) {
+                if *stiffness > 0.0 {
+                    let r = moment / stiffness;
                     if r < ratio {
                         ratio = r;
                         rotation = true;
