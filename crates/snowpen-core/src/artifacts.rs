@@ -50,6 +50,36 @@ pub struct Bond {
     pub neck_radius_m: f64,
 }
 
+/// Header of the bond table's CSV form (units in the column names).
+pub const BONDS_CSV_HEADER: &str =
+    "a,b,area_m2,centroid_x_m,centroid_y_m,centroid_z_m,normal_x,normal_y,normal_z,neck_radius_m";
+
+/// The bond table as CSV text: [`BONDS_CSV_HEADER`], then one row per bond with every number
+/// in Rust's shortest round-trip form (`{}`), so that the text reads back to the same bits.
+/// The one writer of `bonds.csv` (the grains stage, the committed fixtures).
+pub fn bonds_csv(bonds: &[Bond]) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::from(BONDS_CSV_HEADER);
+    s.push('\n');
+    for b in bonds {
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{},{},{}",
+            b.a,
+            b.b,
+            b.area_m2,
+            b.centroid_m[0],
+            b.centroid_m[1],
+            b.centroid_m[2],
+            b.normal[0],
+            b.normal[1],
+            b.normal[2],
+            b.neck_radius_m
+        );
+    }
+    s
+}
+
 /// One sphere of a packing, a member of a clump (grain).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Sphere {
@@ -103,4 +133,55 @@ pub struct Packing {
     pub bonds: Vec<PackingBond>,
     /// Bonds `(a, b)` of the grains stage that got no sphere pair (a modelling error to report).
     pub lost_bonds: Vec<(u32, u32)>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every number of `bonds_csv` parses back to the same bits, under the header.
+    #[test]
+    fn bonds_csv_reads_back_bit_for_bit() {
+        let bonds = vec![
+            Bond {
+                a: 1,
+                b: 7,
+                area_m2: 1.234_567_890_123e-10,
+                centroid_m: [1e-3 / 3.0, 2.5e-4, 0.0],
+                normal: [0.6, -0.8, 1e-300],
+                neck_radius_m: 7.0e-6,
+            },
+            Bond {
+                a: 2,
+                b: 3,
+                area_m2: f64::MIN_POSITIVE,
+                centroid_m: [-1.0, 1e20, 5e-324],
+                normal: [0.0, 0.0, -1.0],
+                neck_radius_m: 0.1 + 0.2,
+            },
+        ];
+        let text = bonds_csv(&bonds);
+        let mut lines = text.lines();
+        assert_eq!(lines.next(), Some(BONDS_CSV_HEADER));
+        for (line, b) in lines.zip(&bonds) {
+            let f: Vec<&str> = line.split(',').collect();
+            assert_eq!(f.len(), 10, "{line}");
+            assert_eq!(f[0].parse::<u32>().unwrap(), b.a);
+            assert_eq!(f[1].parse::<u32>().unwrap(), b.b);
+            let want = [
+                b.area_m2,
+                b.centroid_m[0],
+                b.centroid_m[1],
+                b.centroid_m[2],
+                b.normal[0],
+                b.normal[1],
+                b.normal[2],
+                b.neck_radius_m,
+            ];
+            for (s, w) in f[2..].iter().zip(want) {
+                assert_eq!(s.parse::<f64>().unwrap().to_bits(), w.to_bits(), "{s}");
+            }
+        }
+        assert_eq!(text.lines().count(), 3);
+    }
 }

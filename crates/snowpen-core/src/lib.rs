@@ -28,7 +28,7 @@ pub mod progress;
 pub mod volume;
 pub mod voxel;
 
-pub use artifacts::{Bond, Clump, GrainProps, Packing, PackingBond, Sphere};
+pub use artifacts::{bonds_csv, Bond, Clump, GrainProps, Packing, PackingBond, Sphere};
 pub use progress::{NoProgress, Progress};
 pub use volume::{Phase, Volume, VolumeError};
 

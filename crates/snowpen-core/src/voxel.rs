@@ -57,6 +57,21 @@ impl Connectivity {
     }
 }
 
+/// The voxel `at + offset` (indices `(k, j, i)`, offset `(dz, dy, dx)`), or `None` when it
+/// lies outside an array of shape `dim = (nz, ny, nx)`: the one bounds test of the
+/// neighbourhood loops.
+#[inline]
+pub fn offset_voxel(
+    dim: (usize, usize, usize),
+    at: [usize; 3],
+    offset: [isize; 3],
+) -> Option<[usize; 3]> {
+    let k = at[0].checked_add_signed(offset[0])?;
+    let j = at[1].checked_add_signed(offset[1])?;
+    let i = at[2].checked_add_signed(offset[2])?;
+    (k < dim.0 && j < dim.1 && i < dim.2).then_some([k, j, i])
+}
+
 /// Cauchy–Crofton weight [δ²] of a cut face-neighbour pair (|e| = δ).
 pub const CROFTON_FACE: f64 = 0.18331;
 /// Cauchy–Crofton weight [δ²] of a cut edge-neighbour pair (|e| = √2 δ).
@@ -274,18 +289,10 @@ pub fn boundary_area_m2(mask: ArrayView3<bool>, voxel_m: f64) -> f64 {
                 for i in 0..nx {
                     let a = mask[[k, j, i]];
                     for (d, (o, _)) in CROFTON_26.iter().enumerate() {
-                        let (kk, jj, ii) =
-                            (k as isize + o[0], j as isize + o[1], i as isize + o[2]);
-                        if kk < 0
-                            || jj < 0
-                            || ii < 0
-                            || kk >= nz as isize
-                            || jj >= ny as isize
-                            || ii >= nx as isize
-                        {
+                        let Some(q) = offset_voxel((nz, ny, nx), [k, j, i], *o) else {
                             continue;
-                        }
-                        if mask[[kk as usize, jj as usize, ii as usize]] != a {
+                        };
+                        if mask[q] != a {
                             c[d] += 1;
                         }
                     }
@@ -306,6 +313,40 @@ pub fn boundary_area_m2(mask: ArrayView3<bool>, voxel_m: f64) -> f64 {
 
 #[cfg(test)]
 mod tests {
+
+    /// `offset_voxel` against a brute-force signed-integer bounds test over every voxel and
+    /// every 26-neighbour offset of a 2×3×4 array.
+    #[test]
+    fn offset_voxel_matches_signed_bounds_test() {
+        let dim = (2usize, 3usize, 4usize);
+        let mut inside = 0;
+        for k in 0..dim.0 {
+            for j in 0..dim.1 {
+                for i in 0..dim.2 {
+                    for o in Connectivity::TwentySix.offsets() {
+                        let q = [
+                            k as i64 + o[0] as i64,
+                            j as i64 + o[1] as i64,
+                            i as i64 + o[2] as i64,
+                        ];
+                        let want = (q[0] >= 0
+                            && q[1] >= 0
+                            && q[2] >= 0
+                            && q[0] < dim.0 as i64
+                            && q[1] < dim.1 as i64
+                            && q[2] < dim.2 as i64)
+                            .then(|| [q[0] as usize, q[1] as usize, q[2] as usize]);
+                        assert_eq!(offset_voxel(dim, [k, j, i], o), want, "{k} {j} {i} {o:?}");
+                        inside += want.is_some() as usize;
+                    }
+                }
+            }
+        }
+        // Ordered neighbour pairs: an axis of length n has 3n − 2 (position, step) pairs that
+        // stay inside, so Π(3n − 2) − N = 4·7·10 − 24 (the zero offset removed).
+        assert_eq!(inside, 4 * 7 * 10 - 24);
+    }
+
     use super::*;
     use proptest::prelude::*;
 
@@ -359,21 +400,12 @@ mod tests {
                     lab[[k, j, i]] = n;
                     while let Some((a, b, cc)) = stack.pop() {
                         for o in &offs {
-                            let (x, y, z) =
-                                (a as isize + o[0], b as isize + o[1], cc as isize + o[2]);
-                            if x < 0
-                                || y < 0
-                                || z < 0
-                                || x >= nz as isize
-                                || y >= ny as isize
-                                || z >= nx as isize
-                            {
+                            let Some([x, y, z]) = offset_voxel((nz, ny, nx), [a, b, cc], *o) else {
                                 continue;
-                            }
-                            let q = (x as usize, y as usize, z as usize);
-                            if mask[[q.0, q.1, q.2]] && lab[[q.0, q.1, q.2]] == 0 {
-                                lab[[q.0, q.1, q.2]] = n;
-                                stack.push(q);
+                            };
+                            if mask[[x, y, z]] && lab[[x, y, z]] == 0 {
+                                lab[[x, y, z]] = n;
+                                stack.push((x, y, z));
                             }
                         }
                     }

@@ -34,7 +34,7 @@
 
 use ndarray::{Array3, ArrayView3};
 use rayon::prelude::*;
-use snowpen_core::voxel::CROFTON_26;
+use snowpen_core::voxel::{offset_voxel, CROFTON_26};
 use snowpen_core::Progress;
 
 /// Sum of the 26 Crofton weights around one voxel [δ²] (6 face, 12 edge, 8 corner neighbours).
@@ -115,17 +115,10 @@ pub fn binary_energy(cost: ArrayView3<f32>, beta: f64, mask: ArrayView3<bool>) -
                     data += cost[[k, j, i]] as f64;
                 }
                 for (o, w) in CROFTON_26.iter() {
-                    let (kk, jj, ii) = (k as isize + o[0], j as isize + o[1], i as isize + o[2]);
-                    if kk < 0
-                        || jj < 0
-                        || ii < 0
-                        || kk >= nz as isize
-                        || jj >= ny as isize
-                        || ii >= nx as isize
-                    {
+                    let Some(q) = offset_voxel((nz, ny, nx), [k, j, i], *o) else {
                         continue;
-                    }
-                    if mask[[kk as usize, jj as usize, ii as usize]] != a {
+                    };
+                    if mask[q] != a {
                         cut += w;
                     }
                 }

@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, LogNormal, StandardNormal};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use snowpen_core::voxel::{edt, Outside};
+use snowpen_core::voxel::{edt, offset_voxel, Outside};
 use snowpen_core::{Phase, Volume};
 
 use crate::blur::gaussian_blur;
@@ -146,18 +146,10 @@ pub fn place_bubbles(ice: &Volume<u8>, ct: &CtParams, seed: u64) -> (Volume<u8>,
         'scan: for dk in -reach..=reach {
             for dj in -reach..=reach {
                 for di in -reach..=reach {
-                    let (k, j, i) = (c[0] as isize + dk, c[1] as isize + dj, c[2] as isize + di);
-                    if k < 0
-                        || j < 0
-                        || i < 0
-                        || k >= nz as isize
-                        || j >= ny as isize
-                        || i >= nx as isize
-                    {
+                    let Some(q) = offset_voxel((nz, ny, nx), c, [dk, dj, di]) else {
                         continue;
-                    }
+                    };
                     let d2 = (dk * dk + dj * dj + di * di) as f64;
-                    let q = [k as usize, j as usize, i as usize];
                     if d2 <= (r + 1.0) * (r + 1.0) && phases[q] == Phase::Bubble.code() {
                         free = false;
                         break 'scan;

@@ -31,6 +31,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, LogNormal};
 use serde::{Deserialize, Serialize};
+use snowpen_core::voxel::offset_voxel;
 use snowpen_core::{Bond, Progress, Volume};
 
 use crate::shape::{random_direction, GrainShape};
@@ -438,17 +439,10 @@ fn repair_connectivity(
             size += 1;
             let (k, j, i) = (p / (ny * nx), (p / nx) % ny, p % nx);
             for o in &offs {
-                let (kk, jj, ii) = (k as isize + o[0], j as isize + o[1], i as isize + o[2]);
-                if kk < 0
-                    || jj < 0
-                    || ii < 0
-                    || kk >= nz as isize
-                    || jj >= ny as isize
-                    || ii >= nx as isize
-                {
+                let Some([kk, jj, ii]) = offset_voxel((nz, ny, nx), [k, j, i], *o) else {
                     continue;
-                }
-                let q = (kk as usize * ny + jj as usize) * nx + ii as usize;
+                };
+                let q = (kk * ny + jj) * nx + ii;
                 if ice[q] && piece[q] == NONE && lab[q] == l {
                     piece[q] = pid;
                     stack.push(q);
@@ -496,17 +490,10 @@ fn repair_connectivity(
             }
             let (k, j, i) = (p / (ny * nx), (p / nx) % ny, p % nx);
             for o in &offs {
-                let (kk, jj, ii) = (k as isize + o[0], j as isize + o[1], i as isize + o[2]);
-                if kk < 0
-                    || jj < 0
-                    || ii < 0
-                    || kk >= nz as isize
-                    || jj >= ny as isize
-                    || ii >= nx as isize
-                {
+                let Some([kk, jj, ii]) = offset_voxel((nz, ny, nx), [k, j, i], *o) else {
                     continue;
-                }
-                let q = (kk as usize * ny + jj as usize) * nx + ii as usize;
+                };
+                let q = (kk * ny + jj) * nx + ii;
                 if !ice[q] {
                     continue;
                 }

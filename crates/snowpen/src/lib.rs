@@ -3,6 +3,7 @@
 //! The stage crates (`snowpen-volume`, `-segment`, `-grains`, `-packing`, `-dem`, `-post`) are
 //! pure functions on in-memory artifacts; this crate is the only one that knows about files:
 //! - [`config`]: the TOML configuration and `--set` overrides;
+//! - [`artifacts`]: how each artifact is read and written in a stage directory;
 //! - [`cache`]: the stage cache (keys, manifests, digests, atomic commits);
 //! - [`interrupt`]: Ctrl-C handling that never cuts a commit;
 //! - [`pipeline`]: the stage chain run through the cache;
@@ -12,6 +13,7 @@
 //! The cone-penetration scene the `dem` stage and `penetrate` run is `snowpen-penetration`.
 #![warn(missing_docs)]
 
+pub mod artifacts;
 pub mod cache;
 pub mod commands;
 pub mod config;

@@ -546,6 +546,7 @@ fn describe(s: &Source) -> String {
     match s {
         Source::File { path } => path.display().to_string(),
         Source::Synth => "synthetic sample ([synth])".into(),
+        Source::Packing(p) => format!("external packing {}", p.spheres.display()),
     }
 }
 

@@ -26,6 +26,8 @@ pub enum Source {
     },
     /// A synthetic sample from the `[synth]` section (`synth` stage).
     Synth,
+    /// An external packing (`snowpen penetrate`): the chain starts at the packing.
+    Packing(crate::stages::external_packing::ExternalPackingSource),
 }
 
 /// What a run directory remembers of the last `run`/`demo`, so that `status`, `stage` and
@@ -88,17 +90,24 @@ pub fn known_sections() -> Vec<&'static str> {
     v
 }
 
-/// The ordered steps for a source (first the source step, then every wired stage).
+/// The ordered steps for a source: the source step, then every wired stage after what it
+/// provides (a volume source feeds `segment`; an external packing replaces `packing`).
 pub fn steps_for(source: &Source) -> Vec<&'static StepDef> {
-    let first = match source {
-        Source::File { .. } => "import",
-        Source::Synth => "synth",
+    // (the source step, the chain step it stands for: the chain goes on after that one)
+    let (first, replaces) = match source {
+        Source::File { .. } => ("import", None),
+        Source::Synth => ("synth", None),
+        Source::Packing(_) => ("packing", Some("packing")),
     };
     let mut out: Vec<&'static StepDef> = stages::source_steps()
         .iter()
         .filter(|s| s.name == first)
         .collect();
-    out.extend(stages::chain_steps().iter());
+    let chain = stages::chain_steps();
+    let from = replaces
+        .and_then(|r| chain.iter().position(|s| s.name == r))
+        .map_or(0, |i| i + 1);
+    out.extend(chain[from..].iter());
     out
 }
 

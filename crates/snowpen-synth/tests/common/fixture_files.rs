@@ -37,25 +37,10 @@ pub fn fixture_files(s: &SynthSample) -> Vec<(&'static str, Vec<u8>)> {
         s.micro.labels.data.write_npy(b).expect("in-memory NPY")
     });
 
-    let mut bonds = String::from(
-        "a,b,area_m2,centroid_x_m,centroid_y_m,centroid_z_m,normal_x,normal_y,normal_z,neck_radius_m\n",
-    );
-    for b in &s.micro.bonds {
-        bonds.push_str(&format!(
-            "{},{},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?}\n",
-            b.a,
-            b.b,
-            b.area_m2,
-            b.centroid_m[0],
-            b.centroid_m[1],
-            b.centroid_m[2],
-            b.normal[0],
-            b.normal[1],
-            b.normal[2],
-            b.neck_radius_m
-        ));
-    }
-    out.push(("bonds.csv", bonds.into_bytes()));
+    out.push((
+        "bonds.csv",
+        snowpen_core::bonds_csv(&s.micro.bonds).into_bytes(),
+    ));
 
     let mut grains = String::from(
         "id,voxel_count,equivalent_radius_m,touches_boundary,source_body,nominal_equivalent_radius_m,nominal_center_x_m,nominal_center_y_m,nominal_center_z_m\n",

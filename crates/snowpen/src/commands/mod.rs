@@ -13,7 +13,7 @@ pub mod smp;
 pub mod sweep;
 pub mod sweep_report;
 
-pub use penetrate::{penetrate, ExternalPacking};
+pub use penetrate::penetrate;
 pub use smp::{expand_smp_inputs, smp, smp_output_names};
 pub use sweep::{
     expand_sweep, format_sweep_plan, parse_part, sweep, sweep_collect, sweep_layout, sweep_part,

@@ -6,10 +6,11 @@
 //! its last checkpoint; once it completes, the outputs (not the checkpoint) move into the
 //! stage's output directory and are committed.
 
-use super::{boxed, version};
-use crate::cache::{Resolved, Stage, StageContext};
+use super::{Adapter, StageDecl};
+use crate::artifacts;
+use crate::cache::{Resolved, StageContext};
 use crate::config::{canonical_value, Config};
-use crate::pipeline::BuildContext;
+use crate::pipeline::{BuildContext, Source};
 use crate::store;
 use anyhow::{bail, Context, Result};
 use serde_json::Value;
@@ -19,30 +20,25 @@ use std::path::Path;
 
 /// The `[dem]` parameters of a configuration.
 pub fn params(config: &Config) -> Result<SceneParams> {
-    config.section("dem")
+    super::section_params::<Dem>(config)
 }
 
 /// The dem stage.
-pub struct DemStage {
-    params: SceneParams,
-    valid: ValidSceneParams,
+pub struct Dem;
+
+/// Creates the stage from parameters directly (tests, library callers).
+pub fn from_params(params: SceneParams) -> Result<Adapter<Dem>> {
+    Adapter::new(
+        params,
+        &BuildContext {
+            config: &Config::new(),
+            source: &Source::Synth,
+        },
+    )
 }
 
-/// Builds the stage (parameters checked now).
-pub fn build(ctx: &BuildContext) -> Result<Box<dyn Stage>> {
-    let params = params(ctx.config)?;
-    let valid = params.check().context("section [dem]")?;
-    boxed(DemStage { params, valid })
-}
-
-/// Creates the stage from parameters directly (`penetrate`, `sweep`).
-pub fn from_params(params: SceneParams) -> Result<DemStage> {
-    let valid = params.check().context("section [dem]")?;
-    Ok(DemStage { params, valid })
-}
-
-/// Runs the penetration of `packing` into `ctx` (shared by the dem stage and `penetrate`).
-pub fn penetrate(packing: &Packing, valid: &ValidSceneParams, ctx: &StageContext) -> Result<Value> {
+/// Runs the penetration of `packing` into `ctx`.
+fn penetrate(packing: &Packing, valid: &ValidSceneParams, ctx: &StageContext) -> Result<Value> {
     let work = ctx.scratch_dir;
     let summary = scene::run_penetration(packing, valid, work, ctx.progress)?;
     if !summary.completed {
@@ -77,26 +73,37 @@ fn move_outputs(from: &Path, to: &Path) -> Result<()> {
     Ok(())
 }
 
-impl Stage for DemStage {
-    fn name(&self) -> &str {
-        "dem"
+impl StageDecl for Dem {
+    const NAME: &'static str = "dem";
+    const INPUTS: &'static [&'static str] = &["packing"];
+    const OUTPUTS: &'static [&'static str] = &[
+        scene::run::files::FORCE_LOG,
+        scene::run::files::FORCE_BINNED,
+        scene::run::files::SUMMARY,
+    ];
+    type Params = SceneParams;
+    type Valid = ValidSceneParams;
+    /// The scene's version and the DEM's: `SCENE_VERSION × 100 + snowpen_dem::STAGE_VERSION`.
+    fn crate_version() -> u32 {
+        scene::SCENE_VERSION * 100 + snowpen_dem::STAGE_VERSION
     }
-    fn version(&self) -> u32 {
-        version(scene::SCENE_VERSION * 100 + snowpen_dem::STAGE_VERSION)
+    fn check(params: &SceneParams, _: &BuildContext) -> Result<ValidSceneParams> {
+        params.check().context("section [dem]")
     }
-    fn params(&self) -> Value {
-        // Run control (`SceneParams::run`) is not part of the key.
-        canonical_value(&self.params.key_value()).unwrap_or(Value::Null)
+    /// Run control (`SceneParams::run`) is not part of the key.
+    fn key(params: &SceneParams, _: &ValidSceneParams) -> Value {
+        canonical_value(&params.key_value()).unwrap_or(Value::Null)
     }
-    fn run(&self, inputs: &[Resolved], ctx: &StageContext) -> Result<Value> {
-        let packing = super::packing::read(&inputs[0].dir)?;
-        penetrate(&packing, &self.valid, ctx)
+    fn run(valid: &ValidSceneParams, inputs: &[Resolved], ctx: &StageContext) -> Result<Value> {
+        let packing = artifacts::packing::read(&inputs[0].dir)?;
+        penetrate(&packing, valid, ctx)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cache::Stage;
 
     /// The DEM knobs are reachable from `[dem]`, change the stage's key, and the run control
     /// does not; a misspelt key is still refused.
@@ -109,14 +116,14 @@ mod tests {
         let base = stage("[dem]\n");
         let knobs =
             stage("[dem]\nverlet_skin_fraction = 0.3\nmoment_law = true\nsleep_steps = 9\n");
-        let dem = knobs.valid.dem();
+        let dem = knobs.valid().dem();
         assert_eq!(dem.verlet_skin_fraction, 0.3);
         assert!(dem.moment_law);
         assert_eq!(dem.sleep_steps, 9);
-        assert_ne!(knobs.params(), base.params());
+        assert_ne!(Stage::params(&knobs), Stage::params(&base));
         let run = stage("[dem]\ncheckpoint_interval_s = 5\nstop_after_steps = 10\n");
-        assert_eq!(run.params.run.stop_after_steps, Some(10));
-        assert_eq!(run.params(), base.params());
+        assert_eq!(run.params().run.stop_after_steps, Some(10));
+        assert_eq!(Stage::params(&run), Stage::params(&base));
         let e = params(&Config::from_toml_str("[dem]\nverlet_skin = 0.3\n").unwrap()).unwrap_err();
         assert!(
             e.to_string()

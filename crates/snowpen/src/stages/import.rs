@@ -1,16 +1,15 @@
 //! `import` stage: reads a user volume with `snowpen-volume` and stores it as `volume.npy`.
 
-use super::{boxed, version};
-use crate::cache::{Resolved, Stage, StageContext};
+use super::StageDecl;
+use crate::artifacts;
+use crate::cache::{Resolved, StageContext};
 use crate::config::{canonical_value, Config};
 use crate::pipeline::{BuildContext, Source};
 use crate::store;
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
-use snowpen_volume::{
-    read_volume, AnyVolume, ImportedVolume, ReadOptions, VoxelSizeChoice, VoxelSizeSource,
-};
+use snowpen_volume::{read_volume, ImportedVolume, ReadOptions, VoxelSizeChoice, VoxelSizeSource};
 use std::path::{Path, PathBuf};
 
 /// `[import]` section.
@@ -65,23 +64,14 @@ pub fn read_input(input: &Path, params: &ImportParams) -> Result<ImportedVolume>
     Ok(imported)
 }
 
-/// The import stage for one input path.
-pub struct ImportStage {
+/// The import stage.
+pub struct Import;
+
+/// The checked import of one input: its path, the digest of its files and the parameters.
+pub struct ImportJob {
     input: PathBuf,
     input_digest: String,
     params: ImportParams,
-}
-
-/// Builds the stage (digests the input files, so that edits to them invalidate the cache).
-pub fn build(ctx: &BuildContext) -> Result<Box<dyn Stage>> {
-    let Source::File { path } = ctx.source else {
-        bail!("the import stage needs an input file");
-    };
-    boxed(ImportStage {
-        input: path.clone(),
-        input_digest: digest_input(path)?,
-        params: params(ctx.config)?,
-    })
 }
 
 /// blake3 over the sorted file names and contents under `path` (a file or a directory).
@@ -142,29 +132,41 @@ pub fn digest_input(path: &Path) -> Result<String> {
     Ok(h.finalize().to_hex().to_string())
 }
 
-impl Stage for ImportStage {
-    fn name(&self) -> &str {
-        "import"
+impl StageDecl for Import {
+    const NAME: &'static str = "import";
+    const INPUTS: &'static [&'static str] = &[];
+    const OUTPUTS: &'static [&'static str] = &["volume.npy", "import.json"];
+    type Params = ImportParams;
+    type Valid = ImportJob;
+    fn crate_version() -> u32 {
+        snowpen_volume::STAGE_VERSION
     }
-    fn version(&self) -> u32 {
-        version(snowpen_volume::STAGE_VERSION)
+    fn params(ctx: &BuildContext) -> Result<ImportParams> {
+        params(ctx.config)
     }
-    fn params(&self) -> Value {
-        json!({
-            "input_blake3": self.input_digest,
-            "import": canonical_value(&self.params).unwrap_or(Value::Null),
+    /// Digests the input files now, so that edits to them invalidate the cache.
+    fn check(params: &ImportParams, ctx: &BuildContext) -> Result<ImportJob> {
+        let Source::File { path } = ctx.source else {
+            bail!("the import stage needs an input file");
+        };
+        Ok(ImportJob {
+            input: path.clone(),
+            input_digest: digest_input(path)?,
+            params: params.clone(),
         })
     }
-    fn run(&self, _inputs: &[Resolved], ctx: &StageContext) -> Result<Value> {
+    fn key(params: &ImportParams, job: &ImportJob) -> Value {
+        json!({
+            "input_blake3": job.input_digest,
+            "import": canonical_value(params).unwrap_or(Value::Null),
+        })
+    }
+    fn run(job: &ImportJob, _inputs: &[Resolved], ctx: &StageContext) -> Result<Value> {
         ctx.progress.begin("read volume", 0);
-        let imported = read_input(&self.input, &self.params)?;
+        let imported = read_input(&job.input, &job.params)?;
         let volume = &imported.volume;
         let out = ctx.out_dir;
-        match volume {
-            AnyVolume::U8(v) => store::write_grid(out, "volume", v, "uint8")?,
-            AnyVolume::U16(v) => store::write_grid(out, "volume", v, "uint16")?,
-            AnyVolume::F32(v) => store::write_grid(out, "volume", v, "float32")?,
-        }
+        artifacts::volume::write_any(out, volume)?;
         let voxel_size_source = match &imported.voxel_size_source {
             VoxelSizeSource::User => "user (--voxel-size-um / import.voxel_size_um)".to_string(),
             VoxelSizeSource::Header { file, field } => {
@@ -172,7 +174,7 @@ impl Stage for ImportStage {
             }
         };
         let info = json!({
-            "input": self.input,
+            "input": job.input,
             "format": imported.format.name(),
             "files": imported.files.len(),
             "shape_zyx": volume.shape(),

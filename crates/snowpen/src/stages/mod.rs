@@ -1,23 +1,29 @@
-//! Adapters between the cache and the stage crates: each turns a configuration section into a
-//! stage crate's `XxxParams`, reads its input artifacts from the cache, calls the crate's pure
-//! `run`, and writes the artifacts.
+//! The stage adapter: one trait, [`StageDecl`], that every stage declares once (its name, the
+//! versions, its section's parameters → their checked form, the artifacts it reads and writes,
+//! and its run), and one generic [`Adapter`] that turns a declaration into a cache [`Stage`].
+//! Artifact files are read and written by [`crate::artifacts`] only.
 //!
-//! | step    | crate             | config section | files written                              |
-//! |---------|-------------------|----------------|--------------------------------------------|
-//! | import  | `snowpen-volume`  | `[import]`     | `volume.npy` + `volume.json`, `import.json`|
-//! | synth   | `snowpen-synth`   | `[synth]`      | `volume.npy` (CT grey) + ground truth      |
-//! | segment | `snowpen-segment` | `[segment]`    | `phases.npy` (u8) + `summary.json`         |
-//! | grains  | `snowpen-grains`  | `[grains]`     | `grains.npy` (u32), `grain_props.json`, `bonds.json/.csv` |
-//! | packing | `snowpen-packing` | `[packing]`    | `spheres.csv`, `bonds.csv`, `clumps.csv`, `bond_pairs.csv` |
-//! | dem     | `snowpen-penetration` + `snowpen-dem` | `[dem]` | `probe_force_binned.csv` (`distance_mm,force_N`), `probe_force.bin`, plots, VTU + `.pvd` |
-//! | post    | `snowpen-smp`     | `[post]`       | `simulated_{samples,shotnoise,P2015,CR2020}.csv`, profile plot |
+//! | step    | crate             | config section | reads          | files written                |
+//! |---------|-------------------|----------------|----------------|------------------------------|
+//! | import  | `snowpen-volume`  | `[import]`     | the user file  | grey volume, `import.json`   |
+//! | synth   | `snowpen-synth`   | `[synth]`      | —              | grey volume (CT) + ground truth |
+//! | segment | `snowpen-segment` | `[segment]`    | grey volume    | phases, `summary.json`, `segment_slice.png` |
+//! | grains  | `snowpen-grains`  | `[grains]`     | phases         | labels, grain and bond tables, `summary.json`, `grains_slice.png` |
+//! | packing | `snowpen-packing` | `[packing]`    | grains         | packing, `report.json`       |
+//! | packing (`penetrate`) | `snowpen-packing` | CLI options | external CSV | packing |
+//! | dem     | `snowpen-penetration` + `snowpen-dem` | `[dem]` | packing | `probe_force_binned.csv` (`distance_mm,force_N`), `probe_force.bin`, plots, VTU + `.pvd` |
+//! | post    | `snowpen-smp`     | `[post]`       | force curve    | `simulated_{samples,shotnoise,P2015,CR2020}.csv`, profile plot, `simulated.pnt` |
 
-use crate::cache::Stage;
-use crate::config::Config;
-use crate::pipeline::StepDef;
-use anyhow::Result;
+use crate::cache::{Resolved, Stage, StageContext};
+use crate::config::{canonical_value, Config};
+use crate::pipeline::{BuildContext, StepDef};
+use anyhow::{bail, Result};
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+use serde_json::Value;
 
 pub mod dem;
+pub mod external_packing;
 pub mod grains;
 pub mod import;
 pub mod packing;
@@ -36,48 +42,138 @@ pub const fn version(stage_version: u32) -> u32 {
 /// Sections read by the driver that are not stages.
 pub const EXTRA_SECTIONS: &[&str] = &[];
 
+/// One stage, declared once. The generic [`Adapter`] does the rest: building from the
+/// configuration (parameters checked before anything runs), the cache key, and checking after
+/// a run that every declared output exists.
+pub trait StageDecl: Sized + 'static {
+    /// Stage name: its directory under `stages/` and its configuration section.
+    const NAME: &'static str;
+    /// The steps whose outputs it reads (`"source"` = the first step of the chain).
+    const INPUTS: &'static [&'static str];
+    /// The files every run writes (others, such as snapshots, may come with them).
+    const OUTPUTS: &'static [&'static str];
+    /// Its parameters, as the configuration gives them.
+    type Params: Serialize + DeserializeOwned + Default + Sync;
+    /// Their checked form, what `run` gets.
+    type Valid: Sync;
+    /// The stage crate's `STAGE_VERSION`; the adapter combines it with [`STORAGE_VERSION`].
+    fn crate_version() -> u32;
+    /// Its parameters from the configuration (by default: the `[NAME]` section).
+    fn params(ctx: &BuildContext) -> Result<Self::Params> {
+        ctx.config.section(Self::NAME)
+    }
+    /// Checks the parameters (the stage crate's `check()`); may look at the source.
+    fn check(params: &Self::Params, ctx: &BuildContext) -> Result<Self::Valid>;
+    /// What of it enters the cache key (by default: every parameter, keys sorted).
+    fn key(params: &Self::Params, _valid: &Self::Valid) -> Value {
+        canonical_value(params).unwrap_or(Value::Null)
+    }
+    /// Reads the input artifacts, runs the stage crate, writes the output artifacts into
+    /// `ctx.out_dir`; returns the small summary kept in the manifest.
+    fn run(valid: &Self::Valid, inputs: &[Resolved], ctx: &StageContext) -> Result<Value>;
+}
+
+/// A declared stage with its parameters checked: the cache's [`Stage`].
+pub struct Adapter<D: StageDecl> {
+    params: D::Params,
+    valid: D::Valid,
+}
+
+impl<D: StageDecl> Adapter<D> {
+    /// Checks `params` (with the build context) into a runnable stage.
+    pub fn new(params: D::Params, ctx: &BuildContext) -> Result<Self> {
+        let valid = D::check(&params, ctx)?;
+        Ok(Self { params, valid })
+    }
+
+    /// Builds the stage from the configuration.
+    pub fn from_context(ctx: &BuildContext) -> Result<Self> {
+        Self::new(D::params(ctx)?, ctx)
+    }
+
+    /// The parameters as given.
+    pub fn params(&self) -> &D::Params {
+        &self.params
+    }
+
+    /// The checked parameters.
+    pub fn valid(&self) -> &D::Valid {
+        &self.valid
+    }
+}
+
+impl<D: StageDecl> Stage for Adapter<D> {
+    fn name(&self) -> &str {
+        D::NAME
+    }
+    fn version(&self) -> u32 {
+        version(D::crate_version())
+    }
+    fn params(&self) -> Value {
+        D::key(&self.params, &self.valid)
+    }
+    fn run(&self, inputs: &[Resolved], ctx: &StageContext) -> Result<Value> {
+        if inputs.len() != D::INPUTS.len() {
+            bail!(
+                "stage {} reads {} input(s) ({}), got {}",
+                D::NAME,
+                D::INPUTS.len(),
+                D::INPUTS.join(", "),
+                inputs.len()
+            );
+        }
+        let info = D::run(&self.valid, inputs, ctx)?;
+        let missing: Vec<&str> = D::OUTPUTS
+            .iter()
+            .copied()
+            .filter(|f| !ctx.out_dir.join(f).exists())
+            .collect();
+        if !missing.is_empty() {
+            bail!(
+                "stage {} did not write {} (a bug in its run)",
+                D::NAME,
+                missing.join(", ")
+            );
+        }
+        Ok(info)
+    }
+}
+
+/// The step-table constructor of a declared stage.
+pub fn build<D: StageDecl>(ctx: &BuildContext) -> Result<Box<dyn Stage>> {
+    Ok(Box::new(Adapter::<D>::from_context(ctx)?))
+}
+
+/// The step of a declared stage.
+const fn step<D: StageDecl>() -> StepDef {
+    StepDef {
+        name: D::NAME,
+        inputs: D::INPUTS,
+        build: build::<D>,
+    }
+}
+
+/// The parameters of `D`'s section in a configuration (defaults filled in, unknown keys refused).
+pub fn section_params<D: StageDecl>(config: &Config) -> Result<D::Params> {
+    config.section(D::NAME)
+}
+
 static SOURCE_STEPS: &[StepDef] = &[
-    StepDef {
-        name: "import",
-        inputs: &[],
-        build: import::build,
-    },
-    StepDef {
-        name: "synth",
-        inputs: &[],
-        build: synth::build,
-    },
+    step::<import::Import>(),
+    step::<synth::Synth>(),
+    step::<external_packing::ExternalPacking>(),
 ];
 
 static CHAIN_STEPS: &[StepDef] = &[
-    StepDef {
-        name: "segment",
-        inputs: &["source"],
-        build: segment::build,
-    },
-    StepDef {
-        name: "grains",
-        inputs: &["segment"],
-        build: grains::build,
-    },
-    StepDef {
-        name: "packing",
-        inputs: &["grains"],
-        build: packing::build,
-    },
-    StepDef {
-        name: "dem",
-        inputs: &["packing"],
-        build: dem::build,
-    },
-    StepDef {
-        name: "post",
-        inputs: &["dem"],
-        build: post::build,
-    },
+    step::<segment::Segment>(),
+    step::<grains::Grains>(),
+    step::<packing::PackingStage>(),
+    step::<dem::Dem>(),
+    step::<post::Post>(),
 ];
 
-/// The possible first steps (`import` for a user file, `synth` for the demo).
+/// The possible first steps (`import` for a user file, `synth` for the demo, the external
+/// packing of `penetrate`).
 pub fn source_steps() -> &'static [StepDef] {
     SOURCE_STEPS
 }
@@ -132,11 +228,6 @@ pub fn full_config_toml(config: &Config) -> Result<String> {
         out.push('\n');
     }
     Ok(out)
-}
-
-/// Builds a stage box (helper for the step tables).
-pub(crate) fn boxed<S: Stage + 'static>(s: S) -> Result<Box<dyn Stage>> {
-    Ok(Box::new(s))
 }
 
 /// The middle z-slice of a grid for a stage's slice figure: (its index k, the values of plane k

@@ -7,9 +7,10 @@
 //! then writes what it can and says so in `post_report.json` (`analysis_error`) instead of
 //! failing the whole run.
 
-use super::{boxed, version};
-use crate::cache::{Resolved, Stage, StageContext};
-use crate::config::{canonical_value, Config};
+use super::StageDecl;
+use crate::artifacts;
+use crate::cache::{Resolved, StageContext};
+use crate::config::Config;
 use crate::pipeline::BuildContext;
 use crate::store;
 use anyhow::{Context, Result};
@@ -19,7 +20,7 @@ use snowpen_smp::{AnalysisParams, Profile, ValidAnalysisParams};
 
 /// The `[post]` parameters of a configuration.
 pub fn params(config: &Config) -> Result<AnalysisParams> {
-    config.section("post")
+    super::section_params::<Post>(config)
 }
 
 /// File name of the simulated curve in SMP format.
@@ -53,34 +54,24 @@ fn write_pnt(inputs: &[Resolved], out_dir: &std::path::Path, profile: &Profile) 
 }
 
 /// The post stage.
-pub struct PostStage {
-    params: AnalysisParams,
-    valid: ValidAnalysisParams,
-}
+pub struct Post;
 
-/// Builds the stage (parameters checked now).
-pub fn build(ctx: &BuildContext) -> Result<Box<dyn Stage>> {
-    let params = params(ctx.config)?;
-    let valid = params.check().context("section [post]")?;
-    boxed(PostStage { params, valid })
-}
-
-impl Stage for PostStage {
-    fn name(&self) -> &str {
-        "post"
+impl StageDecl for Post {
+    const NAME: &'static str = "post";
+    const INPUTS: &'static [&'static str] = &["dem"];
+    const OUTPUTS: &'static [&'static str] =
+        &["simulated_samples.csv", SIMULATED_PNT, "post_report.json"];
+    type Params = AnalysisParams;
+    type Valid = ValidAnalysisParams;
+    fn crate_version() -> u32 {
+        snowpen_smp::STAGE_VERSION
     }
-    fn version(&self) -> u32 {
-        version(snowpen_smp::STAGE_VERSION)
+    fn check(params: &AnalysisParams, _: &BuildContext) -> Result<ValidAnalysisParams> {
+        params.check().context("section [post]")
     }
-    fn params(&self) -> Value {
-        canonical_value(&self.params).unwrap_or(Value::Null)
-    }
-    fn run(&self, inputs: &[Resolved], ctx: &StageContext) -> Result<Value> {
-        let curve = inputs[0].file(scene::run::files::FORCE_BINNED);
-        let loaded = Profile::from_csv(&curve)
-            .with_context(|| format!("cannot read {}", curve.display()))?;
-        let profile = Profile::from_samples("simulated", loaded.distance_mm, loaded.force_n)?;
-        let info = match snowpen_smp::analyse::analyse_loaded(&profile, ctx.out_dir, &self.valid) {
+    fn run(valid: &ValidAnalysisParams, inputs: &[Resolved], ctx: &StageContext) -> Result<Value> {
+        let profile = artifacts::force_curve::read(&inputs[0].dir, "simulated")?;
+        let info = match snowpen_smp::analyse::analyse_loaded(&profile, ctx.out_dir, valid) {
             Ok(report) => {
                 let mut v = serde_json::to_value(&report)?;
                 if let Value::Object(m) = &mut v {

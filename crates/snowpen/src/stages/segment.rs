@@ -1,82 +1,62 @@
-//! `segment` stage: `snowpen_segment::run` on the source volume (u8, u16 or f32 grey levels).
+//! `segment` stage: `snowpen_segment::run` on the grey volume (u8, u16 or f32 grey levels).
 //!
-//! Writes `phases.npy` (u8: 0 pore, 1 ice, 2 bubble) + `phases.json` (geometry) and
+//! Writes the phases artifact (`phases.npy`, u8: 0 pore, 1 ice, 2 bubble, + geometry),
 //! `summary.json` (phase fractions, density, grey-level model, solver statistics) and
 //! `segment_slice.png` (the middle z-slice: grey image, and the phases drawn on it).
 
-use super::{boxed, version};
-use crate::cache::{Resolved, Stage, StageContext};
-use crate::config::{canonical_value, Config};
+use super::StageDecl;
+use crate::artifacts;
+use crate::cache::{Resolved, StageContext};
+use crate::config::Config;
 use crate::pipeline::BuildContext;
 use crate::store;
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use serde_json::Value;
 use snowpen_core::Volume;
 use snowpen_segment::{GreyValue, SegmentOutput, SegmentParams, ValidSegmentParams};
-use std::path::Path;
+use snowpen_volume::AnyVolume;
 
 /// File name of the stage's slice figure (grey image and phases of the middle z-slice).
 pub const SLICE_FIGURE: &str = "segment_slice.png";
 
 /// The `[segment]` parameters of a configuration.
 pub fn params(config: &Config) -> Result<SegmentParams> {
-    config.section("segment")
+    super::section_params::<Segment>(config)
 }
 
 /// The segment stage.
-pub struct SegmentStage {
-    params: SegmentParams,
-    valid: ValidSegmentParams,
+pub struct Segment;
+
+/// Segments `volume`; also returns its middle z-slice (row-major y, x) as f32 for the figure.
+fn segment<T: GreyValue>(
+    volume: &Volume<T>,
+    valid: &ValidSegmentParams,
+    ctx: &StageContext,
+) -> Result<(SegmentOutput, Vec<f32>)> {
+    let out = snowpen_segment::run(volume, valid, ctx.progress)?;
+    let slice = super::middle_z_slice(&volume.data).1;
+    Ok((out, slice.into_iter().map(|v| v.to_f32()).collect()))
 }
 
-/// Builds the stage (parameters checked now).
-pub fn build(ctx: &BuildContext) -> Result<Box<dyn Stage>> {
-    let params = params(ctx.config)?;
-    let valid = params.check().context("section [segment]")?;
-    boxed(SegmentStage { params, valid })
-}
-
-/// Reads the phase grid stored by this stage.
-pub fn read_phases(dir: &Path) -> Result<Volume<u8>> {
-    store::read_grid(dir, "phases", "uint8")
-}
-
-impl SegmentStage {
-    /// Segments `volume`; also returns its middle z-slice (row-major y, x) as f32 for the figure.
-    fn segment<T: GreyValue>(
-        &self,
-        volume: &Volume<T>,
-        ctx: &StageContext,
-    ) -> Result<(SegmentOutput, Vec<f32>)> {
-        let out = snowpen_segment::run(volume, &self.valid, ctx.progress)?;
-        let slice = super::middle_z_slice(&volume.data).1;
-        Ok((out, slice.into_iter().map(|v| v.to_f32()).collect()))
+impl StageDecl for Segment {
+    const NAME: &'static str = "segment";
+    const INPUTS: &'static [&'static str] = &["source"];
+    const OUTPUTS: &'static [&'static str] = &["phases.npy", "summary.json", SLICE_FIGURE];
+    type Params = SegmentParams;
+    type Valid = ValidSegmentParams;
+    fn crate_version() -> u32 {
+        snowpen_segment::STAGE_VERSION
     }
-}
-
-impl Stage for SegmentStage {
-    fn name(&self) -> &str {
-        "segment"
+    fn check(params: &SegmentParams, _: &BuildContext) -> Result<ValidSegmentParams> {
+        params.check().context("section [segment]")
     }
-    fn version(&self) -> u32 {
-        version(snowpen_segment::STAGE_VERSION)
-    }
-    fn params(&self) -> Value {
-        canonical_value(&self.params).unwrap_or(Value::Null)
-    }
-    fn run(&self, inputs: &[Resolved], ctx: &StageContext) -> Result<Value> {
-        let src = &inputs[0].dir;
-        let meta = store::read_grid_meta(src, "volume")?;
-        let (out, grey_slice) = match meta.dtype.as_str() {
-            "uint8" => self.segment(&store::read_grid::<u8>(src, "volume", "uint8")?, ctx)?,
-            "uint16" => self.segment(&store::read_grid::<u16>(src, "volume", "uint16")?, ctx)?,
-            "float32" => self.segment(&store::read_grid::<f32>(src, "volume", "float32")?, ctx)?,
-            other => bail!(
-                "{}: volume dtype {other} is not supported by segment",
-                src.display()
-            ),
+    fn run(valid: &ValidSegmentParams, inputs: &[Resolved], ctx: &StageContext) -> Result<Value> {
+        let (out, grey_slice) = match artifacts::volume::read(&inputs[0].dir)? {
+            AnyVolume::U8(v) => segment(&v, valid, ctx)?,
+            AnyVolume::U16(v) => segment(&v, valid, ctx)?,
+            AnyVolume::F32(v) => segment(&v, valid, ctx)?,
         };
-        store::write_grid(ctx.out_dir, "phases", &out.phases, "uint8")?;
+        artifacts::phases::write(ctx.out_dir, &out.phases)?;
         store::write_report(&ctx.out_dir.join("summary.json"), &out.summary)?;
         let (k, phase_slice, (nz, ny, nx)) = super::middle_z_slice(&out.phases.data);
         snowpen_viz::plot::phase_slice_png(
