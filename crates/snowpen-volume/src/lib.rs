@@ -36,6 +36,7 @@ mod raw_io;
 mod sample;
 mod slices;
 mod tiff_io;
+mod tiff_write;
 
 use std::path::{Path, PathBuf};
 
@@ -52,7 +53,7 @@ pub use png_io::write_png_dir;
 pub use raw_io::{write_mhd, write_nrrd};
 pub use sample::{AnyVolume, ByteOrder, Sample, SampleType, MAX_EXPANSION};
 pub use slices::{natural_cmp, sorted_slice_files};
-pub use tiff_io::{write_tiff, write_tiff_dir, TiffWriteOptions};
+pub use tiff_write::{write_tiff, write_tiff_dir, TiffWriteOptions};
 
 #[cfg(feature = "hdf5")]
 pub use hdf5_io::write_hdf5;

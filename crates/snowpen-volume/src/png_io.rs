@@ -10,7 +10,7 @@ use crate::sample::{
     alloc_zeroed, as_bytes_mut, check_justified, total_bytes, AnyVolume, Sample, SampleType,
 };
 use crate::slices::{numbering_notes, sorted_slice_files};
-use crate::tiff_io::digits;
+use crate::tiff_write::digits;
 use crate::{RawImport, Volume};
 use snowpen_core::Progress;
 

@@ -1,6 +1,7 @@
 //! The commands beyond a plain run, one module per job: [`mod@sweep`] (parameter sweeps on the
-//! cached packing; its table and plots in [`sweep_report`]; as Slurm jobs in [`slurm`]), [`mod@penetrate`] (penetration of
-//! an external packing) and [`mod@smp`] (SMP analysis of `.pnt` or simulated CSV files). The
+//! cached packing; its table and plots in [`sweep_report`]; in parts in [`sweep_parts`]; as
+//! Slurm jobs in [`slurm`], their status in [`slurm_status`]), [`mod@penetrate`] (penetration
+//! of an external packing) and [`mod@smp`] (SMP analysis of `.pnt` or simulated CSV files). The
 //! parallel runner the batches share is [`run_parallel`].
 
 use anyhow::{Context, Result};
@@ -9,16 +10,20 @@ use std::sync::Mutex;
 
 pub mod penetrate;
 pub mod slurm;
+pub mod slurm_status;
 pub mod smp;
 pub mod sweep;
+pub mod sweep_parts;
 pub mod sweep_report;
 
 pub use penetrate::penetrate;
 pub use smp::{expand_smp_inputs, smp, smp_output_names};
 pub use sweep::{
-    expand_sweep, format_sweep_plan, parse_part, sweep, sweep_collect, sweep_layout, sweep_part,
-    sweep_plan, SweepLayout, SweepOptions, SweepPart, SweepPlanLine, SweepRow, SweepSummary,
-    TaskRecord, VariantStatus, MAX_SWEEP_VARIANTS,
+    expand_sweep, sweep, SweepOptions, SweepRow, SweepSummary, VariantStatus, MAX_SWEEP_VARIANTS,
+};
+pub use sweep_parts::{
+    format_sweep_plan, parse_part, sweep_collect, sweep_layout, sweep_part, sweep_plan,
+    SweepLayout, SweepPart, SweepPlanLine, TaskRecord,
 };
 pub use sweep_report::{format_sweep, sweep_csv};
 
