@@ -21,7 +21,7 @@
 # - probe: 60 degree cone (facets, inscribed polygon of --segments sides) + cylindrical shaft,
 #   base radius min(2.5 mm, 1/4 of the smaller lateral half-width), sharp apex r_apex below the
 #   start tip (snowpen rounds the apex with r_apex = 1e-3 mean radius, so the cone surfaces
-#   coincide), tip start_gap above the highest sphere top, moving down at 0.02 m/s. Facet-sphere
+#   coincide), tip start_gap above the highest sphere top (or at --start-tip-z-m), moving down at 0.02 m/s. Facet-sphere
 #   contacts in Yade use radius1 = 2R, so the probe material has young/2: kn = E R as snowpen's.
 # Prints one line `YADE_SNOW_JSON {...}` with counts and timings of the stepping loop alone.
 import sys, time, math, json, csv, argparse
@@ -46,6 +46,9 @@ ap.add_argument('--probe-radius-m', type=float)
 ap.add_argument('--apex-deg', type=float, default=60.0)
 ap.add_argument('--speed', type=float, default=0.02)
 ap.add_argument('--start-gap-m', type=float)
+ap.add_argument('--start-tip-z-m', type=float,
+                help='tip height at the start [m] (default: start gap above the highest sphere top); '
+                     'the physics comparison passes snowpen\'s start, the gap above the surface under the probe')
 ap.add_argument('--segments', type=int, default=32)
 ap.add_argument('--force-csv')
 ap.add_argument('--no-side-walls', action='store_true')
@@ -142,13 +145,15 @@ r_apex = 1e-3 * mean_r
 axis = (0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]))
 half = 0.5 * math.radians(args.apex_deg)
 cone_h = R / math.tan(half)
-tip0 = top + gap
+tip0 = args.start_tip_z_m if args.start_tip_z_m is not None else top + gap
+# Drop of the start below the default one (the shaft must still reach above the sample top).
+drop = max(top + gap - tip0, 0.0)
 if args.steps is not None:
     steps = args.steps
 else:
     steps = int(math.ceil((args.target_depth_m + gap) / (args.speed * args.dt)))
 target = steps * args.speed * args.dt - gap
-shaft = max(top - lo[2] + gap + target - cone_h, 0.0) + 2.0 * mean_r
+shaft = max(top - lo[2] + gap + drop + target - cone_h, 0.0) + 2.0 * mean_r
 apex_z = tip0 - r_apex * (1.0 / math.sin(half) - 1.0)
 probe = geom.facetCone((axis[0], axis[1], apex_z + 0.5 * cone_h), R, 0.0, cone_h,
                        segmentsNumber=args.segments, wallMask=4, material=pmat)
@@ -213,7 +218,7 @@ out = {
     'bonds_listed': len(brows), 'bonds': nbonds, 'lost_bonds': lost, 'bond_contacts': len(bond_list),
     'bonded_contacts_found': bonded0, 'broken_bond_contacts': bonded0 - bonded1,
     'contacts_end': contacts_end, 'steps': steps, 'dt_s': args.dt, 'probe_radius_m': R,
-    'start_gap_m': gap, 'target_depth_m': target, 'top_z_m': top,
+    'start_gap_m': gap, 'target_depth_m': target, 'top_z_m': top, 'start_tip_z_m': tip0,
     'loop_wall_s': wall, 'loop_cpu_s': cpu, 'setup_wall_s': setup_s,
     'ns_per_sphere_step': 1e9 * wall / (steps * nsph),
     'cpu_ns_per_sphere_step': 1e9 * cpu / (steps * nsph),

@@ -57,6 +57,9 @@ struct Opts {
     physics_threads: usize,
     skip_speed: bool,
     skip_physics: bool,
+    /// `--tile`: the scene to copy and the copies along x, y, z.
+    tile: Option<PathBuf>,
+    copies: [usize; 3],
 }
 
 impl Default for Opts {
@@ -82,6 +85,8 @@ impl Default for Opts {
             physics_threads: 2,
             skip_speed: false,
             skip_physics: false,
+            tile: None,
+            copies: [1, 1, 1],
         }
     }
 }
@@ -91,7 +96,8 @@ const USAGE: &str = "usage:
                  [--d D] [--rmin-vox R] [--tolerance-vox T] --out DIR
   bench_dem_snow --compare --scenes DIR[,DIR…] --out DIR [--young-pa E] [--steps N[,N…]]
                  [--threads 1,2] [--repeats 2] [--physics-depth-m 2e-4] [--realisations 3]
-                 [--perturb-m 3e-9] [--physics-threads 2] [--skip-speed] [--skip-physics]";
+                 [--perturb-m 3e-9] [--physics-threads 2] [--skip-speed] [--skip-physics]
+  bench_dem_snow --tile SCENE_DIR --copies NX,NY,NZ --out DIR";
 
 fn parse_opts() -> Result<Opts> {
     let mut o = Opts::default();
@@ -158,6 +164,18 @@ fn parse_opts() -> Result<Opts> {
             }
             "--skip-speed" => o.skip_speed = true,
             "--skip-physics" => o.skip_physics = true,
+            "--tile" => o.tile = args.next().map(PathBuf::from),
+            "--copies" => {
+                let v = list("--copies", args.next())?;
+                let n: Vec<usize> = v.iter().filter_map(|s| s.parse().ok()).collect();
+                let [x, y, z] = n[..] else {
+                    bail!("--copies: expected NX,NY,NZ (three counts), got {v:?}");
+                };
+                if x * y * z == 0 {
+                    bail!("--copies: every count must be at least 1");
+                }
+                o.copies = [x, y, z];
+            }
             "-h" | "--help" => {
                 println!("{USAGE}");
                 std::process::exit(0);
@@ -176,6 +194,10 @@ fn main() -> Result<()> {
         .ok_or_else(|| anyhow!("--out DIR is required\n{USAGE}"))?;
     if o.compare {
         compare::run(&o, &out)
+    } else if let Some(src) = &o.tile {
+        let v = tile(src, o.copies, &out)?;
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        Ok(())
     } else {
         let v = generate(&o, &out)?;
         println!("{}", serde_json::to_string_pretty(&v)?);
@@ -462,6 +484,148 @@ fn generate(o: &Opts, final_out: &Path) -> Result<Value> {
     Ok(v)
 }
 
+/// Builds a large scene from copies of a generated one (`--tile`): NX × NY × NZ copies of its
+/// spheres, bonds and clump masses, each shifted by the scene's sphere box plus one voxel so that
+/// no two copies touch (no contact, and no bond, crosses a seam). Used for the 500 k scene, whose
+/// chain at the 5 k scene's resolution needs a ≈ 950³ volume and about 20 GB (the 50 k chain
+/// peaked at 2.0 GB for 440³ voxels).
+fn tile(src: &Path, copies: [usize; 3], final_out: &Path) -> Result<Value> {
+    if final_out.exists() {
+        bail!(
+            "{} exists already; remove it or choose another --out",
+            final_out.display()
+        );
+    }
+    let read = |name: &str| -> Result<Vec<String>> {
+        let p = src.join(name);
+        let text =
+            std::fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?;
+        Ok(text.lines().map(str::to_string).collect())
+    };
+    let scene: Value = serde_json::from_str(&read("scene.json")?.join("\n"))?;
+    let f3 = |k: &str| -> Result<[f64; 3]> {
+        let v: Vec<f64> = scene[k]
+            .as_array()
+            .map(|a| a.iter().filter_map(Value::as_f64).collect())
+            .unwrap_or_default();
+        v.try_into()
+            .map_err(|_| anyhow!("{}: scene.json has no 3-vector {k}", src.display()))
+    };
+    let (lo, hi) = (f3("box_lo_m")?, f3("box_hi_m")?);
+    let voxel = scene["voxel_size_m"]
+        .as_f64()
+        .ok_or_else(|| anyhow!("scene.json: no voxel_size_m"))?;
+    let shift = [0, 1, 2].map(|a| hi[a] - lo[a] + voxel);
+    let spheres = read("spheres.csv")?;
+    let bonds = read("bonds.csv")?;
+    let masses = read("clump_mass.csv")?;
+    let field = |line: &str, k: usize| -> Result<String> {
+        line.split(',')
+            .nth(k)
+            .map(str::to_string)
+            .ok_or_else(|| anyhow!("short CSV line `{line}`"))
+    };
+    let mut max_id = 0u64;
+    for l in &spheres[1..] {
+        max_id = max_id.max(field(l, 4)?.trim().parse()?);
+    }
+    let stride = max_id + 1;
+    let partial = PathBuf::from(format!("{}.partial", final_out.display()));
+    let _ = std::fs::remove_dir_all(&partial);
+    std::fs::create_dir_all(&partial)?;
+    let mut ws = std::io::BufWriter::new(std::fs::File::create(partial.join("spheres.csv"))?);
+    let mut wb = std::io::BufWriter::new(std::fs::File::create(partial.join("bonds.csv"))?);
+    let mut wm = std::io::BufWriter::new(std::fs::File::create(partial.join("clump_mass.csv"))?);
+    writeln!(ws, "{}", spheres[0])?;
+    writeln!(wb, "{}", bonds[0])?;
+    writeln!(wm, "{}", masses[0])?;
+    let mut copy = 0u64;
+    for iz in 0..copies[2] {
+        for iy in 0..copies[1] {
+            for ix in 0..copies[0] {
+                let off = [
+                    ix as f64 * shift[0],
+                    iy as f64 * shift[1],
+                    iz as f64 * shift[2],
+                ];
+                let id = |s: &str| -> Result<u64> { Ok(s.trim().parse::<u64>()? + copy * stride) };
+                for l in &spheres[1..] {
+                    let v: Vec<&str> = l.split(',').collect();
+                    let x: Vec<f64> = v[..3]
+                        .iter()
+                        .map(|t| t.trim().parse())
+                        .collect::<Result<_, _>>()?;
+                    writeln!(
+                        ws,
+                        "{:?},{:?},{:?},{},{}",
+                        x[0] + off[0],
+                        x[1] + off[1],
+                        x[2] + off[2],
+                        v[3].trim(),
+                        id(v[4])?
+                    )?;
+                }
+                for l in &bonds[1..] {
+                    let v: Vec<&str> = l.split(',').collect();
+                    writeln!(wb, "{},{},{}", id(v[0])?, id(v[1])?, v[2].trim())?;
+                }
+                for l in &masses[1..] {
+                    let (c, rest) = l
+                        .split_once(',')
+                        .ok_or_else(|| anyhow!("short line `{l}`"))?;
+                    writeln!(wm, "{},{rest}", id(c)?)?;
+                }
+                copy += 1;
+            }
+        }
+    }
+    for w in [&mut ws, &mut wb, &mut wm] {
+        w.flush()?;
+    }
+    let counts = |k: &str| scene[k].as_u64().map(|v| v * copy);
+    let mut v = scene.clone();
+    let top = [0, 1, 2].map(|a| lo[a] + (copies[a] - 1) as f64 * shift[a] + (hi[a] - lo[a]));
+    for k in [
+        "spheres",
+        "clumps",
+        "bonds",
+        "bond_contacts",
+        "contacts",
+        "touching_unbonded_contacts",
+    ] {
+        if let Some(c) = counts(k) {
+            v[k] = json!(c);
+        }
+    }
+    v["box_hi_m"] = json!(top);
+    v["size"] = json!(format!(
+        "{}x{}",
+        copy,
+        scene["size"].as_str().unwrap_or("?")
+    ));
+    v["tiled_from"] = json!({
+        "scene": src.display().to_string(),
+        "copies_xyz": copies,
+        "shift_m": shift,
+        "note": "copies of the source scene shifted by its sphere box plus one voxel: no contact or bond crosses a seam",
+    });
+    v["scene_density_kg_m3"] = Value::Null;
+    v["scene_density_note"] =
+        json!("not recomputed for a tiled scene (the one-voxel seams lower it slightly)");
+    std::fs::write(
+        partial.join("scene.json"),
+        serde_json::to_string_pretty(&v)?,
+    )?;
+    std::fs::rename(&partial, final_out).with_context(|| {
+        format!(
+            "cannot rename {} to {}",
+            partial.display(),
+            final_out.display()
+        )
+    })?;
+    Ok(v)
+}
+
 mod compare {
     //! The comparison runner: snowpen `penetrate` and Yade on the same scenes, A B A B.
     use super::*;
@@ -554,6 +718,9 @@ mod compare {
         target_depth_m: f64,
         /// Yade: the step count of the snowpen run (same push).
         steps: Option<u64>,
+        /// Yade: the start tip height of the snowpen run [m] (the gap above the surface under
+        /// the probe; None: the gap above the highest sphere top).
+        start_tip_z_m: Option<f64>,
         dt_s: Option<f64>,
         force_csv: bool,
     }
@@ -682,6 +849,8 @@ mod compare {
             extra: json!({
                 "critical_time_step_s": g("critical_time_step_s"),
                 "dem_stage_wall_s": dem_stage_s,
+                "surface_z_m": g("surface_z_m"),
+                "start_tip_z_m": g("surface_z_m") + push.start_gap_m,
             }),
             ..Default::default()
         };
@@ -729,6 +898,9 @@ mod compare {
             .arg("--start-gap-m")
             .arg(format!("{:?}", push.start_gap_m))
             .env("OMP_NUM_THREADS", threads.to_string());
+        if let Some(z) = push.start_tip_z_m {
+            cmd.arg("--start-tip-z-m").arg(format!("{z:?}"));
+        }
         if push.force_csv {
             cmd.arg("--force-csv").arg(&force_csv);
         }
@@ -881,6 +1053,7 @@ mod compare {
                 steps: None,
                 dt_s: None,
                 force_csv: false,
+                start_tip_z_m: None,
             };
             let mut first =
                 run_snowpen(&tools, scene, 2, &probe, &format!("{name}-dt"), all.len())?;
@@ -904,6 +1077,7 @@ mod compare {
                     steps: None,
                     dt_s: Some(dt),
                     force_csv: false,
+                    start_tip_z_m: None,
                 };
                 for rep in 0..o.repeats {
                     for &th in &o.threads {
@@ -940,6 +1114,7 @@ mod compare {
                         steps: None,
                         dt_s: Some(dt),
                         force_csv: true,
+                        start_tip_z_m: None,
                     };
                     let tag = format!("{name}-physics-{k}");
                     let th = o.physics_threads;
@@ -949,6 +1124,8 @@ mod compare {
                     a.kind = "physics";
                     let mut p = push.clone();
                     p.steps = Some(a.steps);
+                    // Same start as snowpen: the gap above the surface under the probe.
+                    p.start_tip_z_m = a.extra["start_tip_z_m"].as_f64().filter(|z| z.is_finite());
                     let mut b = run_yade(&tools, scene, th, &p, &tag)?;
                     b.contacts = contacts;
                     b.kind = "physics";

@@ -153,7 +153,7 @@ enum Command {
         /// the summary). Without it such a bond is an error.
         #[arg(long)]
         allow_lost_bonds: bool,
-        /// Copy the force curve, plots and summaries here.
+        /// Copy the force curve (CSV and SMP `.pnt`), plots and summaries here.
         #[arg(long, value_name = "DIR")]
         out: Option<PathBuf>,
         #[command(flatten)]

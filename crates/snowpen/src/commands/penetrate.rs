@@ -38,6 +38,7 @@ pub fn penetrate(
         for r in &summary.stages[1..] {
             for f in &r.outputs {
                 if f.ends_with(".csv")
+                    || f.ends_with(".pnt")
                     || f.ends_with(".png")
                     || f.ends_with(".svg")
                     || f.ends_with(".json")

@@ -5,7 +5,8 @@
 //!
 //! A simulated push is often shorter than the shot-noise window (2.5 mm by default); the stage
 //! then writes what it can and says so in `post_report.json` (`analysis_error`) instead of
-//! failing the whole run.
+//! failing the whole run. A push shorter than one SMP spacing (one binned sample) gets no
+//! `simulated.pnt`, and the report says why (`pnt_error`).
 
 use super::StageDecl;
 use crate::artifacts;
@@ -86,7 +87,17 @@ impl StageDecl for Post {
                 json!({ "analysis": Value::Null, "analysis_error": e.to_string() })
             }
         };
-        write_pnt(inputs, ctx.out_dir, &profile)?;
+        let mut info = info;
+        if profile.distance_mm.len() >= 2 {
+            write_pnt(inputs, ctx.out_dir, &profile)?;
+        } else {
+            // A push shorter than one SMP spacing: an SMP file needs two samples. The run
+            // stands; the report says why the file is missing.
+            info["pnt_error"] = Value::String(format!(
+                "{SIMULATED_PNT} not written: the binned curve has {} sample(s), an SMP .pnt needs at least 2 (push deeper than one smp_spacing_mm)",
+                profile.distance_mm.len()
+            ));
+        }
         store::write_report(&ctx.out_dir.join("post_report.json"), &info)?;
         Ok(info)
     }
