@@ -19,10 +19,13 @@ use crate::state::{
 };
 
 /// Contacts per parallel work item (fixed: reductions are summed chunk by chunk in order, so
-/// results do not depend on the number of threads).
-pub const CONTACT_CHUNK: usize = 2048;
-/// Spheres or clumps per parallel work item.
-pub const BODY_CHUNK: usize = 1024;
+/// results do not depend on the number of threads). Small enough that a 5 k-sphere snow scene
+/// (≈ 6 k pair candidates, 1.1 k clumps) splits into enough chunks to balance two threads: with
+/// 2048 contacts and 1024 clumps per chunk its body pass had one full chunk and one of 112
+/// clumps, and two threads were no faster than one.
+pub const CONTACT_CHUNK: usize = 256;
+/// Clumps per parallel work item of the body pass.
+pub const BODY_CHUNK: usize = 64;
 /// Flag of a load entry on the body-2 side of its pair contact (the contact index fits in the
 /// lower 31 bits: a list has fewer than 2³¹ contacts).
 const SECOND_BODY: u32 = 1 << 31;
