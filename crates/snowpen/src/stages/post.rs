@@ -60,8 +60,8 @@ pub struct Post;
 impl StageDecl for Post {
     const NAME: &'static str = "post";
     const INPUTS: &'static [&'static str] = &["dem"];
-    const OUTPUTS: &'static [&'static str] =
-        &["simulated_samples.csv", SIMULATED_PNT, "post_report.json"];
+    // `simulated.pnt` is not among them: a push shorter than one SMP spacing has none.
+    const OUTPUTS: &'static [&'static str] = &["simulated_samples.csv", "post_report.json"];
     type Params = AnalysisParams;
     type Valid = ValidAnalysisParams;
     fn crate_version() -> u32 {
