@@ -6,7 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 use snowpen_smp::profile::Profile;
-use snowpen_smp::signal::{decimate_min_max, moving_average};
+use snowpen_smp::signal::{decimate_min_max, moving_average, plot_average_window, AverageWindow};
 use snowpen_viz::plot::{colormap, Chart, Figure, Series, SeriesKind, PALETTE};
 use snowpen_viz::Result;
 use std::path::{Path, PathBuf};
@@ -187,7 +187,48 @@ pub fn plot_broken_bonds(
     .render(stem)
 }
 
-/// Plot: raw force–depth curve and its centred moving average over `window_samples`.
+/// The force–depth chart: the raw curve and its centred moving average over `window_samples`,
+/// narrowed to fit the curve or omitted, with a note saying so
+/// ([`snowpen_smp::signal::plot_average_window`]).
+pub fn force_depth_chart(
+    depth_mm: &[f64],
+    force_n: &[f64],
+    window_samples: usize,
+    title: &str,
+) -> Chart {
+    let mut chart = Chart {
+        title: title.into(),
+        x_label: "depth [mm]".into(),
+        y_label: "force [N]".into(),
+        series: vec![Series::line(
+            "raw",
+            decimate_min_max(depth_mm, force_n, 1500),
+            (170, 190, 215),
+        )],
+        ..Default::default()
+    };
+    let n = force_n.len();
+    match plot_average_window(window_samples, n) {
+        AverageWindow::Samples { samples, requested } => {
+            let ma = moving_average(force_n, samples);
+            chart.series.push(Series::line(
+                &format!("moving average ({samples} samples)"),
+                decimate_min_max(depth_mm, &ma, 1500),
+                PALETTE[1],
+            ));
+            if let Some(asked) = requested {
+                chart.note = Some(format!(
+                    "moving average narrowed from {asked} to {samples} samples: the curve has \
+                     {n} samples"
+                ));
+            }
+        }
+        AverageWindow::Omitted(why) => chart.note = Some(why),
+    }
+    chart
+}
+
+/// Plot: [`force_depth_chart`] to `<stem>.png` and `.svg`.
 pub fn plot_force_depth(
     depth_mm: &[f64],
     force_n: &[f64],
@@ -195,26 +236,7 @@ pub fn plot_force_depth(
     title: &str,
     stem: &Path,
 ) -> Result<Vec<PathBuf>> {
-    let ma = moving_average(force_n, window_samples);
-    Figure::single(Chart {
-        title: title.into(),
-        x_label: "depth [mm]".into(),
-        y_label: "force [N]".into(),
-        series: vec![
-            Series::line(
-                "raw",
-                decimate_min_max(depth_mm, force_n, 1500),
-                (170, 190, 215),
-            ),
-            Series::line(
-                &format!("moving average ({window_samples} samples)"),
-                decimate_min_max(depth_mm, &ma, 1500),
-                PALETTE[1],
-            ),
-        ],
-        ..Default::default()
-    })
-    .render(stem)
+    Figure::single(force_depth_chart(depth_mm, force_n, window_samples, title)).render(stem)
 }
 
 /// Plot: a simulated profile over a measured one. `measured_offset_mm` is subtracted from the
@@ -350,6 +372,7 @@ pub fn plot_slice(
         series: vec![s],
         x_range: Some(x_range),
         y_range: Some(z_range),
+        note: None,
     };
     // Keep the aspect ratio of the data so discs stay round.
     let aspect = (z_range.1 - z_range.0) / (x_range.1 - x_range.0).max(1e-12);
@@ -392,6 +415,34 @@ mod tests {
         let b = bin_by_radius(&d, 1.0);
         assert_eq!(b.len(), 3);
         assert_eq!(b[0], (0.5, d[2].radial_m, 0.0, 1));
+    }
+
+    #[test]
+    fn force_chart_average_fits_the_curve() {
+        let depth: Vec<f64> = (0..73).map(|i| i as f64 * 0.004134).collect();
+        let force: Vec<f64> = depth.iter().map(|d| 1.0 + d).collect();
+        // The demo's push: 300 asked for over 73 bins → 14, said in a note.
+        let c = force_depth_chart(&depth, &force, 300, "t");
+        assert_eq!(c.series[1].label, "moving average (14 samples)");
+        let note = c.note.unwrap();
+        assert!(
+            note.contains("300") && note.contains("73 samples"),
+            "{note}"
+        );
+        // The average over 14 samples of a linear ramp is the ramp away from the ends.
+        let mid = c.series[1].points.iter().find(|p| p.0 > 0.1).unwrap();
+        assert!(
+            (mid.1 - (1.0 + mid.0 + 0.5 * 0.004134)).abs() < 1e-9,
+            "{mid:?}"
+        );
+        // Fits: as asked, no note.
+        let c = force_depth_chart(&depth, &force, 10, "t");
+        assert_eq!(c.series[1].label, "moving average (10 samples)");
+        assert_eq!(c.note, None);
+        // Too short: raw curve only, and why.
+        let c = force_depth_chart(&depth[..12], &force[..12], 300, "t");
+        assert_eq!(c.series.len(), 1);
+        assert!(c.note.unwrap().contains("12 samples"));
     }
 
     #[test]

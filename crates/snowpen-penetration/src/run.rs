@@ -516,11 +516,10 @@ fn run_penetration_on_worker(
     let decay = crate::analysis::decay_radius(&binned_disp, scene.probe_radius_m, 0.05);
 
     // Plots.
-    let window = p.moving_average_samples.min(binned.force_n.len().max(1));
     written.extend(crate::analysis::plot_force_depth(
         &binned.distance_mm,
         &binned.force_n,
-        window,
+        p.moving_average_samples,
         "simulated penetration: force on the probe",
         &out_dir.join("penetration_force"),
     )?);

@@ -33,6 +33,57 @@ pub fn moving_average(values: &[f64], window: usize) -> Vec<f64> {
         .collect()
 }
 
+/// Fewest windows a plotted moving average fits into the curve: a wider window smears the curve
+/// into a near-flat line (a 1 mm average over a 0.3 mm curve).
+pub const PLOT_AVERAGE_MIN_WINDOWS: usize = 5;
+/// Fewest samples a plotted moving average averages; below that it is the raw curve.
+pub const PLOT_AVERAGE_MIN_SAMPLES: usize = 3;
+
+/// The moving average a plot draws over a curve of a given length (see [`plot_average_window`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum AverageWindow {
+    /// Average over `samples`; `requested` is the asked-for window when it was narrowed to fit
+    /// the curve (`None`: as asked).
+    Samples {
+        /// Window used [samples].
+        samples: usize,
+        /// Window asked for, when it did not fit [samples].
+        requested: Option<usize>,
+    },
+    /// No moving average is drawn; the text says why.
+    Omitted(String),
+}
+
+/// The window of the moving average a plot of `n_samples` draws when `requested` samples are
+/// asked for: as asked when it fits [`PLOT_AVERAGE_MIN_WINDOWS`] times into the curve, else
+/// narrowed to `n_samples / PLOT_AVERAGE_MIN_WINDOWS`, or omitted (with the reason) when that is
+/// fewer than [`PLOT_AVERAGE_MIN_SAMPLES`] or `requested` ≤ 1 (no average asked for).
+pub fn plot_average_window(requested: usize, n_samples: usize) -> AverageWindow {
+    if requested <= 1 {
+        return AverageWindow::Omitted(format!(
+            "no moving average: a window of {requested} sample(s) was asked for"
+        ));
+    }
+    let widest = n_samples / PLOT_AVERAGE_MIN_WINDOWS;
+    if requested <= widest {
+        AverageWindow::Samples {
+            samples: requested,
+            requested: None,
+        }
+    } else if widest >= PLOT_AVERAGE_MIN_SAMPLES {
+        AverageWindow::Samples {
+            samples: widest,
+            requested: Some(requested),
+        }
+    } else {
+        AverageWindow::Omitted(format!(
+            "no moving average: {n_samples} samples are too few (a {PLOT_AVERAGE_MIN_SAMPLES}-sample \
+             window {PLOT_AVERAGE_MIN_WINDOWS} times over the curve needs {})",
+            PLOT_AVERAGE_MIN_SAMPLES * PLOT_AVERAGE_MIN_WINDOWS
+        ))
+    }
+}
+
 /// A force curve binned to a regular spacing.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BinnedCurve {
@@ -179,6 +230,52 @@ pub fn decimate_min_max(x: &[f64], y: &[f64], buckets: usize) -> Vec<(f64, f64)>
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn plot_average_window_fits_the_curve_or_says_why() {
+        // Fits 5 times: as asked.
+        assert_eq!(
+            plot_average_window(20, 100),
+            AverageWindow::Samples {
+                samples: 20,
+                requested: None
+            }
+        );
+        // The demo's case: 300 bins asked for over a 73-bin push → 73 / 5 = 14.
+        assert_eq!(
+            plot_average_window(300, 73),
+            AverageWindow::Samples {
+                samples: 14,
+                requested: Some(300)
+            }
+        );
+        // An average over the whole curve is never drawn.
+        match plot_average_window(73, 73) {
+            AverageWindow::Samples { samples, .. } => assert!(samples * 5 <= 73),
+            other => panic!("{other:?}"),
+        }
+        // 14 samples: 14 / 5 = 2 < 3, omitted with the number needed.
+        match plot_average_window(300, 14) {
+            AverageWindow::Omitted(why) => {
+                assert!(
+                    why.contains("14 samples") && why.contains("needs 15"),
+                    "{why}"
+                )
+            }
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(
+            plot_average_window(3, 15),
+            AverageWindow::Samples {
+                samples: 3,
+                requested: None
+            }
+        );
+        assert!(matches!(
+            plot_average_window(0, 1000),
+            AverageWindow::Omitted(_)
+        ));
+    }
 
     #[test]
     fn moving_average_matches_brute_force() {

@@ -93,9 +93,13 @@ pub struct Chart {
     pub x_range: Option<(f64, f64)>,
     /// Fixed y range; `None` = from the data.
     pub y_range: Option<(f64, f64)>,
+    /// Text written inside the panel, top left (e.g. why a series is missing). A panel with a
+    /// note and no data point shows only its title and the note: no empty axes.
+    pub note: Option<String>,
 }
 
-/// A figure: `rows × cols` panels, row-major, in a `width × height` pixel canvas.
+/// A figure: `rows × cols` panels, row-major, in a `width × height` pixel canvas. In one column,
+/// a panel holding only a note is a third as tall as the others.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Figure {
     /// Panels, row-major.
@@ -196,6 +200,13 @@ impl Chart {
         &self,
         area: &DrawingArea<DB, Shift>,
     ) -> std::result::Result<(), String> {
+        let empty = self.series.iter().all(|s| s.points.is_empty());
+        if let (true, Some(note)) = (empty, &self.note) {
+            let inner = area
+                .titled(&self.title, ("sans-serif", 18))
+                .map_err(|e| e.to_string())?;
+            return draw_note(&inner, note, (40, 40));
+        }
         let ((x0, x1), (y0, y1)) = self.ranges();
         let mut chart = ChartBuilder::on(area)
             .caption(&self.title, ("sans-serif", 18))
@@ -264,8 +275,52 @@ impl Chart {
                 .draw()
                 .map_err(|e| e.to_string())?;
         }
+        if let Some(note) = &self.note {
+            // Top left of the plotting area: margin + y-label area, margin + caption.
+            draw_note(area, note, (12 + 62 + 10, 12 + 30 + 8))?;
+        }
         Ok(())
     }
+}
+
+/// Writes `text` at pixel `at` of `area`, word-wrapped to the area's width, on a white box.
+fn draw_note<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    text: &str,
+    at: (i32, i32),
+) -> std::result::Result<(), String> {
+    const CHAR_PX: i32 = 8; // DejaVu Sans Mono at 14 px
+    const LINE_PX: i32 = 18;
+    let width = area.dim_in_pixel().0 as i32;
+    let max_chars = ((width - at.0 - 20) / CHAR_PX).max(20) as usize;
+    let mut lines: Vec<String> = Vec::new();
+    for word in text.split_whitespace() {
+        match lines.last_mut() {
+            Some(l) if l.chars().count() + 1 + word.chars().count() <= max_chars => {
+                l.push(' ');
+                l.push_str(word);
+            }
+            _ => lines.push(word.to_string()),
+        }
+    }
+    let longest = lines.iter().map(|l| l.chars().count()).max().unwrap_or(0) as i32;
+    area.draw(&Rectangle::new(
+        [
+            (at.0 - 6, at.1 - 4),
+            (
+                at.0 + longest * CHAR_PX + 6,
+                at.1 + lines.len() as i32 * LINE_PX + 2,
+            ),
+        ],
+        WHITE.mix(0.9).filled(),
+    ))
+    .map_err(|e| e.to_string())?;
+    let style = ("sans-serif", 14).into_font().color(&RGBColor(90, 60, 20));
+    for (k, line) in lines.iter().enumerate() {
+        area.draw_text(line, &style, (at.0, at.1 + k as i32 * LINE_PX))
+            .map_err(|e| e.to_string())?;
+    }
+    Ok(())
 }
 
 impl Figure {
@@ -285,7 +340,29 @@ impl Figure {
         root: DrawingArea<DB, Shift>,
     ) -> std::result::Result<(), String> {
         root.fill(&WHITE).map_err(|e| e.to_string())?;
-        let areas = root.split_evenly((self.rows.max(1), self.cols.max(1)));
+        let areas = if self.cols <= 1 && self.panels.len() > 1 {
+            // One column: a panel with only a note (no data) gets a third of the height of
+            // one with data.
+            let weight = |c: &Chart| {
+                if c.note.is_some() && c.series.iter().all(|s| s.points.is_empty()) {
+                    1
+                } else {
+                    3
+                }
+            };
+            let total: u32 = self.panels.iter().map(weight).sum();
+            let mut at = 0;
+            let breaks: Vec<i32> = self.panels[..self.panels.len() - 1]
+                .iter()
+                .map(|c| {
+                    at += weight(c);
+                    (self.height as u64 * at as u64 / total as u64) as i32
+                })
+                .collect();
+            root.split_by_breakpoints(Vec::<i32>::new(), breaks)
+        } else {
+            root.split_evenly((self.rows.max(1), self.cols.max(1)))
+        };
         for (chart, area) in self.panels.iter().zip(areas.iter()) {
             chart.draw(area)?;
         }
