@@ -30,7 +30,7 @@ pub mod voxel;
 
 pub use artifacts::{bonds_csv, Bond, Clump, GrainProps, Packing, PackingBond, Sphere};
 pub use progress::{NoProgress, Progress};
-pub use volume::{Phase, Volume, VolumeError};
+pub use volume::{Phase, Volume, VolumeError, VolumeView};
 
 /// Density of ice [kg m⁻³] used throughout (same constant as snowmicropyn).
 pub const ICE_DENSITY_KG_M3: f64 = 917.0;

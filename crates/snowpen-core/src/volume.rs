@@ -1,6 +1,6 @@
-//! The voxel grid type shared by all image stages.
+//! The voxel grid type shared by all image stages, and its borrowed form.
 
-use ndarray::Array3;
+use ndarray::{Array3, ArrayView3};
 use serde::{Deserialize, Serialize};
 
 /// Errors about a volume's geometry or contents (not about files: see `snowpen-volume`).
@@ -83,9 +83,16 @@ impl<T> Volume<T> {
 
     /// The voxel edge [m] if the grid is isotropic (relative difference below 1e-9), else `None`.
     pub fn isotropic_voxel_m(&self) -> Option<f64> {
-        let [a, b, c] = self.voxel_size_m;
-        let close = |p: f64, q: f64| (p - q).abs() <= 1e-9 * p.abs().max(q.abs());
-        (close(a, b) && close(a, c)).then_some(a)
+        isotropic(self.voxel_size_m)
+    }
+
+    /// The volume borrowed: same geometry, the data as a view.
+    pub fn view(&self) -> VolumeView<'_, T> {
+        VolumeView {
+            data: self.data.view(),
+            voxel_size_m: self.voxel_size_m,
+            origin_m: self.origin_m,
+        }
     }
 
     /// Volume of one voxel [m³].
@@ -118,6 +125,69 @@ impl<T> Volume<T> {
             voxel_size_m: self.voxel_size_m,
             origin_m: self.origin_m,
         })
+    }
+}
+
+fn isotropic([a, b, c]: [f64; 3]) -> Option<f64> {
+    let close = |p: f64, q: f64| (p - q).abs() <= 1e-9 * p.abs().max(q.abs());
+    (close(a, b) && close(a, c)).then_some(a)
+}
+
+/// A [`Volume`] over borrowed data (another volume's, or memory a caller owns, such as a numpy
+/// array), so that a stage can read it without a copy. Same conventions as [`Volume`].
+#[derive(Debug, Clone)]
+pub struct VolumeView<'a, T> {
+    /// Voxel values, indexed `(z, y, x)` (any strides).
+    pub data: ArrayView3<'a, T>,
+    /// Edge lengths of one voxel `[δx, δy, δz]` in metres.
+    pub voxel_size_m: [f64; 3],
+    /// Position of the corner of voxel (0, 0, 0) `[x, y, z]` in metres.
+    pub origin_m: [f64; 3],
+}
+
+impl<'a, T> VolumeView<'a, T> {
+    /// Wraps a view with a full geometry (voxel size `[δx, δy, δz]` and origin `[x, y, z]`, m).
+    pub fn with_geometry(
+        data: ArrayView3<'a, T>,
+        voxel_size_m: [f64; 3],
+        origin_m: [f64; 3],
+    ) -> Result<Self, VolumeError> {
+        if voxel_size_m.iter().any(|v| !v.is_finite() || *v <= 0.0) {
+            return Err(VolumeError::BadVoxelSize(voxel_size_m));
+        }
+        Ok(Self {
+            data,
+            voxel_size_m,
+            origin_m,
+        })
+    }
+
+    /// Shape `(z, y, x)`.
+    pub fn shape(&self) -> [usize; 3] {
+        let s = self.data.shape();
+        [s[0], s[1], s[2]]
+    }
+
+    /// True when the volume has no voxel.
+    pub fn is_empty(&self) -> bool {
+        self.data.is_empty()
+    }
+
+    /// The voxel edge [m] if the grid is isotropic (relative difference below 1e-9), else `None`.
+    pub fn isotropic_voxel_m(&self) -> Option<f64> {
+        isotropic(self.voxel_size_m)
+    }
+
+    /// An owned volume of the same geometry with other contents (for stage outputs).
+    pub fn map_like<U>(&self, data: Array3<U>) -> Result<Volume<U>, VolumeError> {
+        if data.shape() != self.data.shape() {
+            let s = data.shape();
+            return Err(VolumeError::ShapeMismatch {
+                expected: self.shape(),
+                got: [s[0], s[1], s[2]],
+            });
+        }
+        Volume::with_geometry(data, self.voxel_size_m, self.origin_m)
     }
 }
 

@@ -18,7 +18,7 @@ use snowpen::config::Config;
 use snowpen::pipeline::{ExternalProgress, RunOptions, Source};
 use snowpen::stages;
 use snowpen::store::report_value;
-use snowpen_core::{Bond, Clump, GrainProps, Packing, PackingBond, Sphere, Volume};
+use snowpen_core::{Bond, Clump, GrainProps, Packing, PackingBond, Sphere, Volume, VolumeView};
 use snowpen_volume::AnyVolume;
 use std::path::{Path, PathBuf};
 
@@ -153,6 +153,8 @@ fn read_volume<'py>(
 /// Keyword parameters are those of the `[segment]` section (see `snowpen.defaults("segment")`).
 /// Returns `(phases, summary)`: a uint8 array of the same shape, and the stage's summary (phase
 /// fractions, density, SSA, grey-level model, solver statistics) as written to `summary.json`.
+/// A C-contiguous `grey` is read in place, without a copy: do not change it from another thread
+/// during the call.
 ///
 /// >>> import snowpen
 /// >>> grey, voxel_um = snowpen.read_volume("fixtures/synth64/ct.tif", voxel_size_um=10.0)
@@ -173,11 +175,20 @@ fn segment<'py>(
     let valid = p.check().context_param("section [segment]")?;
     let a = as_array(grey)?;
     check_3d("grey", &a, "uint8, uint16 or float32")?;
+    // Borrowed, not copied, when C-contiguous (numpy's default layout); other layouts are
+    // copied into C order first.
     macro_rules! go {
         ($t:ty) => {{
-            let v = volume_of::<$t>(&a, vm)?;
+            let arr = a
+                .cast::<PyArray3<$t>>()
+                .map_err(|_| PyTypeError::new_err("internal: dtype dispatch"))?
+                .try_readonly()
+                .map_err(|e| PyValueError::new_err(format!("grey: {e}")))?;
+            let view = arr.as_array();
+            let data = view.as_standard_layout();
+            let v = VolumeView::with_geometry(data.view(), [vm; 3], [0.0; 3]).or_param()?;
             interruptible(py, progress, move |pr| {
-                let out = snowpen_segment::run(&v, &valid, pr.as_ref())?;
+                let out = snowpen_segment::run_view(&v, &valid, pr.as_ref())?;
                 Ok((out.phases.data, report_value(&out.summary)?))
             })?
         }};

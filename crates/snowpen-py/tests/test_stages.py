@@ -55,6 +55,21 @@ def test_segment_gives_the_cli_phases_and_summary(chain, results):
     assert chain["seg_summary"] == json.loads((results("segment") / "summary.json").read_text())
 
 
+def test_segment_reads_any_layout_alike(chain):
+    """A C-contiguous array is read in place, any other layout through a C-order copy: same
+    phases and summary either way (Fortran order, a negative-stride view, a strided slice)."""
+    grey = chain["grey"]
+    assert grey.flags.c_contiguous
+    cases = [np.asfortranarray(grey), np.flip(np.flip(grey, 1).copy(), 1), np.repeat(grey, 2, axis=2)[:, :, ::2]]
+    for other in cases:
+        assert np.array_equal(other, grey) and not other.flags.c_contiguous
+        phases, summary = snowpen.segment(other, chain["voxel_um"], progress=False)
+        assert np.array_equal(phases, chain["phases"])
+        assert summary == chain["seg_summary"]
+    # The input is left as it was.
+    assert np.array_equal(grey, snowpen.read_volume(SYNTH64, voxel_size_um=VOXEL_UM, progress=False)[0])
+
+
 def test_split_grains_gives_the_cli_labels_grains_and_bonds(chain, results):
     d = results("grains")
     assert np.array_equal(chain["labels"], np.load(d / "grains.npy"))

@@ -39,7 +39,7 @@ pub mod tv;
 use ndarray::{Array3, Zip};
 use serde::{Deserialize, Serialize};
 use snowpen_core::voxel::{boundary_area_m2, label_components, Connectivity};
-use snowpen_core::{Phase, Progress, Volume, ICE_DENSITY_KG_M3};
+use snowpen_core::{Phase, Progress, Volume, VolumeView, ICE_DENSITY_KG_M3};
 
 pub use deblur::PsfSetting;
 pub use error::SegmentError;
@@ -165,6 +165,14 @@ pub struct DataTerm {
 /// per-voxel data cost. Exposed for benchmarks and tests.
 pub fn data_term<T: GreyValue>(
     volume: &Volume<T>,
+    params: &ValidSegmentParams,
+    progress: &dyn Progress,
+) -> Result<DataTerm, SegmentError> {
+    data_term_view(&volume.view(), params, progress)
+}
+
+fn data_term_view<T: GreyValue>(
+    volume: &VolumeView<'_, T>,
     params: &ValidSegmentParams,
     progress: &dyn Progress,
 ) -> Result<DataTerm, SegmentError> {
@@ -372,6 +380,16 @@ pub fn run<T: GreyValue>(
     params: &ValidSegmentParams,
     progress: &dyn Progress,
 ) -> Result<SegmentOutput, SegmentError> {
+    run_view(&volume.view(), params, progress)
+}
+
+/// [`run`] on borrowed grey levels (e.g. a numpy array, without a copy). Any strides work;
+/// C order (`(z, y, x)`, x fastest) is the fast one.
+pub fn run_view<T: GreyValue>(
+    volume: &VolumeView<'_, T>,
+    params: &ValidSegmentParams,
+    progress: &dyn Progress,
+) -> Result<SegmentOutput, SegmentError> {
     let p = params.get();
     let [nz, ny, nx] = volume.shape();
     if volume.is_empty() {
@@ -389,7 +407,7 @@ pub fn run<T: GreyValue>(
         smoothed,
         psf,
         cores_from_deblurred,
-    } = data_term(volume, params, progress)?;
+    } = data_term_view(volume, params, progress)?;
     let r_min_vox = p
         .min_feature_radius_um
         .map(|um| um * 1e-6 / voxel_m)
