@@ -207,7 +207,11 @@ impl Chart {
                 .map_err(|e| e.to_string())?;
             return draw_note(&inner, note, (40, 40));
         }
-        let ((x0, x1), (y0, y1)) = self.ranges();
+        let ((x0, x1), (y0, mut y1)) = self.ranges();
+        if self.note.is_some() && self.y_range.is_none() {
+            // Headroom for the note, so that it covers no data.
+            y1 += 0.12 * (y1 - y0);
+        }
         let mut chart = ChartBuilder::on(area)
             .caption(&self.title, ("sans-serif", 18))
             .margin(12)
