@@ -3,7 +3,11 @@
 # single-node cluster of tests/slurm/cluster.sh (docs/BENCHMARKS.md, "Sweep as a Slurm array").
 # Not part of CI (a few minutes).
 #
-#   tests/slurm/bench-overhead.sh [snowpen] [variants] [depth_m]
+#   tests/slurm/bench-overhead.sh [snowpen] [variants] [depth_m] [rounds] [cases]
+#
+# e.g. `… target/release/snowpen 100 2.0e-5 3 "hand array-1"` runs hand, array-1, hand, array-1,
+# hand, array-1 (the cases alternate, so a change of the machine's load hits all alike) and prints
+# each case's median. Cases (default: hand array-1 array-B local, in this order):
 #
 # Every case starts from a copy of one run directory holding the demo chain (packing cached) and
 # sweeps `dem.cohesion_pa` over N values with a push of depth_m (tiny variants):
@@ -11,14 +15,21 @@
 #             xargs -P 2 and 1 thread each, then `--collect`;
 #   array-1   `--slurm --submit`: one array task per variant (1 CPU each) and the collect job;
 #   array-B   the same with --slurm-batch B (B = variants / 10);
+#   hand-B    the commands the array-B tasks run (`--only FIRST-LAST`, B variants each), as hand;
 #   local     one `snowpen sweep --jobs 2` process (reference).
+# Every local command runs in a session of its own (setsid), as each Slurm job does: with the
+# kernel's autogroup scheduling (sched_autogroup_enabled) a session shares the CPUs as one group,
+# so on a loaded machine two commands in one session get about half the CPU two jobs get.
 # Wall time is from the start of the submission (or of the first command) to the write of the
-# summary JSON; node time = wall × the node's CPUs (all cases keep both CPUs busy).
+# summary JSON; node time = wall × the node's CPUs (all cases keep both CPUs busy). Each line also
+# gives the load average at the start of the case.
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 SNOWPEN=$(realpath "${1:-${CARGO_TARGET_DIR:-$ROOT/target}/release/snowpen}")
 N=${2:-100}
 DEPTH=${3:-2.0e-5}
+ROUNDS=${4:-1}
+CASES=${5:-hand array-1 array-B local}
 CLUSTER=$ROOT/tests/slurm/cluster.sh
 WORK=$(mktemp -d "${TMPDIR:-/tmp}/snowpen-slurm-bench.XXXXXX")
 export SNOWPEN_SLURM_DIR=$WORK/cluster SNOWPEN_SLURM_PORT=${SNOWPEN_SLURM_PORT:-7017}
@@ -34,8 +45,13 @@ SETS=(--set "dem.cohesion_pa=$values")
 
 now() { date +%s.%N; }
 summary_time() { stat -c %.9Y "$(ls "$1"/sweeps/2*/sweep_summary.json)"; }
-report() { awk -v name="$1" -v t0="$2" -v t1="$3" -v c="$CPUS" -v n="$N" \
-    'BEGIN { printf "%-9s wall %8.2f s  node time %8.2f CPU·s  per variant %6.3f s\n", name, t1 - t0, (t1 - t0) * c, (t1 - t0) / n }'; }
+load() { cut -d' ' -f1 /proc/loadavg; }
+RESULTS=$WORK/results.tsv
+report() {
+    printf '%s\t%s\n' "$1" "$(awk -v t0="$2" -v t1="$3" 'BEGIN { printf "%.3f", t1 - t0 }')" >>"$RESULTS"
+    awk -v name="$1" -v t0="$2" -v t1="$3" -v c="$CPUS" -v n="$N" -v l="$4" \
+        'BEGIN { printf "%-9s wall %8.2f s  node time %8.2f CPU·s  per variant %6.3f s  load at start %s\n", name, t1 - t0, (t1 - t0) * c, (t1 - t0) / n, l }'
+}
 
 wait_summary() {
     for _ in $(seq 36000); do
@@ -45,29 +61,55 @@ wait_summary() {
     echo "no summary in $1" >&2; exit 1
 }
 
-# hand
-cp -a "$WORK/base" "$WORK/hand"
-"$SNOWPEN" --quiet --workdir "$WORK/hand" sweep "${SETS[@]}" --slurm
-dir=$(ls -d "$WORK"/hand/sweeps/array-*)
-t0=$(now)
-seq 1 "$N" | RAYON_NUM_THREADS=1 xargs -P "$CPUS" -I{} "$SNOWPEN" --quiet sweep --plan "$dir" --only {}
-"$SNOWPEN" --quiet sweep --plan "$dir" --collect
-report hand "$t0" "$(summary_time "$WORK/hand")"
+# hand NAME BATCH: the array tasks' commands for batches of BATCH variants, CPUS at a time.
+hand() {
+    local name=$1 b=$2 dir=$WORK/run l; l=$(load)
+    "$SNOWPEN" --quiet --workdir "$dir" sweep "${SETS[@]}" --slurm
+    local plan; plan=$(ls -d "$dir"/sweeps/array-*)
+    local t0; t0=$(now)
+    awk -v n="$N" -v b="$b" 'BEGIN { for (f = 1; f <= n; f += b) { l = f + b - 1; if (l > n) l = n; print (b == 1 ? f : f "-" l) } }' \
+        | RAYON_NUM_THREADS=1 xargs -P "$CPUS" -I{} setsid -w "$SNOWPEN" --quiet sweep --plan "$plan" --only {}
+    setsid -w "$SNOWPEN" --quiet sweep --plan "$plan" --collect
+    report "$name" "$t0" "$(summary_time "$dir")" "$l"
+}
 
 array() {
-    local name=$1; shift
-    cp -a "$WORK/base" "$WORK/$name"
+    local name=$1 dir=$WORK/run l; shift; l=$(load)
     local t0; t0=$(now)
-    "$SNOWPEN" --quiet --workdir "$WORK/$name" sweep "${SETS[@]}" --slurm --submit "$@"
-    wait_summary "$WORK/$name"
-    report "$name" "$t0" "$(summary_time "$WORK/$name")"
-    echo "          $(grep -c ',ok,' "$(ls "$WORK/$name"/sweeps/2*/sweep_summary.csv)") of $N variants ok"
+    "$SNOWPEN" --quiet --workdir "$dir" sweep "${SETS[@]}" --slurm --submit "$@"
+    wait_summary "$dir"
+    report "$name" "$t0" "$(summary_time "$dir")" "$l"
+    echo "          $(grep -c ',ok,' "$(ls "$dir"/sweeps/2*/sweep_summary.csv)") of $N variants ok"
 }
-array array-1
-B=$(( N / 10 > 1 ? N / 10 : 2 ))
-array "array-$B" --slurm-batch "$B"
 
-cp -a "$WORK/base" "$WORK/local"
-t0=$(now)
-"$SNOWPEN" --quiet --workdir "$WORK/local" sweep "${SETS[@]}" --jobs "$CPUS"
-report local "$t0" "$(summary_time "$WORK/local")"
+local_sweep() {
+    local dir=$WORK/run l; l=$(load)
+    local t0; t0=$(now)
+    setsid -w "$SNOWPEN" --quiet --workdir "$dir" sweep "${SETS[@]}" --jobs "$CPUS"
+    report local "$t0" "$(summary_time "$dir")" "$l"
+}
+
+B=$(( N / 10 > 1 ? N / 10 : 2 ))
+for round in $(seq "$ROUNDS"); do
+    for case in $CASES; do
+        rm -rf "$WORK/run"
+        cp -a "$WORK/base" "$WORK/run"
+        case $case in
+            hand) hand hand 1 ;;
+            hand-B) hand "hand-$B" "$B" ;;
+            array-1) array array-1 ;;
+            array-B) array "array-$B" --slurm-batch "$B" ;;
+            local) local_sweep ;;
+            *) echo "unknown case $case (hand, array-1, array-B, hand-B, local)" >&2; exit 2 ;;
+        esac
+    done
+done
+rm -rf "$WORK/run"
+if [ "$ROUNDS" -gt 1 ]; then
+    echo "medians over $ROUNDS rounds:"
+    sort -k1,1 -k2,2n "$RESULTS" | awk -F'\t' -v c="$CPUS" '
+        { v[$1] = v[$1] " " $2; n[$1]++ }
+        END { for (k in v) { m = split(substr(v[k], 2), a, " ");
+              med = (m % 2) ? a[(m + 1) / 2] : (a[m / 2] + a[m / 2 + 1]) / 2;
+              printf "%-9s median wall %8.2f s  node time %8.2f CPU·s  (runs:%s)\n", k, med, med * c, v[k] } }'
+fi
