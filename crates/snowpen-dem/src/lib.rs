@@ -63,6 +63,7 @@ pub mod law;
 pub mod params;
 pub mod periodic;
 pub mod solver;
+pub mod spec;
 pub mod state;
 pub mod testbed;
 
