@@ -269,7 +269,7 @@ fn changing_packing_d_recomputes_packing_and_later_only() {
             assert!(
                 reasons
                     .iter()
-                    .any(|x| x == "parameter packing.d changed 0.8 → 0.7"),
+                    .any(|x| x == "parameter packing.deletion_rate changed 0.8 → 0.7"),
                 "{reasons:?}"
             );
         }

@@ -101,7 +101,7 @@ fn synth_packing(
         bonds: &micro.bonds,
     };
     let pp = snowpen_packing::PackingParams {
-        d,
+        deletion_rate: d,
         r_min_vox,
         ..Default::default()
     }
@@ -754,7 +754,7 @@ fn ejected_grains_stay_finite_and_bounded() {
     let r_s = 20e-6;
     let g = 1e5; // large gravity: the flight lasts a few hundred steps
     let params = SceneParams {
-        gravity_m_s2: g,
+        gravity_m_per_s2: [0.0, 0.0, -g],
         ..quick_params()
     };
     let valid = params.check().unwrap();

@@ -146,7 +146,7 @@ fn active_zone_comparison(steps: u64, sites: [usize; 3]) {
     let gravity = DemParams::default();
     active_zone_case(steps, sites, "gravity (benchmark scene)", gravity, None);
     let no_gravity = DemParams {
-        gravity_m_s2: [0.0; 3],
+        gravity_m_per_s2: [0.0; 3],
         ..DemParams::default()
     };
     active_zone_case(steps, sites, "no gravity", no_gravity, Some(1e-6));

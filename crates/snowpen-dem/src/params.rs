@@ -26,7 +26,8 @@ pub struct DemParams {
     /// Cundall non-viscous damping λ in [0, 1) (default 0.2, Yade's NewtonIntegrator default).
     pub damping: f64,
     /// Gravity acceleration vector [m s⁻²] (default [0, 0, −9.81]).
-    pub gravity_m_s2: [f64; 3],
+    #[serde(alias = "gravity_m_s2")]
+    pub gravity_m_per_s2: [f64; 3],
     /// Time step as a fraction of the critical step (default 0.5). Used when `time_step_s` is None.
     pub time_step_safety: f64,
     /// Fixed time step [s]; None (default) → `time_step_safety` × critical step at start.
@@ -41,7 +42,8 @@ pub struct DemParams {
     pub watchdog_interval_steps: u64,
     /// Speed above which the watchdog stops the run [m s⁻¹]; None (default) → 100 × the largest
     /// prescribed speed (probe, walls, kinematic clumps), at least 1 m s⁻¹.
-    pub watchdog_max_speed_m_s: Option<f64>,
+    #[serde(alias = "watchdog_max_speed_m_s")]
+    pub watchdog_max_speed_m_per_s: Option<f64>,
     /// Use Yade's anti-ratcheting relative velocity (α = (R1+R2)/(R1+R2−u_n)) for sphere pairs
     /// (default true, Yade's `avoidGranularRatcheting`).
     pub avoid_granular_ratcheting: bool,
@@ -61,7 +63,7 @@ pub struct DemParams {
     /// fixed wall), whose forces stay frozen (default false; see `docs/dem.md`). A clump falls
     /// asleep when, for `sleep_steps` consecutive steps, it is farther than
     /// `active_zone_radius_m` from the probe, its fastest member point moves slower than
-    /// `sleep_speed_m_s`, and its net force (contacts + gravity) is below the force threshold
+    /// `sleep_speed_m_per_s`, and its net force (contacts + gravity) is below the force threshold
     /// (torque below threshold × clump extent). It wakes when its net force or torque exceeds
     /// twice the threshold (a contact with an awake body changed) or the probe comes within
     /// the radius. Off → bit-identical to the model without the option.
@@ -76,7 +78,8 @@ pub struct DemParams {
     /// Speed below which a clump may sleep [m s⁻¹] (|v| + |ω|·extent). None (default) → 1e-3 ×
     /// the fastest prescribed speed (probe, walls, kinematic clumps), or 1e-6 m/s if nothing moves.
     /// 0 → no clump ever sleeps (the full model, bit for bit).
-    pub sleep_speed_m_s: Option<f64>,
+    #[serde(alias = "sleep_speed_m_s")]
+    pub sleep_speed_m_per_s: Option<f64>,
     /// Net force (contacts + gravity) below which a clump may sleep [N]. None (default) →
     /// 0.1 × the clump's weight. 0 → no clump ever sleeps.
     pub sleep_force_n: Option<f64>,
@@ -93,13 +96,13 @@ impl Default for DemParams {
             probe_friction_coefficient: 0.1,
             wall_friction_coefficient: 0.2,
             damping: 0.2,
-            gravity_m_s2: [0.0, 0.0, -9.81],
+            gravity_m_per_s2: [0.0, 0.0, -9.81],
             time_step_safety: 0.5,
             time_step_s: None,
             allow_unstable_time_step: false,
             verlet_skin_fraction: 0.2,
             watchdog_interval_steps: 100,
-            watchdog_max_speed_m_s: None,
+            watchdog_max_speed_m_per_s: None,
             avoid_granular_ratcheting: true,
             broken_bonds_keep_reference_overlap: true,
             moment_law: false,
@@ -108,15 +111,16 @@ impl Default for DemParams {
             active_zone: false,
             active_zone_radius_m: None,
             active_zone_radius_factor: 4.0,
-            sleep_speed_m_s: None,
+            sleep_speed_m_per_s: None,
             sleep_force_n: None,
             sleep_steps: 50,
         }
     }
 }
 
-/// Parameters that passed [`DemParams::check`].
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// Parameters that passed [`DemParams::check`]. Not `Deserialize`: the only way to one is
+/// `check()`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ValidDemParams(DemParams);
 
 impl ValidDemParams {
@@ -167,9 +171,9 @@ impl DemParams {
         if !(p.damping.is_finite() && (0.0..1.0).contains(&p.damping)) {
             return Err(bad("damping", "in [0, 1)", p.damping));
         }
-        for g in p.gravity_m_s2 {
+        for g in p.gravity_m_per_s2 {
             if !g.is_finite() {
-                return Err(bad("gravity_m_s2", "finite components", g));
+                return Err(bad("gravity_m_per_s2", "finite components", g));
             }
         }
         if !(p.time_step_safety.is_finite() && p.time_step_safety > 0.0) {
@@ -206,14 +210,14 @@ impl DemParams {
                 return Err(bad(name, "finite and >= 0", v));
             }
         }
-        if let Some(v) = p.watchdog_max_speed_m_s {
+        if let Some(v) = p.watchdog_max_speed_m_per_s {
             if !(v.is_finite() && v > 0.0) {
-                return Err(bad("watchdog_max_speed_m_s", "finite and > 0", v));
+                return Err(bad("watchdog_max_speed_m_per_s", "finite and > 0", v));
             }
         }
         for (name, v) in [
             ("active_zone_radius_m", p.active_zone_radius_m),
-            ("sleep_speed_m_s", p.sleep_speed_m_s),
+            ("sleep_speed_m_per_s", p.sleep_speed_m_per_s),
             ("sleep_force_n", p.sleep_force_n),
         ] {
             if let Some(v) = v {

@@ -83,7 +83,7 @@ fn option_off_ignores_the_other_zone_fields() {
     let p = DemParams {
         active_zone: false,
         active_zone_radius_m: Some(1e-6),
-        sleep_speed_m_s: Some(1.0),
+        sleep_speed_m_per_s: Some(1.0),
         sleep_force_n: Some(1.0),
         sleep_steps: 1,
         ..DemParams::default()
@@ -102,7 +102,7 @@ fn wide_bed() -> State {
 
 fn no_gravity() -> DemParams {
     DemParams {
-        gravity_m_s2: [0.0; 3],
+        gravity_m_per_s2: [0.0; 3],
         ..DemParams::default()
     }
 }
@@ -131,7 +131,7 @@ fn zero_thresholds_or_infinite_radius_give_the_full_model_bit_for_bit() {
     // ... and in the limits nobody sleeps and every bit equals the full model.
     for p in [
         DemParams {
-            sleep_speed_m_s: Some(0.0),
+            sleep_speed_m_per_s: Some(0.0),
             ..zone_params()
         },
         DemParams {
@@ -220,7 +220,7 @@ fn a_sleeping_bed_is_woken_by_a_dropped_sphere() {
         .with_velocity([0.0, 0.0, -0.5], [0.0; 3]);
     let drop = st.add_clump(&spec).unwrap() as usize;
     let p = DemParams {
-        sleep_speed_m_s: Some(1e-3),
+        sleep_speed_m_per_s: Some(1e-3),
         time_step_s: Some(2e-8),
         ..zone_params()
     };

@@ -336,8 +336,8 @@ fn linear_momentum_is_conserved_in_a_periodic_bed() {
     let (p0, scale) = momentum(&st);
     let p = DemParams {
         damping: 0.0,
-        gravity_m_s2: [0.0; 3],
-        watchdog_max_speed_m_s: Some(100.0),
+        gravity_m_per_s2: [0.0; 3],
+        watchdog_max_speed_m_per_s: Some(100.0),
         ..DemParams::default()
     }
     .check()

@@ -45,7 +45,7 @@ impl Pair {
         .unwrap();
         let dt = 1e-7;
         let p = DemParams {
-            gravity_m_s2: [0.0; 3],
+            gravity_m_per_s2: [0.0; 3],
             time_step_s: Some(dt),
             ..DemParams::default()
         }
@@ -200,7 +200,7 @@ fn same_bits_with_one_two_and_three_threads_on_a_bed_split_into_many_chunks() {
                     active_zone_radius_m: Some(4.0 * spec.radius_m),
                     sleep_force_n: Some(1e-6),
                     sleep_steps: 10,
-                    gravity_m_s2: if zone { [0.0; 3] } else { [0.0, 0.0, -9.81] },
+                    gravity_m_per_s2: if zone { [0.0; 3] } else { [0.0, 0.0, -9.81] },
                     ..DemParams::default()
                 }
                 .check()

@@ -426,7 +426,7 @@ fn block_on_incline(theta: f64, mu: f64, damping: f64, steps: usize) -> (State, 
     st.add_wall(Wall::fixed([0.0, 0.0, 0.0], [0.0, 0.0, 1.0]))
         .unwrap();
     let p = DemParams {
-        gravity_m_s2: [g * theta.sin(), 0.0, -g * theta.cos()],
+        gravity_m_per_s2: [g * theta.sin(), 0.0, -g * theta.cos()],
         wall_friction_coefficient: mu,
         damping,
         time_step_safety: 0.3,
@@ -478,7 +478,7 @@ fn sphere_on_incline(theta: f64, mu: f64, steps: usize) -> (f64, f64) {
     st.add_wall(Wall::fixed([0.0, 0.0, 0.0], [0.0, 0.0, 1.0]))
         .unwrap();
     let p = DemParams {
-        gravity_m_s2: [g * theta.sin(), 0.0, -g * theta.cos()],
+        gravity_m_per_s2: [g * theta.sin(), 0.0, -g * theta.cos()],
         wall_friction_coefficient: mu,
         time_step_safety: 0.3,
         ..params(0.0)

@@ -342,7 +342,7 @@ fn generate(o: &Opts, final_out: &Path) -> Result<Value> {
     let t_grains = t1.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let pp = PackingParams {
-        d: o.d,
+        deletion_rate: o.d,
         r_min_vox: o.rmin_vox,
         rule: DeletionRule::Coverage,
         compute_metrics: false,

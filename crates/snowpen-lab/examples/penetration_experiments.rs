@@ -52,7 +52,7 @@ fn rg_packing_shape(shape_zyx_vox: [usize; 3], seed: u64) -> Packing {
         bonds: &micro.bonds,
     };
     let pp = snowpen_packing::PackingParams {
-        d: env_f64("SNOWPEN_EXP_D", 0.8),
+        deletion_rate: env_f64("SNOWPEN_EXP_D", 0.8),
         r_min_vox: env_f64("SNOWPEN_EXP_RMIN_VOX", 3.0),
         rule: snowpen_packing::DeletionRule::Nested,
         medial_margin_vox: 0.0,
@@ -71,7 +71,7 @@ fn base_params() -> SceneParams {
         young_modulus_pa: env_f64("SNOWPEN_EXP_E_PA", 1e8),
         // No gravity: unbonded fragments would fall during the short push and blur the
         // displacement field the probe causes (the synthetic sample is not settled).
-        gravity_m_s2: 0.0,
+        gravity_m_per_s2: [0.0; 3],
         // snowpen-dem's energy watchdog fires on 1e-32 J noise at the start of this scene
         // (reported to the DEM owner); the runs below are checked by their outputs instead.
         watchdog_interval_steps: 0,
@@ -167,7 +167,7 @@ fn rg_baseline_and_trends() {
             out.join(format!("friction_{mu}"))
         };
         let p = SceneParams {
-            friction: mu,
+            friction_coefficient: mu,
             ..base_params()
         }
         .check()
@@ -293,7 +293,7 @@ fn field_params() -> SceneParams {
     let periodic = env_f64("SNOWPEN_EXP_PERIODIC", 0.0) > 0.5;
     SceneParams {
         young_modulus_pa: env_f64("SNOWPEN_EXP_E_PA", 1e9),
-        gravity_m_s2: 9.81,
+        gravity_m_per_s2: [0.0, 0.0, -9.81],
         probe_radius_m: Some(env_f64("SNOWPEN_EXP_PROBE_MM", 0.25) * 1e-3),
         target_depth_m: Some(env_f64("SNOWPEN_EXP_DEPTH_MM", 0.5) * 1e-3),
         lateral_periodic: periodic,
@@ -536,7 +536,7 @@ fn rg_trends_field() {
         let dir = out.join(format!("sigma_{sigma:e}_mu_{mu}"));
         let p = SceneParams {
             cohesion_pa: sigma,
-            friction: mu,
+            friction_coefficient: mu,
             ..field_params()
         }
         .check()

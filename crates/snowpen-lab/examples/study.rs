@@ -142,7 +142,7 @@ fn packing(s: &Sample, k: &Knobs) -> Packing {
         bonds: &s.bonds,
     };
     let pp = snowpen_packing::PackingParams {
-        d: k.d,
+        deletion_rate: k.d,
         r_min_vox: k.r_min_vox,
         bond_tolerance_vox: k.bond_tolerance_vox,
         compute_metrics: false,

@@ -139,7 +139,7 @@ fn main() {
             for &r_min in &rmins {
                 for &d in &ds {
                     let params = PackingParams {
-                        d,
+                        deletion_rate: d,
                         r_min_vox: r_min,
                         rule,
                         metrics_supersampling: supersampling,

@@ -68,4 +68,5 @@ pub use stage::{run, GrainReport, PackingInput, PackingOutput, PackingReport};
 
 /// Version of the packing stage's output; bump when outputs change (cache keys include it).
 /// 2: fragments below the resolution merged into their bonded neighbour ([`fragments`]).
-pub const STAGE_VERSION: u32 = 2;
+/// 3: `d` renamed `deletion_rate` (its name is in the key; outputs unchanged).
+pub const STAGE_VERSION: u32 = 3;

@@ -44,7 +44,9 @@ pub enum ConnectMode {
 pub struct PackingParams {
     /// Deletion rate D ∈ [0, 1] (dimensionless). 0 keeps every medial sphere; larger values
     /// delete more; its exact meaning depends on [`PackingParams::rule`]. Default **0.75**.
-    pub d: f64,
+    /// Old name `d`.
+    #[serde(alias = "d")]
+    pub deletion_rate: f64,
     /// R_min: smallest sphere radius kept, in voxels (≥ 0). Default **1** (no filter: medial
     /// radii are ≥ 1 voxel; see docs/packing.md for the cost/accuracy trade-off).
     /// The largest sphere of a grain is kept even if it is smaller.
@@ -87,7 +89,7 @@ pub struct PackingParams {
 impl Default for PackingParams {
     fn default() -> Self {
         Self {
-            d: 0.75,
+            deletion_rate: 0.75,
             r_min_vox: 1.0,
             bond_tolerance_vox: 0.5,
             radius_shrink_vox: 0.0,
@@ -121,8 +123,12 @@ impl PackingParams {
             value,
             expected,
         };
-        if !(self.d.is_finite() && (0.0..=1.0).contains(&self.d)) {
-            return Err(bad("d", self.d, "a number in [0, 1]"));
+        if !(self.deletion_rate.is_finite() && (0.0..=1.0).contains(&self.deletion_rate)) {
+            return Err(bad(
+                "deletion_rate",
+                self.deletion_rate,
+                "a number in [0, 1]",
+            ));
         }
         for (name, v) in [
             ("r_min_vox", self.r_min_vox),

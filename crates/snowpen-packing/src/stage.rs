@@ -481,7 +481,14 @@ fn thin_grain(
 ) -> GrainWork {
     let patch = GrainPatch::new(labels.data.view(), id, bbox);
     let medial = patch.medial_balls(p.medial_margin_vox, p.radius_shrink_vox);
-    let t = thin(&medial, p.rule, p.d, p.r_min_vox, p.connect, &patch);
+    let t = thin(
+        &medial,
+        p.rule,
+        p.deletion_rate,
+        p.r_min_vox,
+        p.connect,
+        &patch,
+    );
     let mut keep = vec![false; medial.len()];
     for &i in &t.kept {
         keep[i] = true;

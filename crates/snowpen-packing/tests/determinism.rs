@@ -82,7 +82,7 @@ fn counts_grid(
         let mut row = Vec::new();
         for d in [0.0, 0.3, 0.5, 0.7, 0.9, 1.0] {
             let p = PackingParams {
-                d,
+                deletion_rate: d,
                 r_min_vox: r_min,
                 rule,
                 connect,
@@ -156,7 +156,7 @@ fn union_never_leaves_its_grain_by_more_than_one_voxel() {
     let out = pack(
         &micro,
         &PackingParams {
-            d: 0.3,
+            deletion_rate: 0.3,
             r_min_vox: 1.0,
             ..PackingParams::default()
         },

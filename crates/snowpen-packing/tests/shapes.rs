@@ -30,7 +30,7 @@ fn pack(labels: &Volume<u32>, bonds: &[Bond], params: PackingParams) -> PackingO
 
 fn params(d: f64, r_min_vox: f64) -> PackingParams {
     PackingParams {
-        d,
+        deletion_rate: d,
         r_min_vox,
         ..PackingParams::default()
     }
@@ -78,7 +78,7 @@ fn voxelised_ball_gives_one_sphere_of_its_radius() {
             ..with_rule(DeletionRule::Coverage, 1.0, 0.0)
         },
     ] {
-        let d = p.d;
+        let d = p.deletion_rate;
         let out = pack(&labels, &[], p);
         assert_eq!(out.packing.spheres.len(), 1, "D = {d}");
         let s = out.packing.spheres[0];
@@ -259,10 +259,14 @@ fn bad_inputs_are_specific_errors() {
     let aniso = Volume::with_geometry(labels.data.clone(), [1e-5, 1e-5, 2e-5], [0.0; 3]).unwrap();
     assert!(err(&grains, &[], &aniso).contains("isotropic"));
     let bad = PackingParams {
-        d: 1.5,
+        deletion_rate: 1.5,
         ..PackingParams::default()
     };
-    assert!(bad.check().unwrap_err().to_string().contains("`d` = 1.5"));
+    assert!(bad
+        .check()
+        .unwrap_err()
+        .to_string()
+        .contains("`deletion_rate` = 1.5"));
     let bad = PackingParams {
         r_min_vox: f64::NAN,
         ..PackingParams::default()

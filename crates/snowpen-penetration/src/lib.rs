@@ -63,7 +63,9 @@ pub use run::{run_penetration, PenetrationSummary};
 
 /// Version of the scene's outputs (part of the DEM stage's cache key; bump when outputs change).
 /// 2: depth 0 and the start of the push at the surface under the probe, not the sample top.
-pub const SCENE_VERSION: u32 = 2;
+/// 3: `friction`, `probe_friction`, `wall_friction` renamed `*_coefficient` and gravity a
+///    vector `gravity_m_per_s2` (the names are in the key; outputs unchanged).
+pub const SCENE_VERSION: u32 = 3;
 
 /// Errors of the penetration scene.
 #[derive(Debug, thiserror::Error)]

@@ -23,11 +23,16 @@ pub struct SceneParams {
     /// Shear/normal stiffness ratio ks/kn. Default 0.3.
     pub stiffness_ratio: f64,
     /// Ice–ice Coulomb friction coefficient. Default 0.2 (reference study's snow-type runs).
-    pub friction: f64,
-    /// Probe–ice friction coefficient. Default 0.1 (metal on ice, 0.05–0.3).
-    pub probe_friction: f64,
-    /// Wall–ice friction coefficient. Default 0.2.
-    pub wall_friction: f64,
+    /// Old name `friction`.
+    #[serde(alias = "friction")]
+    pub friction_coefficient: f64,
+    /// Probe–ice friction coefficient. Default 0.1 (metal on ice, 0.05–0.3). Old name
+    /// `probe_friction`.
+    #[serde(alias = "probe_friction")]
+    pub probe_friction_coefficient: f64,
+    /// Wall–ice friction coefficient. Default 0.2. Old name `wall_friction`.
+    #[serde(alias = "wall_friction")]
+    pub wall_friction_coefficient: f64,
     /// Bond (neck) tensile strength σ [Pa]; each of the N sphere pairs of a bond of area A gets
     /// normal strength σ·A/N [N]. Default 1e6 (reference study).
     pub cohesion_pa: f64,
@@ -37,8 +42,10 @@ pub struct SceneParams {
     pub damping: f64,
     /// Time step = safety × critical step. Default 0.5.
     pub time_step_safety: f64,
-    /// Gravity magnitude [m s⁻²] (acts along −z). Default 9.81.
-    pub gravity_m_s2: f64,
+    /// Gravity acceleration vector `[x, y, z]` [m s⁻²]. Default the DEM's, `[0, 0, −9.81]`.
+    /// A single number g (the old scalar `gravity_m_s2`) means `[0, 0, −g]`.
+    #[serde(alias = "gravity_m_s2", deserialize_with = "gravity_vector")]
+    pub gravity_m_per_s2: [f64; 3],
     /// Probe base (and shaft) radius [m]. `None` (default): min(2.5 mm, ¼ of the sample's
     /// smaller lateral half-width) so side walls stay ≥ 4 probe radii from the axis (gives
     /// 0.625 mm on the reference study's 5 mm sample).
@@ -176,14 +183,14 @@ impl Default for SceneParams {
         SceneParams {
             young_modulus_pa: dem.young_modulus_pa,
             stiffness_ratio: dem.stiffness_ratio,
-            friction: dem.friction_coefficient,
-            probe_friction: dem.probe_friction_coefficient,
-            wall_friction: dem.wall_friction_coefficient,
+            friction_coefficient: dem.friction_coefficient,
+            probe_friction_coefficient: dem.probe_friction_coefficient,
+            wall_friction_coefficient: dem.wall_friction_coefficient,
             cohesion_pa: 1e6,
             shear_cohesion_ratio: 1.0,
             damping: dem.damping,
             time_step_safety: dem.time_step_safety,
-            gravity_m_s2: -dem.gravity_m_s2[2],
+            gravity_m_per_s2: dem.gravity_m_per_s2,
             probe_radius_m: None,
             probe_apex_angle_deg: 60.0,
             probe_apex_radius_m: None,
@@ -218,6 +225,21 @@ impl Default for SceneParams {
             run: RunControl::default(),
         }
     }
+}
+
+/// Deserialises gravity from a vector `[x, y, z]` [m s⁻²], or from one number g, the old
+/// scalar form (a magnitude along −z): `[0, 0, −g]`.
+fn gravity_vector<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f64; 3], D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Gravity {
+        Vector([f64; 3]),
+        Magnitude(f64),
+    }
+    Ok(match Gravity::deserialize(d)? {
+        Gravity::Vector(v) => v,
+        Gravity::Magnitude(g) => [0.0, 0.0, -g],
+    })
 }
 
 /// [`SceneParams`] that passed [`SceneParams::check`].
@@ -269,16 +291,18 @@ impl SceneParams {
         DemParams {
             young_modulus_pa: self.young_modulus_pa,
             stiffness_ratio: self.stiffness_ratio,
-            friction_coefficient: self.friction,
-            probe_friction_coefficient: self.probe_friction,
-            wall_friction_coefficient: self.wall_friction,
+            friction_coefficient: self.friction_coefficient,
+            probe_friction_coefficient: self.probe_friction_coefficient,
+            wall_friction_coefficient: self.wall_friction_coefficient,
             damping: self.damping,
-            gravity_m_s2: [0.0, 0.0, -self.gravity_m_s2],
+            gravity_m_per_s2: self.gravity_m_per_s2,
             time_step_safety: self.time_step_safety,
             time_step_s: self.time_step_s.or(d.time_step_s),
             verlet_skin_fraction: self.verlet_skin_fraction.unwrap_or(d.verlet_skin_fraction),
             watchdog_interval_steps: self.watchdog_interval_steps,
-            watchdog_max_speed_m_s: self.watchdog_max_speed_m_per_s.or(d.watchdog_max_speed_m_s),
+            watchdog_max_speed_m_per_s: self
+                .watchdog_max_speed_m_per_s
+                .or(d.watchdog_max_speed_m_per_s),
             avoid_granular_ratcheting: self
                 .avoid_granular_ratcheting
                 .unwrap_or(d.avoid_granular_ratcheting),
@@ -295,7 +319,7 @@ impl SceneParams {
             active_zone: self.active_zone,
             active_zone_radius_m: self.active_zone_radius_m.or(d.active_zone_radius_m),
             active_zone_radius_factor: self.active_zone_radius_factor,
-            sleep_speed_m_s: self.sleep_speed_m_per_s.or(d.sleep_speed_m_s),
+            sleep_speed_m_per_s: self.sleep_speed_m_per_s.or(d.sleep_speed_m_per_s),
             sleep_force_n: self.sleep_force_n.or(d.sleep_force_n),
             sleep_steps: self.sleep_steps.unwrap_or(d.sleep_steps),
             allow_unstable_time_step: d.allow_unstable_time_step,
@@ -320,7 +344,6 @@ impl SceneParams {
         positive("young_modulus_pa", self.young_modulus_pa)?;
         non_negative("cohesion_pa", self.cohesion_pa)?;
         non_negative("shear_cohesion_ratio", self.shear_cohesion_ratio)?;
-        non_negative("gravity_m_s2", self.gravity_m_s2)?;
         positive("probe_speed_m_per_s", self.probe_speed_m_per_s)?;
         positive("smp_spacing_mm", self.smp_spacing_mm)?;
         non_negative("settle_time_s", self.settle_time_s)?;

@@ -30,8 +30,17 @@ impl Config {
 
     /// Reads a TOML configuration file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
+        let bytes = std::fs::read(path)
             .with_context(|| format!("cannot read configuration file {}", path.display()))?;
+        let text = String::from_utf8(bytes).map_err(|e| {
+            let valid = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+            let line = 1 + valid.iter().filter(|&&b| b == b'\n').count();
+            anyhow!(
+                "configuration file {}: line {line} is not valid UTF-8 (byte {})",
+                path.display(),
+                valid.len()
+            )
+        })?;
         let table: toml::Table = toml::from_str(&text)
             .with_context(|| format!("configuration file {} is not valid TOML", path.display()))?;
         for (name, v) in &table {
@@ -121,6 +130,8 @@ impl Config {
         // structs without `#[serde(default)]`.
         let mut merged = toml::Value::try_from(P::default())
             .map_err(|e| anyhow!("section [{name}]: cannot serialise defaults: {e}"))?;
+        let raw_table = &rename_old_keys(name, raw_table, merged.as_table(), &where_)?;
+        let raw = &toml::Value::Table(raw_table.clone());
         merge(&mut merged, raw);
         let params: P = merged.try_into().map_err(|e: toml::de::Error| {
             // Serde on a value does not say which key failed: name the first that fails alone.
@@ -176,6 +187,44 @@ impl Config {
         }
         Ok(())
     }
+}
+
+/// Parameters renamed by the naming pass (docs/config.md): `(section, old key, new key)`. An
+/// old key still parses as its new one (the params structs carry the same serde aliases);
+/// giving both is refused.
+pub const RENAMED_KEYS: &[(&str, &str, &str)] = &[
+    ("packing", "d", "deletion_rate"),
+    ("dem", "friction", "friction_coefficient"),
+    ("dem", "probe_friction", "probe_friction_coefficient"),
+    ("dem", "wall_friction", "wall_friction_coefficient"),
+    ("dem", "gravity_m_s2", "gravity_m_per_s2"),
+];
+
+/// `raw` with the old keys of [`RENAMED_KEYS`] under their new names, where the params struct
+/// (its serialised `defaults`) has the new key and not the old one.
+fn rename_old_keys(
+    section: &str,
+    raw: &toml::Table,
+    defaults: Option<&toml::Table>,
+    where_: &dyn Fn() -> String,
+) -> Result<toml::Table> {
+    let mut out = raw.clone();
+    for (_, old, new) in RENAMED_KEYS.iter().filter(|r| r.0 == section) {
+        let applies = defaults.is_some_and(|d| d.contains_key(*new) && !d.contains_key(*old));
+        if !applies {
+            continue;
+        }
+        if let Some(v) = out.remove(*old) {
+            if out.contains_key(*new) {
+                bail!(
+                    "{}: `{section}.{old}` is the old name of `{section}.{new}`; give only one",
+                    where_()
+                );
+            }
+            out.insert(new.to_string(), v);
+        }
+    }
+    Ok(out)
 }
 
 /// Deep-merges `over` into `base` (tables merge key by key; other values replace).
@@ -399,6 +448,19 @@ mod tests {
                 seed: 1,
             }
         }
+    }
+
+    /// A file that is not UTF-8 is refused naming the line of the first bad byte.
+    #[test]
+    fn invalid_utf8_names_the_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("c.toml");
+        std::fs::write(&f, b"[packing]\nr_min_vox = 2.0\nseed = \xff1\n").unwrap();
+        let e = Config::load(&f).unwrap_err().to_string();
+        assert!(
+            e.contains("c.toml") && e.contains("line 3 is not valid UTF-8 (byte 33)"),
+            "{e}"
+        );
     }
 
     #[test]

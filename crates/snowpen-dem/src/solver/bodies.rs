@@ -60,7 +60,7 @@ impl<L: ContactLaw> Solver<L> {
         let p = &self.params;
         let zone_on = p.active_zone;
         let zone = zone_on.then(|| self.zone_settings(state));
-        let g = v3(p.gravity_m_s2);
+        let g = v3(p.gravity_m_per_s2);
         let inputs = BodyInputs {
             pairs: &state.contacts,
             boundary: &state.boundary_contacts,

@@ -389,7 +389,7 @@ impl<L: ContactLaw> Solver<L> {
     }
 
     fn watchdog_speed(&self, state: &State) -> f64 {
-        if let Some(v) = self.params.watchdog_max_speed_m_s {
+        if let Some(v) = self.params.watchdog_max_speed_m_per_s {
             return v;
         }
         (100.0 * Self::prescribed_speed(state)).max(1.0)
@@ -423,7 +423,7 @@ impl<L: ContactLaw> Solver<L> {
                     .map(|pr| pr.base_radius_m)
                     .unwrap_or(0.0)
         });
-        let speed_m_s = p.sleep_speed_m_s.unwrap_or_else(|| {
+        let speed_m_s = p.sleep_speed_m_per_s.unwrap_or_else(|| {
             let v = Self::prescribed_speed(state);
             if v > 0.0 {
                 1e-3 * v

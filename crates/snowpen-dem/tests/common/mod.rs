@@ -22,7 +22,7 @@ pub fn params(damping: f64, friction: f64) -> DemParams {
     DemParams {
         young_modulus_pa: E,
         damping,
-        gravity_m_s2: [0.0; 3],
+        gravity_m_per_s2: [0.0; 3],
         friction_coefficient: friction,
         ..DemParams::default()
     }

@@ -49,7 +49,7 @@ fn probe_on_a_fixed_bonded_row_follows_the_analytic_elastic_force_until_rupture(
         stiffness_ratio: rho,
         friction_coefficient: 0.0,
         probe_friction_coefficient: 0.0,
-        gravity_m_s2: [0.0; 3],
+        gravity_m_per_s2: [0.0; 3],
         damping: 0.2,
         ..DemParams::default()
     }

@@ -20,7 +20,7 @@ fn dem_params_defaults_knobs_and_key() {
     assert_eq!(dem.verlet_skin_fraction, 0.35);
     assert!(dem.moment_law);
     assert_eq!(dem.sleep_steps, 7);
-    assert_eq!(dem.sleep_speed_m_s, Some(1e-4));
+    assert_eq!(dem.sleep_speed_m_per_s, Some(1e-4));
     assert_eq!(dem.active_zone_radius_m, Some(2e-3));
     assert_ne!(knobs.key_value(), d.key_value());
 

@@ -28,6 +28,9 @@ pub struct ExternalPackingSource {
 /// The external packing step.
 pub struct ExternalPacking;
 
+/// Version of the external import (bump when what it writes changes).
+pub const EXTERNAL_PACKING_VERSION: u32 = 2;
+
 /// The checked import: the source and the blake3 digest of its files.
 pub struct ExternalJob {
     source: ExternalPackingSource,
@@ -40,8 +43,10 @@ impl StageDecl for ExternalPacking {
     const OUTPUTS: &'static [&'static str] = &["spheres.csv", "bonds.csv", "clumps.csv"];
     type Params = ExternalPackingSource;
     type Valid = ExternalJob;
+    /// Its own version: what it writes depends on `snowpen_packing::io` only, not on the
+    /// packing stage's parameters (2 = the packing version it had when the two were one).
     fn crate_version() -> u32 {
-        snowpen_packing::STAGE_VERSION
+        EXTERNAL_PACKING_VERSION
     }
     fn params(ctx: &BuildContext) -> Result<ExternalPackingSource> {
         match ctx.source {
