@@ -1,6 +1,6 @@
 //! Measured statistics of the generator against the requested values, over several seeds.
 //!
-//! `cargo run --release -p snowpen-synth --example stats_synth [-- SIZE SEEDS]` (default 128 6).
+//! `cargo run --release -p snowpen-lab --example stats_synth [-- SIZE SEEDS]` (default 128 6).
 use snowpen_core::NoProgress;
 use snowpen_synth::{generate, Preset, SampleStats, SynthParams};
 
@@ -17,7 +17,7 @@ fn main() {
         .collect();
     let n = args.first().copied().unwrap_or(128);
     let seeds = args.get(1).copied().unwrap_or(6) as u64;
-    println!("command: cargo run --release -p snowpen-synth --example stats_synth -- {n} {seeds}");
+    println!("command: cargo run --release -p snowpen-lab --example stats_synth -- {n} {seeds}");
     println!("(mean ± standard deviation over seeds 1..={seeds}, {n}³, preset defaults)\n");
     println!("| preset | density req → got (kg/m³) | mean radius req → got (µm) | radius cv req → got | grains | interior grains | bonds | coordination | median neck radius / grain radius | median bond area (µm²) | bubbles / pores |");
     println!("|---|---|---|---|---|---|---|---|---|---|---|");

@@ -3,7 +3,7 @@
 //! black, bond interfaces white), true phases (liquid blue-grey, ice white, bubbles black) and
 //! the simulated CT grey image.
 //!
-//! `cargo run --release -p snowpen-synth --example render_slices [-- OUT_DIR]`
+//! `cargo run --release -p snowpen-lab --example render_slices [-- OUT_DIR]`
 use std::path::PathBuf;
 
 use snowpen_core::NoProgress;
