@@ -55,9 +55,7 @@ impl<T> Volume<T> {
         voxel_size_m: [f64; 3],
         origin_m: [f64; 3],
     ) -> Result<Self, VolumeError> {
-        if voxel_size_m.iter().any(|v| !v.is_finite() || *v <= 0.0) {
-            return Err(VolumeError::BadVoxelSize(voxel_size_m));
-        }
+        check_voxel_size(voxel_size_m)?;
         Ok(Self {
             data,
             voxel_size_m,
@@ -67,8 +65,7 @@ impl<T> Volume<T> {
 
     /// Shape `(z, y, x)`.
     pub fn shape(&self) -> [usize; 3] {
-        let s = self.data.shape();
-        [s[0], s[1], s[2]]
+        shape3(self.data.shape())
     }
 
     /// Number of voxels.
@@ -128,6 +125,19 @@ impl<T> Volume<T> {
     }
 }
 
+/// Refuses a voxel edge that is not a positive finite length (the check of every geometry).
+fn check_voxel_size(voxel_size_m: [f64; 3]) -> Result<(), VolumeError> {
+    if voxel_size_m.iter().any(|v| !v.is_finite() || *v <= 0.0) {
+        return Err(VolumeError::BadVoxelSize(voxel_size_m));
+    }
+    Ok(())
+}
+
+/// `(z, y, x)` of a 3-D array's shape slice.
+fn shape3(s: &[usize]) -> [usize; 3] {
+    [s[0], s[1], s[2]]
+}
+
 fn isotropic([a, b, c]: [f64; 3]) -> Option<f64> {
     let close = |p: f64, q: f64| (p - q).abs() <= 1e-9 * p.abs().max(q.abs());
     (close(a, b) && close(a, c)).then_some(a)
@@ -152,9 +162,7 @@ impl<'a, T> VolumeView<'a, T> {
         voxel_size_m: [f64; 3],
         origin_m: [f64; 3],
     ) -> Result<Self, VolumeError> {
-        if voxel_size_m.iter().any(|v| !v.is_finite() || *v <= 0.0) {
-            return Err(VolumeError::BadVoxelSize(voxel_size_m));
-        }
+        check_voxel_size(voxel_size_m)?;
         Ok(Self {
             data,
             voxel_size_m,
@@ -164,8 +172,7 @@ impl<'a, T> VolumeView<'a, T> {
 
     /// Shape `(z, y, x)`.
     pub fn shape(&self) -> [usize; 3] {
-        let s = self.data.shape();
-        [s[0], s[1], s[2]]
+        shape3(self.data.shape())
     }
 
     /// True when the volume has no voxel.
