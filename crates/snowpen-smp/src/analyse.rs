@@ -157,6 +157,9 @@ fn round_sig(v: f64, digits: i32) -> f64 {
     (v * scale).round() / scale
 }
 
+/// Density/SSA series with at most this many windows are drawn with markers as well as a line.
+const MARKED_WINDOWS: usize = 30;
+
 /// The profile figure: force with its moving average, then density and SSA per parameterisation
 /// (each panel says what it cannot show and why).
 fn profile_figure(
@@ -241,11 +244,14 @@ fn profile_figure(
                 par.short_name()
             ));
         }
-        // Markers too: a curve a few windows long has a few points only.
+        // Markers too when there are few windows (a curve a few windows long), so that one or
+        // two points are seen.
         for (chart, pts) in [(&mut density, dens), (&mut ssa, s)] {
-            chart
-                .series
-                .push(Series::points("", pts.clone(), PALETTE[k], 3));
+            if pts.len() <= MARKED_WINDOWS {
+                chart
+                    .series
+                    .push(Series::points("", pts.clone(), PALETTE[k], 3));
+            }
             chart
                 .series
                 .push(Series::line(par.short_name(), pts, PALETTE[k]));
@@ -294,6 +300,7 @@ pub fn analyse_profiles<P: AsRef<Path>>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use snowpen_viz::plot::SeriesKind;
 
     /// A synthetic profile `length_mm` long at the SMP spacing.
     fn profile(length_mm: f64) -> Profile {
@@ -363,6 +370,14 @@ mod tests {
             // Points and line per parameterisation, each with ≥ 2 windows.
             assert_eq!(chart.series.len(), 4);
             assert!(chart.series.iter().all(|s| s.points.len() >= 2));
+        }
+        // A long profile: lines only.
+        let p = profile(100.0);
+        let fig = profile_figure(&p, 1.0, &rows(&p));
+        for chart in &fig.panels[1..] {
+            assert_eq!(chart.series.len(), 2);
+            assert!(chart.series.iter().all(|s| s.kind == SeriesKind::Line));
+            assert!(chart.series.iter().all(|s| s.points.len() > MARKED_WINDOWS));
         }
         // Between the windows: CR2020 only.
         let p = profile(1.5);
