@@ -98,8 +98,12 @@ def test_docstring_example_runs(fn, in_repo):
 def test_ctrl_c_interrupts_a_run_and_the_cache_stays_usable(tmp_path):
     """SIGINT during `run` raises KeyboardInterrupt within moments; a rerun completes and
     gives the same force curve as an uninterrupted run."""
+    # The child restores Python's own Ctrl-C handler: a process started in the background by a
+    # non-interactive shell inherits SIGINT ignored, and Python then installs none, so the signal
+    # would never reach the call under test (seen when .ci/run itself ran in the background).
     script = textwrap.dedent(f"""
-        import sys, time, snowpen
+        import signal, sys, time, snowpen
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         print("start", flush=True)
         try:
             snowpen.run({str(SYNTH64)!r}, {str(tmp_path / 'wd')!r}, voxel_size_um={VOXEL_UM},
