@@ -14,6 +14,8 @@ use std::process::Command;
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
+mod common;
+
 const BIN: &str = env!("CARGO_BIN_EXE_snowpen");
 
 /// JSON fields that differ between an interrupted and an uninterrupted run by design: wall
@@ -58,29 +60,7 @@ fn inputs() -> &'static Inputs {
     static I: OnceLock<Inputs> = OnceLock::new();
     I.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
-        let r = 1e-4;
-        let (nx, ny, nz) = (4usize, 4usize, 3usize);
-        let id = |i: usize, j: usize, k: usize| 1 + i + nx * (j + ny * k);
-        let mut s = String::from("x_m,y_m,z_m,r_m,clump\n");
-        let mut b = String::from("clump_a,clump_b,area_m2\n");
-        for k in 0..nz {
-            for j in 0..ny {
-                for i in 0..nx {
-                    let c = |n: usize| (2 * n + 1) as f64 * r;
-                    s += &format!("{},{},{},{r},{}\n", c(i), c(j), c(k), id(i, j, k));
-                    let a = 0.1 * r * r;
-                    if i + 1 < nx {
-                        b += &format!("{},{},{a}\n", id(i, j, k), id(i + 1, j, k));
-                    }
-                    if j + 1 < ny {
-                        b += &format!("{},{},{a}\n", id(i, j, k), id(i, j + 1, k));
-                    }
-                    if k + 1 < nz {
-                        b += &format!("{},{},{a}\n", id(i, j, k), id(i, j, k + 1));
-                    }
-                }
-            }
-        }
+        let (s, b) = common::bonded_lattice_csv([4, 4, 3], 1e-4);
         let spheres = dir.path().join("spheres.csv");
         let bonds = dir.path().join("bonds.csv");
         let config = dir.path().join("pen.toml");

@@ -10,6 +10,8 @@ use std::process::Command;
 
 const BIN: &str = env!("CARGO_BIN_EXE_snowpen");
 
+mod common;
+
 #[test]
 fn a_lost_bond_is_an_error_unless_allowed() {
     let dir = tempfile::tempdir().unwrap();
@@ -52,29 +54,7 @@ fn a_lost_bond_is_an_error_unless_allowed() {
 
 /// A 4 × 4 × 2 lattice of touching, face-bonded spheres (r = 0.1 mm).
 fn lattice(dir: &std::path::Path) -> (std::path::PathBuf, std::path::PathBuf) {
-    let r = 1e-4;
-    let (nx, ny, nz) = (4usize, 4usize, 2usize);
-    let id = |i: usize, j: usize, k: usize| 1 + i + nx * (j + ny * k);
-    let mut s = String::from("x_m,y_m,z_m,r_m,clump\n");
-    let mut b = String::from("clump_a,clump_b,area_m2\n");
-    let c = |n: usize| (2 * n + 1) as f64 * r;
-    for k in 0..nz {
-        for j in 0..ny {
-            for i in 0..nx {
-                s += &format!("{},{},{},{r},{}\n", c(i), c(j), c(k), id(i, j, k));
-                let a = 0.1 * r * r;
-                if i + 1 < nx {
-                    b += &format!("{},{},{a}\n", id(i, j, k), id(i + 1, j, k));
-                }
-                if j + 1 < ny {
-                    b += &format!("{},{},{a}\n", id(i, j, k), id(i, j + 1, k));
-                }
-                if k + 1 < nz {
-                    b += &format!("{},{},{a}\n", id(i, j, k), id(i, j, k + 1));
-                }
-            }
-        }
-    }
+    let (s, b) = common::bonded_lattice_csv([4, 4, 2], 1e-4);
     let (sp, bp) = (dir.join("spheres.csv"), dir.join("bonds.csv"));
     std::fs::write(&sp, s).unwrap();
     std::fs::write(&bp, b).unwrap();
