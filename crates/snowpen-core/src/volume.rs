@@ -175,6 +175,11 @@ impl<'a, T> VolumeView<'a, T> {
         shape3(self.data.shape())
     }
 
+    /// Number of voxels.
+    pub fn len(&self) -> usize {
+        self.data.len()
+    }
+
     /// True when the volume has no voxel.
     pub fn is_empty(&self) -> bool {
         self.data.is_empty()
@@ -183,6 +188,11 @@ impl<'a, T> VolumeView<'a, T> {
     /// The voxel edge [m] if the grid is isotropic (relative difference below 1e-9), else `None`.
     pub fn isotropic_voxel_m(&self) -> Option<f64> {
         isotropic(self.voxel_size_m)
+    }
+
+    /// Volume of one voxel [m³].
+    pub fn voxel_volume_m3(&self) -> f64 {
+        self.voxel_size_m.iter().product()
     }
 
     /// An owned volume of the same geometry with other contents (for stage outputs).

@@ -2,7 +2,12 @@
 //! two baselines, runtime and peak memory; writes a slice picture.
 //!
 //! `cargo run --release -p snowpen-grains --example bench_grains -- [--size 256] [--seed 1]
-//!  [--presets RG,DF,FC] [--timing 256,512] [--png docs/img/grains_rg_slice.png]`
+//!  [--presets RG,DF,FC] [--timing 256,512] [--png docs/img/grains_rg_slice.png]
+//!  [--save-raw DIR]`
+//!
+//! `--save-raw DIR` keeps each timing input as `DIR/phases_<n>.u8` (raw u8 phase codes, C order)
+//! for `crates/snowpen-py/bench_grains.py`; `--child FILE N VOXEL_M` times the stage on such a
+//! file alone (prints wall [s], CPU [s], VmHWM [KiB]).
 //!
 //! Prints Markdown tables (machine, command, date first).
 
@@ -419,7 +424,11 @@ fn main() {
             micro.ice
         };
         drop(micro.labels);
-        let path = std::env::temp_dir().join(format!("snowpen_grains_bench_{n}.raw"));
+        let keep = get("--save-raw").map(std::path::PathBuf::from);
+        let path = match &keep {
+            Some(dir) => dir.join(format!("phases_{n}.u8")),
+            None => std::env::temp_dir().join(format!("snowpen_grains_bench_{n}.raw")),
+        };
         std::fs::write(&path, ice.data.as_slice().expect("contiguous")).expect("write input");
         let voxel = ice.voxel_size_m[0];
         drop(ice);
@@ -437,7 +446,9 @@ fn main() {
             &params.max_constriction_ratio.to_string(),
         ]);
         let out = cmd.output().expect("child run");
-        let _ = std::fs::remove_file(&path);
+        if keep.is_none() {
+            let _ = std::fs::remove_file(&path);
+        }
         eprint!("{}", String::from_utf8_lossy(&out.stderr));
         let line = String::from_utf8_lossy(&out.stdout).trim().to_string();
         let v: Vec<f64> = line

@@ -39,7 +39,7 @@ use ndarray::Array3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use snowpen_core::voxel::{edt_squared, Outside};
-use snowpen_core::{Bond, GrainProps, Phase, Progress, Volume};
+use snowpen_core::{Bond, GrainProps, Phase, Progress, Volume, VolumeView};
 
 /// Version of the `grains` stage outputs; bump whenever they change for the same inputs.
 pub const STAGE_VERSION: u32 = 1;
@@ -84,7 +84,7 @@ pub struct GrainsOutput {
 /// Squared distance map of the ice of `phases`, in units of the smallest voxel edge (returned
 /// as the second value, [m]). Falls back to [`Border::Pore`] if some ice has no pore voxel in
 /// reach (all-ice volume with [`Border::Ice`]), so that every distance is finite.
-fn ice_distance(phases: &Volume<u8>, border: Border) -> (Array3<f32>, f64) {
+fn ice_distance(phases: &VolumeView<'_, u8>, border: Border) -> (Array3<f32>, f64) {
     let unit = phases
         .voxel_size_m
         .iter()
@@ -115,7 +115,7 @@ pub fn measure_bonds(
 ) -> Vec<Bond> {
     let ice = labels.data.mapv(|l| Phase::Ice.code() * (l > 0) as u8);
     let phases = labels.map_like(ice).expect("same shape");
-    let (d2, unit_m) = ice_distance(&phases, border);
+    let (d2, unit_m) = ice_distance(&phases.view(), border);
     drop(phases);
     let regions = labels.data.iter().copied().max().unwrap_or(0);
     let dirs = crofton::Directions::new(labels.voxel_size_m);
@@ -174,6 +174,23 @@ pub fn run(
     params: &ValidGrainsParams,
     progress: &dyn Progress,
 ) -> Result<GrainsOutput, GrainsError> {
+    run_view(&phases.view(), params, progress)
+}
+
+/// [`run`] on borrowed phase codes (e.g. a numpy array). A C-order view (`(z, y, x)`, x
+/// fastest) is read in place; any other layout is first copied into C order (the stage's
+/// passes need contiguous rows). Same output bits either way.
+pub fn run_view(
+    phases: &VolumeView<'_, u8>,
+    params: &ValidGrainsParams,
+    progress: &dyn Progress,
+) -> Result<GrainsOutput, GrainsError> {
+    let data = phases.data.as_standard_layout();
+    let phases = &VolumeView {
+        data: data.view(),
+        voxel_size_m: phases.voxel_size_m,
+        origin_m: phases.origin_m,
+    };
     let p = params.params();
     let shape = phases.shape();
     if phases.is_empty() {

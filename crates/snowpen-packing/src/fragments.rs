@@ -18,7 +18,7 @@
 
 use crate::rigid::principal;
 use serde::{Deserialize, Serialize};
-use snowpen_core::{Bond, GrainProps, Volume};
+use snowpen_core::{Bond, GrainProps, Volume, VolumeView};
 use std::borrow::Cow;
 use std::collections::BTreeMap;
 
@@ -59,8 +59,9 @@ pub struct FragmentReport {
 
 /// The grains after the rule: labels, grain table and bonds (borrowed when nothing changed).
 pub struct Defragmented<'a> {
-    /// Label grid with fragments relabelled (or cleared).
-    pub labels: Cow<'a, Volume<u32>>,
+    /// Label grid with fragments relabelled (or cleared); `None` when nothing changed (the
+    /// input grid holds).
+    pub labels: Option<Volume<u32>>,
     /// Grain table, by id.
     pub grains: Cow<'a, [GrainProps]>,
     /// Bonds (`a < b`).
@@ -87,13 +88,13 @@ impl Groups {
 /// Applies the fragment rule (module docs). `grains` sorted by id, ids unique; bonds refer to
 /// them (checked by the caller).
 pub fn defragment<'a>(
-    labels: &'a Volume<u32>,
+    labels: &VolumeView<'_, u32>,
     grains: &'a [GrainProps],
     bonds: &'a [Bond],
     threshold_vox: f64,
 ) -> Defragmented<'a> {
     let unchanged = |report| Defragmented {
-        labels: Cow::Borrowed(labels),
+        labels: None,
         grains: Cow::Borrowed(grains),
         bonds: Cow::Borrowed(bonds),
         report,
@@ -212,11 +213,12 @@ pub fn defragment<'a>(
     for (k, g) in grains.iter().enumerate() {
         map[g.id as usize] = new_id[k];
     }
-    let mut relabelled = labels.clone();
-    relabelled.data.mapv_inplace(|l| match map.get(l as usize) {
-        Some(&m) => m,
-        None => l,
-    });
+    let relabelled = labels
+        .map_like(labels.data.mapv(|l| match map.get(l as usize) {
+            Some(&m) => m,
+            None => l,
+        }))
+        .expect("same shape");
 
     // Bonds between the new grains, one per pair.
     let mut merged_bonds: BTreeMap<(u32, u32), Vec<Bond>> = BTreeMap::new();
@@ -234,7 +236,7 @@ pub fn defragment<'a>(
     }
     let bonds_out = merged_bonds.into_values().map(merge_bonds).collect();
     Defragmented {
-        labels: Cow::Owned(relabelled),
+        labels: Some(relabelled),
         grains: Cow::Owned(merged_grains),
         bonds: Cow::Owned(bonds_out),
         report,
@@ -359,7 +361,7 @@ mod tests {
     #[test]
     fn crumbs_join_their_bonded_grain_with_the_union_s_exact_rigid_body() {
         let (labels, grains, bonds) = scene();
-        let out = defragment(&labels, &grains, &bonds, 10.0);
+        let out = defragment(&labels.view(), &grains, &bonds, 10.0);
         // 2 joins 1 (its largest bond); 4 joins 2, hence 1; 3 has no bond and leaves.
         let merged: Vec<(u32, u32)> = out.report.merged.iter().map(|m| (m.id, m.into)).collect();
         assert_eq!(merged, vec![(2, 1), (4, 1)]);
@@ -371,7 +373,7 @@ mod tests {
         assert!((out.report.dropped_volume_m3 - 1e-15).abs() < 1e-27);
         // The merged grain equals the rigid body of the union of its voxels, computed from
         // the relabelled grid by brute force.
-        let truth = grain_props_from_labels(&out.labels).unwrap();
+        let truth = grain_props_from_labels(out.labels.as_ref().unwrap()).unwrap();
         assert_eq!(truth.iter().map(|g| g.id).collect::<Vec<_>>(), vec![1, 5]);
         assert_eq!(out.grains.len(), 2);
         for (g, t) in out.grains.iter().zip(&truth) {
@@ -392,8 +394,9 @@ mod tests {
                 }
             }
         }
-        assert_eq!(out.labels.data.iter().filter(|&&l| l == 1).count(), 219);
-        assert_eq!(out.labels.data.iter().filter(|&&l| l == 3).count(), 0);
+        let relabelled = &out.labels.as_ref().unwrap().data;
+        assert_eq!(relabelled.iter().filter(|&&l| l == 1).count(), 219);
+        assert_eq!(relabelled.iter().filter(|&&l| l == 3).count(), 0);
         // One bond 1–5 left, the sum of 1–5 and the crumb's 2–5, area-weighted.
         assert_eq!(out.bonds.len(), 1);
         let b = &out.bonds[0];
@@ -407,11 +410,11 @@ mod tests {
     #[test]
     fn nothing_below_the_threshold_leaves_the_inputs_untouched() {
         let (labels, grains, bonds) = scene();
-        let out = defragment(&labels, &grains, &bonds, 1.0);
-        assert!(matches!(out.labels, Cow::Borrowed(_)));
+        let out = defragment(&labels.view(), &grains, &bonds, 1.0);
+        assert!(out.labels.is_none());
         assert!(out.report.merged.is_empty() && out.report.dropped.is_empty());
         assert_eq!(&*out.grains, &grains[..]);
-        let off = defragment(&labels, &grains, &bonds, 0.0);
+        let off = defragment(&labels.view(), &grains, &bonds, 0.0);
         assert_eq!(&*off.bonds, &bonds[..]);
     }
 
@@ -425,15 +428,15 @@ mod tests {
         let labels = Volume::new(d, 1e-5).unwrap();
         let grains = grain_props_from_labels(&labels).unwrap();
         let bonds = vec![bond(7, 9, 1e-10, [4e-5, 1.5e-5, 1.5e-5], [1.0, 0.0, 0.0])];
-        let out = defragment(&labels, &grains, &bonds, 5.0);
+        let out = defragment(&labels.view(), &grains, &bonds, 5.0);
         assert_eq!(out.grains.len(), 1);
         assert_eq!(out.grains[0].id, 7);
         assert_eq!(out.grains[0].voxel_count, 6);
         assert!(out.bonds.is_empty() && out.report.dropped.is_empty());
         // Below 7 voxels together, they are dropped as one unbonded crumb.
-        let out = defragment(&labels, &grains, &bonds, 7.0);
+        let out = defragment(&labels.view(), &grains, &bonds, 7.0);
         assert!(out.grains.is_empty());
         assert_eq!(out.report.dropped.len(), 2);
-        assert!(out.labels.data.iter().all(|&l| l == 0));
+        assert!(out.labels.unwrap().data.iter().all(|&l| l == 0));
     }
 }

@@ -64,7 +64,7 @@ pub use io::{
     BondCounts,
 };
 pub use params::{ConnectMode, DeletionRule, PackingParams, ValidPackingParams};
-pub use stage::{run, GrainReport, PackingInput, PackingOutput, PackingReport};
+pub use stage::{run, run_view, GrainReport, PackingInput, PackingOutput, PackingReport};
 
 /// Version of the packing stage's output; bump when outputs change (cache keys include it).
 /// 2: fragments below the resolution merged into their bonded neighbour ([`fragments`]).

@@ -11,8 +11,7 @@ use crate::select::{reconnect, thin};
 use crate::PackingError;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use snowpen_core::{Bond, GrainProps, Packing, PackingBond, Progress, Sphere, Volume};
-use std::borrow::Cow;
+use snowpen_core::{Bond, GrainProps, Packing, PackingBond, Progress, Sphere, Volume, VolumeView};
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::Instant;
 
@@ -144,14 +143,38 @@ pub fn run(
     params: &ValidPackingParams,
     progress: &dyn Progress,
 ) -> Result<PackingOutput, PackingError> {
+    run_view(
+        &input.labels.view(),
+        input.grains,
+        input.bonds,
+        params,
+        progress,
+    )
+}
+
+/// [`run`] on borrowed grain labels (e.g. a numpy array) with the grain and bond tables of
+/// [`PackingInput`]. A C-order view (`(z, y, x)`, x fastest) is read in place; any other layout
+/// is first copied into C order. Same output bits either way.
+pub fn run_view(
+    labels: &VolumeView<'_, u32>,
+    grains: &[GrainProps],
+    bonds: &[Bond],
+    params: &ValidPackingParams,
+    progress: &dyn Progress,
+) -> Result<PackingOutput, PackingError> {
     let t0 = Instant::now();
     let p = params.get();
-    let labels = input.labels;
+    let data = labels.data.as_standard_layout();
+    let labels = VolumeView {
+        data: data.view(),
+        voxel_size_m: labels.voxel_size_m,
+        origin_m: labels.origin_m,
+    };
     let voxel_m = labels
         .isotropic_voxel_m()
         .ok_or(PackingError::AnisotropicVoxels(labels.voxel_size_m))?;
 
-    let mut grains: Vec<&GrainProps> = input.grains.iter().collect();
+    let mut grains: Vec<&GrainProps> = grains.iter().collect();
     grains.sort_by_key(|g| g.id);
     for w in grains.windows(2) {
         if w[0].id == w[1].id {
@@ -159,7 +182,7 @@ pub fn run(
         }
     }
     let ids: BTreeSet<u32> = grains.iter().map(|g| g.id).collect();
-    check_bonds(input.bonds, &ids)?;
+    check_bonds(bonds, &ids)?;
 
     let max_label = labels
         .data
@@ -188,9 +211,12 @@ pub fn run(
     let threshold_vox = p
         .min_grain_volume_vox
         .unwrap_or(4.0 / 3.0 * std::f64::consts::PI * p.r_min_vox.powi(3));
-    let defrag = defragment(labels, &sorted, input.bonds, threshold_vox);
-    let labels: &Volume<u32> = &defrag.labels;
-    let boxes = if matches!(defrag.labels, Cow::Owned(_)) {
+    let defrag = defragment(&labels, &sorted, bonds, threshold_vox);
+    let labels: VolumeView<'_, u32> = match &defrag.labels {
+        Some(relabelled) => relabelled.view(),
+        None => labels,
+    };
+    let boxes = if defrag.labels.is_some() {
         label_boxes(labels.data.view(), max_label).0
     } else {
         boxes
@@ -203,7 +229,7 @@ pub fn run(
         .par_iter()
         .map(|g| {
             let bbox = boxes[g.id as usize].expect("checked above");
-            let w = thin_grain(labels, g.id, bbox, p);
+            let w = thin_grain(&labels, g.id, bbox, p);
             progress.advance(1);
             w
         })
@@ -474,7 +500,7 @@ fn check_bonds(bonds: &[Bond], ids: &BTreeSet<u32>) -> Result<(), PackingError> 
 }
 
 fn thin_grain(
-    labels: &Volume<u32>,
+    labels: &VolumeView<'_, u32>,
     id: u32,
     bbox: crate::medial::BBox,
     p: &PackingParams,

@@ -9,7 +9,8 @@
 //! Rust message. Arrays returned are moved into numpy without a copy.
 
 use numpy::{
-    Element, PyArray3, PyArrayDescrMethods, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods,
+    Element, PyArray3, PyArrayDescrMethods, PyArrayMethods, PyReadonlyArray3, PyUntypedArray,
+    PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -18,7 +19,7 @@ use snowpen::config::Config;
 use snowpen::pipeline::{ExternalProgress, RunOptions, Source};
 use snowpen::stages;
 use snowpen::store::report_value;
-use snowpen_core::{Packing, Sphere, Volume, VolumeView};
+use snowpen_core::{Packing, Sphere, VolumeView};
 use snowpen_volume::AnyVolume;
 use std::path::{Path, PathBuf};
 
@@ -71,17 +72,16 @@ fn describe(a: &Bound<'_, PyUntypedArray>) -> String {
     format!("{dtype} array of shape {shape}")
 }
 
-/// A 3-D array of element type `T` as a [`Volume`] with isotropic voxels (copied into the C-order
-/// array the stage crates own; the copy is a small fraction of any stage's time).
-fn volume_of<T: Element + Copy>(
-    a: &Bound<'_, PyUntypedArray>,
-    voxel_m: f64,
-) -> PyResult<Volume<T>> {
-    let a = a
-        .cast::<PyArray3<T>>()
-        .map_err(|_| PyTypeError::new_err("internal: dtype dispatch"))?;
-    let data = a.readonly().as_array().as_standard_layout().into_owned();
-    Volume::new(data, voxel_m).or_param()
+/// A 3-D array of element type `T` borrowed for reading (`name` in errors): its
+/// [`PyReadonlyArray3::as_array`] is a view of numpy's memory, not a copy.
+fn borrow3<'py, T: Element>(
+    a: &Bound<'py, PyUntypedArray>,
+    name: &str,
+) -> PyResult<PyReadonlyArray3<'py, T>> {
+    a.cast::<PyArray3<T>>()
+        .map_err(|_| PyTypeError::new_err("internal: dtype dispatch"))?
+        .try_readonly()
+        .map_err(|e| PyValueError::new_err(format!("{name}: {e}")))
 }
 
 fn check_3d(name: &str, a: &Bound<'_, PyUntypedArray>, dtypes: &str) -> PyResult<()> {
@@ -183,11 +183,7 @@ fn segment<'py>(
     // copied into C order first.
     macro_rules! go {
         ($t:ty) => {{
-            let arr = a
-                .cast::<PyArray3<$t>>()
-                .map_err(|_| PyTypeError::new_err("internal: dtype dispatch"))?
-                .try_readonly()
-                .map_err(|e| PyValueError::new_err(format!("grey: {e}")))?;
+            let arr = borrow3::<$t>(&a, "grey")?;
             let view = arr.as_array();
             let data = view.as_standard_layout();
             let v = VolumeView::with_geometry(data.view(), [vm; 3], [0.0; 3]).or_param()?;
@@ -239,6 +235,9 @@ type GrainsResult<'py> = (
 /// parameters are those of the `[grains]` section. Returns `(labels, grains, bonds)`: uint32
 /// grain labels (0 = not ice), the grain table and the bond table as dicts of 1-D arrays
 /// (`pandas.DataFrame(grains)` works; units in the column names, as in the CLI's `bonds.csv`).
+/// A C-contiguous uint8 `phases` is read in place, without a copy (do not change it from another
+/// thread during the call); another integer dtype is converted to uint8 and another layout
+/// copied into C order first (same result).
 ///
 /// >>> import numpy as np, snowpen
 /// >>> ice = np.zeros((20, 20, 40), np.uint8)
@@ -288,9 +287,12 @@ fn split_grains<'py>(
         }
         a = as_array(&a.call_method1("astype", ("uint8",))?)?;
     }
-    let v = volume_of::<u8>(&a, vm)?;
+    let arr = borrow3::<u8>(&a, "phases")?;
+    let view = arr.as_array();
+    let data = view.as_standard_layout();
+    let v = VolumeView::with_geometry(data.view(), [vm; 3], [0.0; 3]).or_param()?;
     let out = interruptible(py, progress, move |pr| {
-        Ok(snowpen_grains::run(&v, &valid, pr.as_ref())?)
+        Ok(snowpen_grains::run_view(&v, &valid, pr.as_ref())?)
     })?;
     Ok((
         PyArray3::from_owned_array(py, out.labels.data),
@@ -307,7 +309,9 @@ fn split_grains<'py>(
 /// files of the CLI's packing directory: `spheres` (`x_m, y_m, z_m, r_m, clump`), `bonds`
 /// (`clump_a, clump_b, area_m2`), `clumps` (mass, centre of mass, principal moments and axes),
 /// `bond_pairs` (`clump_a, clump_b, sphere_i, sphere_j`) and `lost_bonds`; `report` is the stage's
-/// `report.json`.
+/// `report.json`. A C-contiguous uint32 `labels` is read in place, without a copy (do not change
+/// it from another thread during the call); another layout is copied into C order first (same
+/// result).
 ///
 /// >>> import snowpen
 /// >>> grey, voxel_um = snowpen.read_volume("fixtures/synth64/ct.tif", voxel_size_um=10.0)
@@ -338,16 +342,14 @@ fn pack<'py>(
             describe(&a)
         )));
     }
-    let labels = volume_of::<u32>(&a, vm)?;
     let grains = read_grains(grains)?;
     let bonds = read_bonds(bonds)?;
+    let arr = borrow3::<u32>(&a, "labels")?;
+    let view = arr.as_array();
+    let data = view.as_standard_layout();
+    let labels = VolumeView::with_geometry(data.view(), [vm; 3], [0.0; 3]).or_param()?;
     let out = interruptible(py, progress, move |pr| {
-        let input = snowpen_packing::PackingInput {
-            labels: &labels,
-            grains: &grains,
-            bonds: &bonds,
-        };
-        let out = snowpen_packing::run(&input, &valid, pr.as_ref())?;
+        let out = snowpen_packing::run_view(&labels, &grains, &bonds, &valid, pr.as_ref())?;
         Ok((out.packing, report_value(&out.report)?))
     })?;
     Ok((packing_tables(py, &out.0)?, json_to_py(py, &out.1)?))

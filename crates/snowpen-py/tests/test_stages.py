@@ -88,6 +88,92 @@ def test_split_grains_gives_the_cli_labels_grains_and_bonds(chain, results):
         same_bits(chain["bonds"][col], values)
 
 
+def other_layouts(a):
+    """Arrays equal to the C-contiguous `a` in other memory layouts: Fortran order, a
+    negative-stride view, a strided slice."""
+    assert a.flags.c_contiguous
+    cases = [np.asfortranarray(a), np.flip(np.flip(a, 1).copy(), 1), np.repeat(a, 2, axis=2)[:, :, ::2]]
+    for other in cases:
+        assert np.array_equal(other, a) and not other.flags.c_contiguous
+    return cases
+
+
+def test_split_grains_reads_any_layout_and_integer_dtype_alike(chain):
+    """C-contiguous uint8 is read in place; other layouts (copied to C order) and other integer
+    dtypes (converted) give the same labels and tables."""
+    phases = chain["phases"]
+    for other in other_layouts(phases) + [phases.astype(np.int64), np.asfortranarray(phases.astype(np.uint16))]:
+        labels, grains, bonds = snowpen.split_grains(other, chain["voxel_um"], progress=False)
+        assert labels.dtype == np.uint32 and np.array_equal(labels, chain["labels"])
+        for table, ref in [(grains, chain["grains"]), (bonds, chain["bonds"])]:
+            assert list(table) == list(ref)
+            for col in ref:
+                same_bits(table[col], ref[col])
+
+
+def test_pack_reads_any_layout_alike(chain):
+    labels = chain["labels"]
+    for other in other_layouts(labels):
+        packing, report = snowpen.pack(other, chain["grains"], chain["bonds"], chain["voxel_um"],
+                                       progress=False, **CONFIG["packing"])
+        for table, cols in chain["packing"].items():
+            for col, ref in cols.items():
+                same_bits(packing[table][col], ref)
+        assert report == chain["pack_report"]  # wall times are not in reports
+
+
+# Peak memory of one call in a fresh interpreter (Linux /proc): VmHWM after the call minus
+# VmHWM before it, with the input already in memory (VmHWM = VmRSS then, checked).
+PEAK_SCRIPT = r"""
+import sys, numpy as np, snowpen
+def status(field):
+    for line in open("/proc/self/status"):
+        if line.startswith(field):
+            return int(line.split()[1]) * 1024
+func, order, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+dtype = np.uint8 if func == "split_grains" else np.uint32
+_, no_grains, no_bonds = snowpen.split_grains(np.zeros((2, 2, 2), np.uint8), 10.0, progress=False)
+a = np.empty((n, n, n), dtype, order=order)
+a.fill(0)  # touch every page: the array is resident before the call
+before = status("VmHWM")
+assert before - status("VmRSS") < a.nbytes // 8, "an earlier peak hides the call's"
+if func == "split_grains":
+    labels, grains, _ = snowpen.split_grains(a, 10.0, progress=False)
+    assert len(grains["id"]) == 0
+else:
+    packing, _ = snowpen.pack(a, no_grains, no_bonds, 10.0, progress=False)
+    assert len(packing["spheres"]["r_m"]) == 0
+print(status("VmHWM") - before)
+"""
+
+
+def call_peak_bytes(func, order, n):
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", PEAK_SCRIPT, func, order, str(n)], capture_output=True,
+                         text=True)
+    assert out.returncode == 0, out.stderr
+    return int(out.stdout.split()[-1])
+
+
+@pytest.mark.skipif(not __import__("os").path.exists("/proc/self/status"), reason="needs Linux /proc")
+def test_c_contiguous_inputs_are_not_copied():
+    """Where memory can tell: a Fortran-order input costs one extra copy of itself at the call's
+    peak, a C-contiguous one does not (192³ voxels: 7 MiB of uint8 phases, 27 MiB of uint32
+    labels)."""
+    n = 192
+    size = {"split_grains": n**3, "pack": 4 * n**3}
+    peaks = {(f, o): call_peak_bytes(f, o, n) for f in size for o in "CF"}
+    print(peaks)
+    # The copy of a Fortran-order input is the call's only difference.
+    for f, nbytes in size.items():
+        extra = peaks[(f, "F")] - peaks[(f, "C")]
+        assert 0.8 * nbytes < extra < 1.25 * nbytes, (f, extra, nbytes)
+    # pack on labels without grains allocates little besides a copy.
+    assert peaks[("pack", "C")] < 0.1 * size["pack"], peaks
+
+
 def test_grain_tables_are_dataframes_and_round_trip_into_pack(chain):
     pd = pytest.importorskip("pandas")
     df = pd.DataFrame(chain["grains"])
