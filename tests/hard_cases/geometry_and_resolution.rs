@@ -86,7 +86,8 @@ fn probe_apex_on_a_sphere_centre() {
     let params = SceneParams {
         side_walls: false,
         probe_radius_m: Some(5e-5),
-        target_depth_m: Some(20e-6),
+        // 30 µm: > 30 steps in contact at the step the sphere's wall and probe contacts allow.
+        target_depth_m: Some(30e-6),
         young_modulus_pa: e,
         probe_speed_m_per_s: v,
         ..quick_params()
@@ -132,7 +133,8 @@ fn grain_larger_than_the_probe() {
     let params = SceneParams {
         side_walls: false,
         probe_radius_m: Some(4e-5),
-        target_depth_m: Some(20e-6),
+        // 30 µm: > 30 steps in contact at the step the sphere's wall and probe contacts allow.
+        target_depth_m: Some(30e-6),
         young_modulus_pa: e,
         probe_speed_m_per_s: v,
         ..quick_params()

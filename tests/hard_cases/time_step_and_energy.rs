@@ -17,8 +17,22 @@ fn time_step_safety_0_9_runs_to_the_target() {
         .expect("safety 0.9 runs");
     assert!(summary.completed);
     assert!(summary.reached_depth_m >= 60e-6);
-    let ratio = summary.time_step_s / summary.critical_time_step_s;
+    // The start step, and every lowering, at 0.9 × the estimate of its time.
+    let dt0 = summary
+        .time_step_changes
+        .first()
+        .map(|c| c.from_s)
+        .unwrap_or(summary.time_step_s);
+    let ratio = dt0 / summary.critical_time_step_s;
     assert!((ratio - 0.9).abs() < 1e-12, "dt / dt_crit = {ratio}");
+    for c in &summary.time_step_changes {
+        assert!((c.to_s / c.critical_s - 0.9).abs() < 1e-12, "{c:?}");
+    }
+    eprintln!(
+        "safety 0.9: {} step changes, dt {dt0:e} → {:e} s",
+        summary.time_step_changes.len(),
+        summary.time_step_s
+    );
     assert_force_log_finite(dir.path(), summary.push_steps);
     let stats = summary.force.expect("force statistics");
     assert!(stats.mean_n.is_finite() && stats.peak_n.is_finite() && stats.peak_n > 0.0);
@@ -27,10 +41,12 @@ fn time_step_safety_0_9_runs_to_the_target() {
 }
 
 /// Safety factor 1.0: dt equal to the critical step is accepted at the start; as the probe
-/// creates contacts the estimate falls below dt and the run is stopped with a time-step
-/// diagnosis (never continued above the limit).
+/// creates contacts the estimate falls below dt and the solver lowers the step to the new
+/// estimate (recorded with the clump that forced it): the push reaches the target stable. A
+/// fixed `time_step_s` at that value is never changed: that run stops with a time-step
+/// diagnosis instead (never continued above the limit).
 #[test]
-fn time_step_safety_1_0_stops_with_a_time_step_diagnosis_when_contacts_stiffen() {
+fn time_step_safety_1_0_lowers_the_step_when_contacts_stiffen_and_a_fixed_step_stops() {
     let packing = rg32();
     let params = SceneParams {
         time_step_safety: 1.0,
@@ -38,13 +54,53 @@ fn time_step_safety_1_0_stops_with_a_time_step_diagnosis_when_contacts_stiffen()
     };
     let r = assemble_push(&packing, &params, 20_000);
     eprintln!(
-        "safety 1.0: stopped after {} steps: {:?}",
+        "safety 1.0: {} steps, {} step changes: {:?}",
+        r.steps,
+        r.state.time_step_changes.len(),
+        r.state.time_step_changes.first()
+    );
+    assert_stable("safety 1.0", &r, 0.05);
+    let ch = &r.state.time_step_changes;
+    assert!(!ch.is_empty(), "the probe's contacts stiffen the packing");
+    for c in ch {
+        assert!(c.to_s < c.from_s && (c.to_s / c.critical_s - 1.0).abs() < 1e-12);
+        assert!(c.limiting_clump.is_some());
+    }
+    // The summary lists the changes with the packing's clump ids.
+    let dir = tempfile::tempdir().unwrap();
+    let summary = run_penetration(&packing, &params.check().unwrap(), dir.path(), &NoProgress)
+        .expect("safety 1.0 runs");
+    assert!(summary.completed);
+    assert!(!summary.time_step_changes.is_empty());
+    assert_eq!(
+        summary.time_step_s,
+        summary.time_step_changes.last().unwrap().to_s
+    );
+    assert!(summary.time_step_changes.iter().all(|c| c.limit.is_some()));
+
+    // Fixed at the start's critical step. The estimate moves as the lever arms do: a fall of
+    // 1e-10 relative already stops the run at a check (at 0.99 × it this push runs through:
+    // the probe's contacts lower the estimate by less than 1 %; the DEM test
+    // `a_fast_sphere_closing_a_far_candidate_lowers_the_step_before_contact` has a stop by a
+    // real stiffening).
+    let valid = params.check().unwrap();
+    let mut state = assemble(&packing, &valid).unwrap().state;
+    let crit = Solver::new(valid.dem())
+        .prepare(&mut state)
+        .unwrap()
+        .critical_s;
+    let fixed = SceneParams {
+        time_step_s: Some(crit),
+        ..params
+    };
+    let r = assemble_push(&packing, &fixed, 20_000);
+    eprintln!(
+        "fixed dt = start critical: stopped after {} steps: {:?}",
         r.steps,
         r.result.as_ref().err().map(|e| e.to_string())
     );
-    // Accepted at the start: it ran until the probe's contacts formed (95 steps since the push
-    // starts at the snow under the probe).
-    assert!(r.steps > 10, "dt = dt_crit must be accepted at the start");
+    // Accepted at the start (by `prepare`), stopped at a later check.
+    assert!(r.steps > 0, "dt = dt_crit must be accepted at the start");
     match &r.result {
         Err(
             e @ DemError::TimeStepAboveStabilityLimit {
@@ -55,14 +111,14 @@ fn time_step_safety_1_0_stops_with_a_time_step_diagnosis_when_contacts_stiffen()
             let msg = e.to_string();
             assert!(msg.contains("exceeds the critical step"), "{msg}");
             assert!(msg.contains("new contacts stiffened"), "{msg}");
-            assert!(msg.contains("time_step_safety < 1"), "{msg}");
+            assert!(msg.contains("clump"), "{msg}");
         }
         other => panic!("expected a time-step error, got {other:?}"),
     }
     // The scene run reports the same error (no output pretending to be a result).
     let dir = tempfile::tempdir().unwrap();
-    let e = run_penetration(&packing, &params.check().unwrap(), dir.path(), &NoProgress)
-        .expect_err("safety 1.0 stops");
+    let e = run_penetration(&packing, &fixed.check().unwrap(), dir.path(), &NoProgress)
+        .expect_err("a fixed step at 1.0 stops");
     assert!(matches!(e, SceneError::Dem(_)));
     assert!(e.to_string().contains("time step"), "{e}");
     assert!(!dir.path().join(files::SUMMARY).exists());

@@ -72,12 +72,15 @@ pub use geometry::{Probe, SurfacePoint, Wall};
 pub use law::{CohesiveFrictional, ContactEvent, ContactKinematics, ContactLaw, LawOutput};
 pub use params::{DemParams, ValidDemParams};
 pub use periodic::PeriodicCell;
-pub use solver::{free_rotation, PhaseTimes, Solver, TimeStepEstimate, BODY_CHUNK, CONTACT_CHUNK};
+pub use solver::{
+    free_rotation, PhaseTimes, Solver, TimeStepEstimate, BODY_CHUNK, CONTACT_CHUNK,
+    STIFFNESS_LEVELS,
+};
 pub use state::{
     BondBreak, BondSpec, BoundaryBody, BreakMode, ClumpSpec, Clumps, ContactList, ContactOutput,
-    ContactState, EnergyBudget, ProbeSample, SleepState, Spheres, State, CHECKPOINT_FORMAT_VERSION,
-    FLAG_ACTIVE, FLAG_BONDED, V3,
+    ContactState, EnergyBudget, ProbeSample, SleepState, Spheres, State, TimeStepChange,
+    CHECKPOINT_FORMAT_VERSION, FLAG_ACTIVE, FLAG_BONDED, V3,
 };
 
 /// Version of the DEM stage outputs; bump when results change.
-pub const STAGE_VERSION: u32 = 2;
+pub const STAGE_VERSION: u32 = 3;

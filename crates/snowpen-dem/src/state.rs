@@ -339,6 +339,35 @@ pub struct VerletState {
     pub boundary_builds: u64,
     /// True when the lists must be rebuilt before the next force evaluation.
     pub dirty: bool,
+    /// Stiffness level of the pair list (1 ..= [`crate::STIFFNESS_LEVELS`], 0 = not set):
+    /// the critical step counts the candidates whose gap at the last build was at most
+    /// 2 × level × skin / (2 × levels), valid while no sphere moved farther than level × skin /
+    /// (2 × levels) since that build (see [`crate::Solver::critical_time_step`]).
+    #[serde(default)]
+    pub pair_level: u32,
+    /// Stiffness level of the boundary list (same meaning; the reach is sphere motion plus
+    /// probe/wall motion since the last boundary build).
+    #[serde(default)]
+    pub boundary_level: u32,
+}
+
+/// A change of the time step during a run (the estimate fell below the step in use).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TimeStepChange {
+    /// Step count when the step was changed.
+    pub step: u64,
+    /// Simulated time [s].
+    pub time_s: f64,
+    /// Step before [s].
+    pub from_s: f64,
+    /// Step after [s].
+    pub to_s: f64,
+    /// The critical-step estimate that forced the change [s].
+    pub critical_s: f64,
+    /// The clump that set that estimate (state index).
+    pub limiting_clump: Option<u32>,
+    /// True if its rotational stiffness set it, false for translation.
+    pub limited_by_rotation: bool,
 }
 
 /// The full, serialisable simulation state (a checkpoint).
@@ -383,6 +412,10 @@ pub struct State {
     /// non-periodic checkpoints are unchanged and older checkpoints load.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub periodic: Option<PeriodicCell>,
+    /// Time-step changes made by the solver during the run, in order (see
+    /// [`crate::Solver::critical_time_step`]); absent from the JSON when empty.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub time_step_changes: Vec<TimeStepChange>,
 }
 
 /// Active-zone bookkeeping (see [`crate::DemParams::active_zone`]).

@@ -56,8 +56,27 @@ fn small_bed(sites: [usize; 3]) -> State {
     st
 }
 
-fn run(mut st: State, p: &DemParams, steps: u64) -> State {
+/// A solver for `st` whose time step (unless `p` fixes one) is `time_step_safety` × the
+/// estimate that counts every Verlet candidate: the default step until session 8, with which
+/// the digests and tolerances of this file were measured (the active zone is tested here, not
+/// the step; see docs/dem.md "Time step").
+fn solver_at_old_step(st: &State, p: &DemParams) -> Solver {
+    let mut probe = st.clone();
     let mut s = Solver::new(&p.check().unwrap());
+    s.prepare(&mut probe).unwrap();
+    let old = p.time_step_safety * s.critical_time_step_every_candidate(&probe).critical_s;
+    Solver::new(
+        &DemParams {
+            time_step_s: p.time_step_s.or(Some(old)),
+            ..p.clone()
+        }
+        .check()
+        .unwrap(),
+    )
+}
+
+fn run(mut st: State, p: &DemParams, steps: u64) -> State {
+    let mut s = solver_at_old_step(&st, p);
     s.run(&mut st, steps).unwrap();
     st
 }
@@ -158,7 +177,7 @@ fn zero_thresholds_or_infinite_radius_give_the_full_model_bit_for_bit() {
 fn far_bed_sleeps_and_probe_force_stays_close_to_the_full_model() {
     let full = run(wide_bed(), &no_gravity(), WIDE_STEPS);
     let mut zoned = wide_bed();
-    let mut solver = Solver::new(&zone_params().check().unwrap());
+    let mut solver = solver_at_old_step(&zoned, &zone_params());
     let mut asleep_steps = 0usize;
     for _ in 0..WIDE_STEPS {
         solver.step(&mut zoned).unwrap();
@@ -256,7 +275,13 @@ fn same_bits_with_one_and_two_threads_with_the_zone_on() {
             .num_threads(threads)
             .build()
             .unwrap()
-            .install(|| run(wide_bed(), &zone_params(), 800))
+            .install(|| {
+                // The default step (this session's estimate and its checks).
+                let mut st = wide_bed();
+                let mut s = Solver::new(&zone_params().check().unwrap());
+                s.run(&mut st, 800).unwrap();
+                st
+            })
     };
     let a = go(1);
     let b = go(2);

@@ -1,5 +1,6 @@
 //! What sets the critical time step of a saved DEM state: the limiting clump and the stiffness
-//! its Verlet candidates add (sphere pairs by kind, walls, probe, the virtual probe contact).
+//! its Verlet candidates add (sphere pairs by kind, walls, probe, the virtual probe contact),
+//! and the earlier every-candidate estimate for comparison.
 //!
 //! `cargo run --release -p snowpen-lab --example diag_timestep -- STATE.json`
 
@@ -15,6 +16,18 @@ fn main() {
     state.time_step_s = 0.0;
     let est = solver.prepare(&mut state).expect("prepare");
     let e = params.get().young_modulus_pa;
+    let every = solver.critical_time_step_every_candidate(&state);
+    println!(
+        "E = {e:e} Pa, skin {:e} m: critical step {:e} s (pairs within {:e} m, boundary within {:e} m, clump {:?}); every candidate counted: {:e} s (clump {:?}); ratio {:.3}",
+        state.verlet.skin_m,
+        est.critical_s,
+        est.pair_gap_m,
+        est.boundary_gap_m,
+        est.limiting_clump,
+        every.critical_s,
+        every.limiting_clump,
+        est.critical_s / every.critical_s
+    );
     let Some(c) = est.limiting_clump.map(|c| c as usize) else {
         println!("no limiting clump; critical {:e} s", est.critical_s);
         return;

@@ -168,6 +168,8 @@ mod tests {
                 push_start_time_s: 0.0,
                 critical_time_step_s: 1e-8,
                 time_step_limit: None,
+                critical_time_step_every_candidate_s: 0.0,
+                settle_step_total: None,
                 first_contact_depth_m: None,
                 wall_time_s: 0.0,
             },

@@ -58,7 +58,7 @@ mod tests;
 pub use assemble::{assemble, Scene};
 pub use cost::CostEstimate;
 pub use params::{RunControl, SceneParams, ValidSceneParams};
-pub use push::{Pause, Push, PushObserver, PushProgress, TimeStepLimit};
+pub use push::{Pause, Push, PushObserver, PushProgress, TimeStepChangeReport, TimeStepLimit};
 pub use run::{run_penetration, PenetrationSummary};
 
 /// Version of the scene's outputs (part of the DEM stage's cache key; bump when outputs change).

@@ -46,6 +46,14 @@ pub struct PushProgress {
     /// The body that sets the critical step (None: no stiffness anywhere).
     #[serde(default)]
     pub time_step_limit: Option<TimeStepLimit>,
+    /// The earlier, conservative estimate at the start (every Verlet candidate and a virtual
+    /// probe contact on every sphere counted) [s], for comparison (0 in older checkpoints).
+    #[serde(default)]
+    pub critical_time_step_every_candidate_s: f64,
+    /// Settling steps in total, fixed when settling starts and recomputed from the time left
+    /// when the solver lowers the step (None: not started, or an older checkpoint).
+    #[serde(default)]
+    pub settle_step_total: Option<u64>,
     /// Tip depth of the first non-zero probe force [m] (None: not yet touched).
     pub first_contact_depth_m: Option<f64>,
     /// Wall-clock time of the DEM steps over all resumed parts [s].
@@ -73,9 +81,57 @@ pub struct TimeStepLimit {
     pub mode: String,
 }
 
+/// A change of the time step during the run, with the clump that forced it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TimeStepChangeReport {
+    /// DEM step count at the change.
+    pub step: u64,
+    /// Simulated time [s].
+    pub time_s: f64,
+    /// Step before [s].
+    pub from_s: f64,
+    /// Step after [s].
+    pub to_s: f64,
+    /// The critical-step estimate that forced it [s].
+    pub critical_s: f64,
+    /// The clump that set that estimate.
+    pub limit: Option<TimeStepLimit>,
+}
+
+impl TimeStepChangeReport {
+    /// The solver's changes of `state`, described with the scene's clump ids.
+    pub fn all(scene: &Scene, state: &State) -> Vec<Self> {
+        state
+            .time_step_changes
+            .iter()
+            .map(|ch| Self {
+                step: ch.step,
+                time_s: ch.time_s,
+                from_s: ch.from_s,
+                to_s: ch.to_s,
+                critical_s: ch.critical_s,
+                limit: ch.limiting_clump.and_then(|c| {
+                    TimeStepLimit::describe(scene, state, c as usize, ch.limited_by_rotation)
+                }),
+            })
+            .collect()
+    }
+}
+
 impl TimeStepLimit {
     fn of(scene: &Scene, state: &State, est: &snowpen_dem::TimeStepEstimate) -> Option<Self> {
-        let c = est.limiting_clump? as usize;
+        Self::describe(
+            scene,
+            state,
+            est.limiting_clump? as usize,
+            est.limited_by_rotation,
+        )
+    }
+
+    fn describe(scene: &Scene, state: &State, c: usize, by_rotation: bool) -> Option<Self> {
+        if c >= state.clumps.len() || c >= scene.clump_ids.len() {
+            return None;
+        }
         let cl = &state.clumps;
         let (a, b) = (cl.first_sphere[c] as usize, cl.first_sphere[c + 1] as usize);
         let radii = &state.spheres.radius_m[a..b];
@@ -90,7 +146,7 @@ impl TimeStepLimit {
                 radii.iter().copied().fold(f64::INFINITY, f64::min),
                 radii.iter().copied().fold(0.0, f64::max),
             ],
-            mode: if est.limited_by_rotation {
+            mode: if by_rotation {
                 "rotation"
             } else {
                 "translation"
@@ -240,6 +296,10 @@ impl Push {
             push_start_time_s: state.time_s,
             critical_time_step_s: est.critical_s,
             time_step_limit: TimeStepLimit::of(&scene, &state, &est),
+            critical_time_step_every_candidate_s: solver
+                .critical_time_step_every_candidate(&state)
+                .critical_s,
+            settle_step_total: None,
             first_contact_depth_m: None,
             wall_time_s: 0.0,
         };
@@ -303,7 +363,9 @@ impl Push {
 
     /// Steps of the settling phase (0 without settling).
     pub fn settle_step_count(&self) -> u64 {
-        if self.settle_time_s > 0.0 {
+        if let Some(n) = self.progress.settle_step_total {
+            n
+        } else if self.settle_time_s > 0.0 {
             (self.settle_time_s / self.state.time_step_s).ceil() as u64
         } else {
             0
@@ -366,7 +428,8 @@ impl Push {
         };
 
         if !self.progress.settle_done {
-            let n = (self.settle_time_s / self.state.time_step_s).ceil() as u64;
+            let mut n = self.settle_step_count();
+            self.progress.settle_step_total = Some(n);
             obs.begin("settling", n, self.progress.settle_steps.min(n));
             while self.progress.settle_steps < n {
                 if pause(self, obs, steps_this_call)? {
@@ -374,9 +437,19 @@ impl Push {
                     break;
                 }
                 snowpen_core::hold::point("dem-step", self.steps_done());
+                let dt = self.state.time_step_s;
                 self.solver.step(&mut self.state)?;
                 steps_this_call += 1;
                 self.progress.settle_steps += 1;
+                if self.state.time_step_s != dt {
+                    // The solver lowered the step: the settling time left at the new step
+                    // (until the push starts, push_start_time_s is the start of settling).
+                    let left =
+                        self.settle_time_s - (self.state.time_s - self.progress.push_start_time_s);
+                    n = self.progress.settle_steps
+                        + (left.max(0.0) / self.state.time_step_s).ceil() as u64;
+                    self.progress.settle_step_total = Some(n);
+                }
                 obs.stepped(self.progress.settle_steps);
                 self.calibrate(&mut cal, obs, steps_this_call, false)?;
             }

@@ -6,7 +6,9 @@ use crate::assemble::{assemble, Scene};
 use crate::checkpoint::{load_checkpoint, run_key, Checkpointer};
 use crate::cost::{human_duration, CostEstimate};
 use crate::forcelog::{read_force_log, ForceLogWriter, ForceRecord};
-use crate::push::{clump_positions, spheres_of, Pause, Push, PushObserver, TimeStepLimit};
+use crate::push::{
+    clump_positions, spheres_of, Pause, Push, PushObserver, TimeStepChangeReport, TimeStepLimit,
+};
 use crate::{io, SceneError, ValidSceneParams};
 use serde::{Deserialize, Serialize};
 use snowpen_core::{Packing, Progress};
@@ -49,12 +51,19 @@ pub struct PenetrationSummary {
     pub settle_steps: u64,
     /// Steps of the push.
     pub push_steps: u64,
-    /// Time step [s].
+    /// Time step at the end [s] (the start's, unless the solver lowered it: `time_step_changes`).
     pub time_step_s: f64,
     /// Critical time step estimate at the start [s].
     pub critical_time_step_s: f64,
-    /// The clump that sets the critical step.
+    /// The clump that sets the critical step at the start.
     pub time_step_limit: Option<TimeStepLimit>,
+    /// The earlier, conservative estimate at the start (every Verlet candidate and a virtual
+    /// probe contact on every sphere counted) [s], for comparison.
+    #[serde(default)]
+    pub critical_time_step_every_candidate_s: f64,
+    /// Every lowering of the step during the run, with the clump that forced it.
+    #[serde(default)]
+    pub time_step_changes: Vec<TimeStepChangeReport>,
     /// Simulated time at the end [s].
     pub simulated_time_s: f64,
     /// Wall-clock time of the DEM steps (over all resumed parts) [s].
@@ -138,6 +147,8 @@ fn summary_so_far(
         time_step_s: state.time_step_s,
         critical_time_step_s: prog.critical_time_step_s,
         time_step_limit: prog.time_step_limit.clone(),
+        critical_time_step_every_candidate_s: prog.critical_time_step_every_candidate_s,
+        time_step_changes: TimeStepChangeReport::all(scene, state),
         simulated_time_s: state.time_s,
         wall_time_s: prog.wall_time_s,
         spheres: state.spheres.len(),

@@ -1,5 +1,6 @@
 //! Phase 1 of a step: the Verlet check and the rebuild of the candidate lists.
 
+use super::timestep::level_of;
 use super::*;
 
 impl<L: ContactLaw> Solver<L> {
@@ -19,6 +20,7 @@ impl<L: ContactLaw> Solver<L> {
         merge_contacts(&state.contacts, &self.candidates, &mut self.spare);
         std::mem::swap(&mut state.contacts, &mut self.spare);
         state.verlet.sphere_reference_m.clone_from(&sp.position_m);
+        state.verlet.pair_level = 1;
         state.verlet.pair_builds += 1;
         state.contacts_generation += 1;
     }
@@ -47,6 +49,7 @@ impl<L: ContactLaw> Solver<L> {
             .map(|p| p.tip_position_m)
             .unwrap_or_default();
         state.verlet.wall_reference_m = state.walls.iter().map(|w| w.point_m).collect();
+        state.verlet.boundary_level = 1;
         state.verlet.boundary_builds += 1;
         state.contacts_generation += 1;
     }
@@ -97,16 +100,20 @@ impl<L: ContactLaw> Solver<L> {
     }
 
     /// Verlet check: rebuild the sphere-pair list when a sphere moved more than skin/2 since the
-    /// last build, the boundary list when a sphere plus the probe/walls moved more than skin/2.
+    /// last build, the boundary list when a sphere plus the probe/walls moved more than skin/2;
+    /// check the time step after a build and whenever a list's motion passes its stiffness
+    /// level (see `solver::timestep`).
     pub(super) fn broad_phase(&mut self, state: &mut State) -> Result<(), DemError> {
-        let half = 0.5 * state.verlet.skin_m;
+        let skin = state.verlet.skin_m;
+        let half = 0.5 * skin;
         if state.verlet.dirty {
             // The caller may have changed the cell, walls or probe.
             Self::check_periodic(state)?;
         }
         let (mut pair_rebuild, mut bnd_rebuild) = (state.verlet.dirty, state.verlet.dirty);
+        let (mut d_pair, mut d_bnd) = (0.0, 0.0);
         if !state.verlet.dirty {
-            let (d_pair, d_bnd) = match self.verlet_motion {
+            let (m_pair, m_bnd) = match self.verlet_motion {
                 Some(m)
                     if m.step_count == state.step_count
                         && m.generation == state.contacts_generation =>
@@ -115,7 +122,8 @@ impl<L: ContactLaw> Solver<L> {
                 }
                 _ => member_motion2(state),
             };
-            pair_rebuild = d_pair.sqrt() > half;
+            d_pair = m_pair.sqrt();
+            pair_rebuild = d_pair > half;
             let mut body_move: f64 = 0.0;
             if let Some(p) = &state.probe {
                 body_move =
@@ -124,7 +132,8 @@ impl<L: ContactLaw> Solver<L> {
             for (w, r) in state.walls.iter().zip(&state.verlet.wall_reference_m) {
                 body_move = body_move.max((w.point_m - r).norm());
             }
-            bnd_rebuild = d_bnd.sqrt() + body_move > half;
+            d_bnd = m_bnd.sqrt() + body_move;
+            bnd_rebuild = d_bnd > half;
         }
         if pair_rebuild {
             self.rebuild_pairs(state);
@@ -133,18 +142,27 @@ impl<L: ContactLaw> Solver<L> {
             self.rebuild_boundary(state);
         }
         state.verlet.dirty = false;
-        if pair_rebuild || bnd_rebuild {
-            let est = self.critical_time_step(state);
-            if state.time_step_s > est.critical_s && !self.params.allow_unstable_time_step {
-                return Err(DemError::TimeStepAboveStabilityLimit {
-                    dt_s: state.time_step_s,
-                    critical_s: est.critical_s,
-                    diagnosis: format!(
-                        "new contacts stiffened the packing during the run; {}",
-                        self.timestep_diagnosis(state, &est)
-                    ),
-                });
+        // Levels of the lists not rebuilt now.
+        let mut rise = (false, false);
+        if !pair_rebuild {
+            let l = level_of(d_pair, skin);
+            if l > state.verlet.pair_level {
+                state.verlet.pair_level = l;
+                rise.0 = true;
             }
+        }
+        if !bnd_rebuild {
+            let l = level_of(d_bnd, skin);
+            if l > state.verlet.boundary_level {
+                state.verlet.boundary_level = l;
+                rise.1 = true;
+            }
+        }
+        let checked = pair_rebuild || bnd_rebuild || rise.0 || rise.1;
+        if checked && !self.params.allow_unstable_time_step {
+            // A list at a raised level may still hold far candidates that can be shed by a
+            // rebuild; one built now cannot.
+            self.check_time_step(state, !pair_rebuild, !bnd_rebuild)?;
         }
         Ok(())
     }

@@ -15,7 +15,7 @@ use crate::params::ValidDemParams;
 use crate::periodic::Imager;
 use crate::state::{
     BondBreak, BoundaryBody, BreakMode, ContactList, ContactOutput, ContactState, ProbeSample,
-    State, FLAG_ACTIVE, FLAG_BONDED, V3,
+    State, TimeStepChange, FLAG_ACTIVE, FLAG_BONDED, V3,
 };
 
 /// Contacts per parallel work item (fixed: reductions are summed chunk by chunk in order, so
@@ -39,6 +39,7 @@ mod timestep;
 
 pub use rotation::free_rotation;
 use rotation::{sign, v3};
+pub use timestep::STIFFNESS_LEVELS;
 
 /// Wall-clock time spent per phase [s] (only when profiling is on).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
@@ -67,8 +68,8 @@ impl PhaseTimes {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TimeStepEstimate {
     /// Stiffness-based critical step (leap-frog stability, √2·√(m/K) over clumps, translation and
-    /// rotation, assuming every Verlet candidate is in contact) [s]; equals `p_wave_s` if no
-    /// clump has any stiffness.
+    /// rotation, from the contacts that can load a clump before the next check: see
+    /// [`Solver::critical_time_step`]) [s]; equals `p_wave_s` if no clump has any stiffness.
     pub critical_s: f64,
     /// Yade's P-wave step min R·√(ρ/E) over member spheres (ρ = clump mass / Σ member volumes) [s].
     pub p_wave_s: f64,
@@ -78,6 +79,14 @@ pub struct TimeStepEstimate {
     /// the step, false if its translational stiffness over its mass does.
     #[serde(default)]
     pub limited_by_rotation: bool,
+    /// Unbonded, untouching sphere pairs counted: gap at the last pair-list build ≤ this [m]
+    /// (the Verlet skin when every candidate counts).
+    #[serde(default)]
+    pub pair_gap_m: f64,
+    /// Unbonded, untouching sphere–probe/wall candidates counted: gap at the last boundary
+    /// build ≤ this [m].
+    #[serde(default)]
+    pub boundary_gap_m: f64,
 }
 
 #[derive(Debug, Clone, Copy, Default)]

@@ -9,6 +9,7 @@ use std::f64::consts::PI;
 #[path = "../common/mod.rs"]
 mod common;
 mod probe_first_touch;
+mod reachable_time_step;
 mod rotated_rod_time_step;
 use common::{mass, E, R, RHO};
 
