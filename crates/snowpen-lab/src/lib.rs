@@ -1,10 +1,13 @@
 //! Research code of snowpen, kept out of the product crates: the programs that chose or checked
 //! a default (`examples/diag_*`: segmentation and grain diagnostics), the penetration
 //! experiments behind `docs/penetration.md` (`examples/penetration_experiments.rs`) and the
-//! speed-against-error study (`examples/study.rs`, `cargo xtask study`).
+//! speed-against-error study (`examples/study.rs`, `cargo xtask study`) and the validation data of
+//! SnowEx pit 2S7 ([`ctan`], [`snowex`], `examples/validation_snowex.rs`).
 //!
 //! Nothing in the product depends on this crate; it depends on them. The library holds the
 //! scaffolding its programs share.
 #![warn(missing_docs)]
 
+pub mod ctan;
 pub mod segment;
+pub mod snowex;

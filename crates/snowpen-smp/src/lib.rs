@@ -5,6 +5,7 @@
 //! - [`shotnoise`]: windowed Poisson shot-noise estimates (λ, f₀, δ, L; Löwe & van Herwijnen
 //!   2012, detrended as in Proksch 2015); [`parameterization`]: P2015 and CR2020 density/SSA;
 //!   these reproduce snowmicropyn's golden outputs to 1e-6;
+//! - [`markers`]: surface and ground of a profile without markers (snowmicropyn's rules);
 //! - [`signal`]: moving average, binning of simulated forces to the SMP spacing, summary stats;
 //! - [`output`]: the shot-noise and density/SSA CSV tables;
 //! - [`analyse`]: the batch entry point [`analyse_profiles`] behind `snowpen smp` (its figures
@@ -16,6 +17,7 @@
 
 pub mod analyse;
 pub mod error;
+pub mod markers;
 pub mod output;
 pub mod parameterization;
 pub mod pnt;

@@ -172,3 +172,28 @@ fn batch_continues_past_a_bad_file_and_writes_every_output() {
     assert_eq!(back.force_n, orig.force_n);
     assert_eq!(back.distance_mm, orig.distance_mm);
 }
+
+/// Surface and ground of the four real profiles by `snowpen_smp::markers` against snowmicropyn
+/// 1.4.0's own `detection.detect_surface` / `detect_ground` on the same files (values printed by
+/// `crates/snowpen-lab/scripts/snowex_snowmicropyn.py`, and by the same two calls for S37M0876):
+/// equal to the last bit. S37M0876's `.ini` (set by hand) says 71.8 and 821.5 mm.
+#[test]
+fn surface_and_ground_are_snowmicropyn_s() {
+    let expected = [
+        (SNEX[0], 217.0, 949.9958279547282),
+        (SNEX[1], 201.0, 949.9958279547282),
+        (SNEX[2], 101.0, 908.4131850693375),
+        (S37, 71.0, 821.9421143131331),
+    ];
+    for (f, surface, ground) in expected {
+        let p = Profile::from_pnt(&data(f)).unwrap();
+        let snowpen_smp::profile::ProfileSource::Pnt(h) = &p.source else {
+            panic!()
+        };
+        let s = snowpen_smp::markers::detect_surface(&p.distance_mm, &p.force_n).unwrap();
+        let g =
+            snowpen_smp::markers::detect_ground(&p.distance_mm, &p.force_n, h.overload_n as f64)
+                .unwrap();
+        assert_eq!((s, g), (Some(surface), ground), "{f}");
+    }
+}
