@@ -13,7 +13,7 @@ import numpy as np
 import snowpen
 
 path, n, voxel_um = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
-repeats = int(sys.argv[4]) if len(sys.argv) > 4 else 1
+repeats = int(sys.argv[4]) if len(sys.argv) > 4 else 1  # 0: load only (a baseline)
 phases = np.fromfile(path, dtype=np.uint8).reshape(n, n, n)
 for _ in range(repeats):
     t, c = time.perf_counter(), time.process_time()
