@@ -8,6 +8,7 @@
 //!   connected-component labelling, unbiased (Cauchy–Crofton) surface area;
 //! - interfaces between labelled regions ([`interfaces`]): per-pair cut and rim pair counts,
 //!   the one bond-area, normal, centroid and neck measurement used by all stages;
+//! - [`memory`]: handing freed heap back to the operating system between the phases of a run;
 //! - test support for the input fuzzing of every reader crate ([`fuzz`]) and for the
 //!   interruption tests ([`hold`]: stop at a named point so a test can kill the process there).
 //!
@@ -24,6 +25,7 @@ pub mod artifacts;
 pub mod fuzz;
 pub mod hold;
 pub mod interfaces;
+pub mod memory;
 pub mod progress;
 pub mod volume;
 pub mod voxel;

@@ -310,43 +310,157 @@ pub fn boundary_candidates(
     }
 }
 
-/// Merge: the new list holds every candidate plus every old entry that is still active
-/// (touching or bonded, whatever its distance), with the old history where the key existed.
-pub fn merge_contacts(old: &ContactList, candidates: &[(u32, u32)], out: &mut ContactList) {
-    out.clear();
-    let (mut a, mut b) = (0usize, 0usize);
-    while a < old.len() || b < candidates.len() {
-        let ka = (a < old.len()).then(|| (old.body1[a], old.body2[a]));
-        let kb = candidates.get(b).copied();
-        match (ka, kb) {
-            (Some(x), Some(y)) if x == y => {
-                out.push(x.0, x.1, old.state[a], old.output[a], old.moment(a));
-                a += 1;
-                b += 1;
+/// Merge, in place: afterwards `list` holds every candidate plus every old entry that is still
+/// active (touching or bonded, whatever its distance), with the old history where the key
+/// existed, sorted by key. `candidates` are sorted and unique.
+///
+/// Two passes over the one list, so a rebuild never holds a second copy of it (at 500 k spheres
+/// the contact list is the largest part of the state): a forward pass drops the inactive old
+/// entries that are no longer candidates (writes never pass reads), then a backward pass opens
+/// the gaps for the new candidates (the list only grows, so writes from the end never pass
+/// reads either).
+pub fn merge_contacts(list: &mut ContactList, candidates: &[(u32, u32)]) {
+    let n_old = list.len();
+    // A list that predates bond moments has none stored: zero, as `ContactList::moment` reads.
+    list.moment_n_m.resize(n_old, [0.0; 3]);
+    let move_entry = |l: &mut ContactList, from: usize, to: usize| {
+        l.body1[to] = l.body1[from];
+        l.body2[to] = l.body2[from];
+        l.state[to] = l.state[from];
+        l.output[to] = l.output[from];
+        l.moment_n_m[to] = l.moment_n_m[from];
+    };
+    // Forward: keep the candidates and the active entries; count the candidates that are new.
+    let (mut kept, mut b, mut new) = (0usize, 0usize, 0usize);
+    for a in 0..n_old {
+        let key = (list.body1[a], list.body2[a]);
+        while b < candidates.len() && candidates[b] < key {
+            new += 1;
+            b += 1;
+        }
+        let candidate = candidates.get(b) == Some(&key);
+        b += candidate as usize;
+        if candidate || list.state[a].flags & FLAG_ACTIVE != 0 {
+            if kept != a {
+                move_entry(list, a, kept);
             }
-            (Some(x), Some(y)) if x < y => {
-                if old.state[a].flags & FLAG_ACTIVE != 0 {
-                    out.push(x.0, x.1, old.state[a], old.output[a], old.moment(a));
+            kept += 1;
+        }
+    }
+    new += candidates.len() - b;
+    // Backward: spread the kept entries to their final places, new candidates in between.
+    let total = kept + new;
+    list.body1.truncate(kept);
+    list.body2.truncate(kept);
+    list.state.truncate(kept);
+    list.output.truncate(kept);
+    list.moment_n_m.truncate(kept);
+    // Exact growth (capacity ≥ len + new; large blocks are remapped, not copied, when they grow).
+    list.body1.reserve_exact(new);
+    list.body2.reserve_exact(new);
+    list.state.reserve_exact(new);
+    list.output.reserve_exact(new);
+    list.moment_n_m.reserve_exact(new);
+    list.body1.resize(total, 0);
+    list.body2.resize(total, 0);
+    list.state.resize(total, ContactState::default());
+    list.output.resize(total, ContactOutput::default());
+    list.moment_n_m.resize(total, [0.0; 3]);
+    let (mut r, mut c, mut w) = (kept, candidates.len(), total);
+    while c > 0 && w > r {
+        let ck = candidates[c - 1];
+        let rk = (r > 0).then(|| (list.body1[r - 1], list.body2[r - 1]));
+        w -= 1;
+        match rk {
+            Some(k) if k >= ck => {
+                move_entry(list, r - 1, w);
+                r -= 1;
+                c -= (k == ck) as usize;
+            }
+            _ => {
+                list.body1[w] = ck.0;
+                list.body2[w] = ck.1;
+                list.state[w] = ContactState::default();
+                list.output[w] = ContactOutput::default();
+                list.moment_n_m[w] = [0.0; 3];
+                c -= 1;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::state::FLAG_BONDED;
+    use rand::{Rng, SeedableRng};
+    use std::collections::BTreeMap;
+
+    /// An entry with recognisable history: every field derived from `tag`.
+    fn entry(tag: u32, active: bool) -> (ContactState, ContactOutput, [f64; 3]) {
+        let t = tag as f64;
+        let s = ContactState {
+            flags: if active { FLAG_ACTIVE | FLAG_BONDED } else { 0 },
+            reference_overlap_m: t * 1e-9,
+            normal: [t, t + 0.5, t + 0.25],
+            shear_force_n: [-t, 2.0 * t, 0.125],
+            normal_strength_n: t + 3.0,
+            shear_strength_n: t + 4.0,
+        };
+        let o = ContactOutput {
+            force_n: [t, -t, 1.0],
+            overlap_m: t * 2e-9,
+            normal_cross_force_n: [0.5, t, -t],
+        };
+        (s, o, [t * 1e-6, 0.0, -t])
+    }
+
+    /// The merge's specification, written the plain way: the union of the candidate keys and
+    /// the active old keys, each with the old history if it had one.
+    fn reference(old: &ContactList, candidates: &[(u32, u32)]) -> ContactList {
+        let mut by_key: BTreeMap<(u32, u32), (ContactState, ContactOutput, [f64; 3])> =
+            BTreeMap::new();
+        for &k in candidates {
+            by_key.insert(k, Default::default());
+        }
+        for a in 0..old.len() {
+            let k = (old.body1[a], old.body2[a]);
+            if by_key.contains_key(&k) || old.state[a].flags & FLAG_ACTIVE != 0 {
+                by_key.insert(k, (old.state[a], old.output[a], old.moment(a)));
+            }
+        }
+        let mut out = ContactList::default();
+        for (k, (s, o, m)) in by_key {
+            out.push(k.0, k.1, s, o, m);
+        }
+        out
+    }
+
+    /// The in-place merge gives the reference's list, field for field, on random lists: empty
+    /// ones, all-new and all-dropped candidates, lists without stored moments.
+    #[test]
+    fn in_place_merge_equals_the_plain_union() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for case in 0..400 {
+            let keys = 1 + rng.gen_range(0..60u32);
+            let key = |i: u32| (i / 8, 8 + i % 8);
+            let mut old = ContactList::default();
+            for i in 0..keys {
+                if rng.gen_bool(0.5) {
+                    let (s, o, m) = entry(i + 1, rng.gen_bool(0.4));
+                    old.push(key(i).0, key(i).1, s, o, m);
                 }
-                a += 1;
             }
-            (Some(x), None) => {
-                if old.state[a].flags & FLAG_ACTIVE != 0 {
-                    out.push(x.0, x.1, old.state[a], old.output[a], old.moment(a));
-                }
-                a += 1;
+            if case % 7 == 0 {
+                old.moment_n_m.clear();
             }
-            (_, Some(y)) => {
-                out.push(
-                    y.0,
-                    y.1,
-                    ContactState::default(),
-                    ContactOutput::default(),
-                    [0.0; 3],
-                );
-                b += 1;
-            }
-            (None, None) => unreachable!(),
+            let p = [0.0, 0.3, 0.7, 1.0][case % 4];
+            let candidates: Vec<(u32, u32)> =
+                (0..keys).filter(|_| rng.gen_bool(p)).map(key).collect();
+            let want = reference(&old, &candidates);
+            let mut got = old.clone();
+            merge_contacts(&mut got, &candidates);
+            assert_eq!(got, want, "case {case}");
         }
     }
 }

@@ -143,6 +143,16 @@ pub struct ContactList {
 }
 
 impl ContactList {
+    /// An empty list with room for `n` entries, exactly.
+    pub(crate) fn with_capacity(n: usize) -> Self {
+        Self {
+            body1: Vec::with_capacity(n),
+            body2: Vec::with_capacity(n),
+            state: Vec::with_capacity(n),
+            output: Vec::with_capacity(n),
+            moment_n_m: Vec::with_capacity(n),
+        }
+    }
     /// Number of entries (active contacts and inactive candidates).
     pub fn len(&self) -> usize {
         self.body1.len()
@@ -184,13 +194,6 @@ impl ContactList {
             }
         }
         (lo < self.len() && self.body1[lo] == body1 && self.body2[lo] == body2).then_some(lo)
-    }
-    pub(crate) fn clear(&mut self) {
-        self.body1.clear();
-        self.body2.clear();
-        self.state.clear();
-        self.output.clear();
-        self.moment_n_m.clear();
     }
     pub(crate) fn push(
         &mut self,
@@ -613,7 +616,19 @@ impl State {
     pub fn add_bonds(&mut self, bonds: &[BondSpec]) -> Result<usize, DemError> {
         let n = self.spheres.len() as u32;
         let img = Imager::from(self.periodic.as_ref());
-        let mut new: Vec<(u32, u32, ContactState, ContactOutput)> = Vec::with_capacity(bonds.len());
+        // Centre distance vector i → j and the overlap of a pair (the same arithmetic for the
+        // check and for the entry).
+        let geometry = |i: u32, j: u32| {
+            let xi = self.spheres.position_m[i as usize];
+            let xj = self.spheres.position_m[j as usize];
+            let d = img.delta(xj - xi);
+            let dist = d.norm();
+            let un = self.spheres.radius_m[i as usize] + self.spheres.radius_m[j as usize] - dist;
+            (d, dist, un)
+        };
+        // Checked in input order; only the pair and its input index are kept (at 500 k spheres
+        // a list of whole entries beside the merged one would set the run's memory peak).
+        let mut keys: Vec<(u32, u32, u32)> = Vec::with_capacity(bonds.len());
         for (index, b) in bonds.iter().enumerate() {
             let err = |problem: String| DemError::InvalidInput {
                 what: "bond",
@@ -641,36 +656,13 @@ impl State {
                     return Err(err(format!("{name} must be finite and >= 0, found {v}")));
                 }
             }
-            let xi = self.spheres.position_m[i as usize];
-            let xj = self.spheres.position_m[j as usize];
-            let d = img.delta(xj - xi);
-            let dist = d.norm();
-            if dist <= 0.0 {
+            if geometry(i, j).1 <= 0.0 {
                 return Err(err(format!("spheres {i} and {j} have the same centre")));
             }
-            let un = self.spheres.radius_m[i as usize] + self.spheres.radius_m[j as usize] - dist;
-            let nrm = d / dist;
-            let st = ContactState {
-                flags: FLAG_ACTIVE | FLAG_BONDED,
-                reference_overlap_m: un,
-                normal: nrm.into(),
-                shear_force_n: [0.0; 3],
-                normal_strength_n: b.normal_strength_n,
-                shear_strength_n: b.shear_strength_n,
-            };
-            new.push((
-                i,
-                j,
-                st,
-                ContactOutput {
-                    force_n: [0.0; 3],
-                    overlap_m: un,
-                    normal_cross_force_n: [0.0; 3],
-                },
-            ));
+            keys.push((i, j, index as u32));
         }
-        new.sort_by_key(|e| (e.0, e.1));
-        for w in new.windows(2) {
+        keys.sort_unstable();
+        for w in keys.windows(2) {
             if (w[0].0, w[0].1) == (w[1].0, w[1].1) {
                 return Err(DemError::InvalidInput {
                     what: "bond",
@@ -679,14 +671,33 @@ impl State {
                 });
             }
         }
+        // The entry of a new bond: force-free from the current overlap or gap.
+        let entry = |&(i, j, index): &(u32, u32, u32)| {
+            let (d, dist, un) = geometry(i, j);
+            let b = &bonds[index as usize];
+            let st = ContactState {
+                flags: FLAG_ACTIVE | FLAG_BONDED,
+                reference_overlap_m: un,
+                normal: (d / dist).into(),
+                shear_force_n: [0.0; 3],
+                normal_strength_n: b.normal_strength_n,
+                shear_strength_n: b.shear_strength_n,
+            };
+            let out = ContactOutput {
+                force_n: [0.0; 3],
+                overlap_m: un,
+                normal_cross_force_n: [0.0; 3],
+            };
+            (st, out)
+        };
         // Merge into the sorted contact list; an existing entry is replaced by the bond unless
         // it is already bonded.
         let old = std::mem::take(&mut self.contacts);
-        let mut merged = ContactList::default();
+        let mut merged = ContactList::with_capacity(old.len() + keys.len());
         let (mut a, mut b) = (0usize, 0usize);
-        while a < old.len() || b < new.len() {
+        while a < old.len() || b < keys.len() {
             let ka = (a < old.len()).then(|| (old.body1[a], old.body2[a]));
-            let kb = (b < new.len()).then(|| (new[b].0, new[b].1));
+            let kb = (b < keys.len()).then(|| (keys[b].0, keys[b].1));
             match (ka, kb) {
                 (Some(x), Some(y)) if x == y => {
                     if old.state[a].flags & FLAG_BONDED != 0 {
@@ -697,7 +708,8 @@ impl State {
                             problem: format!("pair ({}, {}) is already bonded", x.0, x.1),
                         });
                     }
-                    merged.push(y.0, y.1, new[b].2, new[b].3, [0.0; 3]);
+                    let (st, out) = entry(&keys[b]);
+                    merged.push(y.0, y.1, st, out, [0.0; 3]);
                     a += 1;
                     b += 1;
                 }
@@ -710,7 +722,8 @@ impl State {
                     a += 1;
                 }
                 (_, Some(y)) => {
-                    merged.push(y.0, y.1, new[b].2, new[b].3, [0.0; 3]);
+                    let (st, out) = entry(&keys[b]);
+                    merged.push(y.0, y.1, st, out, [0.0; 3]);
                     b += 1;
                 }
                 (None, None) => unreachable!(),
@@ -718,7 +731,7 @@ impl State {
         }
         self.contacts = merged;
         self.contacts_generation += 1;
-        Ok(new.len())
+        Ok(keys.len())
     }
 
     /// Force exerted by the spheres on the probe at the last step [N] (None without a probe).

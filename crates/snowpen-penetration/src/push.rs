@@ -316,6 +316,16 @@ impl Push {
         })
     }
 
+    /// Frees what only the steps need, the contact lists and the solver's work buffers, once
+    /// the push is over (no further step or checkpoint): the outputs read the poses only, and
+    /// at 500 k spheres the contacts are the largest part of the state.
+    pub fn release_step_memory(&mut self) {
+        self.state.contacts = Default::default();
+        self.state.boundary_contacts = Default::default();
+        self.solver = Solver::new(&self.solver.params().clone());
+        snowpen_core::memory::return_free_heap();
+    }
+
     /// A run resumed from a checkpoint's state and counters (`scene` assembled from the same
     /// packing and parameters).
     pub fn resume(

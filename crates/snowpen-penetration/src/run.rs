@@ -389,6 +389,9 @@ fn run_penetration_on_worker(
     let ck_dir = out_dir.join(files::CHECKPOINT_DIR);
     let key = run_key(packing, params)?;
     let scene = assemble(packing, params)?;
+    // The packing's reading and the assembly leave scratch behind: back to the OS before the
+    // solver builds its contact lists (the peak of the run is there).
+    snowpen_core::memory::return_free_heap();
     let log_path = out_dir.join(files::FORCE_LOG);
     let (mut push, resumed_from) = match load_checkpoint(&ck_dir, &key) {
         Some((state, ck)) => (
@@ -401,6 +404,8 @@ fn run_penetration_on_worker(
             (push, None)
         }
     };
+    // Likewise the first contact search's scratch, before the steps.
+    snowpen_core::memory::return_free_heap();
     let resumed = resumed_from.is_some();
     let mut outputs = FileOutputs {
         out_dir,
@@ -445,6 +450,7 @@ fn run_penetration_on_worker(
         summary.files = written;
         return Ok(summary);
     }
+    push.release_step_memory();
     let (state, scene, prog) = (&push.state, &push.scene, &push.progress);
     let (gap, target) = (scene.start_gap_m, scene.target_depth_m);
 

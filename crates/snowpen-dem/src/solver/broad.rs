@@ -17,8 +17,7 @@ impl<L: ContactLaw> Solver<L> {
             skin,
             &mut self.candidates,
         );
-        merge_contacts(&state.contacts, &self.candidates, &mut self.spare);
-        std::mem::swap(&mut state.contacts, &mut self.spare);
+        merge_contacts(&mut state.contacts, &self.candidates);
         state.verlet.sphere_reference_m.clone_from(&sp.position_m);
         state.verlet.pair_level = 1;
         state.verlet.pair_builds += 1;
@@ -37,8 +36,7 @@ impl<L: ContactLaw> Solver<L> {
             skin,
             &mut self.candidates,
         );
-        merge_contacts(&state.boundary_contacts, &self.candidates, &mut self.spare);
-        std::mem::swap(&mut state.boundary_contacts, &mut self.spare);
+        merge_contacts(&mut state.boundary_contacts, &self.candidates);
         state
             .verlet
             .boundary_sphere_reference_m

@@ -193,7 +193,6 @@ pub struct Solver<L: ContactLaw = CohesiveFrictional> {
     law: L,
     grid: CellGrid,
     candidates: Vec<(u32, u32)>,
-    spare: ContactList,
     seen_generation: u64,
     seen_len: (usize, usize),
     /// Per sphere, the range of its entries in `load_entries` (CSR offsets).
@@ -234,7 +233,6 @@ impl<L: ContactLaw> Solver<L> {
             law,
             grid: CellGrid::default(),
             candidates: Vec::new(),
-            spare: ContactList::default(),
             seen_generation: u64::MAX,
             seen_len: (usize::MAX, usize::MAX),
             load_start: Vec::new(),
