@@ -3,10 +3,12 @@
 //! and 2 threads, prints ns per sphere-step and per contact-step, the share of time per phase,
 //! and checks that both thread counts give the same bits.
 //!
-//! `cargo run --release -p snowpen-dem --example bench_dem_state -- STATE.json [STEPS] [REPEATS]`
+//! `cargo run --release -p snowpen-dem --example bench_dem_state -- STATE.json [STEPS] [REPEATS]
+//! [PARAMS_JSON]`
 //!
 //! The state holds no parameters: the solver uses `DemParams::default()` (the penetration
-//! scene's defaults) with the state's own time step.
+//! scene's defaults) with the state's own time step, overridden by the fields of PARAMS_JSON
+//! (e.g. `'{"young_modulus_pa": 1e8}'` for a state saved from a run at that modulus).
 
 use std::time::Instant;
 
@@ -32,15 +34,21 @@ fn digest(state: &State) -> u64 {
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let Some(path) = args.get(1) else {
-        eprintln!("usage: bench_dem_state STATE.json [STEPS] [REPEATS]");
+        eprintln!("usage: bench_dem_state STATE.json [STEPS] [REPEATS] [PARAMS_JSON]");
         std::process::exit(2);
     };
     let steps: u64 = args.get(2).and_then(|x| x.parse().ok()).unwrap_or(2000);
     let repeats: usize = args.get(3).and_then(|x| x.parse().ok()).unwrap_or(1);
     let base = State::load_checkpoint(std::path::Path::new(path)).expect("read the state");
+    let overrides: DemParams = match args.get(4) {
+        Some(json) => {
+            serde_json::from_str(json).expect("PARAMS_JSON: a JSON object of DemParams fields")
+        }
+        None => DemParams::default(),
+    };
     let params = DemParams {
         time_step_s: Some(base.time_step_s),
-        ..DemParams::default()
+        ..overrides
     }
     .check()
     .expect("params");

@@ -14,8 +14,8 @@
 //! (`crates/snowpen-dem/bench/yade_snow.py`) at the same fixed time step, with 1 and 2 threads,
 //! alternating snowpen/Yade, and prints ns per sphere-step and per contact-step of the stepping
 //! loop and of the whole process (`/usr/bin/time -v`). Stepping loop: Yade's `O.run` alone;
-//! snowpen's is its dem stage's wall time (stage manifest) minus that of a one-step run of the
-//! same scene (assembly and outputs), as the CLI reports no finer timing. The CSV import of
+//! snowpen's is the wall time of its DEM steps (`steps_wall_time_s` in the dem stage's
+//! manifest: the push loop with its force log and progress, without assembly and outputs). The CSV import of
 //! snowpen (voxelised clump masses) is cached across the runs of a scene and done by the first;
 //! contacts per step are the scene's initial contacts (`scene.json`) for both codes; then the physics check on the first scene (mean and std of
 //! the binned probe force after first contact, broken bond contacts) over several realisations
@@ -814,7 +814,7 @@ mod compare {
         }
         let (wall, cpu, rss) = time_v(&stderr);
         // The summary carries no wall-clock field; the dem stage's manifest has the stage's wall
-        // time (assembly, steps, outputs). The caller subtracts that of a one-step run.
+        // time (assembly, steps, outputs) and that of the steps alone.
         let new: Vec<String> = dem_keys(&wd).difference(&before).cloned().collect();
         let [key] = new.as_slice() else {
             bail!(
@@ -828,6 +828,9 @@ mod compare {
                 .with_context(|| format!("cannot read {}", manifest_path.display()))?,
         )?;
         let dem_stage_s = manifest["wall_time_s"].as_f64().unwrap_or(f64::NAN);
+        let steps_s = manifest["info"]["steps_wall_time_s"]
+            .as_f64()
+            .ok_or_else(|| anyhow!("{}: no info.steps_wall_time_s", manifest_path.display()))?;
         let sum_path = out.join("penetration_summary.json");
         let sum: Value = serde_json::from_str(
             &std::fs::read_to_string(&sum_path)
@@ -840,10 +843,13 @@ mod compare {
             threads,
             steps: sum["push_steps"].as_u64().unwrap_or(0),
             spheres: sum["spheres"].as_u64().unwrap_or(0) as usize,
-            loop_s: dem_stage_s,
+            loop_s: steps_s,
             process_wall_s: wall,
             process_cpu_s: cpu,
-            max_rss_kib: rss,
+            // snowpen's cache resets the kernel's peak-RSS counter at each stage, so the
+            // process's maximum RSS that /usr/bin/time reports is only that of the last stage;
+            // the dem stage's manifest has the peak of the stage that holds the scene.
+            max_rss_kib: rss.max(manifest["peak_memory_bytes"].as_u64().unwrap_or(0) / 1024),
             bond_contacts: sum["bonds"].as_u64().unwrap_or(0) as usize,
             broken_bond_contacts: sum["broken_bonds"].as_u64().unwrap_or(0) as usize,
             dt_s: g("time_step_s"),
@@ -1085,7 +1091,6 @@ mod compare {
                     for &th in &o.threads {
                         let tag = format!("{name}-speed-t{th}-r{rep}");
                         let mut a = run_snowpen(&tools, scene, th, &push, &tag, all.len())?;
-                        a.loop_s -= first.loop_s;
                         a.contacts = contacts;
                         a.kind = "speed";
                         let mut p = push.clone();
@@ -1121,7 +1126,6 @@ mod compare {
                     let tag = format!("{name}-physics-{k}");
                     let th = o.physics_threads;
                     let mut a = run_snowpen(&tools, scene, th, &push, &tag, all.len())?;
-                    a.loop_s -= first.loop_s;
                     a.contacts = contacts;
                     a.kind = "physics";
                     let mut p = push.clone();

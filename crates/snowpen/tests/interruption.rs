@@ -27,6 +27,7 @@ const NOT_COMPARED: &[&str] = &[
     "peak_memory_bytes",
     "date_utc",
     "cost_estimate",
+    "steps_wall_time_s",
     "resumed",
 ];
 

@@ -55,8 +55,17 @@ fn penetrate(packing: &Packing, valid: &ValidSceneParams, ctx: &StageContext) ->
             *f = rel.to_path_buf();
         }
     }
-    store::write_report(&ctx.out_dir.join(scene::run::files::SUMMARY), &summary)
+    let mut info = store::write_report(&ctx.out_dir.join(scene::run::files::SUMMARY), &summary)?;
+    // The manifest (not the deterministic report) keeps the wall time of the DEM steps alone,
+    // without assembly and outputs: what a benchmark compares with another code's stepping loop.
+    if let Value::Object(m) = &mut info {
+        m.insert(STEPS_WALL_TIME_KEY.into(), summary.wall_time_s.into());
+    }
+    Ok(info)
 }
+
+/// Key of the manifest's `info` holding the wall time of the DEM steps [s] (all resumed parts).
+pub const STEPS_WALL_TIME_KEY: &str = "steps_wall_time_s";
 
 /// Moves every file and directory of `from` except the checkpoint into `to`.
 fn move_outputs(from: &Path, to: &Path) -> Result<()> {
