@@ -352,6 +352,12 @@ pub struct VerletState {
     /// probe/wall motion since the last boundary build).
     #[serde(default)]
     pub boundary_level: u32,
+    /// Time-step checks at a level rise so far (those after a list build not counted).
+    #[serde(default)]
+    pub time_step_checks: u64,
+    /// List builds made by a time-step check before their Verlet distance was reached.
+    #[serde(default)]
+    pub early_builds: u64,
 }
 
 /// A change of the time step during a run (the estimate fell below the step in use).

@@ -64,6 +64,15 @@ pub struct PenetrationSummary {
     /// Every lowering of the step during the run, with the clump that forced it.
     #[serde(default)]
     pub time_step_changes: Vec<TimeStepChangeReport>,
+    /// Verlet list builds so far: sphere pairs, boundary (probe and walls).
+    #[serde(default)]
+    pub list_builds: [u64; 2],
+    /// Of those, builds made early by a time-step check (far candidates shed).
+    #[serde(default)]
+    pub early_list_builds: u64,
+    /// Time-step checks between builds (a list's motion passed a stiffness level).
+    #[serde(default)]
+    pub time_step_checks: u64,
     /// Simulated time at the end [s].
     pub simulated_time_s: f64,
     /// Wall-clock time of the DEM steps (over all resumed parts) [s].
@@ -149,6 +158,9 @@ fn summary_so_far(
         time_step_limit: prog.time_step_limit.clone(),
         critical_time_step_every_candidate_s: prog.critical_time_step_every_candidate_s,
         time_step_changes: TimeStepChangeReport::all(scene, state),
+        list_builds: [state.verlet.pair_builds, state.verlet.boundary_builds],
+        early_list_builds: state.verlet.early_builds,
+        time_step_checks: state.verlet.time_step_checks,
         simulated_time_s: state.time_s,
         wall_time_s: prog.wall_time_s,
         spheres: state.spheres.len(),

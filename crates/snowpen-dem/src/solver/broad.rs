@@ -156,6 +156,9 @@ impl<L: ContactLaw> Solver<L> {
                 rise.1 = true;
             }
         }
+        if !pair_rebuild && !bnd_rebuild && (rise.0 || rise.1) {
+            state.verlet.time_step_checks += 1;
+        }
         let checked = pair_rebuild || bnd_rebuild || rise.0 || rise.1;
         if checked && !self.params.allow_unstable_time_step {
             // A list at a raised level may still hold far candidates that can be shed by a

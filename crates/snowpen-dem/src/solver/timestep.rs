@@ -300,9 +300,11 @@ impl<L: ContactLaw> Solver<L> {
         if stale_pairs || stale_boundary {
             if stale_pairs {
                 self.rebuild_pairs(state);
+                state.verlet.early_builds += 1;
             }
             if stale_boundary {
                 self.rebuild_boundary(state);
+                state.verlet.early_builds += 1;
             }
             est = self.critical_time_step(state);
             if state.time_step_s <= est.critical_s {

@@ -156,9 +156,15 @@ fn a_fast_sphere_closing_a_far_candidate_lowers_the_step_before_contact() {
         .unwrap()
         .expect("the spheres collide");
     eprintln!(
-        "first force at step {first}; changes {:?}; pair builds {}",
-        st.time_step_changes, st.verlet.pair_builds
+        "first force at step {first}; changes {:?}; pair builds {}, early builds {}, checks {}",
+        st.time_step_changes,
+        st.verlet.pair_builds,
+        st.verlet.early_builds,
+        st.verlet.time_step_checks
     );
+    // The candidate entered the count at a level rise, and checks shed it by early builds
+    // until its fresh gap was within the first level.
+    assert!(st.verlet.time_step_checks > 0 && st.verlet.early_builds > 0);
     let ch = st.time_step_changes.first().expect("the step was lowered");
     assert!(
         ch.step <= first,
