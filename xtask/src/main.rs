@@ -20,6 +20,8 @@ const BENCHES: &[(&str, &str)] = &[
     ("dem", "snowpen-dem"),
     // Snow-like DEM scenes through the whole chain, and the comparison with Yade (issue 14).
     ("dem-snow", "snowpen-lab"),
+    // Grain splitting on PoreSpy's microstructures, exact and through CT (issue 21).
+    ("grains-external", "snowpen-lab"),
 ];
 
 fn cargo_run(package: &str, example: &str, args: &[String]) -> ExitCode {

@@ -162,6 +162,35 @@ pub fn score(
     }
 }
 
+/// The true bonds whose two grains both match the same predicted grain (maximum overlap, as in
+/// [`score`]): the contacts a segmentation merged away, with their true areas.
+pub fn merged_true_bonds(
+    truth: ArrayView3<u32>,
+    truth_bonds: &[BondArea],
+    predicted: ArrayView3<u32>,
+) -> Vec<BondArea> {
+    assert_eq!(
+        truth.shape(),
+        predicted.shape(),
+        "label grids differ in shape"
+    );
+    let mut counts: HashMap<(u32, u32), u64> = HashMap::new();
+    for (&t, &p) in truth.iter().zip(predicted.iter()) {
+        if t != 0 || p != 0 {
+            *counts.entry((t, p)).or_default() += 1;
+        }
+    }
+    let t2p = best_match(&counts, false);
+    truth_bonds
+        .iter()
+        .filter(|tb| match (t2p.get(&tb.a), t2p.get(&tb.b)) {
+            (Some(pa), Some(pb)) => pa == pb,
+            _ => false,
+        })
+        .copied()
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -213,5 +242,81 @@ mod tests {
         assert_eq!(s.bond_recall, 0.0);
         assert!(s.median_area_error.is_nan());
         assert_eq!(s.bond_precision, 1.0);
+    }
+
+    /// Adjusted Rand index by its definition over all voxel pairs (O(n²)), for small grids.
+    fn brute_force_ari(t: &[u32], p: &[u32]) -> f64 {
+        let idx: Vec<usize> = (0..t.len()).filter(|&i| t[i] != 0 || p[i] != 0).collect();
+        let (mut both, mut same_t, mut same_p, mut pairs) = (0.0, 0.0, 0.0, 0.0);
+        for (k, &i) in idx.iter().enumerate() {
+            for &j in &idx[k + 1..] {
+                let st = t[i] == t[j];
+                let sp = p[i] == p[j];
+                both += (st && sp) as u8 as f64;
+                same_t += st as u8 as f64;
+                same_p += sp as u8 as f64;
+                pairs += 1.0;
+            }
+        }
+        let expected = same_t * same_p / pairs;
+        (both - expected) / (0.5 * (same_t + same_p) - expected)
+    }
+
+    #[test]
+    fn ari_equals_the_pair_counting_definition_on_random_small_grids() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+        for case in 0..40 {
+            let n = 3 * 3 * 4;
+            let t: Vec<u32> = (0..n).map(|_| rng.gen_range(0..4)).collect();
+            let p: Vec<u32> = (0..n)
+                .map(|i| {
+                    if rng.gen_bool(0.7) {
+                        t[i] * 3
+                    } else {
+                        rng.gen_range(0..5)
+                    }
+                })
+                .collect();
+            let ta = Array3::from_shape_vec((3, 3, 4), t.clone()).unwrap();
+            let pa = Array3::from_shape_vec((3, 3, 4), p.clone()).unwrap();
+            let s = score(ta.view(), &[], pa.view(), &[]);
+            let b = brute_force_ari(&t, &p);
+            assert!((s.ari - b).abs() < 1e-12, "case {case}: {} vs {b}", s.ari);
+        }
+    }
+
+    #[test]
+    fn bond_recall_precision_area_and_merged_bonds_of_a_hand_made_case() {
+        // Truth: four grains in a row, bonds 1-2 (area 1), 2-3 (area 2), 3-4 (area 4).
+        // Prediction: 1 | 2+3 merged | 4, plus a spurious bond 10-30 between the outer grains.
+        let t = Array3::from_shape_vec((1, 1, 8), vec![1, 1, 2, 2, 3, 3, 4, 4]).unwrap();
+        let p = Array3::from_shape_vec((1, 1, 8), vec![10, 10, 20, 20, 20, 20, 30, 30]).unwrap();
+        let ba = |a, b, area_m2| BondArea { a, b, area_m2 };
+        let tb = [ba(1, 2, 1.0), ba(2, 3, 2.0), ba(3, 4, 4.0)];
+        let pb = [ba(10, 20, 1.5), ba(20, 30, 3.0), ba(10, 30, 9.0)];
+        let s = score(t.view(), &tb, p.view(), &pb);
+        // Grain 3 matches 20 (tie 20 only), so 1-2 → 10-20 found (+50 %), 2-3 → 20-20 lost,
+        // 3-4 → 20-30 found (−25 %): recall 2/3. Predicted 10-20 → 1-2 true, 20-30 → 2-4 (20
+        // matches truth 2, the smaller id of the tie) false, 10-30 → 1-4 false: precision 1/3.
+        assert!(
+            (s.bond_recall - 2.0 / 3.0).abs() < 1e-12,
+            "{}",
+            s.bond_recall
+        );
+        assert!(
+            (s.bond_precision - 1.0 / 3.0).abs() < 1e-12,
+            "{}",
+            s.bond_precision
+        );
+        // Median of |errors| {0.5, 0.25} and of signed {0.5, −0.25}.
+        assert!((s.median_area_error - 0.375).abs() < 1e-12);
+        assert!((s.median_signed_area_error - 0.125).abs() < 1e-12);
+        assert_eq!(s.predicted_grains, 3);
+        assert!((s.grain_count_error + 0.25).abs() < 1e-12);
+        assert_eq!(
+            merged_true_bonds(t.view(), &tb, p.view()),
+            vec![ba(2, 3, 2.0)]
+        );
     }
 }
