@@ -781,10 +781,16 @@ mod compare {
         std::fs::create_dir_all(&t.scratch)?;
         let before = dem_keys(&wd);
         let cfg = t.scratch.join(format!("snowpen-{tag}.toml"));
+        // The time step Yade is given too (snowpen's own from the first run of the scene), so
+        // both codes step alike even if the critical-step rule changes between runs.
+        let dt_line = push
+            .dt_s
+            .map(|dt| format!("time_step_s = {dt:?}\n"))
+            .unwrap_or_default();
         std::fs::write(
             &cfg,
             format!(
-                "[dem]\nyoung_modulus_pa = {:?}\nstart_gap_m = {:?}\ntarget_depth_m = {:?}\nsnapshot_count = 0\ncheckpoint_interval_s = 0.0\nmoving_average_samples = {}\n",
+                "[dem]\nyoung_modulus_pa = {:?}\nstart_gap_m = {:?}\ntarget_depth_m = {:?}\nsnapshot_count = 0\ncheckpoint_interval_s = 0.0\nmoving_average_samples = {}\n{dt_line}",
                 push.young_pa, push.start_gap_m, push.target_depth_m, 300 + run_index
             ),
         )?;
