@@ -1,7 +1,8 @@
 //! Grain splitting on microstructures we did not generate (issue 21): PoreSpy's generators.
 //!
 //! `cargo xtask bench grains-external -- [--size 96] [--seed 1] [--snr 2,4,8] [--venv DIR]
-//! [--out DIR] [--no-snow2] [--h-extra 0.8,1.2]`
+//! [--out DIR] [--no-snow2] [--h-extra 0.8,1.2]
+//! [--ct-extra 0.95,1.0]`
 //!
 //! 1. A Python venv with PoreSpy (`--venv`, default `<target>/porespy-venv`; created with
 //!    `python3 -m venv` and `pip install porespy==3.2.0` if it cannot import porespy) runs
@@ -15,11 +16,12 @@
 //!    without bubbles and noise, thresholded half-way between the ice and liquid levels
 //!    (no segmentation), and that blur with bubbles and without noise through the segmentation.
 //! 3. Methods: `grains` with default parameters, the plain watershed (merging off), `grains`
-//!    at each h of `--h-extra`, PoreSpy's `snow2` on the same ice (`grains_external.py snow2`),
+//!    at each h of `--h-extra` and each c_t of `--ct-extra`, PoreSpy's `snow2` on the same ice (`grains_external.py snow2`),
 //!    whose bonds are measured with our estimator (`measure_bonds`, `crofton_rim`), and the
 //!    true spheres' power cut of the input's own ice (what the input still shows of the necks).
 //! 4. Scores against the true labels (`snowpen_grains::eval`): ARI over the true ice voxels
-//!    (prediction masked to them), grains in the output, bond recall/precision, median bond-area
+//!    (prediction masked to them; the voxels the input lost form one class), ARI over the
+//!    voxels that are ice in both (the split alone), grains in the output, bond recall/precision, median bond-area
 //!    error against `measure_bonds(true labels)`, and the true bonds merged away (count, median
 //!    true area). `blobs` is scored against our own split of its exact ice instead.
 //!
@@ -168,6 +170,12 @@ fn main() {
     let venv = arg(&args, "--venv").map_or(target.join("porespy-venv"), PathBuf::from);
     let out = arg(&args, "--out").map_or(target.join("grains-external"), PathBuf::from);
     let with_snow2 = !args.iter().any(|a| a == "--no-snow2");
+    let ct_extra: Vec<f64> = arg(&args, "--ct-extra")
+        .unwrap_or_default()
+        .split(',')
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse().expect("--ct-extra"))
+        .collect();
     let h_extra: Vec<f64> = arg(&args, "--h-extra")
         .unwrap_or_default()
         .split(',')
@@ -304,9 +312,9 @@ fn main() {
     .expect("plain");
     let est = BondAreaEstimator::CroftonRim;
     let mut md = String::from(
-        "| sample | input | misclassified voxels % | method | ARI (true ice) | grains out / true | bond recall | bond precision | bonds out / true | median area error (signed) | true bonds merged: n, median area [vox²] | CPU s |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| sample | input | misclassified voxels % | method | ARI (true ice) | ARI (common ice) | grains out / true | bond recall | bond precision | bonds out / true | median area error (signed) | true bonds merged: n, median area [vox²] | CPU s |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
-    let mut csv = String::from("sample,input,misclassified,method,ari,grains,true_grains,bond_recall,bond_precision,bonds,true_bonds,median_area_error,median_signed_area_error,merged_bonds,merged_median_area_vox2,cpu_s\n");
+    let mut csv = String::from("sample,input,misclassified,method,ari,ari_common_ice,grains,true_grains,bond_recall,bond_precision,bonds,true_bonds,median_area_error,median_signed_area_error,merged_bonds,merged_median_area_vox2,cpu_s\n");
     let vox2 = VOXEL_M * VOXEL_M;
     for (name, list) in &inputs {
         let truth_path = out.join(format!("{name}.truth.u32"));
@@ -349,6 +357,13 @@ fn main() {
                 };
                 variants.push((format!("grains, h = {h}"), p.check().expect("h")));
             }
+            for &c in &ct_extra {
+                let p = GrainsParams {
+                    max_constriction_ratio: c,
+                    ..GrainsParams::default()
+                };
+                variants.push((format!("grains, c_t = {c}"), p.check().expect("c_t")));
+            }
             for (m, p) in &variants {
                 let t = cpu_seconds();
                 let o = run(&inp.phases, p, &NoProgress).expect("grains");
@@ -389,6 +404,23 @@ fn main() {
                     .and(&labels.data)
                     .map_collect(|&t, &p| if t > 0 { p } else { 0 });
                 let s = score(truth.data.view(), &truth_bonds, masked.view(), bonds);
+                // ARI over the voxels that are ice in both: the split alone, without the
+                // segmentation's misclassified voxels (which the ARI above counts as one class).
+                let (tc, pc): (Vec<u32>, Vec<u32>) = truth
+                    .data
+                    .iter()
+                    .zip(labels.data.iter())
+                    .filter(|(&t, &p)| t > 0 && p > 0)
+                    .map(|(&t, &p)| (t, p))
+                    .unzip();
+                let n = tc.len();
+                let common = score(
+                    ndarray::ArrayView3::from_shape((1, 1, n), &tc).expect("1-D"),
+                    &[],
+                    ndarray::ArrayView3::from_shape((1, 1, n), &pc).expect("1-D"),
+                    &[],
+                )
+                .ari;
                 let grains_out = {
                     let mut v: Vec<u32> = labels.data.iter().copied().filter(|&l| l > 0).collect();
                     v.sort_unstable();
@@ -409,7 +441,7 @@ fn main() {
                 };
                 writeln!(
                     md,
-                    "| {sample} | {} | {mis} | {m} | {:.3} | {grains_out} / {} | {:.3} | {:.3} | {} / {} | {:.1} % ({:+.1} %) | {}, {} | {} |",
+                    "| {sample} | {} | {mis} | {m} | {:.3} | {common:.3} | {grains_out} / {} | {:.3} | {:.3} | {} / {} | {:.1} % ({:+.1} %) | {}, {} | {} |",
                     inp.name,
                     s.ari,
                     s.true_grains,
@@ -426,7 +458,7 @@ fn main() {
                 .unwrap();
                 writeln!(
                     csv,
-                    "{name},{},{},{m},{:.4},{grains_out},{},{:.4},{:.4},{},{},{:.4},{:.4},{},{},{}",
+                    "\"{name}\",\"{}\",{},\"{m}\",{:.4},{common:.4},{grains_out},{},{:.4},{:.4},{},{},{:.4},{:.4},{},{},{}",
                     inp.name,
                     inp.misclassified
                         .map_or(String::new(), |m| format!("{m:.5}")),
