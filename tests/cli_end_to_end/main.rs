@@ -4,10 +4,13 @@
 //!
 //! Every test uses its own run directory and the small, fast configuration [`FAST_CONFIG`].
 
+use common::comparable;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+#[path = "../../crates/snowpen/tests/common/mod.rs"]
+mod common;
 mod other_commands;
 mod sweeps;
 
@@ -129,35 +132,6 @@ fn final_curve(summary: &Value) -> Option<Vec<u8>> {
         .find(|f| f.ends_with(".csv") && f.contains("force"))?
         .to_string();
     Some(std::fs::read(dir.join(name)).unwrap())
-}
-
-/// JSON fields that differ between an interrupted and an uninterrupted run by design: times,
-/// memory and dates of this machine, the DEM cost estimate measured on it, and `resumed` (which
-/// records the interruption itself).
-const NOT_COMPARED: &[&str] = &[
-    "wall_time_s",
-    "total_wall_time_s",
-    "runtime_s",
-    "timings_s",
-    "peak_memory_bytes",
-    "date_utc",
-    "cost_estimate",
-    "steps_wall_time_s",
-    "resumed",
-];
-
-/// `value` without the fields of [`NOT_COMPARED`], at any depth.
-fn comparable(value: &Value) -> Value {
-    match value {
-        Value::Object(m) => Value::Object(
-            m.iter()
-                .filter(|(k, _)| !NOT_COMPARED.contains(&k.as_str()))
-                .map(|(k, v)| (k.clone(), comparable(v)))
-                .collect(),
-        ),
-        Value::Array(a) => Value::Array(a.iter().map(comparable).collect()),
-        v => v.clone(),
-    }
 }
 
 /// Starts `cmd` held at `point` (`snowpen_core::hold`), waits until `count` threads of it are
@@ -334,7 +308,7 @@ fn corrupted_artifact_is_recomputed() {
 
 /// kill -9 in the DEM between two checkpoints (taken every 10 steps; killed before step 15),
 /// then a rerun: every stage's outputs equal the uninterrupted run's, JSON included with only
-/// the fields of [`NOT_COMPARED`] left out.
+/// the fields of `common::NOT_COMPARED` left out.
 #[test]
 fn killed_run_resumes_to_the_same_result() {
     // Reference: an uninterrupted run.

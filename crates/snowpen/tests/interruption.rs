@@ -5,7 +5,7 @@
 //! which writes a marker line once it is there; the test kills it only then, and fails if the
 //! run never reached the point. The rerun must give outputs identical to an uninterrupted
 //! run: every file byte for byte, JSON files and the stage summaries field for field with only
-//! the fields named in [`NOT_COMPARED`] left out.
+//! the fields named in `common::NOT_COMPARED` left out.
 
 use serde_json::Value;
 use std::os::unix::process::ExitStatusExt;
@@ -15,21 +15,9 @@ use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 mod common;
+use common::comparable;
 
 const BIN: &str = env!("CARGO_BIN_EXE_snowpen");
-
-/// JSON fields that differ between an interrupted and an uninterrupted run by design: wall
-/// times, memory and dates of this machine, the cost estimate measured on it, and `resumed`
-/// (which records the interruption itself).
-const NOT_COMPARED: &[&str] = &[
-    "wall_time_s",
-    "total_wall_time_s",
-    "peak_memory_bytes",
-    "date_utc",
-    "cost_estimate",
-    "steps_wall_time_s",
-    "resumed",
-];
 
 /// DEM steps between two checkpoints of the runs here (`dem.checkpoint_interval_steps`).
 const INTERVAL: u64 = 40;
@@ -167,22 +155,8 @@ fn kill_at(workdir: &Path, point: &str) {
     assert_eq!(status.signal(), Some(9), "killed by SIGKILL: {status}");
 }
 
-/// `value` without the fields of [`NOT_COMPARED`], at any depth.
-fn comparable(value: &Value) -> Value {
-    match value {
-        Value::Object(m) => Value::Object(
-            m.iter()
-                .filter(|(k, _)| !NOT_COMPARED.contains(&k.as_str()))
-                .map(|(k, v)| (k.clone(), comparable(v)))
-                .collect(),
-        ),
-        Value::Array(a) => Value::Array(a.iter().map(comparable).collect()),
-        v => v.clone(),
-    }
-}
-
 /// Every output of every stage of `resumed` equals the reference's: bytes, or for JSON the
-/// fields other than [`NOT_COMPARED`]; so do the stage keys and summaries.
+/// fields other than `common::NOT_COMPARED`; so do the stage keys and summaries.
 fn assert_same_outputs(resumed: &Value) {
     let reference = &reference().1;
     let names: Vec<_> = reference["stages"]

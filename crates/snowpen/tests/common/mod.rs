@@ -1,4 +1,7 @@
-//! Shared inputs of the CLI tests.
+//! Shared inputs and comparisons of the CLI tests (each test binary uses a part of them).
+#![allow(dead_code)]
+
+use serde_json::Value;
 
 /// An `n[0] × n[1] × n[2]` lattice of touching spheres of radius `r` [m], one clump each, every
 /// face neighbour bonded (area 0.1 r²): the spheres and bonds CSV texts of `snowpen penetrate`.
@@ -26,4 +29,33 @@ pub fn bonded_lattice_csv(n: [usize; 3], r: f64) -> (String, String) {
         }
     }
     (s, b)
+}
+
+/// JSON fields that differ between an interrupted (or resumed) run and an uninterrupted one by
+/// design: times, memory and dates of this machine, the DEM cost estimate measured on it, and
+/// `resumed` (which records the interruption itself).
+pub const NOT_COMPARED: &[&str] = &[
+    "wall_time_s",
+    "total_wall_time_s",
+    "runtime_s",
+    "timings_s",
+    "peak_memory_bytes",
+    "date_utc",
+    "cost_estimate",
+    "steps_wall_time_s",
+    "resumed",
+];
+
+/// `value` without the fields of [`NOT_COMPARED`], at any depth.
+pub fn comparable(value: &Value) -> Value {
+    match value {
+        Value::Object(m) => Value::Object(
+            m.iter()
+                .filter(|(k, _)| !NOT_COMPARED.contains(&k.as_str()))
+                .map(|(k, v)| (k.clone(), comparable(v)))
+                .collect(),
+        ),
+        Value::Array(a) => Value::Array(a.iter().map(comparable).collect()),
+        v => v.clone(),
+    }
 }
