@@ -9,6 +9,9 @@
 //! - interfaces between labelled regions ([`interfaces`]): per-pair cut and rim pair counts,
 //!   the one bond-area, normal, centroid and neck measurement used by all stages;
 //! - [`memory`]: handing freed heap back to the operating system between the phases of a run;
+//!   [`cpu`]: the CPU time of the calling thread;
+//! - [`stats`]: the Student t distribution and the mean of a few realisations with its
+//!   confidence interval;
 //! - test support for the input fuzzing of every reader crate ([`fuzz`]) and for the
 //!   interruption tests ([`hold`]: stop at a named point so a test can kill the process there).
 //!
@@ -22,11 +25,13 @@
 #![warn(missing_docs)]
 
 pub mod artifacts;
+pub mod cpu;
 pub mod fuzz;
 pub mod hold;
 pub mod interfaces;
 pub mod memory;
 pub mod progress;
+pub mod stats;
 pub mod volume;
 pub mod voxel;
 

@@ -194,6 +194,55 @@ pub fn force_stats(force_n: &[f64]) -> Option<ForceStats> {
     })
 }
 
+/// Correlation length [mm] of the fluctuations of an evenly spaced force series: the lag at
+/// which the autocorrelation of the series, after removing its least-squares straight line,
+/// first falls below 1/e (linear interpolation between lags; the autocovariance at lag k is the
+/// sum over the n − k overlapping pairs divided by the lag-0 sum). `None` with fewer than 8
+/// samples, no fluctuation left after the line, a spacing that is not positive, or no crossing
+/// within half the series.
+pub fn correlation_length_mm(force_n: &[f64], spacing_mm: f64) -> Option<f64> {
+    let n = force_n.len();
+    if n < 8 || !(spacing_mm > 0.0 && spacing_mm.is_finite()) {
+        return None;
+    }
+    let x_mean = (n as f64 - 1.0) / 2.0;
+    let y_mean = force_n.iter().sum::<f64>() / n as f64;
+    let (mut sxy, mut sxx) = (0.0, 0.0);
+    for (i, y) in force_n.iter().enumerate() {
+        let dx = i as f64 - x_mean;
+        sxy += dx * (y - y_mean);
+        sxx += dx * dx;
+    }
+    let slope = sxy / sxx;
+    let resid: Vec<f64> = force_n
+        .iter()
+        .enumerate()
+        .map(|(i, y)| y - y_mean - slope * (i as f64 - x_mean))
+        .collect();
+    let c0: f64 = resid.iter().map(|r| r * r).sum();
+    // Residuals of a straight line are round-off: no fluctuation.
+    let spread: f64 = force_n.iter().map(|y| (y - y_mean) * (y - y_mean)).sum();
+    if !(c0 > 1e-20 * spread && c0.is_finite()) {
+        return None;
+    }
+    let level = (-1.0f64).exp();
+    let mut before = 1.0;
+    for lag in 1..n / 2 {
+        let c = resid[..n - lag]
+            .iter()
+            .zip(&resid[lag..])
+            .map(|(a, b)| a * b)
+            .sum::<f64>()
+            / c0;
+        if c < level {
+            let frac = (before - level) / (before - c);
+            return Some((lag as f64 - 1.0 + frac) * spacing_mm);
+        }
+        before = c;
+    }
+    None
+}
+
 /// Reduces a long series for plotting to at most `2·buckets` points, keeping each bucket's
 /// minimum and maximum (in their original order) so spikes stay visible.
 pub fn decimate_min_max(x: &[f64], y: &[f64], buckets: usize) -> Vec<(f64, f64)> {
@@ -320,5 +369,36 @@ mod tests {
         let d = decimate_min_max(&x, &y, 100);
         assert!(d.len() <= 200);
         assert!(d.contains(&(5123.0, 42.0)));
+    }
+
+    #[test]
+    fn correlation_length_of_a_cosine_and_of_white_noise() {
+        // cos(2π i / P) on a long series: autocorrelation ≈ (1 − k/n) cos(2π k / P), which
+        // falls below 1/e at k ≈ P·acos(1/e)/(2π) (the (1 − k/n) factor moves it by < 0.1 %).
+        let (n, period) = (20_000usize, 200.0);
+        let f: Vec<f64> = (0..n)
+            .map(|i| 3.0 + 1e-3 * i as f64 + (2.0 * std::f64::consts::PI * i as f64 / period).cos())
+            .collect();
+        let got = correlation_length_mm(&f, 0.5).unwrap();
+        let want = 0.5 * period * (-1.0f64).exp().acos() / (2.0 * std::f64::consts::PI);
+        assert!((got - want).abs() < 2e-3 * want, "{got} vs {want}");
+        // Independent samples: the autocorrelation drops at the first lag, so the length is
+        // below one spacing.
+        let mut state = 12345u64;
+        let noise: Vec<f64> = (0..4096)
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (state >> 11) as f64 / (1u64 << 53) as f64
+            })
+            .collect();
+        let white = correlation_length_mm(&noise, 1.0).unwrap();
+        assert!(white > 0.0 && white < 1.0, "{white}");
+        // A straight line has no fluctuation; too short a series has no length.
+        let line: Vec<f64> = (0..100).map(|i| 2.0 * i as f64).collect();
+        assert_eq!(correlation_length_mm(&line, 1.0), None);
+        assert_eq!(correlation_length_mm(&[1.0, 2.0, 1.0], 1.0), None);
+        assert_eq!(correlation_length_mm(&noise, 0.0), None);
     }
 }

@@ -67,6 +67,24 @@ fn penetrate(packing: &Packing, valid: &ValidSceneParams, ctx: &StageContext) ->
 /// Key of the manifest's `info` holding the wall time of the DEM steps [s] (all resumed parts).
 pub const STEPS_WALL_TIME_KEY: &str = "steps_wall_time_s";
 
+/// Key of the manifest's `info` holding the CPU time [s] of this computation of the stage
+/// (assembly, steps, outputs; a DEM resumed from a checkpoint: the resumed part only), summed
+/// over the threads that ran it.
+pub const CPU_TIME_KEY: &str = "cpu_time_s";
+
+/// CPU time [s] used so far by the threads of the current rayon pool, plus the calling thread
+/// when it is not one of them (a plain run: the main thread and the global pool). A sweep's
+/// variant runs in a pool of its own, so this counts its work alone.
+fn pool_cpu_time_s() -> Option<f64> {
+    let own = if rayon::current_thread_index().is_none() {
+        snowpen_core::cpu::thread_cpu_time_s()?
+    } else {
+        0.0
+    };
+    let pool: Vec<Option<f64>> = rayon::broadcast(|_| snowpen_core::cpu::thread_cpu_time_s());
+    pool.into_iter().sum::<Option<f64>>().map(|p| p + own)
+}
+
 /// Moves every file and directory of `from` except the checkpoint into `to`.
 fn move_outputs(from: &Path, to: &Path) -> Result<()> {
     for e in std::fs::read_dir(from).with_context(|| format!("cannot list {}", from.display()))? {
@@ -105,7 +123,12 @@ impl StageDecl for Dem {
     }
     fn run(valid: &ValidSceneParams, inputs: &[Resolved], ctx: &StageContext) -> Result<Value> {
         let packing = artifacts::packing::read(&inputs[0].dir)?;
-        penetrate(&packing, valid, ctx)
+        let cpu0 = pool_cpu_time_s();
+        let mut info = penetrate(&packing, valid, ctx)?;
+        if let (Some(a), Some(b), Value::Object(m)) = (cpu0, pool_cpu_time_s(), &mut info) {
+            m.insert(CPU_TIME_KEY.into(), (b - a).into());
+        }
+        Ok(info)
     }
 }
 

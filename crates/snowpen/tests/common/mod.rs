@@ -32,7 +32,7 @@ pub fn bonded_lattice_csv(n: [usize; 3], r: f64) -> (String, String) {
 }
 
 /// JSON fields that differ between an interrupted (or resumed) run and an uninterrupted one by
-/// design: times, memory and dates of this machine, the DEM cost estimate measured on it, and
+/// design: times (wall and CPU), memory and dates of this machine, the DEM cost estimate measured on it, and
 /// `resumed` (which records the interruption itself).
 pub const NOT_COMPARED: &[&str] = &[
     "wall_time_s",
@@ -43,6 +43,7 @@ pub const NOT_COMPARED: &[&str] = &[
     "date_utc",
     "cost_estimate",
     "steps_wall_time_s",
+    "cpu_time_s",
     "resumed",
 ];
 
