@@ -12,6 +12,7 @@ use std::process::{Command, Output};
 #[path = "../../crates/snowpen/tests/common/mod.rs"]
 mod common;
 mod other_commands;
+mod study;
 mod sweeps;
 
 const BIN: &str = env!("CARGO_BIN_EXE_snowpen");

@@ -68,6 +68,20 @@ impl Config {
         })
     }
 
+    /// A configuration from a table of sections read from `source` (e.g. a study file's
+    /// `[reference]`); `what` names the table in errors (`study.toml [reference]`).
+    pub fn from_table(table: toml::Table, source: Option<PathBuf>, what: &str) -> Result<Self> {
+        for (name, v) in &table {
+            if !v.is_table() {
+                bail!(
+                    "{what}: key `{name}` must be a section ({what}.{name} with keys), found a {}",
+                    v.type_str()
+                );
+            }
+        }
+        Ok(Self { table, source })
+    }
+
     /// The configuration as TOML text (only what the user set; defaults stay implicit).
     pub fn to_toml_string(&self) -> String {
         toml::to_string(&self.table).unwrap_or_default()

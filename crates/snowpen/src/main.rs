@@ -136,6 +136,20 @@ enum Command {
         #[arg(long, requires = "plan", conflicts_with = "only")]
         collect: bool,
     },
+    /// Speed against error: run a study file's settings (reference, knob values, combinations)
+    /// on each of its realisations (seeds or volumes) through the stage cache, `--jobs` at a
+    /// time, and write the runs CSV, the table of errors with confidence intervals and the
+    /// Pareto figure (docs/speed-vs-error.md). A rerun reuses every finished run.
+    Study {
+        /// The study file (TOML).
+        file: PathBuf,
+        /// Runs at once (default: min(runs, cores)). Results do not depend on it.
+        #[arg(long, short, value_name = "N")]
+        jobs: Option<usize>,
+        /// Output directory (default: <workdir>/studies/<file stem>).
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+    },
     /// Run the penetration on an external packing (CSV form: spheres `x_m,y_m,z_m,r_m,clump`,
     /// bonds `clump_a,clump_b,area_m2`), then the SMP analysis of the simulated curve.
     Penetrate {
@@ -439,6 +453,32 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
             };
             let summary = snowpen::commands::sweep(&config, &record.source, &wd, set, &opts)?;
             report_sweep(cli, &summary)
+        }
+        Command::Study { file, jobs, out } => {
+            let opts = snowpen::commands::StudyOptions {
+                jobs: *jobs,
+                quiet: cli.quiet,
+                out: out.clone(),
+            };
+            let s = snowpen::commands::study(file, &workdir(cli, "snowpen-study"), &opts)?;
+            if cli.json {
+                println!("{}", serde_json::to_string_pretty(&s)?);
+            } else if !cli.quiet {
+                print!("{}", snowpen::commands::format_study(&s));
+            }
+            for r in s.runs.iter().filter(|r| r.error.is_some()) {
+                eprintln!(
+                    "error: study run {} on realisation {} failed: {}",
+                    s.settings[r.setting].label,
+                    s.realisations[r.realisation].label,
+                    r.error.as_deref().unwrap_or_default()
+                );
+            }
+            Ok(if s.failed > 0 {
+                ExitCode::FAILURE
+            } else {
+                ExitCode::SUCCESS
+            })
         }
         Command::Penetrate {
             spheres,

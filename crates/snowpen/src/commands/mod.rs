@@ -1,7 +1,9 @@
 //! The commands beyond a plain run, one module per job: [`mod@sweep`] (parameter sweeps on the
 //! cached packing; its table and plots in [`sweep_report`]; in parts in [`sweep_parts`]; as
 //! Slurm jobs in [`slurm`], their status in [`slurm_status`]), [`mod@penetrate`] (penetration
-//! of an external packing) and [`mod@smp`] (SMP analysis of `.pnt` or simulated CSV files). The
+//! of an external packing), [`mod@smp`] (SMP analysis of `.pnt` or simulated CSV files) and
+//! [`mod@study`] (speed against error over an ensemble, run as sweep variants; its outputs in
+//! [`study_report`]). The
 //! parallel runner the batches share is [`run_parallel`].
 
 use anyhow::{Context, Result};
@@ -12,12 +14,16 @@ pub mod penetrate;
 pub mod slurm;
 pub mod slurm_status;
 pub mod smp;
+pub mod study;
+pub mod study_report;
 pub mod sweep;
 pub mod sweep_parts;
 pub mod sweep_report;
 
 pub use penetrate::penetrate;
 pub use smp::{expand_smp_inputs, smp, smp_output_names};
+pub use study::{load_study, study, StudyOptions, StudySummary};
+pub use study_report::format_study;
 pub use sweep::{
     expand_sweep, sweep, SweepOptions, SweepRow, SweepSummary, VariantStatus, MAX_SWEEP_VARIANTS,
 };

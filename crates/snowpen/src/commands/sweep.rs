@@ -172,8 +172,27 @@ pub(super) fn prepare(
     sets: &[String],
 ) -> Result<SweepPrep> {
     let variants = expand_sweep(sets)?;
+    let sources = vec![source.clone(); variants.len()];
+    prepare_variants(base, workdir, variants, &sources)
+}
+
+/// [`prepare`] for any list of variants, each with its overrides of `base` and its own source
+/// (a study's realisations: seeds of the synthetic source, or volume files).
+pub(super) fn prepare_variants(
+    base: &Config,
+    workdir: &Path,
+    variants: Vec<Vec<(String, toml::Value)>>,
+    sources: &[Source],
+) -> Result<SweepPrep> {
+    if variants.is_empty() || sources.len() != variants.len() {
+        bail!(
+            "internal error: {} variants with {} sources",
+            variants.len(),
+            sources.len()
+        );
+    }
     let mut prepared: Vec<std::result::Result<Prepared, String>> = Vec::new();
-    for v in &variants {
+    for (v, source) in variants.iter().zip(sources) {
         let mut c = base.clone();
         for (k, val) in v {
             c.set_value(k, val.clone())?;
@@ -219,7 +238,7 @@ pub(super) fn prepare(
         );
     };
     // The leading stages every valid variant shares. A stage is shared while its name, version
-    // and parameters are equal in every variant and no swept key belongs to its section (a
+    // and parameters (a source step's include its input) are equal in every variant and no swept key belongs to its section (a
     // swept run-control key such as dem.stop_after_steps is not in the stage's key but must
     // still run per variant).
     let step_names: Vec<String> = first
@@ -227,8 +246,10 @@ pub(super) fn prepare(
         .iter()
         .map(|s| s.split(':').next().unwrap_or_default().to_string())
         .collect();
-    let swept_sections: Vec<&str> = prep.variants[0]
+    let swept_sections: Vec<&str> = prep
+        .variants
         .iter()
+        .flatten()
         .map(|(k, _)| k.split('.').next().unwrap_or_default())
         .collect();
     let split = (0..step_names.len())

@@ -1,0 +1,175 @@
+//! `snowpen study`: a tiny study end to end (runs CSV, statistics recomputed from it, a rerun
+//! that does no DEM work, the same CSV for any `--jobs`) and bad study files.
+
+use super::*;
+
+const STUDY: &str = include_str!("../data/study_tiny.toml");
+
+/// Writes `text` as `tiny.toml` in a new directory; returns (dir, file).
+fn study_file(text: &str) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("tiny.toml");
+    std::fs::write(&file, text).unwrap();
+    (dir, file)
+}
+
+fn study(workdir: &Path, file: &Path, jobs: &str) -> Output {
+    Command::new(BIN)
+        .arg("--workdir")
+        .arg(workdir)
+        .args(["--json", "study"])
+        .arg(file)
+        .args(["--jobs", jobs])
+        .env("RAYON_NUM_THREADS", "2")
+        .stdin(std::process::Stdio::null())
+        .output()
+        .unwrap()
+}
+
+/// The CSV as rows of (column → text).
+fn read_csv(path: &Path) -> Vec<std::collections::BTreeMap<String, String>> {
+    let mut r = csv::Reader::from_path(path).unwrap();
+    let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+    r.records()
+        .map(|rec| {
+            header
+                .iter()
+                .cloned()
+                .zip(rec.unwrap().iter().map(String::from))
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn tiny_study_writes_every_run_reruns_from_the_cache_and_does_not_depend_on_jobs() {
+    let (dir, file) = study_file(STUDY);
+    let wd = dir.path().join("wd");
+    let s = parse(&study(&wd, &file, "2"));
+    assert_eq!(s["failed"], 0, "{s}");
+    assert_eq!(s["dem_computed"], 6);
+    let csv_path = PathBuf::from(s["files"][0].as_str().unwrap());
+    assert!(csv_path.ends_with("study_runs.csv"), "{csv_path:?}");
+    let first = std::fs::read(&csv_path).unwrap();
+    let rows = read_csv(&csv_path);
+    // 3 settings (reference, safety 0.3, safety 0.8) × 2 seeds, setting-major.
+    let names: Vec<(String, String)> = rows
+        .iter()
+        .map(|r| (r["setting"].clone(), r["realisation"].clone()))
+        .collect();
+    let want: Vec<(String, String)> = [
+        "reference",
+        "dem.time_step_safety=0.3",
+        "dem.time_step_safety=0.8",
+    ]
+    .iter()
+    .flat_map(|s| ["1", "2"].map(|r| (s.to_string(), r.to_string())))
+    .collect();
+    assert_eq!(names, want);
+    let num = |r: &std::collections::BTreeMap<String, String>, c: &str| -> f64 {
+        r[c].parse()
+            .unwrap_or_else(|_| panic!("column {c} = `{}` is not a number", r[c]))
+    };
+    for r in &rows {
+        assert_eq!(r["status"], "ok", "{r:?}");
+        assert!(num(r, "mean_force_N") > 0.0, "{r:?}");
+        assert!(num(r, "cpu_time_s") > 0.0, "{r:?}");
+        // sphere-steps = spheres × (settling + push) steps.
+        assert_eq!(num(r, "sphere_steps"), num(r, "spheres") * num(r, "steps"));
+    }
+    // A larger time-step safety takes fewer steps on the same sample.
+    for seed in 0..2 {
+        assert!(num(&rows[2 + seed], "steps") > num(&rows[seed], "steps"));
+        assert!(num(&rows[4 + seed], "steps") < num(&rows[seed], "steps"));
+    }
+    // The statistics, recomputed from the CSV: paired relative errors of the mean force over
+    // the 2 seeds, mean ± t(0.975, 1) · s / √2 with t = 12.706204736174694 (scipy).
+    for (setting, at) in [(1usize, 2usize), (2, 4)] {
+        let e: Vec<f64> = (0..2)
+            .map(|k| {
+                let x0 = num(&rows[k], "mean_force_N");
+                (num(&rows[at + k], "mean_force_N") - x0) / x0.abs()
+            })
+            .collect();
+        let mean = (e[0] + e[1]) / 2.0;
+        let sd = ((e[0] - mean).powi(2) + (e[1] - mean).powi(2)).sqrt();
+        let half = 12.706204736174694 * sd / 2f64.sqrt();
+        let got = &s["stats"][setting]["measures"][0]["error"];
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs().max(1e-12);
+        assert!(
+            close(got["mean"].as_f64().unwrap(), mean),
+            "{got} vs {mean}"
+        );
+        assert!(
+            close(got["half_width"].as_f64().unwrap(), half),
+            "{got} vs {half}"
+        );
+        assert_eq!(got["n"], 2);
+    }
+    let table = std::fs::read_to_string(csv_path.with_file_name("study_table.md")).unwrap();
+    assert!(
+        table.contains("| dem.time_step_safety=0.8 | 2 |"),
+        "{table}"
+    );
+    assert!(csv_path.with_file_name("study_pareto.png").exists());
+
+    // A rerun: every run from the cache, no DEM work, the same CSV bytes.
+    let again = parse(&study(&wd, &file, "2"));
+    assert_eq!(again["dem_computed"], 0);
+    assert_eq!(again["dem_reused"], 6);
+    assert!(again["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|r| r["dem_reused"] == true));
+    assert_eq!(std::fs::read(&csv_path).unwrap(), first);
+
+    // One run at a time in a new run directory: the same CSV but for the timing columns.
+    let wd1 = dir.path().join("wd1");
+    let one = parse(&study(&wd1, &file, "1"));
+    assert_eq!(one["dem_computed"], 6);
+    let strip = |rows: Vec<std::collections::BTreeMap<String, String>>| {
+        rows.into_iter()
+            .map(|mut r| {
+                r.remove("dem_wall_time_s");
+                r.remove("cpu_time_s");
+                r
+            })
+            .collect::<Vec<_>>()
+    };
+    let rows1 = read_csv(Path::new(one["files"][0].as_str().unwrap()));
+    assert_eq!(strip(rows1), strip(rows));
+}
+
+#[test]
+fn bad_study_files_are_refused_with_the_file_and_the_field() {
+    let cases = [
+        (STUDY.replace("seeds = [1, 2]", "seedz = [1, 2]"), "seedz"),
+        (
+            STUDY.replace("dem.time_step_safety", "dem.time_step_safetey"),
+            "time_step_safetey",
+        ),
+        (
+            STUDY.replace("[reference.packing]", "[reference.pakcing]"),
+            "pakcing",
+        ),
+        (
+            STUDY.replace("values = [0.3, 0.8]", "values = [0.3, -1.0]"),
+            "time_step_safety",
+        ),
+    ];
+    for (text, field) in cases {
+        let (dir, file) = study_file(&text);
+        let out = study(&dir.path().join("wd"), &file, "1");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{field}: accepted\n{err}");
+        assert!(
+            err.contains(&file.display().to_string()) && err.contains(field),
+            "{field}: {err}"
+        );
+        // Refused before any stage ran (the cache root may exist, no stage directory does).
+        let stages = dir.path().join("wd/stages");
+        let ran = std::fs::read_dir(&stages).map_or(0, |d| d.count());
+        assert_eq!(ran, 0, "{field}: {err}");
+    }
+}
