@@ -173,3 +173,64 @@ fn bad_study_files_are_refused_with_the_file_and_the_field() {
         assert_eq!(ran, 0, "{field}: {err}");
     }
 }
+
+#[test]
+fn a_killed_study_resumes_to_the_results_of_an_uninterrupted_one() {
+    // Checkpoints every 100 DEM steps (run control: not in any key, so not in the results).
+    let text = STUDY.replace(
+        "snapshot_count = 0",
+        "snapshot_count = 0\ncheckpoint_interval_steps = 100",
+    );
+    let (dir, file) = study_file(&text);
+    let whole = parse(&study(&dir.path().join("whole"), &file, "2"));
+    assert_eq!(whole["failed"], 0);
+    // The same study killed (SIGKILL) while its first two runs are inside their DEM, past the
+    // checkpoint of step 200.
+    let wd = dir.path().join("killed");
+    let mut cmd = Command::new(BIN);
+    cmd.arg("--workdir")
+        .arg(&wd)
+        .args(["study"])
+        .arg(&file)
+        .args(["--jobs", "2"])
+        .env("RAYON_NUM_THREADS", "2")
+        .stdin(std::process::Stdio::null());
+    let marker = dir.path().join("held");
+    let mut child = spawn_held(cmd, &marker, "dem-step@250", 2);
+    child.kill().unwrap();
+    let status = child.wait().unwrap();
+    assert!(!status.success(), "{status}");
+    assert!(
+        !wd.join("studies").exists(),
+        "a killed study published no outputs"
+    );
+    // Rerun: the two killed runs resume from their checkpoints; the CSV is the uninterrupted
+    // study's but for the timing columns.
+    let resumed = parse(&study(&wd, &file, "2"));
+    assert_eq!(resumed["failed"], 0);
+    let summary = |run: &Value| -> Value {
+        let d = PathBuf::from(run["dem_dir"].as_str().unwrap());
+        serde_json::from_str(&std::fs::read_to_string(d.join("penetration_summary.json")).unwrap())
+            .unwrap()
+    };
+    let runs = resumed["runs"].as_array().unwrap();
+    let resumed_runs = runs
+        .iter()
+        .filter(|r| summary(r)["resumed"] == true)
+        .count();
+    assert_eq!(
+        resumed_runs, 2,
+        "the two killed runs resumed from a checkpoint"
+    );
+    let strip = |s: &Value| {
+        read_csv(Path::new(s["files"][0].as_str().unwrap()))
+            .into_iter()
+            .map(|mut r| {
+                r.remove("dem_wall_time_s");
+                r.remove("cpu_time_s");
+                r
+            })
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(strip(&resumed), strip(&whole));
+}
