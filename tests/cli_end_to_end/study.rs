@@ -113,6 +113,29 @@ fn tiny_study_writes_every_run_reruns_from_the_cache_and_does_not_depend_on_jobs
     );
     assert!(csv_path.with_file_name("study_pareto.png").exists());
 
+    // The plan of a rerun: every stage of every run cached.
+    let out = Command::new(BIN)
+        .arg("--workdir")
+        .arg(&wd)
+        .args(["--json", "study"])
+        .arg(&file)
+        .arg("--dry-run")
+        .output()
+        .unwrap();
+    let plan = parse(&out);
+    let lines = plan.as_array().unwrap();
+    assert_eq!(lines.len(), 6);
+    for l in lines {
+        assert!(
+            l["stages"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|s| s["fresh"] == true),
+            "{l}"
+        );
+    }
+
     // A rerun: every run from the cache, no DEM work, the same CSV bytes.
     let again = parse(&study(&wd, &file, "2"));
     assert_eq!(again["dem_computed"], 0);

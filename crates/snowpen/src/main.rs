@@ -149,6 +149,9 @@ enum Command {
         /// Output directory (default: <workdir>/studies/<file stem>).
         #[arg(long, value_name = "DIR")]
         out: Option<PathBuf>,
+        /// Only tell, per run, which stages are cached and which would be computed.
+        #[arg(long)]
+        dry_run: bool,
     },
     /// Run the penetration on an external packing (CSV form: spheres `x_m,y_m,z_m,r_m,clump`,
     /// bonds `clump_a,clump_b,area_m2`), then the SMP analysis of the simulated curve.
@@ -454,7 +457,21 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
             let summary = snowpen::commands::sweep(&config, &record.source, &wd, set, &opts)?;
             report_sweep(cli, &summary)
         }
-        Command::Study { file, jobs, out } => {
+        Command::Study {
+            file,
+            jobs,
+            out,
+            dry_run,
+        } => {
+            if *dry_run {
+                let plan = snowpen::commands::study_plan(file, &workdir(cli, "snowpen-study"))?;
+                if cli.json {
+                    println!("{}", serde_json::to_string_pretty(&plan)?);
+                } else if !cli.quiet {
+                    print!("{}", snowpen::commands::format_sweep_plan(&plan));
+                }
+                return Ok(ExitCode::SUCCESS);
+            }
             let opts = snowpen::commands::StudyOptions {
                 jobs: *jobs,
                 quiet: cli.quiet,

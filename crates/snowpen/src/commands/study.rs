@@ -562,6 +562,21 @@ impl StudyPlan {
     }
 }
 
+/// What a study would do, computing nothing: per run (setting-major), which stages are cached
+/// and which would be computed (the lines of `snowpen sweep --dry-run`).
+pub fn study_plan(file: &Path, workdir: &Path) -> Result<Vec<super::SweepPlanLine>> {
+    let plan = load_study(file)?;
+    let runs = plan.runs();
+    let variants: Vec<Vec<(String, toml::Value)>> =
+        runs.iter().map(|&(s, r)| plan.overrides(s, r)).collect();
+    let sources: Vec<Source> = runs
+        .iter()
+        .map(|&(_, r)| plan.realisations[r].source.clone())
+        .collect();
+    super::sweep_parts::variants_plan(&plan.reference, workdir, &variants, &sources)
+        .with_context(|| format!("study file {}", file.display()))
+}
+
 /// Runs a study: every (setting × realisation) through the stage cache, `jobs` at a time; then
 /// the measures, statistics, runs CSV, Markdown table, Pareto figure and JSON summary in the
 /// output directory.

@@ -358,8 +358,19 @@ pub fn sweep_plan(
     sets: &[String],
 ) -> Result<Vec<SweepPlanLine>> {
     let variants = expand_sweep(sets)?;
+    let sources = vec![source.clone(); variants.len()];
+    variants_plan(base, workdir, &variants, &sources)
+}
+
+/// [`sweep_plan`] for any list of variants, each with its own source (a study's runs).
+pub(super) fn variants_plan(
+    base: &Config,
+    workdir: &Path,
+    variants: &[Vec<(String, toml::Value)>],
+    sources: &[Source],
+) -> Result<Vec<SweepPlanLine>> {
     let mut lines = Vec::new();
-    for (i, v) in variants.iter().enumerate() {
+    for (i, (v, source)) in variants.iter().zip(sources).enumerate() {
         let mut c = base.clone();
         for (k, val) in v {
             c.set_value(k, val.clone())?;
