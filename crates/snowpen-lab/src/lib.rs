@@ -11,3 +11,5 @@
 pub mod ctan;
 pub mod segment;
 pub mod snowex;
+pub mod synth_match;
+pub mod thickness;
