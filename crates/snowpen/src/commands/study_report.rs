@@ -107,14 +107,15 @@ fn num(x: f64) -> String {
 }
 
 /// The Markdown table: the reference's values (mean ± CI, relative spread), then per setting
-/// the error of each measure in % (mean ± CI half width, **bold** = significant) and its cost.
+/// the error of each measure in % (mean ± CI half width; **bold** = significant, *italic* = the
+/// CI excludes 0 but the effect is below the reference's spread) and its cost.
 pub fn markdown(s: &StudySummary) -> String {
     let mut o = String::new();
     let conf = s.confidence * 100.0;
     let _ = writeln!(o, "## Study: {}\n", s.title);
     let _ = writeln!(
         o,
-        "Study file `{}`; {} settings × {} realisations ({}). Errors are (x − x_ref)/|x_ref| against the reference on the same realisation, in %, as mean ± {conf:.0} % CI half width (Student t over the realisations); **bold**: the CI excludes 0 and |mean| exceeds the reference's realisation-to-realisation spread (not bold: not significant). \"–\": undefined (see the runs CSV).\n",
+        "Study file `{}`; {} settings × {} realisations ({}). Errors are (x − x_ref)/|x_ref| against the reference on the same realisation, in %, as mean ± {conf:.0} % CI half width (Student t over the realisations); **bold**: significant, the CI excludes 0 and |mean| exceeds the reference's realisation-to-realisation spread; *italic*: the CI excludes 0 but the effect is smaller than that spread (not significant); plain: the CI holds 0. \"–\": undefined (see the runs CSV).\n",
         s.file.display(),
         s.settings.len(),
         s.realisations.len(),
@@ -185,6 +186,8 @@ pub fn markdown(s: &StudySummary) -> String {
                     let t = format!("{:+.1} ± {:.1}", 100.0 * e.mean, 100.0 * e.half_width);
                     if m.significant {
                         format!("**{t}**")
+                    } else if e.mean.abs() > e.half_width {
+                        format!("*{t}*")
                     } else {
                         t
                     }
@@ -216,6 +219,22 @@ pub fn markdown(s: &StudySummary) -> String {
     o
 }
 
+/// Colours of the knobs in the figure (distinct for up to 12 knobs; then repeated).
+const KNOB_COLOURS: [(u8, u8, u8); 12] = [
+    (31, 119, 180),
+    (214, 39, 40),
+    (44, 160, 44),
+    (255, 127, 14),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (23, 190, 207),
+    (188, 189, 34),
+    (127, 127, 127),
+    (0, 0, 128),
+    (128, 0, 0),
+];
+
 /// The cost measure of the figure's x axis.
 const COST: &str = "cpu_time_s";
 
@@ -225,7 +244,7 @@ const COST: &str = "cpu_time_s";
 /// combinations drawn large. A measure no setting has an error for gets no panel; nothing is
 /// written if none has.
 pub fn pareto_figure(s: &StudySummary, stem: &Path) -> Result<Vec<PathBuf>> {
-    use snowpen_viz::plot::{Chart, Figure, Series, PALETTE};
+    use snowpen_viz::plot::{Chart, Figure, Series};
     let Some(cost_i) = super::study::measure_index(COST) else {
         return Ok(Vec::new());
     };
@@ -248,6 +267,14 @@ pub fn pareto_figure(s: &StudySummary, stem: &Path) -> Result<Vec<PathBuf>> {
     }
     let mut panels = Vec::new();
     for (m, meas) in MEASURES.iter().enumerate().filter(|(_, m)| !m.cost) {
+        // The legend in the first panel only (the same in every panel).
+        let legend = |label: &str| {
+            if panels.is_empty() {
+                label.to_string()
+            } else {
+                String::new()
+            }
+        };
         let mut chart = Chart {
             title: format!("{} ({})", meas.label, meas.column),
             x_label: "log10 DEM CPU time [s] (mean over realisations)".into(),
@@ -257,7 +284,7 @@ pub fn pareto_figure(s: &StudySummary, stem: &Path) -> Result<Vec<PathBuf>> {
         // (x, |err| %, setting)
         let mut pts: Vec<(f64, f64, usize)> = Vec::new();
         for (k, knob) in knobs.iter().enumerate() {
-            let color = PALETTE[k % PALETTE.len()];
+            let color = KNOB_COLOURS[k % KNOB_COLOURS.len()];
             let mut mine = Vec::new();
             for (si, st) in s.stats.iter().enumerate().skip(1) {
                 let set = &s.settings[si];
@@ -278,7 +305,9 @@ pub fn pareto_figure(s: &StudySummary, stem: &Path) -> Result<Vec<PathBuf>> {
             }
             if !mine.is_empty() {
                 let size = if *knob == "combination" { 9 } else { 5 };
-                chart.series.push(Series::points(knob, mine, color, size));
+                chart
+                    .series
+                    .push(Series::points(&legend(knob), mine, color, size));
             }
         }
         if pts.is_empty() {
@@ -287,7 +316,7 @@ pub fn pareto_figure(s: &StudySummary, stem: &Path) -> Result<Vec<PathBuf>> {
         if let Some(c0) = cost[0] {
             pts.push((c0.log10(), 0.0, 0));
             chart.series.push(Series::points(
-                "reference",
+                &legend("reference"),
                 vec![(c0.log10(), 0.0)],
                 (0, 0, 0),
                 7,
@@ -298,7 +327,7 @@ pub fn pareto_figure(s: &StudySummary, stem: &Path) -> Result<Vec<PathBuf>> {
             let hi = pts.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
             let pad = ((hi - lo) * 0.05).max(0.05);
             chart.series.push(Series::line(
-                "reference spread",
+                &legend("reference spread"),
                 vec![(lo - pad, 100.0 * spread), (hi + pad, 100.0 * spread)],
                 (150, 150, 150),
             ));
@@ -314,7 +343,9 @@ pub fn pareto_figure(s: &StudySummary, stem: &Path) -> Result<Vec<PathBuf>> {
             }
         }
         if front.len() >= 2 {
-            chart.series.push(Series::line("front", front, (0, 0, 0)));
+            chart
+                .series
+                .push(Series::line(&legend("front"), front, (0, 0, 0)));
         }
         panels.push(chart);
     }
