@@ -257,3 +257,53 @@ fn a_killed_study_resumes_to_the_results_of_an_uninterrupted_one() {
     };
     assert_eq!(strip(&resumed), strip(&whole));
 }
+
+#[test]
+fn study_runs_in_parts_then_collects_from_the_cache() {
+    let (dir, file) = study_file(STUDY);
+    let wd = dir.path().join("wd");
+    let part = |only: &str| {
+        Command::new(BIN)
+            .arg("--workdir")
+            .arg(&wd)
+            .args(["--json", "study"])
+            .arg(&file)
+            .args(["--only", only])
+            .env("RAYON_NUM_THREADS", "2")
+            .stdin(std::process::Stdio::null())
+            .output()
+            .unwrap()
+    };
+    // Two array tasks: runs 2 and 5, then 3 (1-based, setting-major).
+    let a = parse(&part("2,5"));
+    let lines = a.as_array().unwrap();
+    assert_eq!(lines.len(), 2);
+    assert_eq!(lines[0]["run"], 2);
+    assert_eq!(lines[0]["setting"], "reference");
+    assert_eq!(lines[0]["realisation"], "2");
+    assert_eq!(lines[1]["setting"], "dem.time_step_safety=0.8");
+    assert!(lines
+        .iter()
+        .all(|l| l["status"] == "ok" && l["dem_reused"] == false));
+    parse(&part("3"));
+    assert!(
+        !wd.join("studies").exists(),
+        "a part writes no study outputs"
+    );
+    // A run that does not exist is refused.
+    let bad = part("7");
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("7") && err.contains("1–6"), "{err}");
+    // The collect: the three runs come from the cache, the other three are computed.
+    let s = parse(&study(&wd, &file, "2"));
+    assert_eq!(s["dem_reused"], 3);
+    assert_eq!(s["dem_computed"], 3);
+    let reused: Vec<bool> = s["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["dem_reused"].as_bool().unwrap())
+        .collect();
+    assert_eq!(reused, [false, true, true, false, true, false]);
+}

@@ -152,6 +152,10 @@ enum Command {
         /// Only tell, per run, which stages are cached and which would be computed.
         #[arg(long)]
         dry_run: bool,
+        /// Run only these runs (1-based, the order of the runs CSV: `3`, `1-4,7`) and write no
+        /// outputs: one task of a cluster array; `snowpen study FILE` then collects them.
+        #[arg(long, value_name = "K[-L],…", conflicts_with_all = ["dry_run", "out"])]
+        only: Option<String>,
     },
     /// Run the penetration on an external packing (CSV form: spheres `x_m,y_m,z_m,r_m,clump`,
     /// bonds `clump_a,clump_b,area_m2`), then the SMP analysis of the simulated curve.
@@ -462,7 +466,49 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
             jobs,
             out,
             dry_run,
+            only,
         } => {
+            if let Some(only) = only {
+                let opts = snowpen::commands::StudyOptions {
+                    jobs: *jobs,
+                    quiet: cli.quiet,
+                    out: None,
+                };
+                let lines = snowpen::commands::study_part(
+                    file,
+                    &workdir(cli, "snowpen-study"),
+                    only,
+                    &opts,
+                )?;
+                if cli.json {
+                    println!("{}", serde_json::to_string_pretty(&lines)?);
+                }
+                let mut failed = 0;
+                for l in &lines {
+                    match &l.error {
+                        Some(e) => {
+                            failed += 1;
+                            eprintln!(
+                                "error: study run #{} ({} on realisation {}) failed: {e}",
+                                l.run, l.setting, l.realisation
+                            );
+                        }
+                        None if !cli.quiet && !cli.json => println!(
+                            "run #{} {} on realisation {}: ok (dem {})",
+                            l.run,
+                            l.setting,
+                            l.realisation,
+                            if l.dem_reused { "reused" } else { "computed" }
+                        ),
+                        None => {}
+                    }
+                }
+                return Ok(if failed > 0 {
+                    ExitCode::FAILURE
+                } else {
+                    ExitCode::SUCCESS
+                });
+            }
             if *dry_run {
                 let plan = snowpen::commands::study_plan(file, &workdir(cli, "snowpen-study"))?;
                 if cli.json {

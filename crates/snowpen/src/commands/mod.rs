@@ -22,7 +22,9 @@ pub mod sweep_report;
 
 pub use penetrate::penetrate;
 pub use smp::{expand_smp_inputs, smp, smp_output_names};
-pub use study::{load_study, study, study_plan, StudyOptions, StudySummary};
+pub use study::{
+    load_study, study, study_part, study_plan, StudyOptions, StudyPartLine, StudySummary,
+};
 pub use study_report::format_study;
 pub use sweep::{
     expand_sweep, sweep, SweepOptions, SweepRow, SweepSummary, VariantStatus, MAX_SWEEP_VARIANTS,

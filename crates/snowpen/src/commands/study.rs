@@ -577,14 +577,13 @@ pub fn study_plan(file: &Path, workdir: &Path) -> Result<Vec<super::SweepPlanLin
         .with_context(|| format!("study file {}", file.display()))
 }
 
-/// Runs a study: every (setting × realisation) through the stage cache, `jobs` at a time; then
-/// the measures, statistics, runs CSV, Markdown table, Pareto figure and JSON summary in the
-/// output directory.
-pub fn study(file: &Path, workdir: &Path, opts: &StudyOptions) -> Result<StudySummary> {
-    let t0 = Instant::now();
-    if opts.jobs == Some(0) {
-        bail!("--jobs must be ≥ 1");
-    }
+/// A study's plan, its runs (setting, realisation) and their sweep variants.
+type PreparedStudy = (StudyPlan, Vec<(usize, usize)>, super::sweep::SweepPrep);
+
+/// The study's plan, its runs (setting, realisation) and their sweep variants, every one
+/// checked: a study compares settings on the same realisations, so an invalid run is an error
+/// of the study file.
+fn prepare_study(file: &Path, workdir: &Path) -> Result<PreparedStudy> {
     let plan = load_study(file)?;
     let f = file.display();
     let runs = plan.runs();
@@ -598,7 +597,6 @@ pub fn study(file: &Path, workdir: &Path, opts: &StudyOptions) -> Result<StudySu
         .with_context(|| format!("cannot create {}", workdir.display()))?;
     let prep = prepare_variants(&plan.reference, workdir, variants, &sources)
         .with_context(|| format!("study file {f}"))?;
-    // A study compares settings on the same realisations: every run must be valid.
     for (i, p) in prep.prepared.iter().enumerate() {
         if let Err(e) = p {
             let (s, r) = runs[i];
@@ -609,15 +607,88 @@ pub fn study(file: &Path, workdir: &Path, opts: &StudyOptions) -> Result<StudySu
             );
         }
     }
+    Ok((plan, runs, prep))
+}
+
+/// Runs at once (default min(runs, cores)) and rayon threads for each.
+fn jobs_and_threads(jobs: Option<usize>, runs: usize) -> (usize, usize) {
+    let cores = rayon::current_num_threads().max(1);
+    let jobs = jobs
+        .unwrap_or_else(|| runs.min(cores))
+        .clamp(1, runs.max(1));
+    (jobs, (cores / jobs).max(1))
+}
+
+/// What `snowpen study FILE --only …` did for one run.
+#[derive(Debug, Clone, Serialize)]
+pub struct StudyPartLine {
+    /// The run's number (1-based, setting-major: the order of the runs CSV).
+    pub run: usize,
+    /// Its setting's label.
+    pub setting: String,
+    /// Its realisation's label.
+    pub realisation: String,
+    /// `ok` or `failed`.
+    pub status: VariantStatus,
+    /// Why it failed.
+    pub error: Option<String>,
+    /// Whether its dem stage came from the cache.
+    pub dem_reused: bool,
+}
+
+/// Runs only some of a study's runs (`only`: run numbers and ranges, `3`, `1-4,7`; 1-based,
+/// setting-major) through the cache and writes no outputs: one array task of a study on a
+/// cluster. `snowpen study FILE` afterwards reuses them and writes the outputs.
+pub fn study_part(
+    file: &Path,
+    workdir: &Path,
+    only: &str,
+    opts: &StudyOptions,
+) -> Result<Vec<StudyPartLine>> {
+    let (plan, runs, prep) = prepare_study(file, workdir)?;
+    let which: Vec<usize> = match super::parse_part(only, runs.len())? {
+        super::SweepPart::Variants(v) => v.into_iter().map(|n| n - 1).collect(),
+        super::SweepPart::Shared => {
+            bail!(
+                "study --only takes run numbers (1–{}), not `shared`",
+                runs.len()
+            )
+        }
+    };
+    let shared = run_shared(&prep, opts.quiet)?;
+    let (jobs, threads) = jobs_and_threads(opts.jobs, which.len());
+    let results = run_variants(&prep, &shared, &which, jobs, threads, opts.quiet)?;
+    Ok(which
+        .iter()
+        .zip(results)
+        .map(|(&i, r)| {
+            let (row, _) = variant_row(&prep, i, Some(r));
+            let (s, real) = runs[i];
+            StudyPartLine {
+                run: i + 1,
+                setting: plan.settings[s].label.clone(),
+                realisation: plan.realisations[real].label.clone(),
+                status: row.status,
+                error: row.error,
+                dem_reused: row.dem_reused,
+            }
+        })
+        .collect())
+}
+
+/// Runs a study: every (setting × realisation) through the stage cache, `jobs` at a time; then
+/// the measures, statistics, runs CSV, Markdown table, Pareto figure and JSON summary in the
+/// output directory.
+pub fn study(file: &Path, workdir: &Path, opts: &StudyOptions) -> Result<StudySummary> {
+    let t0 = Instant::now();
+    if opts.jobs == Some(0) {
+        bail!("--jobs must be ≥ 1");
+    }
+    let (plan, runs, prep) = prepare_study(file, workdir)?;
     let quiet = opts.quiet;
     let shared = run_shared(&prep, quiet)?;
     let all: Vec<usize> = (0..runs.len()).collect();
-    let cores = rayon::current_num_threads().max(1);
-    let jobs = opts
-        .jobs
-        .unwrap_or_else(|| runs.len().min(cores))
-        .clamp(1, runs.len());
-    let threads_per_job = (cores / jobs).max(1);
+    let (jobs, threads_per_job) = jobs_and_threads(opts.jobs, runs.len());
     if !quiet {
         eprintln!(
             "study {}: {} settings × {} realisations = {} runs, {jobs} at a time × {threads_per_job} thread{} each",
