@@ -1028,6 +1028,40 @@ set = { "packing.deletion_rate" = 0.8, packing = { r_min_vox = 4.0 } }
         }
     }
 
+    #[test]
+    fn volume_realisations_resolve_against_the_study_file() {
+        let dir = tempfile::tempdir().unwrap();
+        for f in ["a.tif", "b.tif"] {
+            std::fs::write(dir.path().join(f), b"x").unwrap();
+        }
+        let p = dir.path().join("v.toml");
+        let text = |vols: &str| {
+            format!(
+                "[sample]\nsource = \"volumes\"\nvolumes = {vols}\nvoxel_size_um = 10.0\n[[knob]]\nkey = \"dem.damping\"\nvalues = [0.1]\n"
+            )
+        };
+        std::fs::write(&p, text(r#"["a.tif", "b.tif"]"#)).unwrap();
+        let plan = load_study(&p).unwrap();
+        let want = |f: &str| Source::File {
+            path: dir.path().join(f).canonicalize().unwrap(),
+        };
+        assert_eq!(plan.realisations[0].source, want("a.tif"));
+        assert_eq!(plan.realisations[1].source, want("b.tif"));
+        assert_eq!(plan.realisations[1].label, "b.tif");
+        assert_eq!(
+            plan.reference.get("import.voxel_size_um"),
+            Some(&toml::Value::Float(10.0))
+        );
+        for (vols, says) in [
+            (r#"["a.tif", "c.tif"]"#, "c.tif does not exist"),
+            (r#"["a.tif", "./a.tif"]"#, "listed twice"),
+        ] {
+            std::fs::write(&p, text(vols)).unwrap();
+            let e = format!("{:#}", load_study(&p).unwrap_err());
+            assert!(e.contains("v.toml") && e.contains(says), "{e}");
+        }
+    }
+
     fn run(setting: usize, realisation: usize, values: &[Option<f64>]) -> StudyRun {
         let mut measures = vec![None; MEASURES.len()];
         measures[..values.len()].copy_from_slice(values);
