@@ -1,10 +1,10 @@
 //! Synthetic samples matched to the µCT layers of SnowEx pit 2S7 (issue #22 item 3; rules in
 //! `snowpen_lab::synth_match`).
 //!
-//! `cargo run --release -p snowpen-lab --example synth_match -- calibrate [--n N]`: the shape
-//! factor k of each preset (SSA measured on samples generated with the sphere radius
-//! 3 / (ρ_ice SSA), k = SSA_measured / SSA_target), densities 150, 250, 350, 450 kg m⁻³,
-//! SSA 12, 18, 26 m² kg⁻¹, seeds 1–3.
+//! `cargo run --release -p snowpen-lab --example synth_match -- calibrate [--n N]`: the ratio
+//! g = SSA_measured / SSA_target of each preset on samples generated with the sphere radius
+//! 3 / (ρ_ice SSA), and its fit (`ssa_ratio_coefficients`, from which `shape_factor` follows);
+//! densities 150, 250, 350, 450 kg m⁻³, SSA 12, 18, 26 m² kg⁻¹, seeds 1–3.
 //!
 //! `cargo run --release -p snowpen-lab --example synth_match -- table [--n N] [--seeds S]
 //! [--data DIR] [--docs DIR]`: every used layer × seeds 1..=S (default 3) at the layer's pixel
@@ -60,7 +60,7 @@ fn main() -> Result<()> {
 
 fn calibrate(n: usize) -> Result<()> {
     let voxel_um = 20.591385;
-    println!("| preset | density [kg/m³] | target SSA [m²/kg] | r_sphere [µm] | seed | SSA measured | k = SSA_meas / SSA_target | wall s |");
+    println!("| preset | density [kg/m³] | target SSA [m²/kg] | r_sphere [µm] | seed | SSA measured | g = SSA_meas / SSA_target | wall s |");
     println!("|---|---|---|---|---|---|---|---|");
     for preset in Preset::ALL {
         let mut ks = Vec::new();
@@ -90,7 +90,7 @@ fn calibrate(n: usize) -> Result<()> {
         }
         let m = ks.iter().map(|s| s.2).sum::<f64>() / ks.len() as f64;
         let sd = (ks.iter().map(|s| (s.2 - m).powi(2)).sum::<f64>() / (ks.len() - 1) as f64).sqrt();
-        // Least squares k = a + b φ + c / r_vox (φ ice fraction, r_vox the body radius in voxels).
+        // Least squares g = a + b φ + c / r_vox (φ ice fraction, r_vox the body radius in voxels).
         let a = DMatrix::from_fn(ks.len(), 3, |i, j| match j {
             0 => 1.0,
             1 => ks[i].0,
@@ -106,7 +106,7 @@ fn calibrate(n: usize) -> Result<()> {
         let rsd = (res.norm_squared() / (ks.len() - 3) as f64).sqrt();
         let rmax = res.amax();
         eprintln!(
-            "{}: k mean {m:.4} SD {sd:.4} (n = {}); fit k = {:.4} {:+.4} φ {:+.4} / r_vox, residual SD {rsd:.4}, max |residual| {rmax:.4}",
+            "{}: g mean {m:.4} SD {sd:.4} (n = {}); fit g = {:.4} {:+.4} φ {:+.4} / r_vox, residual SD {rsd:.4}, max |residual| {rmax:.4}",
             preset.name(),
             ks.len(),
             coef[0],
