@@ -3,7 +3,7 @@
 //!
 //! `cargo run --release -p snowpen-grains --example bench_grains -- [--size 256] [--seed 1]
 //!  [--presets RG,DF,FC] [--timing 256,512] [--png docs/img/grains_rg_slice.png]
-//!  [--save-raw DIR]`
+//!  [--save-raw DIR] [--h H] [--ct C] [--round-ct C_R --round-area K --round-volume M]`
 //!
 //! `--save-raw DIR` keeps each timing input as `DIR/phases_<n>.u8` (raw u8 phase codes, C order)
 //! for `crates/snowpen-py/bench_grains.py`; `--child FILE N VOXEL_M` times the stage on such a
@@ -19,6 +19,19 @@ use snowpen_core::{NoProgress, Volume};
 use snowpen_grains::eval::{score, BondArea, Scores};
 use snowpen_grains::{measure_bonds, run, BondAreaEstimator, Border, GrainsOutput, GrainsParams};
 use snowpen_synth::{generate_microstructure, Preset, SynthParams};
+
+/// `--round-ct C`, `--round-area K` and `--round-volume M`: the round-neck rule's c_r, k and m.
+fn round_neck_args(get: &dyn Fn(&str) -> Option<String>, p: &mut GrainsParams) {
+    if let Some(c) = get("--round-ct") {
+        p.round_neck_max_constriction_ratio = c.parse().expect("--round-ct X");
+    }
+    if let Some(k) = get("--round-area") {
+        p.round_neck_max_area_ratio = k.parse().expect("--round-area X");
+    }
+    if let Some(m) = get("--round-volume") {
+        p.round_neck_max_volume_ratio = m.parse().expect("--round-volume X");
+    }
+}
 
 fn status_kb(field: &str) -> f64 {
     let s = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
@@ -299,6 +312,7 @@ fn main() {
         p.max_constriction_ratio = get("--ct")
             .map(|v| v.parse().expect("ct"))
             .unwrap_or(p.max_constriction_ratio);
+        round_neck_args(&get, &mut p);
         let cpu0 = cpu_seconds();
         let t = Instant::now();
         let out = run(&ice, &p.check().expect("params"), &PhaseTimer::new()).expect("grains");
@@ -336,6 +350,7 @@ fn main() {
     if let Some(c) = get("--ct") {
         params.max_constriction_ratio = c.parse().expect("--ct X");
     }
+    round_neck_args(&get, &mut params);
     if let Some(a) = get("--area") {
         params.bond_area = match a.as_str() {
             "crofton" => BondAreaEstimator::Crofton,
@@ -444,6 +459,12 @@ fn main() {
             &params.h_maxima_vox.to_string(),
             "--ct",
             &params.max_constriction_ratio.to_string(),
+            "--round-ct",
+            &params.round_neck_max_constriction_ratio.to_string(),
+            "--round-area",
+            &params.round_neck_max_area_ratio.to_string(),
+            "--round-volume",
+            &params.round_neck_max_volume_ratio.to_string(),
         ]);
         let out = cmd.output().expect("child run");
         if keep.is_none() {

@@ -42,7 +42,7 @@ use snowpen_core::voxel::{edt_squared, Outside};
 use snowpen_core::{Bond, GrainProps, Phase, Progress, Volume, VolumeView};
 
 /// Version of the `grains` stage outputs; bump whenever they change for the same inputs.
-pub const STAGE_VERSION: u32 = 1;
+pub const STAGE_VERSION: u32 = 2;
 
 /// Counts and totals of one `grains` run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -224,7 +224,19 @@ pub fn run_view(
     progress.begin("grains: adjacency and merging", 1);
     let dirs = crofton::Directions::new(phases.voxel_size_m);
     let adj = rag::adjacency(labels.view(), d2.view(), regions);
-    let merged = rag::merge_regions(adj, p.max_constriction_ratio);
+    let rule = rag::MergeRule {
+        max_ratio: p.max_constriction_ratio,
+        round_max_ratio: p.round_neck_max_constriction_ratio,
+        round_max_area_ratio: p.round_neck_max_area_ratio,
+        round_max_volume_ratio: if p.round_neck_max_volume_ratio > 0.0 {
+            p.round_neck_max_volume_ratio
+        } else {
+            f64::INFINITY
+        },
+        voxel_unit3: phases.voxel_size_m.iter().product::<f64>() / unit_m.powi(3),
+        weight_unit2: dirs.weight_m2.map(|w| w / (unit_m * unit_m)),
+    };
+    let merged = rag::merge_regions(adj, &rule);
     progress.advance(1);
 
     // Renumber grains 1..=n in raster order of their first voxel.

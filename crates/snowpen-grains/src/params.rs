@@ -43,7 +43,9 @@ pub enum BondAreaEstimator {
 /// Parameters of the `grains` stage.
 ///
 /// Defaults (see [`GrainsParams::default`]): `h_maxima_vox = 0.4`, `max_constriction_ratio = 0.9`,
-/// `border = Ice`, `bond_area = CroftonRim`, `min_bond_area_vox2 = 0.0`.
+/// round-neck rule `round_neck_max_constriction_ratio = 0.95`, `round_neck_max_area_ratio = 2`,
+/// `round_neck_max_volume_ratio = 2.5`, `border = Ice`, `bond_area = CroftonRim`,
+/// `min_bond_area_vox2 = 0.0`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GrainsParams {
@@ -64,6 +66,23 @@ pub struct GrainsParams {
     /// digital distance map; true necks of the synthetic samples have median 0.63 (RG).
     /// Range (0, ∞); any value > 1 disables merging (plain watershed): the ratio never exceeds 1.
     pub max_constriction_ratio: f64,
+    /// Upper constriction ratio c_r of the round-neck rule (off if ≤ `max_constriction_ratio`).
+    /// A boundary with c_t ≤ ratio < c_r that would merge is kept if it is round: its
+    /// rim-corrected Crofton area is at most `round_neck_max_area_ratio` · π r_n², with r_n the
+    /// neck radius above (raw distance-map value, voxel edges). A neck between two fused
+    /// spheres is a disc of radius ≈ r_n − ½ (area ratio < 1); a watershed cut across a flat
+    /// ridge (a plate, a cylinder cut along its axis) is a strip of width ≫ its thickness 2 r_n
+    /// (area ratio ≫ 1). Default 0.95: on PoreSpy's Boolean-model spheres every contact that
+    /// c_t = 0.9 merged has a ratio in [0.9, 0.95) (docs/grains.md). Range [0, ∞).
+    pub round_neck_max_constriction_ratio: f64,
+    /// k of the round-neck rule: largest area / (π r_n²) of a kept round neck. Default 2.0
+    /// (chosen with m on the PoreSpy benchmark and synthetic FC; docs/grains.md). Range (0, ∞).
+    pub round_neck_max_area_ratio: f64,
+    /// m of the round-neck rule: it keeps a boundary only if each of the two regions has a
+    /// volume of at most m · (4/3) π R³ (R its largest inscribed radius, raw distance-map value):
+    /// compact bodies such as fused spheres, not fragments of a plate. Default 2.5 (without it
+    /// synthetic FC gains 8–9 % spurious grains at 256³). Range [0, ∞); 0 drops the condition.
+    pub round_neck_max_volume_ratio: f64,
     /// What lies beyond the volume border for the distance map. Default [`Border::Ice`].
     pub border: Border,
     /// Bond area estimator written to the bond table. Default [`BondAreaEstimator::CroftonRim`].
@@ -78,6 +97,9 @@ impl Default for GrainsParams {
         Self {
             h_maxima_vox: 0.4,
             max_constriction_ratio: 0.9,
+            round_neck_max_constriction_ratio: 0.95,
+            round_neck_max_area_ratio: 2.0,
+            round_neck_max_volume_ratio: 2.5,
             border: Border::Ice,
             bond_area: BondAreaEstimator::CroftonRim,
             min_bond_area_vox2: 0.0,
@@ -116,6 +138,31 @@ impl GrainsParams {
                 "max_constriction_ratio",
                 self.max_constriction_ratio,
                 "a finite number > 0 (values > 1 disable merging)",
+            ));
+        }
+        if !(self.round_neck_max_constriction_ratio.is_finite()
+            && self.round_neck_max_constriction_ratio >= 0.0)
+        {
+            return Err(bad(
+                "round_neck_max_constriction_ratio",
+                self.round_neck_max_constriction_ratio,
+                "a finite number ≥ 0 (≤ max_constriction_ratio disables the round-neck rule)",
+            ));
+        }
+        if !(self.round_neck_max_area_ratio.is_finite() && self.round_neck_max_area_ratio > 0.0) {
+            return Err(bad(
+                "round_neck_max_area_ratio",
+                self.round_neck_max_area_ratio,
+                "a finite number > 0 (area / (π r_n²))",
+            ));
+        }
+        if !(self.round_neck_max_volume_ratio.is_finite()
+            && self.round_neck_max_volume_ratio >= 0.0)
+        {
+            return Err(bad(
+                "round_neck_max_volume_ratio",
+                self.round_neck_max_volume_ratio,
+                "a finite number ≥ 0 (volume / ((4/3) π R³); 0 = no volume condition)",
             ));
         }
         if !(self.min_bond_area_vox2.is_finite() && self.min_bond_area_vox2 >= 0.0) {

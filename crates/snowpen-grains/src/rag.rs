@@ -94,6 +94,8 @@ pub(crate) struct Adjacency {
     pub pairs: HashMap<(u32, u32), PairStats>,
     /// Largest squared distance per region (index = label; entry 0 unused).
     pub peak_d2: Vec<f32>,
+    /// Voxel count per region (index = label; entry 0 unused).
+    pub voxels: Vec<u64>,
 }
 
 /// Interfaces of all touching region pairs of `labels` (0 = not ice; shared scan of
@@ -104,29 +106,35 @@ pub(crate) fn adjacency(labels: ArrayView3<u32>, d2: ArrayView3<f32>, regions: u
         .map(|(key, iface)| (key, PairStats { iface, version: 0 }))
         .collect();
     let n = regions as usize + 1;
-    let empty = || vec![0f32; n];
+    let empty = || (vec![0f32; n], vec![0u64; n]);
     let labels = labels.as_standard_layout();
     let d2 = d2.as_standard_layout();
     let lab = labels.as_slice().expect("standard layout");
     let dist = d2.as_slice().expect("standard layout");
     let slice = labels.dim().1 * labels.dim().2;
-    let peak_d2 = lab
+    let (peak_d2, voxels) = lab
         .par_chunks(slice.max(1))
         .zip(dist.par_chunks(slice.max(1)))
-        .fold(empty, |mut peak, (lab, dist)| {
+        .fold(empty, |(mut peak, mut count), (lab, dist)| {
             for (&a, &da) in lab.iter().zip(dist) {
                 if a != 0 {
                     let pk = &mut peak[a as usize];
                     *pk = pk.max(da);
+                    count[a as usize] += 1;
                 }
             }
-            peak
+            (peak, count)
         })
-        .reduce(empty, |mut ka, kb| {
+        .reduce(empty, |(mut ka, mut ca), (kb, cb)| {
             ka.iter_mut().zip(kb).for_each(|(x, y)| *x = x.max(y));
-            ka
+            ca.iter_mut().zip(cb).for_each(|(x, y)| *x += y);
+            (ka, ca)
         });
-    Adjacency { pairs, peak_d2 }
+    Adjacency {
+        pairs,
+        peak_d2,
+        voxels,
+    }
 }
 
 /// Constriction ratio `neck / min(R_lo, R_hi)` (distances, not squared).
@@ -136,6 +144,62 @@ fn constriction(saddle_d2: f32, peak_a: f32, peak_b: f32) -> f64 {
         return 1.0;
     }
     (saddle_d2 as f64 / m).sqrt()
+}
+
+/// When two adjacent regions merge.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct MergeRule {
+    /// c_t: pairs with constriction ratio ≥ this merge (unless the round-neck rule keeps them).
+    pub max_ratio: f64,
+    /// c_r: pairs with c_t ≤ ratio < c_r are kept if round (off if c_r ≤ c_t).
+    pub round_max_ratio: f64,
+    /// k: a neck is round if its rim-corrected area ≤ k · π r_n² (voxel units).
+    pub round_max_area_ratio: f64,
+    /// m: the round-neck rule keeps a pair only if each region's volume is at most m times the
+    /// ball of its largest inscribed radius, (4/3) π R³ (∞: no volume condition).
+    pub round_max_volume_ratio: f64,
+    /// Volume of one voxel in cubed distance units.
+    pub voxel_unit3: f64,
+    /// Crofton weights of the 13 directions divided by the squared distance unit (so that the
+    /// area comes out in squared distance units, like the saddle).
+    pub weight_unit2: [f64; 13],
+}
+
+impl MergeRule {
+    /// Plain constriction rule (no round-neck exception).
+    #[cfg(test)]
+    pub fn ratio_only(max_ratio: f64) -> Self {
+        Self {
+            max_ratio,
+            round_max_ratio: 0.0,
+            round_max_area_ratio: 1.0,
+            round_max_volume_ratio: f64::INFINITY,
+            voxel_unit3: 1.0,
+            weight_unit2: [0.0; 13],
+        }
+    }
+
+    /// The constriction ratio of the pair if it is to merge, else `None`; `a`, `b` are the two
+    /// regions' (peak d², voxel count).
+    fn merge_ratio(&self, st: &PairStats, a: (f32, u64), b: (f32, u64)) -> Option<f64> {
+        let ratio = constriction(st.saddle_d2(), a.0, b.0);
+        if ratio < self.max_ratio {
+            return None;
+        }
+        if ratio < self.round_max_ratio {
+            let pi = std::f64::consts::PI;
+            let area = st.iface.crofton_rim_area(&self.weight_unit2);
+            let round = area <= self.round_max_area_ratio * pi * st.saddle_d2() as f64;
+            let compact = |(peak, voxels): (f32, u64)| {
+                voxels as f64 * self.voxel_unit3
+                    <= self.round_max_volume_ratio * 4.0 / 3.0 * pi * (peak as f64).powf(1.5)
+            };
+            if round && compact(a) && compact(b) {
+                return None;
+            }
+        }
+        Some(ratio)
+    }
 }
 
 #[derive(PartialEq)]
@@ -171,11 +235,16 @@ pub(crate) struct Merged {
     pub merges: u32,
 }
 
-/// Greedy merging: while some adjacent pair has constriction ratio ≥ `max_ratio`, merge the pair
-/// with the highest ratio (ties: smallest `(lo, hi)`); the merged region keeps the smaller label,
-/// its peak is the larger peak and its interfaces are the sums of the merged ones.
-pub(crate) fn merge_regions(adj: Adjacency, max_ratio: f64) -> Merged {
-    let Adjacency { pairs, mut peak_d2 } = adj;
+/// Greedy merging: while some adjacent pair is to merge under `rule` (constriction ratio ≥ c_t
+/// and not a round neck below c_r), merge the pair with the highest ratio (ties: smallest
+/// `(lo, hi)`); the merged region keeps the smaller label, its peak is the larger peak and its
+/// interfaces are the sums of the merged ones.
+pub(crate) fn merge_regions(adj: Adjacency, rule: &MergeRule) -> Merged {
+    let Adjacency {
+        pairs,
+        mut peak_d2,
+        mut voxels,
+    } = adj;
     let n = peak_d2.len();
     let mut keys: Vec<(u32, u32)> = pairs.keys().copied().collect();
     keys.sort_unstable();
@@ -193,8 +262,11 @@ pub(crate) fn merge_regions(adj: Adjacency, max_ratio: f64) -> Merged {
     let mut heap = BinaryHeap::new();
     for &(lo, hi) in &keys {
         let st = &stats[*graph.edge_weight(lo, hi).expect("edge")];
-        let ratio = constriction(st.saddle_d2(), peak_d2[lo as usize], peak_d2[hi as usize]);
-        if ratio >= max_ratio {
+        if let Some(ratio) = rule.merge_ratio(
+            st,
+            (peak_d2[lo as usize], voxels[lo as usize]),
+            (peak_d2[hi as usize], voxels[hi as usize]),
+        ) {
             heap.push(Candidate {
                 ratio,
                 lo,
@@ -216,6 +288,7 @@ pub(crate) fn merge_regions(adj: Adjacency, max_ratio: f64) -> Merged {
         merges += 1;
         representative[gone as usize] = keep;
         peak_d2[keep as usize] = peak_d2[keep as usize].max(peak_d2[gone as usize]);
+        voxels[keep as usize] += voxels[gone as usize];
         graph.remove_edge(keep, gone);
         let mut nbrs: Vec<u32> = graph.neighbors(gone).collect();
         nbrs.sort_unstable();
@@ -243,12 +316,11 @@ pub(crate) fn merge_regions(adj: Adjacency, max_ratio: f64) -> Merged {
             let ek = *graph.edge_weight(keep, m).expect("edge");
             stats[ek].version += 1;
             let (lo, hi) = (keep.min(m), keep.max(m));
-            let ratio = constriction(
-                stats[ek].saddle_d2(),
-                peak_d2[lo as usize],
-                peak_d2[hi as usize],
-            );
-            if ratio >= max_ratio {
+            if let Some(ratio) = rule.merge_ratio(
+                &stats[ek],
+                (peak_d2[lo as usize], voxels[lo as usize]),
+                (peak_d2[hi as usize], voxels[hi as usize]),
+            ) {
                 heap.push(Candidate {
                     ratio,
                     lo,
@@ -379,8 +451,9 @@ mod tests {
         let adj = Adjacency {
             pairs,
             peak_d2: vec![0.0, 100.0, 100.0, 100.0],
+            voxels: vec![0, 1000, 1000, 1000],
         };
-        let m = merge_regions(adj, 0.9);
+        let m = merge_regions(adj, &MergeRule::ratio_only(0.9));
         assert_eq!(m.merges, 1);
         assert_eq!(m.representative, vec![0, 1, 1, 3]);
         assert_eq!(m.pairs.len(), 1);

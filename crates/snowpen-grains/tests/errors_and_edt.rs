@@ -25,7 +25,7 @@ fn unknown_phase_code_names_the_voxel() {
 
 #[test]
 fn invalid_parameters_name_the_field() {
-    let cases: [(GrainsParams, &str); 5] = [
+    let cases: [(GrainsParams, &str); 11] = [
         (
             GrainsParams {
                 h_maxima_vox: -0.1,
@@ -53,6 +53,48 @@ fn invalid_parameters_name_the_field() {
                 ..Default::default()
             },
             "max_constriction_ratio",
+        ),
+        (
+            GrainsParams {
+                round_neck_max_constriction_ratio: -0.5,
+                ..Default::default()
+            },
+            "round_neck_max_constriction_ratio",
+        ),
+        (
+            GrainsParams {
+                round_neck_max_constriction_ratio: f64::NAN,
+                ..Default::default()
+            },
+            "round_neck_max_constriction_ratio",
+        ),
+        (
+            GrainsParams {
+                round_neck_max_area_ratio: 0.0,
+                ..Default::default()
+            },
+            "round_neck_max_area_ratio",
+        ),
+        (
+            GrainsParams {
+                round_neck_max_area_ratio: f64::INFINITY,
+                ..Default::default()
+            },
+            "round_neck_max_area_ratio",
+        ),
+        (
+            GrainsParams {
+                round_neck_max_volume_ratio: -1.0,
+                ..Default::default()
+            },
+            "round_neck_max_volume_ratio",
+        ),
+        (
+            GrainsParams {
+                round_neck_max_volume_ratio: f64::INFINITY,
+                ..Default::default()
+            },
+            "round_neck_max_volume_ratio",
         ),
         (
             GrainsParams {

@@ -334,3 +334,151 @@ fn anisotropic_voxels_give_the_physical_dumbbell() {
     let ice = ph.data.iter().filter(|&&c| c == 1).count() as f64 * dx * dx * dz;
     assert!((v - ice).abs() < 1e-9 * ice);
 }
+
+/// Half-thickness of the bodies of the round-neck test [voxels]: two bumps of 10.0 along x
+/// (at x = 25 and 55) with a waist of 9.3 between them (x = 40), 9.3 at the ends too.
+fn waisted(x: f64) -> f64 {
+    9.65 - 0.35 * (2.0 * PI * (x - 10.0) / 30.0).cos()
+}
+
+/// The round-neck rule tells a neck from a cut across a flat ridge by its shape alone. A rod
+/// and a plate with the same thickness profile along x (two bumps of half-thickness 10 with a
+/// 9.3 waist: constriction ratio ≈ (9.3 + ½) / (10 + ½) ≈ 0.93 on the raw distance map, above
+/// c_t = 0.9): the rod's waist is a disc (area ≈ π r_n², a neck between fused bodies), the plate's
+/// a strip 80 voxels wide and 19 thick (area ≈ 5 π r_n²). With c_t = 0.9 alone both merge into
+/// one grain; with the round-neck rule (c_r = 1, k = 1, no volume condition) the rod splits at
+/// its waist into two grains of equal size and the plate stays one grain.
+#[test]
+fn round_neck_rule_keeps_a_round_waist_and_merges_a_strip() {
+    let rod = phases_from([32, 32, 80], VOXEL_M, |x, y, z| {
+        (10.0..=70.0).contains(&x) && (y - 15.6).hypot(z - 15.4) <= waisted(x)
+    });
+    let plate = phases_from([32, 100, 80], VOXEL_M, |x, y, z| {
+        (10.0..=70.0).contains(&x) && (10.0..=90.0).contains(&y) && (z - 15.4).abs() <= waisted(x)
+    });
+    let round = GrainsParams {
+        round_neck_max_constriction_ratio: 1.0,
+        round_neck_max_area_ratio: 1.0,
+        round_neck_max_volume_ratio: 0.0,
+        ..GrainsParams::default()
+    };
+    let plain = GrainsParams {
+        max_constriction_ratio: 2.0,
+        ..GrainsParams::default()
+    };
+    let ratio_only = GrainsParams {
+        round_neck_max_constriction_ratio: 0.0,
+        ..GrainsParams::default()
+    };
+    for (name, ph) in [("rod", &rod), ("plate", &plate)] {
+        let w = run(ph, &plain);
+        let d = run(ph, &ratio_only);
+        let r = run(ph, &round);
+        eprintln!(
+            "{name}: plain watershed {} grains, c_t alone {}, round-neck rule {}; plain bonds: {:?}",
+            w.summary.grains,
+            d.summary.grains,
+            r.summary.grains,
+            w.bonds
+                .iter()
+                .map(|b| (
+                    b.neck_radius_m / VOXEL_M,
+                    b.area_m2 / (PI * (b.neck_radius_m).powi(2))
+                ))
+                .collect::<Vec<_>>()
+        );
+        assert!(
+            w.summary.grains >= 2,
+            "{name}: the watershed must see the waist"
+        );
+        assert_eq!(
+            d.summary.grains, 1,
+            "{name}: c_t = 0.9 alone merges the waist"
+        );
+    }
+    let r = run(&rod, &round);
+    assert_eq!(r.summary.grains, 2, "rod: round waist kept");
+    assert_eq!(r.bonds.len(), 1);
+    let (va, vb) = (r.grains[0].voxel_count, r.grains[1].voxel_count);
+    assert!(
+        (va as f64 / vb as f64 - 1.0).abs() < 0.05,
+        "rod halves {va} / {vb}"
+    );
+    let b = &r.bonds[0];
+    // The waist at x = 40: centroid there, area ≈ π (9.3)².
+    assert!(
+        (b.centroid_m[0] / VOXEL_M - 40.0).abs() < 1.5,
+        "{:?}",
+        b.centroid_m
+    );
+    let area = b.area_m2 / (PI * 9.3 * 9.3 * VOXEL_M * VOXEL_M);
+    assert!((area - 1.0).abs() < 0.1, "rod waist area / π 9.3² = {area}");
+    assert_eq!(run(&plate, &round).summary.grains, 1, "plate: strip merged");
+}
+
+/// The volume condition of the round-neck rule. Two balls of radius 10 voxels with centres 9
+/// apart (along x, and along (1, 1, 1)) meet at a round neck of radius √(10² − 4.5²) = 8.93
+/// (constriction ratio on the raw distance map ≈ 0.93): each half is ≈ 0.8 of the ball of its
+/// inscribed radius, so with m = 1.5 the rule keeps the neck (two grains, the cut in the
+/// mid-plane, area ≈ π 8.93²) where c_t = 0.9 alone merges. The waisted rod of the test above
+/// has halves of ≈ π 9.65² · 30 / ((4/3) π 10.5³) = 1.8 balls: with m = 1.5 it merges.
+#[test]
+fn round_neck_rule_volume_condition_keeps_fused_balls_and_merges_a_long_rod() {
+    let rule = GrainsParams {
+        round_neck_max_constriction_ratio: 0.95,
+        round_neck_max_area_ratio: 2.0,
+        round_neck_max_volume_ratio: 1.5,
+        ..GrainsParams::default()
+    };
+    // Tolerances (cut offset [voxels], area): the oblique plateau split lands off the middle
+    // (known limitation, docs/grains.md): 1.2 voxels and +27 % area along (1, 1, 1).
+    for (dir, off, tol) in [([1.0, 0.0, 0.0], 1.0, 0.1), ([1.0, 1.0, 1.0], 1.5, 0.3)] {
+        let u = unit(dir);
+        let c = [24.3, 23.8, 24.1];
+        let c1 = [c[0] - 4.5 * u[0], c[1] - 4.5 * u[1], c[2] - 4.5 * u[2]];
+        let c2 = [c[0] + 4.5 * u[0], c[1] + 4.5 * u[1], c[2] + 4.5 * u[2]];
+        let balls = phases_from([48, 48, 48], VOXEL_M, |x, y, z| {
+            let d =
+                |q: [f64; 3]| ((x - q[0]).powi(2) + (y - q[1]).powi(2) + (z - q[2]).powi(2)).sqrt();
+            d(c1) <= 10.0 || d(c2) <= 10.0
+        });
+        let ratio_only = GrainsParams {
+            round_neck_max_constriction_ratio: 0.0,
+            ..GrainsParams::default()
+        };
+        assert_eq!(
+            run(&balls, &ratio_only).summary.grains,
+            1,
+            "{dir:?}: c_t = 0.9 alone merges the fused balls"
+        );
+        let out = run(&balls, &rule);
+        assert_eq!(
+            out.summary.grains, 2,
+            "{dir:?}: round neck between compact halves kept"
+        );
+        let b = &out.bonds[0];
+        let mid = (0..3)
+            .map(|a| (b.centroid_m[a] / VOXEL_M - c[a]) * u[a])
+            .sum::<f64>();
+        assert!(
+            mid.abs() < off,
+            "{dir:?}: cut {mid} voxels off the mid-plane"
+        );
+        let area = b.area_m2 / (PI * (100.0 - 20.25) * VOXEL_M * VOXEL_M);
+        assert!((area - 1.0).abs() < tol, "{dir:?}: area / π 8.93² = {area}");
+    }
+    let rod = phases_from([32, 32, 80], VOXEL_M, |x, y, z| {
+        (10.0..=70.0).contains(&x) && (y - 15.6).hypot(z - 15.4) <= waisted(x)
+    });
+    let rule = GrainsParams {
+        round_neck_max_constriction_ratio: 1.0,
+        round_neck_max_area_ratio: 1.0,
+        round_neck_max_volume_ratio: 1.5,
+        ..GrainsParams::default()
+    };
+    assert_eq!(
+        run(&rod, &rule).summary.grains,
+        1,
+        "rod halves are not compact"
+    );
+}

@@ -2,7 +2,7 @@
 //!
 //! `cargo xtask bench grains-external -- [--size 96] [--seed 1] [--snr 2,4,8] [--venv DIR]
 //! [--out DIR] [--no-snow2] [--h-extra 0.8,1.2]
-//! [--ct-extra 0.95,1.0]`
+//! [--ct-extra 0.95,1.0] [--round-extra 0.95:1.6,0.95:1.6:3]`
 //!
 //! 1. A Python venv with PoreSpy (`--venv`, default `<target>/porespy-venv`; created with
 //!    `python3 -m venv` and `pip install porespy==3.2.0` if it cannot import porespy) runs
@@ -16,7 +16,8 @@
 //!    without bubbles and noise, thresholded half-way between the ice and liquid levels
 //!    (no segmentation), and that blur with bubbles and without noise through the segmentation.
 //! 3. Methods: `grains` with default parameters, the plain watershed (merging off), `grains`
-//!    at each h of `--h-extra` and each c_t of `--ct-extra`, PoreSpy's `snow2` on the same ice (`grains_external.py snow2`),
+//!    at each h of `--h-extra`, each c_t of `--ct-extra` and each round-neck rule `c_r:k[:m]` of
+//!    `--round-extra`, PoreSpy's `snow2` on the same ice (`grains_external.py snow2`),
 //!    whose bonds are measured with our estimator (`measure_bonds`, `crofton_rim`), and the
 //!    true spheres' power cut of the input's own ice (what the input still shows of the necks).
 //! 4. Scores against the true labels (`snowpen_grains::eval`): ARI over the true ice voxels
@@ -175,6 +176,21 @@ fn main() {
         .split(',')
         .filter(|s| !s.is_empty())
         .map(|s| s.parse().expect("--ct-extra"))
+        .collect();
+    // Round-neck rule variants `c_r:k[:m]` (GrainsParams::round_neck_max_*; m = 0: no volume
+    // condition).
+    let round_extra: Vec<(f64, f64, f64)> = arg(&args, "--round-extra")
+        .unwrap_or_default()
+        .split(',')
+        .filter(|s| !s.is_empty())
+        .map(|s| {
+            let v: Vec<f64> = s
+                .split(':')
+                .map(|x| x.parse().expect("--round-extra C_R:K[:M],…"))
+                .collect();
+            assert!(v.len() == 2 || v.len() == 3, "--round-extra C_R:K[:M],…");
+            (v[0], v[1], v.get(2).copied().unwrap_or(0.0))
+        })
         .collect();
     let h_extra: Vec<f64> = arg(&args, "--h-extra")
         .unwrap_or_default()
@@ -363,6 +379,18 @@ fn main() {
                     ..GrainsParams::default()
                 };
                 variants.push((format!("grains, c_t = {c}"), p.check().expect("c_t")));
+            }
+            for &(c, k, m) in &round_extra {
+                let p = GrainsParams {
+                    round_neck_max_constriction_ratio: c,
+                    round_neck_max_area_ratio: k,
+                    round_neck_max_volume_ratio: m,
+                    ..GrainsParams::default()
+                };
+                variants.push((
+                    format!("grains, round necks c_r = {c}, k = {k}, m = {m}"),
+                    p.check().expect("round"),
+                ));
             }
             for (m, p) in &variants {
                 let t = cpu_seconds();
