@@ -287,6 +287,25 @@ mod tests {
     }
 
     #[test]
+    fn same_bits_for_any_thread_count() {
+        let n = 40usize;
+        let mask = Array3::from_shape_fn((n, n, n), |(k, j, i)| {
+            let (x, y, z) = (i as f64 * 0.37, j as f64 * 0.29, k as f64 * 0.41);
+            (x.sin() * y.cos() + (z + x).sin() * 0.7) > 0.2
+        });
+        let run = |threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| local_thickness_vox(mask.view()))
+        };
+        let one = run(1);
+        assert!(one.iter().any(|&t| t > 3.0));
+        assert_eq!(one, run(3));
+    }
+
+    #[test]
     fn stats_of_two_slabs() {
         // Slabs 3 and 7 voxels thick: volume-weighted mean (3·3 + 7·7)/10 = 5.8 voxels.
         let mask = Array3::from_shape_fn((40, 20, 20), |(k, _, _)| {
