@@ -22,6 +22,8 @@ const BENCHES: &[(&str, &str)] = &[
     ("dem-snow", "snowpen-lab"),
     // Grain splitting on PoreSpy's microstructures, exact and through CT (issue 21).
     ("grains-external", "snowpen-lab"),
+    // The active zone on snow-like samples at rest (issue 15).
+    ("active-zone", "snowpen-lab"),
 ];
 
 fn cargo_run(package: &str, example: &str, args: &[String]) -> ExitCode {

@@ -440,6 +440,10 @@ pub struct SleepState {
     pub sleep_events: u64,
     /// Times a clump was woken, since the start.
     pub wake_events: u64,
+    /// Member spheres moved by the integration, summed over the steps (spheres × steps without
+    /// the zone).
+    #[serde(default)]
+    pub sphere_updates: u64,
 }
 
 /// One probe force sample.

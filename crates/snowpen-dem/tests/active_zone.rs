@@ -288,3 +288,81 @@ fn same_bits_with_one_and_two_threads_with_the_zone_on() {
     assert!(a.sleep.sleep_events > 0);
     assert!(a == b);
 }
+
+/// Runs `st` for `steps` with the zone's work lists and with every clump and contact visited.
+fn lists_and_visit_all(st: &State, p: &DemParams, steps: u64) -> (State, State) {
+    let go = |visit_all: bool| {
+        let mut st = st.clone();
+        let mut s = solver_at_old_step(&st, p);
+        s.set_zone_visit_all(visit_all);
+        s.run(&mut st, steps).unwrap();
+        st
+    };
+    (go(false), go(true))
+}
+
+/// The work lists (a step costs in proportion to the awake part) change nothing the zone
+/// decides: the same trajectory bit for bit as visiting every clump and contact, the same sleep
+/// and wake events; the energy sums only in another order.
+fn assert_same_run(lists: &State, all: &State) {
+    eprintln!(
+        "sleeps {} wakes {} sphere updates {}",
+        lists.sleep.sleep_events, lists.sleep.wake_events, lists.sleep.sphere_updates
+    );
+    assert!(lists.sleep.sleep_events > 0 && lists.sleep.wake_events > 0);
+    assert_eq!(digest(lists), digest(all));
+    assert_eq!(lists.sleep, all.sleep);
+    assert_eq!(lists.bond_breaks, all.bond_breaks);
+    for (w1, w2) in lists.walls.iter().zip(&all.walls) {
+        for d in 0..3 {
+            let scale = w2.force_n.iter().map(|x| x.abs()).fold(1e-30, f64::max);
+            assert!((w1.force_n[d] - w2.force_n[d]).abs() <= 1e-9 * scale);
+        }
+    }
+    let (a, b) = (&lists.energy, &all.energy);
+    let scale = b.elastic_j.abs() + b.kinetic_j.abs() + b.probe_work_j.abs() + 1e-30;
+    eprintln!(
+        "elastic {:e} vs {:e} J, residual {:e} vs {:e} J",
+        a.elastic_j,
+        b.elastic_j,
+        a.residual_j(),
+        b.residual_j()
+    );
+    assert!((a.elastic_j - b.elastic_j).abs() <= 1e-9 * scale);
+    assert!((a.residual_j() - b.residual_j()).abs() <= 1e-9 * scale);
+}
+
+#[test]
+fn work_lists_give_the_visit_all_trajectory_bit_for_bit() {
+    let (lists, all) = lists_and_visit_all(&wide_bed(), &zone_params(), WIDE_STEPS);
+    assert_same_run(&lists, &all);
+    // Sleepers were skipped: fewer sphere updates than spheres × steps.
+    let ns = lists.spheres.len() as u64;
+    assert!(lists.sleep.sphere_updates < ns * WIDE_STEPS);
+    assert!(lists.sleep.sphere_updates > 0);
+}
+
+#[test]
+fn work_lists_with_an_anchored_bottom() {
+    // The lowest clump layer held fixed (kinematic, at rest): its contacts with sleepers are
+    // frozen too.
+    let mut st = wide_bed();
+    let zmin = st
+        .clumps
+        .position_m
+        .iter()
+        .map(|x| x.z)
+        .fold(f64::MAX, f64::min);
+    let mut anchored = 0;
+    for c in 0..st.clumps.len() {
+        if st.clumps.position_m[c].z < zmin + 1e-5 {
+            st.clumps.kinematic[c] = true;
+            st.clumps.velocity_m_s[c] = nalgebra::Vector3::zeros();
+            st.clumps.angular_velocity_rad_s[c] = nalgebra::Vector3::zeros();
+            anchored += 1;
+        }
+    }
+    assert!(anchored > 10);
+    let (lists, all) = lists_and_visit_all(&st, &zone_params(), WIDE_STEPS);
+    assert_same_run(&lists, &all);
+}

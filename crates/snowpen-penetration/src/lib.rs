@@ -59,7 +59,7 @@ pub use assemble::{assemble, Scene};
 pub use cost::CostEstimate;
 pub use params::{RunControl, SceneParams, ValidSceneParams};
 pub use push::{Pause, Push, PushObserver, PushProgress, TimeStepChangeReport, TimeStepLimit};
-pub use run::{run_penetration, PenetrationSummary};
+pub use run::{run_penetration, PenetrationSummary, ZoneReport};
 
 /// Version of the scene's outputs (part of the DEM stage's cache key; bump when outputs change).
 /// 2: depth 0 and the start of the push at the surface under the probe, not the sample top.

@@ -271,6 +271,11 @@ pub struct Push {
 }
 
 impl Push {
+    /// True if the DEM's active zone is on.
+    pub fn zone_on(&self) -> bool {
+        self.solver.params().active_zone
+    }
+
     /// A fresh run of `scene`: the solver prepared (time step, contacts), the probe at rest if
     /// the scene settles first.
     pub fn new(mut scene: Scene, params: &ValidSceneParams) -> Result<Push, SceneError> {

@@ -108,8 +108,26 @@ pub struct PenetrationSummary {
     /// The cost estimate of this call, measured over its first steps ([`crate::cost`]);
     /// machine- and load-dependent like `wall_time_s`.
     pub cost_estimate: Option<CostEstimate>,
+    /// What the active zone did (None when it is off).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub active_zone: Option<ZoneReport>,
     /// Files written.
     pub files: Vec<PathBuf>,
+}
+
+/// The active zone's work over the run (settling and push).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ZoneReport {
+    /// Times a clump fell asleep.
+    pub sleep_events: u64,
+    /// Times a clump was woken.
+    pub wake_events: u64,
+    /// Clumps asleep at the end.
+    pub asleep_at_end: usize,
+    /// Member spheres moved by the integration, summed over the steps.
+    pub sphere_updates: u64,
+    /// `sphere_updates` over spheres × steps (1 for the full model).
+    pub sphere_update_fraction: f64,
 }
 
 /// With a periodic cell, shifts each (initial, final) position pair by the whole periods that
@@ -177,6 +195,18 @@ fn summary_so_far(
         mean_lateral_force_n: 0.0,
         displacement_decay_radius_probe_radii: None,
         cost_estimate: None,
+        active_zone: push.zone_on().then(|| {
+            let z = &state.sleep;
+            let steps = prog.settle_steps + prog.push_steps;
+            ZoneReport {
+                sleep_events: z.sleep_events,
+                wake_events: z.wake_events,
+                asleep_at_end: z.asleep_count,
+                sphere_updates: z.sphere_updates,
+                sphere_update_fraction: z.sphere_updates as f64
+                    / (state.spheres.len() as f64 * steps.max(1) as f64),
+            }
+        }),
         files: Vec::new(),
     }
 }

@@ -9,6 +9,7 @@
 //! (Verlet sweep, sphere loads, clump sums, clump integration, member placement) and its three
 //! sweeps over the spheres.
 
+use super::zone::{clump_extent, near_probe, ZoneEvent};
 use super::*;
 
 /// What the body pass reads and does not change.
@@ -33,6 +34,11 @@ struct BodyInputs<'a> {
     moments: bool,
     zone: Option<ZoneSettings>,
     img: Imager,
+    /// The clumps to visit (None: all), and the chunk boundaries over the clumps.
+    visit: Option<&'a [u32]>,
+    bounds: &'a [usize],
+    /// Record the sleep and wake events (for the zone's work lists).
+    record_events: bool,
 }
 
 /// One chunk of clumps `[c0, c0 + x.len())` and their member spheres, which start at `s0`.
@@ -51,16 +57,24 @@ struct BodyChunk<'a> {
     sphere_x: &'a mut [V3],
     sphere_v: &'a mut [V3],
     stats: ClumpChunkStats,
+    events: Vec<ZoneEvent>,
+    /// Chunk number.
+    index: usize,
 }
 
 impl<L: ContactLaw> Solver<L> {
-    /// The body pass over all clumps; returns the reduced statistics and sets
-    /// `self.verlet_motion` for the next step's Verlet check.
-    pub(super) fn bodies(&mut self, state: &mut State) -> ClumpChunkStats {
+    /// The body pass over the clumps to visit (all, or the zone's work list); returns the
+    /// reduced statistics (the members' motion of the visited clumps) and the sleep and wake
+    /// events in order.
+    pub(super) fn bodies(&mut self, state: &mut State) -> (ClumpChunkStats, Vec<ZoneEvent>) {
         let p = &self.params;
         let zone_on = p.active_zone;
         let zone = zone_on.then(|| self.zone_settings(state));
         let g = v3(p.gravity_m_per_s2);
+        let nc = state.clumps.len();
+        let visit = if self.lists { self.zone.visit() } else { None };
+        let mut bounds = std::mem::take(&mut self.body_bounds);
+        chunk_bounds(visit, nc, BODY_CHUNK, &mut bounds);
         let inputs = BodyInputs {
             pairs: &state.contacts,
             boundary: &state.boundary_contacts,
@@ -82,6 +96,9 @@ impl<L: ContactLaw> Solver<L> {
             moments: p.moment_law,
             zone,
             img: Imager::from(state.periodic.as_ref()),
+            visit,
+            bounds: &bounds,
+            record_events: self.lists,
         };
         let (asleep, calm) = if zone_on {
             (&mut state.sleep.asleep, &mut state.sleep.calm_steps)
@@ -90,8 +107,7 @@ impl<L: ContactLaw> Solver<L> {
         };
         let first_sphere = inputs.first_sphere;
         // Cut every per-clump and per-sphere array at the chunk boundaries.
-        let nc = inputs.mass_kg.len();
-        let mut chunks = Vec::with_capacity(nc.div_ceil(BODY_CHUNK));
+        let mut chunks = Vec::with_capacity(bounds.len() - 1);
         let mut rest = (
             &mut state.clumps.position_m[..],
             &mut state.clumps.orientation[..],
@@ -105,9 +121,8 @@ impl<L: ContactLaw> Solver<L> {
             &mut state.spheres.position_m[..],
             &mut state.spheres.velocity_m_s[..],
         );
-        let mut c0 = 0;
-        while c0 < nc {
-            let n = BODY_CHUNK.min(nc - c0);
+        for (index, w) in bounds.windows(2).enumerate() {
+            let (c0, n) = (w[0], w[1] - w[0]);
             let s0 = first_sphere[c0] as usize;
             let ns = first_sphere[c0 + n] as usize - s0;
             let (x, x_rest) = std::mem::take(&mut rest.0).split_at_mut(n);
@@ -140,8 +155,9 @@ impl<L: ContactLaw> Solver<L> {
                 sphere_x: sx,
                 sphere_v: sv,
                 stats: ClumpChunkStats::default(),
+                events: Vec::new(),
+                index,
             });
-            c0 += n;
         }
         let min_len = min_chunks_per_task(chunks.len());
         chunks
@@ -149,7 +165,9 @@ impl<L: ContactLaw> Solver<L> {
             .with_min_len(min_len)
             .for_each(|ch| body_chunk(&inputs, ch));
         let mut tot = ClumpChunkStats::default();
-        for ch in &chunks {
+        let mut events = Vec::new();
+        for ch in &mut chunks {
+            events.append(&mut ch.events);
             let s = &ch.stats;
             tot.kinetic_j += s.kinetic_j;
             tot.damping_j += s.damping_j;
@@ -161,17 +179,20 @@ impl<L: ContactLaw> Solver<L> {
             tot.asleep += s.asleep;
             tot.sleeps += s.sleeps;
             tot.wakes += s.wakes;
+            tot.sphere_updates += s.sphere_updates;
             tot.pair_motion2_m2 = tot.pair_motion2_m2.max(s.pair_motion2_m2);
             tot.boundary_motion2_m2 = tot.boundary_motion2_m2.max(s.boundary_motion2_m2);
         }
         drop(chunks);
+        self.body_bounds = bounds;
         if zone_on {
             state.energy.frozen_kinetic_j += tot.frozen_kinetic_j;
             state.sleep.asleep_count = tot.asleep;
             state.sleep.sleep_events += tot.sleeps;
             state.sleep.wake_events += tot.wakes;
+            state.sleep.sphere_updates += tot.sphere_updates;
         }
-        tot
+        (tot, events)
     }
 }
 
@@ -215,8 +236,8 @@ fn sphere_load(inp: &BodyInputs, s: usize) -> (V3, V3) {
 fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
     let mut acc = ClumpChunkStats::default();
     let dt = inp.dt;
-    for k in 0..ch.x.len() {
-        let c = ch.c0 + k;
+    for c in chunk_items(inp.visit, inp.bounds, ch.index, BODY_CHUNK) {
+        let k = c - ch.c0;
         let (sa, sb) = (
             inp.first_sphere[c] as usize,
             inp.first_sphere[c + 1] as usize,
@@ -239,11 +260,17 @@ fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
             &mut ch.l[k],
             &mut ch.w[k],
         );
+        let (wakes, sleeps) = (acc.wakes, acc.sleeps);
         let moved = if inp.kinematic[c] {
-            acc.kinematic_j -= (f.dot(v) + t.dot(w)) * dt;
-            *x += *v * dt;
-            *q = UnitQuaternion::from_scaled_axis(*w * dt) * *q;
-            true
+            // Held still, its members stay exactly where they are (with the active zone it is
+            // at rest, and the work lists do not visit it).
+            let moves = *v != V3::zeros() || *w != V3::zeros();
+            if moves {
+                acc.kinematic_j -= (f.dot(v) + t.dot(w)) * dt;
+                *x += *v * dt;
+                *q = UnitQuaternion::from_scaled_axis(*w * dt) * *q;
+            }
+            moves
         } else {
             integrate_clump(
                 inp,
@@ -255,6 +282,7 @@ fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
             )
         };
         if moved {
+            acc.sphere_updates += (sb - sa) as u64;
             // Members from the pose.
             let rot = *q.to_rotation_matrix().matrix();
             for (s, ls) in (sa..sb).zip(members.clone()) {
@@ -264,14 +292,21 @@ fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
             }
         }
         // Verlet motion of the members (asleep ones too: they may have moved before).
+        let mut motion = [0.0f64; 2];
         for (s, ls) in (sa..sb).zip(members) {
             let xs = ch.sphere_x[ls];
-            acc.pair_motion2_m2 = acc
-                .pair_motion2_m2
-                .max((xs - inp.pair_reference_m[s]).norm_squared());
-            acc.boundary_motion2_m2 = acc
-                .boundary_motion2_m2
-                .max((xs - inp.boundary_reference_m[s]).norm_squared());
+            motion[0] = motion[0].max((xs - inp.pair_reference_m[s]).norm_squared());
+            motion[1] = motion[1].max((xs - inp.boundary_reference_m[s]).norm_squared());
+        }
+        acc.pair_motion2_m2 = acc.pair_motion2_m2.max(motion[0]);
+        acc.boundary_motion2_m2 = acc.boundary_motion2_m2.max(motion[1]);
+        if inp.record_events {
+            if acc.wakes > wakes {
+                ch.events.push(ZoneEvent::Wake(c as u32));
+            }
+            if acc.sleeps > sleeps {
+                ch.events.push(ZoneEvent::Sleep(c as u32, motion));
+            }
         }
     }
     ch.stats = acc;
@@ -300,14 +335,7 @@ fn integrate_clump(
     // Active zone: extent, force threshold, wake check of a sleeping clump.
     let (ext, thr) = match &inp.zone {
         Some(zs) => {
-            // Radius of the clump's bounding sphere about its centre of mass [m].
-            let (a, b) = (
-                inp.first_sphere[c] as usize,
-                inp.first_sphere[c + 1] as usize,
-            );
-            let ext = (a..b)
-                .map(|s| inp.offset_body_m[s].norm() + inp.radius_m[s])
-                .fold(0.0, f64::max);
+            let ext = clump_extent(inp.first_sphere, inp.offset_body_m, inp.radius_m, c);
             (ext, zs.force_n.unwrap_or(0.1 * m * g_norm))
         }
         None => (0.0, 0.0),
@@ -315,7 +343,7 @@ fn integrate_clump(
     if let (Some(zs), true) = (&inp.zone, *sleeping) {
         let near = zs
             .tip
-            .is_some_and(|tip| probe_distance(&img.near(x, &tip), &tip) - ext <= zs.radius_m);
+            .is_some_and(|tip| near_probe(&img, x, ext, &tip, zs.radius_m));
         let f_net = f + m * g;
         if near || f_net.norm() > 2.0 * thr || t.norm() > 2.0 * thr * ext {
             *sleeping = false;
@@ -374,7 +402,7 @@ fn integrate_clump(
     if let Some(zs) = &inp.zone {
         let far = zs
             .tip
-            .is_none_or(|tip| probe_distance(&img.near(x, &tip), &tip) - ext > zs.radius_m);
+            .is_none_or(|tip| !near_probe(&img, x, ext, &tip, zs.radius_m));
         let f_net = f + m * g;
         let calm_now = far
             && v_new.norm() + w_new.norm() * ext < zs.speed_m_s

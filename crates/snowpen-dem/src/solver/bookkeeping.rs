@@ -9,6 +9,11 @@ impl<L: ContactLaw> Solver<L> {
         stats: ClumpChunkStats,
     ) -> Result<(), DemError> {
         let dt = state.time_step_s;
+        let (pair_work, bnd_work) = if self.lists {
+            (Some(&self.zone.pairs[..]), Some(&self.zone.boundary[..]))
+        } else {
+            (None, None)
+        };
         // Events and contact energies, in list order.
         let mut elastic = 0.0;
         for (ch, st) in self.pair_scratch.stats.iter().enumerate() {
@@ -16,9 +21,7 @@ impl<L: ContactLaw> Solver<L> {
             state.energy.friction_dissipated_j += st.friction_j;
             state.energy.released_at_deletion_j += st.released_j;
             if st.events > 0 {
-                let a = ch * CONTACT_CHUNK;
-                let b = (a + CONTACT_CHUNK).min(state.contacts.len());
-                for k in a..b {
+                for k in chunk_items(pair_work, &self.pair_bounds, ch, CONTACT_CHUNK) {
                     let code = self.pair_scratch.event[k];
                     let mode = match code {
                         1 => BreakMode::Tension,
@@ -43,10 +46,19 @@ impl<L: ContactLaw> Solver<L> {
             state.energy.friction_dissipated_j += st.friction_j;
             state.energy.released_at_deletion_j += st.released_j;
         }
+        if self.lists {
+            // The frozen contacts the work lists left out.
+            elastic += self.zone.frozen_elastic_j;
+        }
         // Forces on the kinematic boundaries (reaction of the spheres), in list order.
         let mut probe_f = V3::zeros();
         let mut probe_t = V3::zeros();
         let mut wall_f = vec![V3::zeros(); state.walls.len()];
+        if self.lists {
+            for (f, z) in wall_f.iter_mut().zip(&self.zone.frozen_wall_force_n) {
+                *f += z;
+            }
+        }
         let b = &state.boundary_contacts;
         let img = Imager::from(state.periodic.as_ref());
         let tip = state
@@ -54,7 +66,8 @@ impl<L: ContactLaw> Solver<L> {
             .as_ref()
             .map(|p| p.tip_position_m)
             .unwrap_or_default();
-        for k in 0..b.len() {
+        let nb = self.bnd_bounds.len() - 1;
+        for k in (0..nb).flat_map(|ch| chunk_items(bnd_work, &self.bnd_bounds, ch, CONTACT_CHUNK)) {
             let o = &b.output[k];
             if o.force_n == [0.0; 3] {
                 continue;

@@ -4,8 +4,10 @@
 use super::*;
 use rayon::iter::Either;
 
-/// One chunk of the pair list with its scratch: (chunk index, ((((state, output), moment),
-/// event), event forces), statistics).
+use super::zone::{frozen_force_energy_j, frozen_pair_energy_j};
+
+/// One chunk of the pair list: (chunk index, (((((state, output), moment), event), event
+/// forces), statistics)); the slices start at the chunk's first element.
 type PairChunk<'a> = (
     usize,
     (
@@ -36,7 +38,8 @@ type BoundaryChunk<'a> = (
 );
 
 impl<L: ContactLaw> Solver<L> {
-    pub(super) fn contact_forces(&mut self, state: &mut State) {
+    /// Evaluate the contacts of the work lists (`lists`: the active zone's, else every contact).
+    pub(super) fn contact_forces(&mut self, state: &mut State, lists: bool) {
         let p = &self.params;
         let dt = state.time_step_s;
         let e = p.young_modulus_pa;
@@ -48,55 +51,57 @@ impl<L: ContactLaw> Solver<L> {
         let w_clump = &state.clumps.angular_velocity_rad_s;
         let img = Imager::from(state.periodic.as_ref());
         let periodic = state.periodic.is_some();
-        // Active zone: contacts between two sleeping clumps (or a sleeping clump and a fixed
-        // wall) are frozen: both bodies are at rest, so the overlap, normal and forces do not
-        // change; only their elastic energy is re-counted.
+        // Active zone: a contact between two bodies at rest (asleep, or kinematic and still), or
+        // a body at rest and a fixed wall, is frozen: its overlap, normal and forces do not
+        // change. Visiting every contact, its elastic energy is re-counted from the stored
+        // force; the work lists leave it out and keep its energy in the zone's ledger.
         let zone_on = p.active_zone;
-        let asleep: &[bool] = &state.sleep.asleep;
-        let frozen_elastic = |s: &ContactState, o: &ContactOutput, kn: f64| -> f64 {
-            if s.flags & FLAG_ACTIVE == 0 {
-                return 0.0;
-            }
-            let fs = v3(s.shear_force_n);
-            let fnorm = (v3(o.force_n) - fs).dot(&v3(s.normal));
-            let ks = ratio * kn;
-            let shear = if ks > 0.0 {
-                0.5 * fs.norm_squared() / ks
-            } else {
-                0.0
-            };
-            0.5 * fnorm * fnorm / kn + shear
-        };
+        let at_rest: &[bool] = &self.zone.at_rest;
+        let pair_work = lists.then_some(&self.zone.pairs[..]);
+        let bnd_work = lists.then_some(&self.zone.boundary[..]);
+        chunk_bounds(
+            pair_work,
+            state.contacts.len(),
+            CONTACT_CHUNK,
+            &mut self.pair_bounds,
+        );
+        chunk_bounds(
+            bnd_work,
+            state.boundary_contacts.len(),
+            CONTACT_CHUNK,
+            &mut self.bnd_bounds,
+        );
+        let (pb, bb) = (&self.pair_bounds, &self.bnd_bounds);
+        self.pair_scratch.stats.clear();
+        self.pair_scratch
+            .stats
+            .resize(pb.len() - 1, ChunkStats::default());
+        self.bnd_scratch.stats.clear();
+        self.bnd_scratch
+            .stats
+            .resize(bb.len() - 1, ChunkStats::default());
         // Pair chunks and boundary chunks run in one parallel region (one fork–join).
         {
             let cp = &mut state.contacts;
             let (b1, b2) = (&cp.body1, &cp.body2);
             let moments = p.moment_law;
             let (akr, aktw) = (p.rolling_stiffness_factor, p.twisting_stiffness_factor);
+            let params = p;
             let pair_chunk = |(ch, (((((st, out), mom), ev), evf), stat)): PairChunk<'_>| {
-                let base = ch * CONTACT_CHUNK;
+                let base = pb[ch];
                 let mut acc = ChunkStats::default();
-                for k in 0..st.len() {
-                    let (i, j) = (b1[base + k] as usize, b2[base + k] as usize);
-                    if zone_on && asleep[sp.clump[i] as usize] && asleep[sp.clump[j] as usize] {
-                        let (ri, rj) = (sp.radius_m[i], sp.radius_m[j]);
-                        let kn = 2.0 * e * ri * rj / (ri + rj);
-                        acc.elastic_j += frozen_elastic(&st[k], &out[k], kn);
-                        if moments && st[k].flags & FLAG_BONDED != 0 {
-                            let ks = ratio * kn;
-                            let kr = akr * ri * rj * ks;
-                            let ktw = aktw * ri * rj * ks;
-                            let n = v3(st[k].normal);
-                            let m = v3(mom[k]);
-                            let mt = n.dot(&m) * n;
-                            let mb = m - mt;
-                            if kr > 0.0 {
-                                acc.elastic_j += 0.5 * mb.norm_squared() / kr;
-                            }
-                            if ktw > 0.0 {
-                                acc.elastic_j += 0.5 * mt.norm_squared() / ktw;
-                            }
-                        }
+                for g in chunk_items(pair_work, pb, ch, CONTACT_CHUNK) {
+                    let k = g - base;
+                    let (i, j) = (b1[g] as usize, b2[g] as usize);
+                    if zone_on && at_rest[sp.clump[i] as usize] && at_rest[sp.clump[j] as usize] {
+                        acc.elastic_j += frozen_pair_energy_j(
+                            params,
+                            &st[k],
+                            &out[k],
+                            &mom[k],
+                            sp.radius_m[i],
+                            sp.radius_m[j],
+                        );
                         ev[k] = 0;
                         continue;
                     }
@@ -211,26 +216,28 @@ impl<L: ContactLaw> Solver<L> {
             let cb = &mut state.boundary_contacts;
             let (q1, q2) = (&cb.body1, &cb.body2);
             let boundary_chunk = |(ch, (((st, out), ev), stat)): BoundaryChunk<'_>| {
-                let base = ch * CONTACT_CHUNK;
+                let base = bb[ch];
                 let mut acc = ChunkStats::default();
-                for k in 0..st.len() {
-                    let s_idx = q1[base + k] as usize;
+                for g in chunk_items(bnd_work, bb, ch, CONTACT_CHUNK) {
+                    let k = g - base;
+                    let s_idx = q1[g] as usize;
                     let x = sp.position_m[s_idx];
                     let r = sp.radius_m[s_idx];
-                    if zone_on && asleep[sp.clump[s_idx] as usize] {
-                        if let BoundaryBody::Wall(w) = BoundaryBody::from_code(q2[base + k]) {
+                    if zone_on && at_rest[sp.clump[s_idx] as usize] {
+                        if let BoundaryBody::Wall(w) = BoundaryBody::from_code(q2[g]) {
                             if walls
                                 .get(w as usize)
                                 .is_some_and(|wall| wall.velocity_m_s == V3::zeros())
                             {
-                                acc.elastic_j += frozen_elastic(&st[k], &out[k], e * r);
+                                acc.elastic_j +=
+                                    frozen_force_energy_j(ratio, &st[k], &out[k], e * r);
                                 ev[k] = 0;
                                 continue;
                             }
                         }
                     }
                     // A body removed by the caller since the last rebuild: no force.
-                    let geom = match BoundaryBody::from_code(q2[base + k]) {
+                    let geom = match BoundaryBody::from_code(q2[g]) {
                         BoundaryBody::Wall(w) => walls.get(w as usize).map(|wall| {
                             (
                                 wall.signed_distance(&x),
@@ -290,22 +297,20 @@ impl<L: ContactLaw> Solver<L> {
                 *stat = acc;
             };
             let sc = &mut self.pair_scratch;
-            let pairs = cp
-                .state
-                .par_chunks_mut(CONTACT_CHUNK)
-                .zip(cp.output.par_chunks_mut(CONTACT_CHUNK))
-                .zip(cp.moment_n_m.par_chunks_mut(CONTACT_CHUNK))
-                .zip(sc.event.par_chunks_mut(CONTACT_CHUNK))
-                .zip(sc.event_forces.par_chunks_mut(CONTACT_CHUNK))
+            let pairs = split_at_bounds(&mut cp.state, pb)
+                .into_par_iter()
+                .zip(split_at_bounds(&mut cp.output, pb))
+                .zip(split_at_bounds(&mut cp.moment_n_m, pb))
+                .zip(split_at_bounds(&mut sc.event, pb))
+                .zip(split_at_bounds(&mut sc.event_forces, pb))
                 .zip(sc.stats.par_iter_mut())
                 .enumerate()
                 .map(Either::Left);
             let sb = &mut self.bnd_scratch;
-            let boundary = cb
-                .state
-                .par_chunks_mut(CONTACT_CHUNK)
-                .zip(cb.output.par_chunks_mut(CONTACT_CHUNK))
-                .zip(sb.event.par_chunks_mut(CONTACT_CHUNK))
+            let boundary = split_at_bounds(&mut cb.state, bb)
+                .into_par_iter()
+                .zip(split_at_bounds(&mut cb.output, bb))
+                .zip(split_at_bounds(&mut sb.event, bb))
                 .zip(sb.stats.par_iter_mut())
                 .enumerate()
                 .map(Either::Right);

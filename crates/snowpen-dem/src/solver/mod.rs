@@ -5,6 +5,7 @@
 use std::time::Instant;
 
 use nalgebra::{Quaternion, UnitQuaternion};
+use rayon::iter::Either;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -36,6 +37,7 @@ mod broad;
 mod contacts;
 mod rotation;
 mod timestep;
+mod zone;
 
 pub use rotation::free_rotation;
 use rotation::{sign, v3};
@@ -109,6 +111,7 @@ struct ClumpChunkStats {
     asleep: usize,
     sleeps: u64,
     wakes: u64,
+    sphere_updates: u64,
     /// Largest squared displacement of a member since the last pair-list rebuild [m²].
     pair_motion2_m2: f64,
     /// Largest squared displacement of a member since the last boundary-list rebuild [m²].
@@ -134,6 +137,59 @@ fn min_chunks_per_task(chunks: usize) -> usize {
     } else {
         1
     }
+}
+
+/// Element boundaries of the chunks of a work list over `n` elements, into `out`: chunk c holds
+/// the list entries `c·size ..` and covers the elements from `out[c]` to `out[c + 1]` (from 0
+/// for the first chunk, to `n` for the last). Without a list (every element) the chunks are
+/// the fixed ranges of `size` elements.
+fn chunk_bounds(list: Option<&[u32]>, n: usize, size: usize, out: &mut Vec<usize>) {
+    out.clear();
+    out.push(0);
+    match list {
+        None => {
+            let mut a = 0;
+            while a < n {
+                a = (a + size).min(n);
+                out.push(a);
+            }
+        }
+        Some(l) => {
+            out.extend((1..l.len().div_ceil(size)).map(|c| l[c * size] as usize));
+            if !l.is_empty() {
+                out.push(n);
+            }
+        }
+    }
+}
+
+/// The elements of chunk `c` (see [`chunk_bounds`]).
+#[inline]
+fn chunk_items<'a>(
+    list: Option<&'a [u32]>,
+    bounds: &[usize],
+    c: usize,
+    size: usize,
+) -> impl Iterator<Item = usize> + 'a {
+    match list {
+        None => Either::Left(bounds[c]..bounds[c + 1]),
+        Some(l) => Either::Right(
+            l[c * size..((c + 1) * size).min(l.len())]
+                .iter()
+                .map(|&k| k as usize),
+        ),
+    }
+}
+
+/// `s` cut at the chunk boundaries `bounds` (one slice per chunk).
+fn split_at_bounds<'a, T>(mut s: &'a mut [T], bounds: &[usize]) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(bounds.len().saturating_sub(1));
+    for w in bounds.windows(2) {
+        let (a, rest) = std::mem::take(&mut s).split_at_mut(w[1] - w[0]);
+        out.push(a);
+        s = rest;
+    }
+    out
 }
 
 /// Active-zone settings resolved for a state (see [`crate::DemParams::active_zone`]).
@@ -211,6 +267,17 @@ pub struct Solver<L: ContactLaw = CohesiveFrictional> {
     /// Per-clump flags used when the active zone is off (all false, never written).
     off_asleep: Vec<bool>,
     off_calm: Vec<u32>,
+    /// Active-zone work lists.
+    zone: zone::ZoneLists,
+    /// With the active zone, visit every clump and contact instead of the work lists.
+    zone_visit_all: bool,
+    /// This step uses the zone's work lists.
+    lists: bool,
+    /// Chunk boundaries of this step's pair and boundary work (see [`chunk_bounds`]).
+    pair_bounds: Vec<usize>,
+    bnd_bounds: Vec<usize>,
+    /// Chunk boundaries of this step's body pass.
+    body_bounds: Vec<usize>,
 }
 
 impl Solver<CohesiveFrictional> {
@@ -246,7 +313,21 @@ impl<L: ContactLaw> Solver<L> {
             max_speed_m_s: f64::INFINITY,
             off_asleep: Vec::new(),
             off_calm: Vec::new(),
+            zone: zone::ZoneLists::default(),
+            zone_visit_all: false,
+            lists: false,
+            pair_bounds: Vec::new(),
+            bnd_bounds: Vec::new(),
+            body_bounds: Vec::new(),
         }
+    }
+
+    /// With the active zone on, visit every clump and evaluate every contact each step instead of
+    /// following the zone's work lists (off by default). The zone decides the same either way
+    /// and the trajectory is the same bit for bit; the work lists make a step cost in
+    /// proportion to the awake part. For checking the lists.
+    pub fn set_zone_visit_all(&mut self, on: bool) {
+        self.zone_visit_all = on;
     }
 
     /// The parameters.
@@ -501,10 +582,22 @@ impl<L: ContactLaw> Solver<L> {
             self.off_asleep = vec![false; nc];
             self.off_calm = vec![0; nc];
         }
+        self.lists = self.params.active_zone && !self.zone_visit_all;
+        if self.lists {
+            self.zone_begin_step(state);
+        } else if self.params.active_zone {
+            self.zone_rest_flags(state);
+        }
         let t1 = self.profiling.then(Instant::now);
-        self.contact_forces(state);
+        self.contact_forces(state, self.lists);
         let t2 = self.profiling.then(Instant::now);
-        let stats = self.bodies(state);
+        let (mut stats, events) = self.bodies(state);
+        if self.lists {
+            let m = self.zone_end_step(state, &events);
+            stats.pair_motion2_m2 = stats.pair_motion2_m2.max(m[0]);
+            stats.boundary_motion2_m2 = stats.boundary_motion2_m2.max(m[1]);
+            state.sleep.asleep_count = self.zone.asleep_count;
+        }
         let t3 = self.profiling.then(Instant::now);
         let res = self.bookkeeping(state, stats);
         // The body pass measured the members' motion for the next step's Verlet check.

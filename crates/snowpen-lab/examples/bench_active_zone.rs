@@ -1,0 +1,427 @@
+//! Benchmark of the DEM active zone on snow-like samples at rest (issue 15, item 2):
+//! `snowpen penetrate` on each scene (external-packing CSVs, e.g. from `bench_dem_snow --size
+//! 64k --seed N`), anchored at the bottom and the sides, once with the full model and once per
+//! zone radius; the speed-up (loop wall time, sphere updates) and the probe-force error against
+//! the full model (mean, std, correlation length of the fluctuations, per seed and over the
+//! seeds). Writes `zone_runs.csv` and `zone_table.md` into `--out`.
+//!
+//! The probe radius is 1/16 of the sample's lateral width (the sample is 16 probe radii wide),
+//! the push 2 probe radii below the surface under the probe.
+use anyhow::{anyhow, bail, Context, Result};
+use serde_json::Value;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const USAGE: &str = "usage: bench_active_zone --scenes DIR[,DIR…] --out DIR [--radii 2,3]
+       [--probe-speed-m-s 0.2] [--young-pa 1e8] [--threads 1] [--depth-probe-radii 2]
+       [--width-probe-radii 16] [--anchor-radii 2] [--snowpen PATH]";
+
+struct Opts {
+    scenes: Vec<PathBuf>,
+    out: PathBuf,
+    radii: Vec<f64>,
+    speed_m_s: f64,
+    young_pa: f64,
+    threads: usize,
+    depth_probe_radii: f64,
+    width_probe_radii: f64,
+    /// Anchored layer thickness in mean sphere radii.
+    anchor_radii: f64,
+    snowpen: PathBuf,
+}
+
+fn parse() -> Result<Opts> {
+    let mut args = std::env::args().skip(1).filter(|a| a != "--");
+    let exe = std::env::current_exe()?;
+    // target/release/examples/bench_active_zone → target/release/snowpen
+    let default_snowpen = exe
+        .parent()
+        .and_then(|p| p.parent())
+        .map(|p| p.join("snowpen"))
+        .unwrap_or_else(|| PathBuf::from("snowpen"));
+    let mut o = Opts {
+        scenes: Vec::new(),
+        out: PathBuf::new(),
+        radii: vec![2.0, 3.0],
+        speed_m_s: 0.2,
+        young_pa: 1e8,
+        threads: 1,
+        depth_probe_radii: 2.0,
+        width_probe_radii: 16.0,
+        anchor_radii: 2.0,
+        snowpen: default_snowpen,
+    };
+    let num = |name: &str, v: Option<String>| -> Result<f64> {
+        let v = v.ok_or_else(|| anyhow!("{name} needs a value\n{USAGE}"))?;
+        v.parse()
+            .map_err(|_| anyhow!("{name}: `{v}` is not a number"))
+    };
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "--scenes" => {
+                o.scenes = args
+                    .next()
+                    .ok_or_else(|| anyhow!("--scenes needs a value"))?
+                    .split(',')
+                    .map(PathBuf::from)
+                    .collect()
+            }
+            "--out" => o.out = PathBuf::from(args.next().unwrap_or_default()),
+            "--radii" => {
+                o.radii = args
+                    .next()
+                    .unwrap_or_default()
+                    .split(',')
+                    .map(|s| {
+                        s.parse()
+                            .map_err(|_| anyhow!("--radii: `{s}` is not a number"))
+                    })
+                    .collect::<Result<_>>()?
+            }
+            "--probe-speed-m-s" => o.speed_m_s = num(&a, args.next())?,
+            "--young-pa" => o.young_pa = num(&a, args.next())?,
+            "--threads" => o.threads = num(&a, args.next())? as usize,
+            "--depth-probe-radii" => o.depth_probe_radii = num(&a, args.next())?,
+            "--width-probe-radii" => o.width_probe_radii = num(&a, args.next())?,
+            "--anchor-radii" => o.anchor_radii = num(&a, args.next())?,
+            "--snowpen" => o.snowpen = PathBuf::from(args.next().unwrap_or_default()),
+            "-h" | "--help" => {
+                println!("{USAGE}");
+                std::process::exit(0);
+            }
+            other => bail!("unknown argument `{other}`\n{USAGE}"),
+        }
+    }
+    if o.scenes.is_empty() || o.out.as_os_str().is_empty() {
+        bail!("--scenes and --out are required\n{USAGE}");
+    }
+    Ok(o)
+}
+
+/// One run's measurements.
+struct Run {
+    scene: String,
+    /// None: the full model; Some(f): zone radius f × probe radius.
+    zone_radius_factor: Option<f64>,
+    spheres: u64,
+    steps: u64,
+    loop_s: f64,
+    cpu_s: f64,
+    sphere_update_fraction: f64,
+    sleep_events: u64,
+    wake_events: u64,
+    mean_n: f64,
+    std_n: f64,
+    correlation_length_mm: f64,
+    broken_bonds: u64,
+    depth_mm: Vec<f64>,
+    force_n: Vec<f64>,
+}
+
+/// Residual of a least-squares line through (x, y).
+fn detrended(x: &[f64], y: &[f64]) -> Vec<f64> {
+    let n = x.len() as f64;
+    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+    let sxx: f64 = x.iter().map(|a| (a - mx) * (a - mx)).sum();
+    let sxy: f64 = x.iter().zip(y).map(|(a, b)| (a - mx) * (b - my)).sum();
+    let slope = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+    x.iter()
+        .zip(y)
+        .map(|(a, b)| b - my - slope * (a - mx))
+        .collect()
+}
+
+/// Lag [in samples × `spacing_mm`] at which the autocorrelation of the detrended force first
+/// falls below 1/e (linear interpolation between lags).
+fn correlation_length_mm(depth_mm: &[f64], force_n: &[f64], spacing_mm: f64) -> f64 {
+    let r = detrended(depth_mm, force_n);
+    let n = r.len();
+    let c0: f64 = r.iter().map(|a| a * a).sum::<f64>() / n as f64;
+    if c0 <= 0.0 || n < 4 {
+        return f64::NAN;
+    }
+    let target = (-1.0f64).exp();
+    let mut prev = 1.0;
+    for lag in 1..n / 2 {
+        let c: f64 = (0..n - lag).map(|i| r[i] * r[i + lag]).sum::<f64>() / n as f64 / c0;
+        if c < target {
+            let frac = (prev - target) / (prev - c);
+            return (lag as f64 - 1.0 + frac) * spacing_mm;
+        }
+        prev = c;
+    }
+    f64::NAN
+}
+
+fn cpu_seconds(time_v: &str) -> f64 {
+    let secs = |key: &str| {
+        time_v
+            .lines()
+            .find_map(|l| l.trim().strip_prefix(key))
+            .and_then(|v| v.trim().parse::<f64>().ok())
+            .unwrap_or(0.0)
+    };
+    secs("User time (seconds):") + secs("System time (seconds):")
+}
+
+fn run_one(o: &Opts, scene: &Path, zone: Option<f64>) -> Result<Run> {
+    let meta: Value = serde_json::from_str(
+        &std::fs::read_to_string(scene.join("scene.json"))
+            .with_context(|| format!("cannot read {}/scene.json", scene.display()))?,
+    )?;
+    let field = |k: &str| {
+        meta[k]
+            .as_f64()
+            .ok_or_else(|| anyhow!("{}/scene.json: no number `{k}`", scene.display()))
+    };
+    let lo = meta["box_lo_m"]
+        .as_array()
+        .ok_or_else(|| anyhow!("no box_lo_m"))?;
+    let hi = meta["box_hi_m"]
+        .as_array()
+        .ok_or_else(|| anyhow!("no box_hi_m"))?;
+    let width = (0..2)
+        .map(|a| hi[a].as_f64().unwrap_or(0.0) - lo[a].as_f64().unwrap_or(0.0))
+        .fold(f64::INFINITY, f64::min);
+    let probe_r = width / o.width_probe_radii;
+    let anchor = o.anchor_radii * field("mean_sphere_radius_m")?;
+    let name = scene
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tag = match zone {
+        None => format!("{name}-full"),
+        Some(f) => format!("{name}-zone{f}"),
+    };
+    let wd = o.out.join(format!("wd-{name}"));
+    // A fresh dem stage for every run (the import stays cached).
+    let _ = std::fs::remove_dir_all(wd.join("stages/dem"));
+    let out = o.out.join(format!("out-{tag}"));
+    let _ = std::fs::remove_dir_all(&out);
+    std::fs::create_dir_all(&o.out)?;
+    let cfg = o.out.join(format!("{tag}.toml"));
+    let zone_lines = match zone {
+        None => "active_zone = false\n".to_string(),
+        Some(f) => format!("active_zone = true\nactive_zone_radius_factor = {f:?}\n"),
+    };
+    std::fs::write(
+        &cfg,
+        format!(
+            "[dem]\nyoung_modulus_pa = {:?}\nprobe_speed_m_per_s = {:?}\nprobe_radius_m = {probe_r:?}\ntarget_depth_m = {:?}\nanchor_bottom_layer_m = {anchor:?}\nanchor_side_layer_m = {anchor:?}\nsnapshot_count = 0\ncheckpoint_interval_s = 0.0\n{zone_lines}",
+            o.young_pa,
+            o.speed_m_s,
+            o.depth_probe_radii * probe_r
+        ),
+    )?;
+    let res = Command::new("/usr/bin/time")
+        .arg("-v")
+        .arg(&o.snowpen)
+        .arg("--quiet")
+        .arg("--workdir")
+        .arg(&wd)
+        .arg("penetrate")
+        .arg("--spheres")
+        .arg(scene.join("spheres.csv"))
+        .arg("--bonds")
+        .arg(scene.join("bonds.csv"))
+        .arg("--bond-tolerance-m")
+        .arg(format!("{:?}", field("bond_tolerance_m")?))
+        .arg("--out")
+        .arg(&out)
+        .arg("--config")
+        .arg(&cfg)
+        .env("RAYON_NUM_THREADS", o.threads.to_string())
+        .output()
+        .with_context(|| format!("cannot run {}", o.snowpen.display()))?;
+    let stderr = String::from_utf8_lossy(&res.stderr);
+    if !res.status.success() {
+        bail!("snowpen penetrate failed ({}):\n{stderr}", res.status);
+    }
+    let sum: Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("penetration_summary.json"))
+            .with_context(|| format!("cannot read {}/penetration_summary.json", out.display()))?,
+    )?;
+    let z = &sum["active_zone"];
+    let prof = snowpen_smp::Profile::from_csv(&out.join("probe_force_binned.csv"))?;
+    let start = prof
+        .force_n
+        .iter()
+        .position(|&f| f != 0.0)
+        .ok_or_else(|| anyhow!("{tag}: the probe never touched the sample"))?;
+    let (d, f) = (&prof.distance_mm[start..], &prof.force_n[start..]);
+    let st = snowpen_smp::signal::force_stats(f).ok_or_else(|| anyhow!("{tag}: no force"))?;
+    let spacing = if prof.distance_mm.len() > 1 {
+        prof.distance_mm[1] - prof.distance_mm[0]
+    } else {
+        f64::NAN
+    };
+    Ok(Run {
+        scene: name,
+        zone_radius_factor: zone,
+        spheres: sum["spheres"].as_u64().unwrap_or(0),
+        steps: sum["settle_steps"].as_u64().unwrap_or(0) + sum["push_steps"].as_u64().unwrap_or(0),
+        loop_s: sum["wall_time_s"].as_f64().unwrap_or(f64::NAN),
+        cpu_s: cpu_seconds(&stderr),
+        sphere_update_fraction: z["sphere_update_fraction"].as_f64().unwrap_or(1.0),
+        sleep_events: z["sleep_events"].as_u64().unwrap_or(0),
+        wake_events: z["wake_events"].as_u64().unwrap_or(0),
+        mean_n: st.mean_n,
+        std_n: st.std_n,
+        correlation_length_mm: correlation_length_mm(d, f, spacing),
+        broken_bonds: sum["broken_bonds"].as_u64().unwrap_or(0),
+        depth_mm: d.to_vec(),
+        force_n: f.to_vec(),
+    })
+}
+
+/// Pearson correlation of two curves over their common length.
+fn curve_correlation(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    if n < 2 {
+        return f64::NAN;
+    }
+    let (a, b) = (&a[..n], &b[..n]);
+    let (ma, mb) = (
+        a.iter().sum::<f64>() / n as f64,
+        b.iter().sum::<f64>() / n as f64,
+    );
+    let cov: f64 = a.iter().zip(b).map(|(x, y)| (x - ma) * (y - mb)).sum();
+    let va: f64 = a.iter().map(|x| (x - ma) * (x - ma)).sum();
+    let vb: f64 = b.iter().map(|y| (y - mb) * (y - mb)).sum();
+    cov / (va * vb).sqrt()
+}
+
+fn main() -> Result<()> {
+    let o = parse()?;
+    if !o.snowpen.exists() {
+        bail!(
+            "{} not found: build it with `cargo build --release -p snowpen`, or pass --snowpen",
+            o.snowpen.display()
+        );
+    }
+    std::fs::create_dir_all(&o.out)?;
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    let mut csv = String::from("scene,zone_radius_probe_radii,spheres,steps,loop_wall_s,process_cpu_s,sphere_update_fraction,sleep_events,wake_events,mean_force_n,std_force_n,correlation_length_mm,broken_bonds,speedup_wall,mean_error,std_error,correlation_length_error,curve_correlation\n");
+    let mut rows: Vec<(f64, [f64; 5])> = Vec::new();
+    for scene in &o.scenes {
+        eprintln!("{}: full model …", scene.display());
+        let full = run_one(&o, scene, None)?;
+        let mut line = |r: &Run, e: [f64; 5]| {
+            let _ = writeln!(
+                csv,
+                "{},{},{},{},{:.3},{:.3},{:.4},{},{},{:.6e},{:.6e},{:.5},{},{:.3},{:.5},{:.5},{:.5},{:.4}",
+                r.scene,
+                r.zone_radius_factor.map(|f| f.to_string()).unwrap_or_else(|| "full".into()),
+                r.spheres,
+                r.steps,
+                r.loop_s,
+                r.cpu_s,
+                r.sphere_update_fraction,
+                r.sleep_events,
+                r.wake_events,
+                r.mean_n,
+                r.std_n,
+                r.correlation_length_mm,
+                r.broken_bonds,
+                e[0],
+                e[1],
+                e[2],
+                e[3],
+                e[4]
+            );
+        };
+        line(&full, [1.0, 0.0, 0.0, 0.0, 1.0]);
+        for &f in &o.radii {
+            eprintln!("{}: zone radius {f} probe radii …", scene.display());
+            let z = run_one(&o, scene, Some(f))?;
+            let e = [
+                full.loop_s / z.loop_s,
+                z.mean_n / full.mean_n - 1.0,
+                z.std_n / full.std_n - 1.0,
+                z.correlation_length_mm / full.correlation_length_mm - 1.0,
+                curve_correlation(&z.force_n, &full.force_n),
+            ];
+            eprintln!(
+                "  speed-up {:.2}×, sphere updates {:.3} of full, mean {:+.2} %, std {:+.2} %, corr. length {:+.2} %",
+                e[0],
+                z.sphere_update_fraction,
+                100.0 * e[1],
+                100.0 * e[2],
+                100.0 * e[3]
+            );
+            line(&z, e);
+            rows.push((f, [e[0], 1.0 / z.sphere_update_fraction, e[1], e[2], e[3]]));
+            let _ = (&z.depth_mm, full.depth_mm.len());
+        }
+    }
+    std::fs::write(o.out.join("zone_runs.csv"), &csv)?;
+    // Over the seeds: mean ± sample std of each figure, per zone radius.
+    let mut md = format!(
+        "Load at the start: {load}\n| zone radius / probe radius | seeds | loop speed-up | fewer sphere updates | mean-force error | std error | correlation-length error |\n|---|---|---|---|---|---|---|\n"
+    );
+    for &f in &o.radii {
+        let sel: Vec<&[f64; 5]> = rows.iter().filter(|r| r.0 == f).map(|r| &r.1).collect();
+        let n = sel.len() as f64;
+        let stat = |k: usize, pct: bool| {
+            let m = sel.iter().map(|r| r[k]).sum::<f64>() / n;
+            let s = if n > 1.0 {
+                (sel.iter().map(|r| (r[k] - m) * (r[k] - m)).sum::<f64>() / (n - 1.0)).sqrt()
+            } else {
+                f64::NAN
+            };
+            if pct {
+                format!("{:+.2} ± {:.2} %", 100.0 * m, 100.0 * s)
+            } else {
+                format!("{m:.2} ± {s:.2}×")
+            }
+        };
+        let _ = writeln!(
+            md,
+            "| {f} | {} | {} | {} | {} | {} | {} |",
+            sel.len(),
+            stat(0, false),
+            stat(1, false),
+            stat(2, true),
+            stat(3, true),
+            stat(4, true)
+        );
+    }
+    std::fs::write(o.out.join("zone_table.md"), &md)?;
+    print!("{md}");
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn correlation_length_of_an_exponentially_correlated_series() {
+        // AR(1) with φ = exp(−Δ/ℓ): the autocorrelation is φ^lag, so it falls to 1/e at ℓ.
+        let (dx, ell): (f64, f64) = (0.004, 0.05);
+        let phi = (-dx / ell).exp();
+        let mut x = 0.0;
+        let mut state = 12345u64;
+        let mut noise = || {
+            // xorshift, uniform → roughly normal by summing 12.
+            (0..12)
+                .map(|_| {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    (state >> 11) as f64 / (1u64 << 53) as f64
+                })
+                .sum::<f64>()
+                - 6.0
+        };
+        let (mut d, mut f) = (Vec::new(), Vec::new());
+        for i in 0..200_000 {
+            x = phi * x + (1.0 - phi * phi).sqrt() * noise();
+            d.push(i as f64 * dx);
+            f.push(1.0 + 1e-3 * i as f64 + x);
+        }
+        let l = correlation_length_mm(&d, &f, dx);
+        assert!((l / ell - 1.0).abs() < 0.05, "{l} vs {ell}");
+    }
+}
