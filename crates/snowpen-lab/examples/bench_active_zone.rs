@@ -242,6 +242,29 @@ fn run_one(o: &Opts, scene: &Path, zone: Option<f64>) -> Result<Run> {
         &std::fs::read_to_string(out.join("penetration_summary.json"))
             .with_context(|| format!("cannot read {}/penetration_summary.json", out.display()))?,
     )?;
+    // The loop's wall time and the DEM's CPU time are in the dem stage's manifest (the
+    // summary leaves run times out); the stage directory holds this run's entry only.
+    let dem_dir = wd.join("stages/dem");
+    let keys: Vec<PathBuf> = std::fs::read_dir(&dem_dir)
+        .with_context(|| format!("cannot list {}", dem_dir.display()))?
+        .flatten()
+        .filter(|e| !e.file_name().to_string_lossy().starts_with('.'))
+        .map(|e| e.path())
+        .collect();
+    let [key] = keys.as_slice() else {
+        bail!(
+            "{}: expected one dem entry, found {keys:?}",
+            dem_dir.display()
+        );
+    };
+    let manifest: Value = serde_json::from_str(
+        &std::fs::read_to_string(key.join("manifest.json"))
+            .with_context(|| format!("cannot read {}/manifest.json", key.display()))?,
+    )?;
+    let loop_s = manifest["info"]["steps_wall_time_s"]
+        .as_f64()
+        .ok_or_else(|| anyhow!("{}: no info.steps_wall_time_s", key.display()))?;
+    let dem_cpu_s = manifest["cpu_time_s"].as_f64();
     let z = &sum["active_zone"];
     let prof = snowpen_smp::Profile::from_csv(&out.join("probe_force_binned.csv"))?;
     let start = prof
@@ -261,8 +284,10 @@ fn run_one(o: &Opts, scene: &Path, zone: Option<f64>) -> Result<Run> {
         zone_radius_factor: zone,
         spheres: sum["spheres"].as_u64().unwrap_or(0),
         steps: sum["settle_steps"].as_u64().unwrap_or(0) + sum["push_steps"].as_u64().unwrap_or(0),
-        loop_s: sum["wall_time_s"].as_f64().unwrap_or(f64::NAN),
-        cpu_s: cpu_seconds(&stderr),
+        loop_s,
+        // The DEM stage's own CPU time where the manifest has it, else the process's (which
+        // includes the import on a scene's first run).
+        cpu_s: dem_cpu_s.unwrap_or_else(|| cpu_seconds(&stderr)),
         sphere_update_fraction: z["sphere_update_fraction"].as_f64().unwrap_or(1.0),
         sleep_events: z["sleep_events"].as_u64().unwrap_or(0),
         wake_events: z["wake_events"].as_u64().unwrap_or(0),
@@ -302,15 +327,15 @@ fn main() -> Result<()> {
     }
     std::fs::create_dir_all(&o.out)?;
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
-    let mut csv = String::from("scene,zone_radius_probe_radii,spheres,steps,loop_wall_s,process_cpu_s,sphere_update_fraction,sleep_events,wake_events,mean_force_n,std_force_n,correlation_length_mm,broken_bonds,speedup_wall,mean_error,std_error,correlation_length_error,curve_correlation\n");
-    let mut rows: Vec<(f64, [f64; 5])> = Vec::new();
+    let mut csv = String::from("scene,zone_radius_probe_radii,spheres,steps,loop_wall_s,cpu_s,sphere_update_fraction,sleep_events,wake_events,mean_force_n,std_force_n,correlation_length_mm,broken_bonds,speedup_wall,speedup_cpu,mean_error,std_error,correlation_length_error,curve_correlation\n");
+    let mut rows: Vec<(f64, [f64; 7])> = Vec::new();
     for scene in &o.scenes {
         eprintln!("{}: full model …", scene.display());
         let full = run_one(&o, scene, None)?;
-        let mut line = |r: &Run, e: [f64; 5]| {
+        let mut line = |r: &Run, e: [f64; 6]| {
             let _ = writeln!(
                 csv,
-                "{},{},{},{},{:.3},{:.3},{:.4},{},{},{:.6e},{:.6e},{:.5},{},{:.3},{:.5},{:.5},{:.5},{:.4}",
+                "{},{},{},{},{:.3},{:.3},{:.4},{},{},{:.6e},{:.6e},{:.5},{},{:.3},{:.3},{:.5},{:.5},{:.5},{:.4}",
                 r.scene,
                 r.zone_radius_factor.map(|f| f.to_string()).unwrap_or_else(|| "full".into()),
                 r.spheres,
@@ -328,40 +353,53 @@ fn main() -> Result<()> {
                 e[1],
                 e[2],
                 e[3],
-                e[4]
+                e[4],
+                e[5]
             );
         };
-        line(&full, [1.0, 0.0, 0.0, 0.0, 1.0]);
+        line(&full, [1.0, 1.0, 0.0, 0.0, 0.0, 1.0]);
         for &f in &o.radii {
             eprintln!("{}: zone radius {f} probe radii …", scene.display());
             let z = run_one(&o, scene, Some(f))?;
             let e = [
                 full.loop_s / z.loop_s,
+                full.cpu_s / z.cpu_s,
                 z.mean_n / full.mean_n - 1.0,
                 z.std_n / full.std_n - 1.0,
                 z.correlation_length_mm / full.correlation_length_mm - 1.0,
                 curve_correlation(&z.force_n, &full.force_n),
             ];
             eprintln!(
-                "  speed-up {:.2}×, sphere updates {:.3} of full, mean {:+.2} %, std {:+.2} %, corr. length {:+.2} %",
+                "  speed-up {:.2}× wall, {:.2}× CPU, sphere updates {:.3} of full, mean {:+.2} %, std {:+.2} %, corr. length {:+.2} %",
                 e[0],
+                e[1],
                 z.sphere_update_fraction,
-                100.0 * e[1],
                 100.0 * e[2],
-                100.0 * e[3]
+                100.0 * e[3],
+                100.0 * e[4]
             );
             line(&z, e);
-            rows.push((f, [e[0], 1.0 / z.sphere_update_fraction, e[1], e[2], e[3]]));
-            let _ = (&z.depth_mm, full.depth_mm.len());
+            rows.push((
+                f,
+                [
+                    e[0],
+                    e[1],
+                    1.0 / z.sphere_update_fraction,
+                    e[2],
+                    e[3],
+                    e[4],
+                    e[5],
+                ],
+            ));
         }
     }
     std::fs::write(o.out.join("zone_runs.csv"), &csv)?;
     // Over the seeds: mean ± sample std of each figure, per zone radius.
     let mut md = format!(
-        "Load at the start: {load}\n| zone radius / probe radius | seeds | loop speed-up | fewer sphere updates | mean-force error | std error | correlation-length error |\n|---|---|---|---|---|---|---|\n"
+        "Load at the start: {load}\n| zone radius / probe radius | seeds | loop wall speed-up | CPU speed-up | fewer sphere updates | mean-force error | std error | correlation-length error | lowest curve correlation |\n|---|---|---|---|---|---|---|---|---|\n"
     );
     for &f in &o.radii {
-        let sel: Vec<&[f64; 5]> = rows.iter().filter(|r| r.0 == f).map(|r| &r.1).collect();
+        let sel: Vec<&[f64; 7]> = rows.iter().filter(|r| r.0 == f).map(|r| &r.1).collect();
         let n = sel.len() as f64;
         let stat = |k: usize, pct: bool| {
             let m = sel.iter().map(|r| r[k]).sum::<f64>() / n;
@@ -378,13 +416,15 @@ fn main() -> Result<()> {
         };
         let _ = writeln!(
             md,
-            "| {f} | {} | {} | {} | {} | {} | {} |",
+            "| {f} | {} | {} | {} | {} | {} | {} | {} | {:.3} |",
             sel.len(),
             stat(0, false),
             stat(1, false),
-            stat(2, true),
+            stat(2, false),
             stat(3, true),
-            stat(4, true)
+            stat(4, true),
+            stat(5, true),
+            sel.iter().map(|r| r[6]).fold(f64::INFINITY, f64::min)
         );
     }
     std::fs::write(o.out.join("zone_table.md"), &md)?;
