@@ -115,7 +115,7 @@ struct Run {
     std_n: f64,
     correlation_length_mm: f64,
     broken_bonds: u64,
-    depth_mm: Vec<f64>,
+    /// Binned probe force from first contact on [N].
     force_n: Vec<f64>,
 }
 
@@ -295,7 +295,6 @@ fn run_one(o: &Opts, scene: &Path, zone: Option<f64>) -> Result<Run> {
         std_n: st.std_n,
         correlation_length_mm: correlation_length_mm(d, f, spacing),
         broken_bonds: sum["broken_bonds"].as_u64().unwrap_or(0),
-        depth_mm: d.to_vec(),
         force_n: f.to_vec(),
     })
 }
