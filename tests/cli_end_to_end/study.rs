@@ -307,3 +307,152 @@ fn study_runs_in_parts_then_collects_from_the_cache() {
         .collect();
     assert_eq!(reused, [false, true, true, false, true, false]);
 }
+
+/// `snowpen study --slurm` without Slurm: the written scripts name the shared job, the array of
+/// `--only` ranges and the collect job with their dependencies; run by hand with bash in the
+/// order Slurm would (shared, then the array tasks, then the collect), they give the runs CSV of
+/// a local study but for the timing columns; `--dry-run` prints the scripts and writes nothing;
+/// bad options are refused.
+#[test]
+fn study_slurm_array_scripts_run_by_hand_give_the_local_study() {
+    let (dir, file) = study_file(STUDY);
+    let local = parse(&study(&dir.path().join("local"), &file, "1"));
+    assert_eq!(local["failed"], 0);
+    let wd = dir.path().join("wd");
+    let run = |json: bool, args: &[&str]| {
+        Command::new(BIN)
+            .arg("--workdir")
+            .arg(&wd)
+            .args(if json { &["--json"][..] } else { &[] })
+            .arg("study")
+            .arg(&file)
+            .args(args)
+            .env("RAYON_NUM_THREADS", "2")
+            .stdin(std::process::Stdio::null())
+            .output()
+            .unwrap()
+    };
+    let snowpen = |args: &[&str]| run(true, args);
+    let slurm = [
+        "--slurm",
+        "--slurm-batch",
+        "4",
+        "--slurm-opt=collect:--time=00:30:00",
+    ];
+    let written = parse(&snowpen(&slurm));
+    let array = PathBuf::from(written["dir"].as_str().unwrap());
+    assert!(array.starts_with(wd.join("studies")), "{array:?}");
+    assert_eq!(written["variant_count"], 6);
+    assert_eq!(
+        written["tasks"],
+        serde_json::json!([1, 2]),
+        "6 runs, 4 per task"
+    );
+    let read = |name: &str| std::fs::read_to_string(array.join(name)).unwrap();
+    let f = file.display().to_string();
+    for (script, want) in [
+        ("shared.sbatch", format!("study '{f}' --only shared\n")),
+        (
+            "shared.sbatch",
+            "(synth, segment, grains, packing of 2 realisations)".into(),
+        ),
+        ("variants.sbatch", "#SBATCH --array=1-2\n".into()),
+        ("variants.sbatch", "#SBATCH --requeue\n".into()),
+        ("variants.sbatch", "batch=4\nvariants=6\n".into()),
+        (
+            "variants.sbatch",
+            format!("study '{f}' --only \"$first-$last\"\n"),
+        ),
+    ] {
+        let text = read(script);
+        assert!(text.contains(&want), "{script} lacks {want}:\n{text}");
+    }
+    let collect = read("collect.sbatch");
+    assert!(collect.ends_with(&format!("study '{f}'\n")), "{collect}");
+    assert!(collect.contains("#SBATCH --time=00:30:00\n"), "{collect}");
+    let submit = read("submit.sh");
+    for want in [
+        "shared=$(submit shared.sbatch)\n",
+        "variants=$(submit --dependency=afterok:$shared --kill-on-invalid-dep=yes variants.sbatch)\n",
+        "collect=$(submit --dependency=afterany:$variants collect.sbatch)\n",
+    ] {
+        assert!(submit.contains(want), "{want}:\n{submit}");
+    }
+
+    // The jobs, by hand: `#SBATCH` lines are comments to bash.
+    let job = |name: &str, task: Option<&str>| {
+        let mut c = Command::new("bash");
+        c.arg(array.join(name)).stdin(std::process::Stdio::null());
+        if let Some(t) = task {
+            c.env("SLURM_ARRAY_TASK_ID", t)
+                .env("SLURM_ARRAY_JOB_ID", "7");
+        }
+        let out = c.output().unwrap();
+        assert!(
+            out.status.success(),
+            "{name} {task:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    job("shared.sbatch", None);
+    // The shared stages are cached now: a dry run drops the shared job, still has both tasks,
+    // prints the scripts and writes nothing (shared.sbatch stays).
+    let dry = snowpen(&["--slurm", "--slurm-batch", "4", "--dry-run"]);
+    let dry: Value = serde_json::from_slice(&dry.stdout).unwrap();
+    assert!(dry["shared"].is_null(), "{dry}");
+    assert_eq!(dry["tasks"], serde_json::json!([1, 2]));
+    assert!(
+        array.join("shared.sbatch").exists(),
+        "--dry-run wrote nothing"
+    );
+    let text = run(false, &["--slurm", "--slurm-batch", "4", "--dry-run"]);
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(
+        text.contains("variants.sbatch <==") && text.contains("#SBATCH --array=1-2\n"),
+        "{text}"
+    );
+    assert!(!text.contains("shared.sbatch <=="), "{text}");
+    let t2 = job("variants.sbatch", Some("2"));
+    assert!(t2.contains("runs 5-6"), "{t2}");
+    job("variants.sbatch", Some("1"));
+    job("collect.sbatch", None);
+    let summary: Value = serde_json::from_str(
+        &std::fs::read_to_string(wd.join("studies/tiny/study_summary.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(summary["dem_reused"], 6, "the collect computed no DEM");
+    let strip = |csv: &Path| {
+        read_csv(csv)
+            .into_iter()
+            .map(|mut r| {
+                r.remove("dem_wall_time_s");
+                r.remove("cpu_time_s");
+                r
+            })
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(
+        strip(&wd.join("studies/tiny/study_runs.csv")),
+        strip(Path::new(local["files"][0].as_str().unwrap()))
+    );
+
+    // Bad options: a clear error, nothing written.
+    for (bad, says) in [
+        (
+            vec!["--slurm", "--slurm-opt=--array=1-3"],
+            "--array is set by snowpen",
+        ),
+        (vec!["--slurm", "--slurm-opt=-p short"], "short forms"),
+        (
+            vec!["--slurm", "--slurm-batch", "0"],
+            "--slurm-batch must be ≥ 1",
+        ),
+        (vec!["--slurm", "--only", "1"], "neither --only nor --out"),
+    ] {
+        let out = snowpen(&bad);
+        assert!(!out.status.success(), "{bad:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(says), "{bad:?}: {err}");
+    }
+}

@@ -33,6 +33,77 @@ struct ConfigArgs {
     set: Vec<String>,
 }
 
+/// The Slurm options of `sweep` and `study` (docs/cluster.md).
+#[derive(clap::Args, Debug)]
+struct SlurmArgs {
+    /// Write Slurm jobs over this run directory (shared stages, an array of variant or run
+    /// tasks, a collect job) into `<workdir>/sweeps/array-<id>/` or `<workdir>/studies/array-<id>/`
+    /// (docs/cluster.md).
+    #[arg(long)]
+    slurm: bool,
+    /// With `--slurm`: also submit the jobs (runs the directory's submit.sh, which calls sbatch).
+    #[arg(long, requires = "slurm")]
+    submit: bool,
+    /// With `--slurm`: an extra or overriding sbatch option, long form, for every job or for one
+    /// (`shared:`, `variants:`, `collect:` prefix), e.g. `--slurm-opt=--partition=short`,
+    /// `--slurm-opt=variants:--time=02:00:00` (repeatable).
+    #[arg(
+        long = "slurm-opt",
+        value_name = "[JOB:]--OPTION=VALUE",
+        requires = "slurm",
+        allow_hyphen_values = true
+    )]
+    slurm_opt: Vec<String>,
+    /// With `--slurm`: variants (runs of a study) per array task (default 1).
+    #[arg(long, value_name = "N", requires = "slurm")]
+    slurm_batch: Option<usize>,
+    /// With `--slurm`: a shell file whose lines every job runs before snowpen (module loads,
+    /// conda activation).
+    #[arg(long, value_name = "FILE", requires = "slurm")]
+    slurm_setup: Option<PathBuf>,
+}
+
+impl SlurmArgs {
+    /// The writer's options.
+    fn options(&self) -> Result<snowpen::commands::slurm::SlurmOptions> {
+        let setup = match &self.slurm_setup {
+            Some(f) => Some(
+                std::fs::read_to_string(f)
+                    .with_context(|| format!("cannot read --slurm-setup {}", f.display()))?,
+            ),
+            None => None,
+        };
+        Ok(snowpen::commands::slurm::SlurmOptions {
+            opts: self.slurm_opt.clone(),
+            batch: self.slurm_batch,
+            setup,
+            exe: None,
+        })
+    }
+
+    /// Prints what was written (the scripts with `--dry-run`) and submits with `--submit`.
+    fn report(
+        &self,
+        cli: &Cli,
+        scripts: &snowpen::commands::slurm::ArrayScripts,
+        dry_run: bool,
+    ) -> Result<ExitCode> {
+        use snowpen::commands::slurm as sl;
+        if cli.json {
+            println!("{}", serde_json::to_string_pretty(scripts)?);
+        } else if !cli.quiet || dry_run {
+            print!("{}", sl::format_array(scripts, dry_run));
+        }
+        if self.submit && !dry_run {
+            let out = sl::submit(&scripts.dir)?;
+            if !cli.quiet && !cli.json {
+                print!("{out}");
+            }
+        }
+        Ok(ExitCode::SUCCESS)
+    }
+}
+
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Import a volume into the run directory (the first stage only).
@@ -99,30 +170,8 @@ enum Command {
         /// `--slurm`, print the job scripts instead of writing them.
         #[arg(long)]
         dry_run: bool,
-        /// Write the sweep as Slurm jobs over this run directory (shared stages, an array of
-        /// variant tasks, a collect job) into `<workdir>/sweeps/array-<id>/` (docs/cluster.md).
-        #[arg(long, conflicts_with_all = ["only", "collect", "plan"])]
-        slurm: bool,
-        /// With `--slurm`: also submit the jobs (runs the directory's submit.sh, which calls sbatch).
-        #[arg(long, requires = "slurm")]
-        submit: bool,
-        /// With `--slurm`: an extra or overriding sbatch option, long form, for every job or for one
-        /// (`shared:`, `variants:`, `collect:` prefix), e.g. `--slurm-opt=--partition=short`,
-        /// `--slurm-opt=variants:--time=02:00:00` (repeatable).
-        #[arg(
-            long = "slurm-opt",
-            value_name = "[JOB:]--OPTION=VALUE",
-            requires = "slurm",
-            allow_hyphen_values = true
-        )]
-        slurm_opt: Vec<String>,
-        /// With `--slurm`: variants per array task (default 1).
-        #[arg(long, value_name = "N", requires = "slurm")]
-        slurm_batch: Option<usize>,
-        /// With `--slurm`: a shell file whose lines every job runs before snowpen (module loads,
-        /// conda activation).
-        #[arg(long, value_name = "FILE", requires = "slurm")]
-        slurm_setup: Option<PathBuf>,
+        #[command(flatten)]
+        slurm: SlurmArgs,
         /// Run the sweep of an array directory written by `--slurm` (its run record and `--set`
         /// lists) instead of the last run's.
         #[arg(long, value_name = "DIR")]
@@ -154,8 +203,10 @@ enum Command {
         dry_run: bool,
         /// Run only these runs (1-based, the order of the runs CSV: `3`, `1-4,7`) and write no
         /// outputs: one task of a cluster array; `snowpen study FILE` then collects them.
-        #[arg(long, value_name = "K[-L],…", conflicts_with_all = ["dry_run", "out"])]
+        #[arg(long, value_name = "shared|K[-L],…", conflicts_with_all = ["dry_run", "out"])]
         only: Option<String>,
+        #[command(flatten)]
+        slurm: SlurmArgs,
     },
     /// Run the penetration on an external packing (CSV form: spheres `x_m,y_m,z_m,r_m,clump`,
     /// bonds `clump_a,clump_b,area_m2`), then the SMP analysis of the simulated curve.
@@ -357,16 +408,18 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
             jobs,
             dry_run,
             slurm,
-            submit,
-            slurm_opt,
-            slurm_batch,
-            slurm_setup,
             plan,
             only,
             collect,
         } => {
             use snowpen::commands::slurm as sl;
             if let Some(dir) = plan {
+                if slurm.slurm {
+                    bail!(
+                        "--slurm writes a sweep's jobs; --plan {} runs one of them",
+                        dir.display()
+                    );
+                }
                 let p = sl::ArrayPlan::load(dir)?;
                 if !set.is_empty() {
                     bail!(
@@ -417,33 +470,9 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
             let wd = workdir(cli, "snowpen-run");
             let record = RunRecord::load(&wd)?;
             let config = Config::from_toml_str(&record.config_toml)?;
-            if *slurm {
-                let setup =
-                    match slurm_setup {
-                        Some(f) => Some(std::fs::read_to_string(f).with_context(|| {
-                            format!("cannot read --slurm-setup {}", f.display())
-                        })?),
-                        None => None,
-                    };
-                let opts = sl::SlurmOptions {
-                    opts: slurm_opt.clone(),
-                    batch: *slurm_batch,
-                    setup,
-                    exe: None,
-                };
-                let scripts = sl::write_array(&record, &wd, set, &opts, *dry_run)?;
-                if cli.json {
-                    println!("{}", serde_json::to_string_pretty(&scripts)?);
-                } else if !cli.quiet || *dry_run {
-                    print!("{}", sl::format_array(&scripts, *dry_run));
-                }
-                if *submit && !*dry_run {
-                    let out = sl::submit(&scripts.dir)?;
-                    if !cli.quiet && !cli.json {
-                        print!("{out}");
-                    }
-                }
-                return Ok(ExitCode::SUCCESS);
+            if slurm.slurm {
+                let scripts = sl::write_array(&record, &wd, set, &slurm.options()?, *dry_run)?;
+                return slurm.report(cli, &scripts, *dry_run);
             }
             if *dry_run {
                 let plan = snowpen::commands::sweep_plan(&config, &record.source, &wd, set)?;
@@ -467,19 +496,52 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
             out,
             dry_run,
             only,
+            slurm,
         } => {
+            let wd = workdir(cli, "snowpen-study");
+            if slurm.slurm {
+                if only.is_some() || out.is_some() {
+                    bail!(
+                        "--slurm writes the jobs of the whole study: give neither --only nor --out"
+                    );
+                }
+                let scripts = snowpen::commands::slurm::write_study_array(
+                    file,
+                    &wd,
+                    &slurm.options()?,
+                    *dry_run,
+                )?;
+                return slurm.report(cli, &scripts, *dry_run);
+            }
+            if only.as_deref().map(str::trim) == Some("shared") {
+                let done = snowpen::commands::study_shared(file, &wd, cli.quiet)?;
+                if cli.json {
+                    println!("{}", serde_json::to_string_pretty(&done)?);
+                } else if !cli.quiet {
+                    for (real, stages) in &done {
+                        let what: Vec<String> = stages
+                            .iter()
+                            .map(|r| format!("{} {:?}", r.stage, r.action).to_lowercase())
+                            .collect();
+                        println!(
+                            "realisation {real}: {}",
+                            if what.is_empty() {
+                                "no shared stage".into()
+                            } else {
+                                what.join(", ")
+                            }
+                        );
+                    }
+                }
+                return Ok(ExitCode::SUCCESS);
+            }
             if let Some(only) = only {
                 let opts = snowpen::commands::StudyOptions {
                     jobs: *jobs,
                     quiet: cli.quiet,
                     out: None,
                 };
-                let lines = snowpen::commands::study_part(
-                    file,
-                    &workdir(cli, "snowpen-study"),
-                    only,
-                    &opts,
-                )?;
+                let lines = snowpen::commands::study_part(file, &wd, only, &opts)?;
                 if cli.json {
                     println!("{}", serde_json::to_string_pretty(&lines)?);
                 }
@@ -510,7 +572,7 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
                 });
             }
             if *dry_run {
-                let plan = snowpen::commands::study_plan(file, &workdir(cli, "snowpen-study"))?;
+                let plan = snowpen::commands::study_plan(file, &wd)?;
                 if cli.json {
                     println!("{}", serde_json::to_string_pretty(&plan)?);
                 } else if !cli.quiet {
@@ -523,7 +585,7 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
                 quiet: cli.quiet,
                 out: out.clone(),
             };
-            let s = snowpen::commands::study(file, &workdir(cli, "snowpen-study"), &opts)?;
+            let s = snowpen::commands::study(file, &wd, &opts)?;
             if cli.json {
                 println!("{}", serde_json::to_string_pretty(&s)?);
             } else if !cli.quiet {

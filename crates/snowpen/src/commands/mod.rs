@@ -23,7 +23,8 @@ pub mod sweep_report;
 pub use penetrate::penetrate;
 pub use smp::{expand_smp_inputs, smp, smp_output_names};
 pub use study::{
-    load_study, study, study_part, study_plan, StudyOptions, StudyPartLine, StudySummary,
+    load_study, study, study_layout, study_part, study_plan, study_shared, StudyOptions,
+    StudyPartLine, StudySummary,
 };
 pub use study_report::format_study;
 pub use sweep::{

@@ -1,4 +1,7 @@
-//! A sweep as Slurm jobs over a shared run directory (`snowpen sweep --slurm`, docs/cluster.md).
+//! A sweep or a study as Slurm jobs over a shared run directory (`snowpen sweep --slurm`,
+//! `snowpen study FILE --slurm`, docs/cluster.md). One writer, `write_jobs`, serves both;
+//! [`write_array`] (a sweep) and [`write_study_array`] (a study: its shared job computes each
+//! realisation's shared stages, its collect job is a plain `snowpen study FILE`) say what to run.
 //!
 //! [`write_array`] writes, into `<workdir>/sweeps/array-<id>/`, three `sbatch` scripts and a
 //! `submit.sh` that submits them with Slurm's own dependencies:
@@ -221,14 +224,21 @@ pub fn estimate(cache: &Cache, layout: &SweepLayout, batch: usize) -> Estimate {
 /// The scripts of an array, written or to be written.
 #[derive(Debug, Clone, Serialize)]
 pub struct ArrayScripts {
+    /// `sweep` or `study`.
+    pub kind: &'static str,
     /// The array directory.
     pub dir: PathBuf,
-    /// The plan.
-    pub plan: ArrayPlan,
+    /// The array's id (digest of what it runs).
+    pub id: String,
+    /// Number of variants (runs of a study).
+    pub variant_count: usize,
+    /// Variants per array task.
+    pub batch: usize,
     /// `shared.sbatch`, if the shared stages are not all cached.
     pub shared: Option<String>,
     /// `variants.sbatch`, if some variant has a stage to compute.
-    pub variants: Option<String>,
+    #[serde(rename = "variants")]
+    pub variants_script: Option<String>,
     /// Array task indices submitted (batches with a variant to compute).
     pub tasks: Vec<usize>,
     /// `collect.sbatch`.
@@ -300,7 +310,7 @@ fn sbatch_lines(job: &str, computed: &[(&str, String)], opts: &[String]) -> Resu
         ]
         .contains(&name.as_str())
         {
-            bail!("--slurm-opt `{o}`: {name} is set by snowpen (the array, dependencies and logs follow the sweep)");
+            bail!("--slurm-opt `{o}`: {name} is set by snowpen (the array, dependencies and logs follow the sweep or study)");
         }
         match lines.iter_mut().find(|(k, _)| *k == name) {
             Some(l) => l.1 = value,
@@ -339,37 +349,169 @@ pub fn write_array(
     opts: &SlurmOptions,
     dry_run: bool,
 ) -> Result<ArrayScripts> {
-    let workdir = std::path::absolute(workdir)
-        .with_context(|| format!("cannot resolve {}", workdir.display()))?;
+    let workdir = absolute(workdir)?;
     let config = crate::config::Config::from_toml_str(&record.config_toml)?;
     let layout = sweep_layout(&config, &record.source, &workdir, sets)?;
-    let n = layout.variants.len();
-    let batch = opts.batch.unwrap_or(1);
-    if batch == 0 {
-        bail!("--slurm-batch must be ≥ 1");
-    }
+    let batch = batch_of(opts)?;
     let id = array_id(record, sets)?;
     let dir = workdir.join("sweeps").join(format!("array-{id}"));
     let plan = ArrayPlan {
         id: id.clone(),
         record: record.clone(),
         sets: sets.to_vec(),
-        variants: n,
+        variants: layout.variants.len(),
         batch,
         workdir: workdir.clone(),
     };
     let (cache, _) = Cache::open(&workdir)?;
     let estimate = estimate(&cache, &layout, batch);
-    let exe = match &opts.exe {
-        Some(p) => p.clone(),
-        None => std::env::current_exe().context("cannot find the path of this snowpen")?,
+    let shared = (layout.shared > 0 && !layout.shared_fresh())
+        .then(|| layout.stages[..layout.shared].join(", "));
+    let spec = ArraySpec {
+        kind: "sweep",
+        id,
+        dir: dir.clone(),
+        command: format!(
+            "{} --workdir {} sweep --plan {}",
+            sh_path(&exe_of(opts)?),
+            sh_path(&workdir),
+            sh_path(&dir)
+        ),
+        collect_args: " --collect",
+        variants: layout.variants.len(),
+        missing: layout.missing(),
+        shared,
+        estimate,
+        files: vec![(PLAN, serde_json::to_string_pretty(&plan)?)],
     };
-    let snowpen = format!(
-        "{} --workdir {} sweep --plan {}",
-        sh_path(&exe),
-        sh_path(&workdir),
-        sh_path(&dir)
-    );
+    write_jobs(spec, opts, dry_run)
+}
+
+/// Builds (and unless `dry_run` writes) the array directory of a study (`snowpen study FILE
+/// --slurm`), `<workdir>/studies/array-<id>/` with `<id>` a digest of the study file's path and
+/// text: a shared job computing, realisation after realisation, the stages every setting shares
+/// on it (`study FILE --only shared`; left out when cached), an array of the runs still to
+/// compute (`--only FIRST-LAST`, 1-based in the order of `study_runs.csv`), and a collect job
+/// (`study FILE`, which computes whatever is still missing, so it gets a task's resources).
+pub fn write_study_array(
+    file: &Path,
+    workdir: &Path,
+    opts: &SlurmOptions,
+    dry_run: bool,
+) -> Result<ArrayScripts> {
+    let workdir = absolute(workdir)?;
+    let file = absolute(file)?;
+    let layout = super::study_layout(&file, &workdir)?;
+    let batch = batch_of(opts)?;
+    let text = std::fs::read_to_string(&file)
+        .with_context(|| format!("cannot read study file {}", file.display()))?;
+    let doc = serde_json::json!({ "study": file, "text": text });
+    let id =
+        blake3::hash(crate::config::canonical_string(&doc).as_bytes()).to_hex()[..12].to_string();
+    let dir = workdir.join("studies").join(format!("array-{id}"));
+    let (cache, _) = Cache::open(&workdir)?;
+    let mut estimate = estimate(&cache, &layout.runs, batch);
+    estimate.collect = estimate.task.clone();
+    let to_do: Vec<&(String, Vec<String>, bool)> = layout
+        .shared
+        .iter()
+        .filter(|(_, _, fresh)| !fresh)
+        .collect();
+    let shared = (!to_do.is_empty()).then(|| {
+        format!(
+            "{} of {} realisation{}",
+            to_do[0].1.join(", "),
+            to_do.len(),
+            if to_do.len() == 1 { "" } else { "s" }
+        )
+    });
+    let spec = ArraySpec {
+        kind: "study",
+        id,
+        dir,
+        command: format!(
+            "{} --workdir {} study {}",
+            sh_path(&exe_of(opts)?),
+            sh_path(&workdir),
+            sh_path(&file)
+        ),
+        collect_args: "",
+        variants: layout.runs.variants.len(),
+        missing: layout.runs.missing(),
+        shared,
+        estimate,
+        files: Vec::new(),
+    };
+    write_jobs(spec, opts, dry_run)
+}
+
+/// The directory an array is written from, made absolute (the jobs may start elsewhere).
+pub(super) fn absolute(p: &Path) -> Result<PathBuf> {
+    std::path::absolute(p).with_context(|| format!("cannot resolve {}", p.display()))
+}
+
+/// `--slurm-batch`, checked (default 1).
+pub(super) fn batch_of(opts: &SlurmOptions) -> Result<usize> {
+    match opts.batch.unwrap_or(1) {
+        0 => bail!("--slurm-batch must be ≥ 1"),
+        b => Ok(b),
+    }
+}
+
+/// The snowpen executable the jobs run.
+pub(super) fn exe_of(opts: &SlurmOptions) -> Result<PathBuf> {
+    match &opts.exe {
+        Some(p) => Ok(p.clone()),
+        None => std::env::current_exe().context("cannot find the path of this snowpen"),
+    }
+}
+
+/// What [`write_jobs`] needs to know of a sweep or a study.
+pub(super) struct ArraySpec {
+    /// `sweep` or `study` (in comments and messages).
+    pub kind: &'static str,
+    /// Digest naming the array (`array-<id>`).
+    pub id: String,
+    /// The array directory.
+    pub dir: PathBuf,
+    /// Shell command every job runs, before ` --only shared`, ` --only "$first-$last"` or
+    /// `collect_args`.
+    pub command: String,
+    /// Arguments of the collect job after `command`.
+    pub collect_args: &'static str,
+    /// Number of variants (runs of a study).
+    pub variants: usize,
+    /// Variant numbers (1-based) with a stage still to compute.
+    pub missing: Vec<usize>,
+    /// The shared stages still to compute (`None`: no shared job).
+    pub shared: Option<String>,
+    /// The resource estimate.
+    pub estimate: Estimate,
+    /// Further files of the array directory (name, text).
+    pub files: Vec<(&'static str, String)>,
+}
+
+/// Builds (and unless `dry_run` writes) the scripts and `submit.sh` of an array: the shared
+/// job (if any), the array of variant tasks still to compute, and the collect job.
+pub(super) fn write_jobs(
+    spec: ArraySpec,
+    opts: &SlurmOptions,
+    dry_run: bool,
+) -> Result<ArrayScripts> {
+    let ArraySpec {
+        kind,
+        id,
+        dir,
+        command: snowpen,
+        collect_args,
+        variants: n,
+        missing,
+        shared: shared_stages,
+        estimate,
+        files,
+    } = spec;
+    let batch = batch_of(opts)?;
+    let noun = if kind == "study" { "runs" } else { "variants" };
     let setup = opts.setup.clone().unwrap_or_default();
     let logs = dir.join("logs");
     let short = &id[..8];
@@ -390,39 +532,36 @@ pub fn write_array(
         computed.extend(extra);
         sbatch_lines(job, &computed, &opts.opts).map(|lines| {
             format!(
-                "#!/bin/bash\n# snowpen sweep array {id}: {what}\n# Written by `snowpen sweep --slurm` (docs/cluster.md); submit all jobs with submit.sh.\n{lines}set -euo pipefail\n{setup}{}export RAYON_NUM_THREADS=\"${{SLURM_CPUS_PER_TASK:-1}}\"\n",
+                "#!/bin/bash\n# snowpen {kind} array {id}: {what}\n# Written by `snowpen {kind} --slurm` (docs/cluster.md); submit all jobs with submit.sh.\n{lines}set -euo pipefail\n{setup}{}export RAYON_NUM_THREADS=\"${{SLURM_CPUS_PER_TASK:-1}}\"\n",
                 if setup.is_empty() || setup.ends_with('\n') { "" } else { "\n" }
             )
         })
     };
 
-    let shared = if layout.shared > 0 && !layout.shared_fresh() {
-        let stages = layout.stages[..layout.shared].join(", ");
-        Some(format!(
+    let shared = match &shared_stages {
+        Some(stages) => Some(format!(
             "{}echo \"snowpen shared stages ({stages}) on $(hostname), job ${{SLURM_JOB_ID:-}}\"\nexec {snowpen} --only shared\n",
             header("shared", &format!("the shared stages ({stages})"), &estimate.shared, vec![])?
-        ))
-    } else {
-        None
+        )),
+        None => None,
     };
-    let missing = layout.missing();
     let mut tasks: Vec<usize> = missing.iter().map(|v| (v - 1) / batch + 1).collect();
     tasks.dedup();
     let variants = if tasks.is_empty() {
         None
     } else {
         Some(format!(
-            "{}batch={batch}\nvariants={n}\nfirst=$(( (SLURM_ARRAY_TASK_ID - 1) * batch + 1 ))\nlast=$(( first + batch - 1 ))\nif [ \"$last\" -gt \"$variants\" ]; then last=$variants; fi\necho \"snowpen task ${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}} (restart ${{SLURM_RESTART_COUNT:-0}}) on $(hostname): variants $first-$last\"\nexec {snowpen} --only \"$first-$last\"\n",
+            "{}batch={batch}\nvariants={n}\nfirst=$(( (SLURM_ARRAY_TASK_ID - 1) * batch + 1 ))\nlast=$(( first + batch - 1 ))\nif [ \"$last\" -gt \"$variants\" ]; then last=$variants; fi\necho \"snowpen task ${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}} (restart ${{SLURM_RESTART_COUNT:-0}}) on $(hostname): {noun} $first-$last\"\nexec {snowpen} --only \"$first-$last\"\n",
             header(
                 "variants",
-                &format!("the variants, {batch} per array task"),
+                &format!("the {noun}, {batch} per array task"),
                 &estimate.task,
                 vec![("--array", ranges(&tasks)), ("--requeue", String::new())]
             )?
         ))
     };
     let collect = format!(
-        "{}exec {snowpen} --collect\n",
+        "{}exec {snowpen}{collect_args}\n",
         header(
             "collect",
             "the summary table, plots and JSON",
@@ -430,8 +569,8 @@ pub fn write_array(
             vec![]
         )?
     );
-    let mut submit = String::from(
-        "#!/bin/bash\n# Submits the jobs of this sweep array (written by `snowpen sweep --slurm`) and records\n# their ids in jobs.tsv. Run from anywhere: bash submit.sh\nset -euo pipefail\ncd \"$(dirname \"$0\")\"\nmkdir -p logs\nrecord() { printf '%s\\t%s\\t%s\\n' \"$1\" \"$2\" \"$(date -u +%Y-%m-%dT%H:%M:%SZ)\" >> jobs.tsv; echo \"$1 job $2\"; }\nsubmit() { local id; id=$(sbatch --parsable \"$@\"); echo \"${id%%;*}\"; }\n",
+    let mut submit = format!(
+        "#!/bin/bash\n# Submits the jobs of this {kind} array (written by `snowpen {kind} --slurm`) and records\n# their ids in jobs.tsv. Run from anywhere: bash submit.sh\nset -euo pipefail\ncd \"$(dirname \"$0\")\"\nmkdir -p logs\nrecord() {{ printf '%s\\t%s\\t%s\\n' \"$1\" \"$2\" \"$(date -u +%Y-%m-%dT%H:%M:%SZ)\" >> jobs.tsv; echo \"$1 job $2\"; }}\nsubmit() {{ local id; id=$(sbatch --parsable \"$@\"); echo \"${{id%%;*}}\"; }}\n",
     );
     let mut after = String::new();
     let mut collect_dep = String::new();
@@ -453,10 +592,13 @@ pub fn write_array(
     );
 
     let scripts = ArrayScripts {
+        kind,
         dir: dir.clone(),
-        plan,
+        id,
+        variant_count: n,
+        batch,
         shared,
-        variants,
+        variants_script: variants,
         tasks,
         collect,
         submit,
@@ -467,10 +609,12 @@ pub fn write_array(
             .with_context(|| format!("cannot create {}", logs.display()))?;
         let w =
             |name: &str, text: &str| crate::cache::write_atomic(&dir.join(name), text.as_bytes());
-        w(PLAN, &serde_json::to_string_pretty(&scripts.plan)?)?;
+        for (name, text) in &files {
+            w(name, text)?;
+        }
         for (name, text) in [
             ("shared.sbatch", &scripts.shared),
-            ("variants.sbatch", &scripts.variants),
+            ("variants.sbatch", &scripts.variants_script),
         ] {
             match text {
                 Some(t) => w(name, t)?,
@@ -496,7 +640,7 @@ pub fn format_array(s: &ArrayScripts, dry_run: bool) -> String {
     if dry_run {
         for (name, text) in [
             ("shared.sbatch", s.shared.as_deref()),
-            ("variants.sbatch", s.variants.as_deref()),
+            ("variants.sbatch", s.variants_script.as_deref()),
             ("collect.sbatch", Some(s.collect.as_str())),
             ("submit.sh", Some(s.submit.as_str())),
         ] {
@@ -507,14 +651,21 @@ pub fn format_array(s: &ArrayScripts, dry_run: bool) -> String {
     }
     let _ = writeln!(
         out,
-        "sweep array {}: {} variants; shared job: {}; {} array task{} ({} variant{} each, {} CPU, {} MiB, {} min); collect job",
+        "{} array {}: {} {}; shared job: {}; {} array task{} ({} {} each, {} CPU, {} MiB, {} min); collect job",
+        s.kind,
         s.dir.display(),
-        s.plan.variants,
+        s.variant_count,
+        if s.kind == "study" { "runs" } else { "variants" },
         if s.shared.is_some() { "yes" } else { "no (cached)" },
         s.tasks.len(),
         if s.tasks.len() == 1 { "" } else { "s" },
-        s.plan.batch,
-        if s.plan.batch == 1 { "" } else { "s" },
+        s.batch,
+        match (s.kind == "study", s.batch == 1) {
+            (true, true) => "run",
+            (true, false) => "runs",
+            (false, true) => "variant",
+            (false, false) => "variants",
+        },
         e.task.cpus,
         e.task.mem_mib,
         e.task.time_min,

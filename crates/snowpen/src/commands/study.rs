@@ -610,6 +610,86 @@ fn prepare_study(file: &Path, workdir: &Path) -> Result<PreparedStudy> {
     Ok((plan, runs, prep))
 }
 
+/// Each realisation's runs prepared on their own (the realisation's overrides in the base, the
+/// settings' as the variants), so that their shared stages are the ones every setting shares on
+/// that realisation (its sample, segmentation, grains and, for DEM-only knobs, its packing).
+fn realisation_preps(plan: &StudyPlan, workdir: &Path) -> Result<Vec<super::sweep::SweepPrep>> {
+    plan.realisations
+        .iter()
+        .map(|real| {
+            let mut base = plan.reference.clone();
+            for (k, v) in &real.overrides {
+                base.set_value(k, v.clone())?;
+            }
+            let variants: Vec<Vec<(String, toml::Value)>> =
+                plan.settings.iter().map(|s| s.overrides.clone()).collect();
+            let sources = vec![real.source.clone(); variants.len()];
+            prepare_variants(&base, workdir, variants, &sources).with_context(|| {
+                format!(
+                    "study file {}: realisation {}",
+                    plan.file.display(),
+                    real.label
+                )
+            })
+        })
+        .collect()
+}
+
+/// A study's shape and cache state, computing nothing (what its Slurm scripts are written from).
+#[derive(Debug, Clone)]
+pub struct StudyLayout {
+    /// Every run (setting-major) as a sweep variant; no stage is shared by all runs.
+    pub runs: super::SweepLayout,
+    /// Per realisation (label): the stages every setting shares on it, and whether they are
+    /// all cached.
+    pub shared: Vec<(String, Vec<String>, bool)>,
+}
+
+/// The [`StudyLayout`] of a study file in `workdir`, every run checked.
+pub fn study_layout(file: &Path, workdir: &Path) -> Result<StudyLayout> {
+    let (plan, _, prep) = prepare_study(file, workdir)?;
+    let runs = super::sweep_parts::layout_of(&prep)?;
+    let mut shared = Vec::new();
+    for (real, p) in plan
+        .realisations
+        .iter()
+        .zip(realisation_preps(&plan, workdir)?)
+    {
+        let l = super::sweep_parts::layout_of(&p)?;
+        let fresh = l.shared == 0 || l.shared_fresh();
+        shared.push((real.label.clone(), l.stages[..l.shared].to_vec(), fresh));
+    }
+    Ok(StudyLayout { runs, shared })
+}
+
+/// Computes or reuses, realisation after realisation with every core, the stages every setting
+/// shares on it (`snowpen study FILE --only shared`: the shared job of a study on a cluster).
+/// Returns per realisation its label and the stages' reports.
+pub fn study_shared(
+    file: &Path,
+    workdir: &Path,
+    quiet: bool,
+) -> Result<Vec<(String, Vec<crate::pipeline::StageReport>)>> {
+    let (plan, _, _) = prepare_study(file, workdir)?;
+    let mut out = Vec::new();
+    for (real, p) in plan
+        .realisations
+        .iter()
+        .zip(realisation_preps(&plan, workdir)?)
+    {
+        let outcomes =
+            run_shared(&p, quiet).with_context(|| format!("realisation {}", real.label))?;
+        out.push((
+            real.label.clone(),
+            outcomes
+                .iter()
+                .map(crate::pipeline::StageReport::from_outcome)
+                .collect(),
+        ));
+    }
+    Ok(out)
+}
+
 /// Runs at once (default min(runs, cores)) and rayon threads for each.
 fn jobs_and_threads(jobs: Option<usize>, runs: usize) -> (usize, usize) {
     let cores = rayon::current_num_threads().max(1);
@@ -649,10 +729,7 @@ pub fn study_part(
     let which: Vec<usize> = match super::parse_part(only, runs.len())? {
         super::SweepPart::Variants(v) => v.into_iter().map(|n| n - 1).collect(),
         super::SweepPart::Shared => {
-            bail!(
-                "study --only takes run numbers (1–{}), not `shared`",
-                runs.len()
-            )
+            bail!("study_part runs run numbers; the shared stages are study_shared's (`--only shared`)")
         }
     };
     let shared = run_shared(&prep, opts.quiet)?;

@@ -320,7 +320,11 @@ pub fn sweep_layout(
     workdir: &Path,
     sets: &[String],
 ) -> Result<SweepLayout> {
-    let prep = prepare(base, source, workdir, sets)?;
+    layout_of(&prepare(base, source, workdir, sets)?)
+}
+
+/// [`sweep_layout`] of prepared variants (a sweep's, or a study's runs).
+pub(super) fn layout_of(prep: &super::sweep::SweepPrep) -> Result<SweepLayout> {
     let variants = prep
         .prepared
         .iter()
