@@ -12,7 +12,10 @@
 #      requeued task resumed from the checkpoint;
 #   4. checks that the collected sweep_summary.csv equals the local one byte for byte once the
 #      two timing columns are dropped, and that every variant's binned force curve is
-#      byte-identical.
+#      byte-identical;
+#   5. runs the tiny test study (tests/data/study_tiny.toml) locally and as `study --slurm
+#      --submit` (shared job, 3 tasks of 2 runs, collect) and compares the runs CSVs, timing
+#      columns aside.
 #
 # Cheap on purpose: the push is 0.1 mm instead of the demo's 0.3 mm (a few seconds of DEM per
 # variant), with a checkpoint every 0.3 s of wall time so that a kill lands mid-DEM. Where it
@@ -120,7 +123,7 @@ grep -q 'restart 1' "$ARRAY"/logs/variants-*_1.out || fail "no log of the requeu
 
 # The summary, timing columns aside (and the force curves, whole).
 strip() {
-    awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) if ($i !~ /wall_time_s$/) keep[i] = 1 }
+    awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) if ($i !~ /wall_time_s$/ && $i != "cpu_time_s") keep[i] = 1 }
              { out = ""; for (i = 1; i <= NF; i++) if (keep[i]) out = out (out == "" ? "" : ",") $i; print out }' "$1"
 }
 local_csv=$(ls "$WORK"/local/sweeps/*/sweep_summary.csv)
@@ -142,4 +145,29 @@ done
 [ "$n" = 5 ] || fail "expected 5 DEM results (demo + 4 variants), found $n"
 say "status after the run:"
 "$SNOWPEN" --workdir "$WORK/slurm" status | grep -A6 'sweep array'
-say "PASSED: 4-variant array equals the local --jobs 1 sweep; the cancelled and requeued task resumed and changed nothing"
+
+# A study as an array: the tiny test study (3 settings × 2 seeds of a 32³ sample), from an empty
+# run directory, so with a shared job (each seed's source → packing), 3 tasks of 2 runs and the
+# collect job; its runs CSV must be the local one's, timing columns aside.
+say "study: the tiny test study locally (--jobs 1), then as a Slurm array"
+cp "$ROOT/tests/data/study_tiny.toml" "$WORK/tiny.toml"
+"$SNOWPEN" --quiet --workdir "$WORK/study-local" study "$WORK/tiny.toml" --jobs 1
+"$SNOWPEN" --workdir "$WORK/study-slurm" study "$WORK/tiny.toml" --slurm --slurm-batch 2 \
+    --slurm-opt=--mem=1G --slurm-opt=--time=00:10:00 --submit
+SARRAY=$(ls -d "$WORK"/study-slurm/studies/array-*)
+grep -q '^shared' "$SARRAY/jobs.tsv" || fail "no shared job submitted for the study ($SARRAY/jobs.tsv)"
+grep -q '^#SBATCH --array=1-3$' "$SARRAY/variants.sbatch" || fail "study array is not 1-3: $(grep array "$SARRAY/variants.sbatch")"
+SJOBS=$(cut -f2 "$SARRAY/jobs.tsv" | paste -sd,)
+for _ in $(seq 1200); do
+    [ -z "$(squeue -h -j "$SJOBS" -o %i 2>/dev/null)" ] && break
+    sleep 0.25
+done
+[ -z "$(squeue -h -j "$SJOBS" -o %i 2>/dev/null)" ] || fail "study jobs still queued after 300 s: $(squeue)"
+slurm_runs=$WORK/study-slurm/studies/tiny/study_runs.csv
+[ -e "$slurm_runs" ] || fail "the study's collect job wrote no study_runs.csv (log: $(cat "$SARRAY"/logs/collect-*.out))"
+diff <(strip "$WORK/study-local/studies/tiny/study_runs.csv") <(strip "$slurm_runs") \
+    || fail "the Slurm study's runs CSV differs from the local one"
+[ "$(grep -c ',ok,' "$slurm_runs")" = 6 ] || fail "not all 6 study runs are ok: $(cat "$slurm_runs")"
+grep -q '"dem_reused": 6' "$WORK/study-slurm/studies/tiny/study_summary.json" \
+    || fail "the study's collect job computed a DEM the array should have"
+say "PASSED: 4-variant array equals the local --jobs 1 sweep; the cancelled and requeued task resumed and changed nothing; the study array equals the local study"
