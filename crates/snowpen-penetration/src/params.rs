@@ -96,8 +96,10 @@ pub struct SceneParams {
     pub snapshot_count: u32,
     /// Steps between two checks of the DEM watchdog (0 = off). Default: the DEM's (100).
     pub watchdog_interval_steps: u64,
-    /// DEM active zone: far, resting clumps sleep (see `docs/dem.md`). Default false (measured:
-    /// no speed-up on the bonded-bed benchmark, probe-force error up to 5–14 % of the mean).
+    /// DEM active zone: far, resting clumps sleep and a step costs in proportion to the awake
+    /// part (see `docs/dem.md`). Default false (measured on 52 k-sphere bonded snow samples at
+    /// rest: with the default thresholds 0.79 of the sphere updates and no time saved; with
+    /// `sleep_force_n = 1e-6` 5–8× fewer updates but mean-force errors up to 10 %).
     pub active_zone: bool,
     /// Active-zone radius in probe radii (around the probe axis and tip). Default: the DEM's (4).
     pub active_zone_radius_factor: f64,
