@@ -119,41 +119,6 @@ struct Run {
     force_n: Vec<f64>,
 }
 
-/// Residual of a least-squares line through (x, y).
-fn detrended(x: &[f64], y: &[f64]) -> Vec<f64> {
-    let n = x.len() as f64;
-    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
-    let sxx: f64 = x.iter().map(|a| (a - mx) * (a - mx)).sum();
-    let sxy: f64 = x.iter().zip(y).map(|(a, b)| (a - mx) * (b - my)).sum();
-    let slope = if sxx > 0.0 { sxy / sxx } else { 0.0 };
-    x.iter()
-        .zip(y)
-        .map(|(a, b)| b - my - slope * (a - mx))
-        .collect()
-}
-
-/// Lag [in samples × `spacing_mm`] at which the autocorrelation of the detrended force first
-/// falls below 1/e (linear interpolation between lags).
-fn correlation_length_mm(depth_mm: &[f64], force_n: &[f64], spacing_mm: f64) -> f64 {
-    let r = detrended(depth_mm, force_n);
-    let n = r.len();
-    let c0: f64 = r.iter().map(|a| a * a).sum::<f64>() / n as f64;
-    if c0 <= 0.0 || n < 4 {
-        return f64::NAN;
-    }
-    let target = (-1.0f64).exp();
-    let mut prev = 1.0;
-    for lag in 1..n / 2 {
-        let c: f64 = (0..n - lag).map(|i| r[i] * r[i + lag]).sum::<f64>() / n as f64 / c0;
-        if c < target {
-            let frac = (prev - target) / (prev - c);
-            return (lag as f64 - 1.0 + frac) * spacing_mm;
-        }
-        prev = c;
-    }
-    f64::NAN
-}
-
 fn cpu_seconds(time_v: &str) -> f64 {
     let secs = |key: &str| {
         time_v
@@ -272,7 +237,7 @@ fn run_one(o: &Opts, scene: &Path, zone: Option<f64>) -> Result<Run> {
         .iter()
         .position(|&f| f != 0.0)
         .ok_or_else(|| anyhow!("{tag}: the probe never touched the sample"))?;
-    let (d, f) = (&prof.distance_mm[start..], &prof.force_n[start..]);
+    let f = &prof.force_n[start..];
     let st = snowpen_smp::signal::force_stats(f).ok_or_else(|| anyhow!("{tag}: no force"))?;
     let spacing = if prof.distance_mm.len() > 1 {
         prof.distance_mm[1] - prof.distance_mm[0]
@@ -293,7 +258,8 @@ fn run_one(o: &Opts, scene: &Path, zone: Option<f64>) -> Result<Run> {
         wake_events: z["wake_events"].as_u64().unwrap_or(0),
         mean_n: st.mean_n,
         std_n: st.std_n,
-        correlation_length_mm: correlation_length_mm(d, f, spacing),
+        correlation_length_mm: snowpen_smp::signal::correlation_length_mm(f, spacing)
+            .unwrap_or(f64::NAN),
         broken_bonds: sum["broken_bonds"].as_u64().unwrap_or(0),
         force_n: f.to_vec(),
     })
@@ -429,38 +395,4 @@ fn main() -> Result<()> {
     std::fs::write(o.out.join("zone_table.md"), &md)?;
     print!("{md}");
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn correlation_length_of_an_exponentially_correlated_series() {
-        // AR(1) with φ = exp(−Δ/ℓ): the autocorrelation is φ^lag, so it falls to 1/e at ℓ.
-        let (dx, ell): (f64, f64) = (0.004, 0.05);
-        let phi = (-dx / ell).exp();
-        let mut x = 0.0;
-        let mut state = 12345u64;
-        let mut noise = || {
-            // xorshift, uniform → roughly normal by summing 12.
-            (0..12)
-                .map(|_| {
-                    state ^= state << 13;
-                    state ^= state >> 7;
-                    state ^= state << 17;
-                    (state >> 11) as f64 / (1u64 << 53) as f64
-                })
-                .sum::<f64>()
-                - 6.0
-        };
-        let (mut d, mut f) = (Vec::new(), Vec::new());
-        for i in 0..200_000 {
-            x = phi * x + (1.0 - phi * phi).sqrt() * noise();
-            d.push(i as f64 * dx);
-            f.push(1.0 + 1e-3 * i as f64 + x);
-        }
-        let l = correlation_length_mm(&d, &f, dx);
-        assert!((l / ell - 1.0).abs() < 0.05, "{l} vs {ell}");
-    }
 }
