@@ -413,9 +413,83 @@ fn study_slurm_array_scripts_run_by_hand_give_the_local_study() {
         "{text}"
     );
     assert!(!text.contains("shared.sbatch <=="), "{text}");
+    // `snowpen status` of the study array (this run directory has no run record: the arrays
+    // are all it shows), as each task finishes: per run, done from the cache, with the job
+    // its task record names.
+    let status = || {
+        let out = Command::new(BIN)
+            .arg("--workdir")
+            .arg(&wd)
+            .args(["--json", "status"])
+            .env_remove("SLURM_CONF")
+            .stdin(std::process::Stdio::null())
+            .output()
+            .unwrap();
+        let s = parse(&out);
+        assert!(s["sweep_arrays"].is_null(), "{s}");
+        assert_eq!(s["study_arrays"].as_array().unwrap().len(), 1, "{s}");
+        let a = &s["study_arrays"][0];
+        assert_eq!(a["kind"], "study");
+        assert_eq!(a["dir"].as_str().unwrap(), array.to_str().unwrap());
+        a["variants"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| {
+                (
+                    v["state"].as_str().unwrap().to_string(),
+                    v["job"].as_str().unwrap_or("-").to_string(),
+                )
+            })
+            .collect::<Vec<_>>()
+    };
+    let states = |want: &[(&str, &str)]| {
+        want.iter()
+            .map(|(s, j)| (s.to_string(), j.to_string()))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(status(), states(&[("missing", "-"); 6]));
     let t2 = job("variants.sbatch", Some("2"));
     assert!(t2.contains("runs 5-6"), "{t2}");
+    let missing = ("missing", "-");
+    assert_eq!(
+        status(),
+        states(&[
+            missing,
+            missing,
+            missing,
+            missing,
+            ("done", "7_2"),
+            ("done", "7_2")
+        ])
+    );
     job("variants.sbatch", Some("1"));
+    assert_eq!(
+        status(),
+        states(&[
+            ("done", "7_1"),
+            ("done", "7_1"),
+            ("done", "7_1"),
+            ("done", "7_1"),
+            ("done", "7_2"),
+            ("done", "7_2")
+        ])
+    );
+    let text = Command::new(BIN)
+        .arg("--workdir")
+        .arg(&wd)
+        .arg("status")
+        .env_remove("SLURM_CONF")
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(
+        text.contains(&format!(
+            "study array {}: 6 runs: 6 done, 0 running, 0 queued, 0 failed",
+            array.display()
+        )),
+        "{text}"
+    );
     job("collect.sbatch", None);
     let summary: Value = serde_json::from_str(
         &std::fs::read_to_string(wd.join("studies/tiny/study_summary.json")).unwrap(),

@@ -13,9 +13,10 @@
 #   4. checks that the collected sweep_summary.csv equals the local one byte for byte once the
 #      two timing columns are dropped, and that every variant's binned force curve is
 #      byte-identical;
-#   5. runs the tiny test study (tests/data/study_tiny.toml) locally and as `study --slurm
-#      --submit` (shared job, 3 tasks of 2 runs, collect) and compares the runs CSVs, timing
-#      columns aside.
+#   5. runs the tiny test study (tests/data/study_tiny.toml, its probe slowed down) locally and
+#      as `study --slurm --submit` (shared job, 3 tasks of 2 runs, collect), cancels task 2 in the
+#      middle of run 4's DEM and requeues it as in 3, and compares the runs CSVs, timing columns
+#      aside, and the force curves, whole.
 #
 # Cheap on purpose: the push is 0.1 mm instead of the demo's 0.3 mm (a few seconds of DEM per
 # variant), with a checkpoint every 0.3 s of wall time so that a kill lands mid-DEM. Where it
@@ -55,6 +56,49 @@ cleanup() {
 trap cleanup EXIT
 trap "exit 143" INT TERM
 
+# kill_mid_dem WORKDIR ARRAY_DIR VARIANT ARRAY_JOB TASK: waits until `snowpen status` shows
+# VARIANT (a sweep's variant or a study's run) running with a DEM checkpoint on disk, cancels
+# array task ARRAY_JOB_TASK with scancel, checks what the kill left (the DEM not committed, its
+# checkpoint kept, nothing in the cache but temporary directories and checkpoints, no task
+# record, status `interrupted`), then requeues the task and starts it at once. Sets KILLED_KEY to
+# the cancelled DEM's key. Hold the array's collect job first: it must not start meanwhile.
+kill_mid_dem() {
+    local dir=$1 array=$2 v=$3 job=$4 task=$5 line state checkpoint=
+    say "waiting for variant $v (task ${job}_$task) to checkpoint its DEM"
+    for _ in $(seq 600); do
+        line=$("$SNOWPEN" --workdir "$dir" status | awk -v v="#$v" '$1 == v' || true)
+        state=$(echo "$line" | awk '{ print $2 }')
+        case $state in
+            running) case $line in *checkpoint*) checkpoint=$(echo "$line" | sed 's/.*checkpoint \([^ ]*\).*/\1/'); break ;; esac ;;
+            done|failed) fail "variant $v ended ($state) before it could be cancelled mid-DEM (slow its DEM down: smaller dem.checkpoint_interval_s, deeper dem.target_depth_m, slower dem.probe_speed_m_per_s)" ;;
+        esac
+        sleep 0.1
+    done
+    [ -n "$checkpoint" ] || fail "variant $v never showed a DEM checkpoint; status: $("$SNOWPEN" --workdir "$dir" status)"
+    KILLED_KEY=${checkpoint##*/.partial-}
+    say "cancelling task ${job}_$task mid-DEM (variant $v, checkpoint $checkpoint)"
+    scancel "${job}_$task"
+    for _ in $(seq 300); do
+        squeue -h -r -j "$job" -o '%K %t' | grep -q "^$task " || break
+        sleep 0.1
+    done
+    squeue -h -r -j "$job" -o '%K %t' | grep -q "^$task " && fail "task ${job}_$task did not end after scancel"
+    [ -d "$dir/stages/dem/$KILLED_KEY" ] && fail "the cancelled DEM $KILLED_KEY was committed"
+    [ -n "$(ls -A "$checkpoint/checkpoint")" ] || fail "the cancelled task left no checkpoint in $checkpoint"
+    [ -e "$array/tasks/$v.json" ] && fail "the cancelled task left a record of variant $v"
+    # What the kill may leave in the cache: temporary directories and the checkpoint, nothing else.
+    local leftover
+    leftover=$(find "$dir/stages" -mindepth 2 -maxdepth 2 -name '.*' \
+        ! -name '.lock-*' ! -name '.tmp-*' ! -name ".partial-*" -print)
+    [ -z "$leftover" ] || fail "unexpected leftovers after the kill: $leftover"
+    "$SNOWPEN" --workdir "$dir" status | awk -v v="#$v" '$1 == v' | grep -q interrupted \
+        || fail "status does not show variant $v as interrupted: $("$SNOWPEN" --workdir "$dir" status)"
+    say "requeueing task ${job}_$task"
+    scontrol requeue "${job}_$task"
+    # A requeued job waits out Slurm's requeue delay; start it now.
+    scontrol update jobid="${job}_$task" StartTime=now
+}
+
 say "starting the cluster"
 "$CLUSTER" start
 export SLURM_CONF=$SNOWPEN_SLURM_DIR/slurm.conf
@@ -78,37 +122,8 @@ grep -q '^shared' "$ARRAY/jobs.tsv" && fail "a shared job was submitted although
 # Keep the collect job from starting while task 1 is cancelled and not yet requeued.
 scontrol hold "$COLLECT"
 
-say "waiting for task 1 to checkpoint its DEM"
-checkpoint=
-for _ in $(seq 600); do
-    line=$("$SNOWPEN" --workdir "$WORK/slurm" status | awk '$1 == "#1"' || true)
-    case $line in *running*checkpoint*) checkpoint=$(echo "$line" | sed 's/.*checkpoint \([^ ]*\).*/\1/'); break ;; esac
-    [ -n "$(ls "$ARRAY"/tasks/1.json 2>/dev/null)" ] && fail "task 1 finished before it could be cancelled mid-DEM (slow the DEM down: smaller dem.checkpoint_interval_s, deeper dem.target_depth_m)"
-    sleep 0.1
-done
-[ -n "$checkpoint" ] || fail "task 1 never showed a DEM checkpoint; status: $("$SNOWPEN" --workdir "$WORK/slurm" status)"
-key=${checkpoint##*/.partial-}
-say "cancelling task ${VARIANTS}_1 mid-DEM (checkpoint $checkpoint)"
-scancel "${VARIANTS}_1"
-for _ in $(seq 300); do
-    squeue -h -r -j "$VARIANTS" -o '%K %t' | grep -q '^1 ' || break
-    sleep 0.1
-done
-squeue -h -r -j "$VARIANTS" -o '%K %t' | grep -q '^1 ' && fail "task 1 did not end after scancel"
-[ -d "$WORK/slurm/stages/dem/$key" ] && fail "the cancelled DEM $key was committed"
-[ -n "$(ls -A "$checkpoint/checkpoint")" ] || fail "the cancelled task left no checkpoint in $checkpoint"
-[ -e "$ARRAY/tasks/1.json" ] && fail "the cancelled task left a task record"
-# What the kill may leave in the cache: temporary directories and the checkpoint, nothing else.
-leftover=$(find "$WORK/slurm/stages" -mindepth 2 -maxdepth 2 -name '.*' \
-    ! -name '.lock-*' ! -name '.tmp-*' ! -name ".partial-*" -print)
-[ -z "$leftover" ] || fail "unexpected leftovers after the kill: $leftover"
-"$SNOWPEN" --workdir "$WORK/slurm" status | awk '$1 == "#1"' | grep -q interrupted \
-    || fail "status does not show variant 1 as interrupted: $("$SNOWPEN" --workdir "$WORK/slurm" status)"
-
-say "requeueing task ${VARIANTS}_1"
-scontrol requeue "${VARIANTS}_1"
-# A requeued job waits out Slurm's requeue delay; start it now.
-scontrol update jobid="${VARIANTS}_1" StartTime=now
+kill_mid_dem "$WORK/slurm" "$ARRAY" 1 "$VARIANTS" 1
+key=$KILLED_KEY
 scontrol release "$COLLECT"
 
 say "waiting for the array and the collect job"
@@ -148,21 +163,37 @@ say "status after the run:"
 
 # A study as an array: the tiny test study (3 settings × 2 seeds of a 32³ sample), from an empty
 # run directory, so with a shared job (each seed's source → packing), 3 tasks of 2 runs and the
-# collect job; its runs CSV must be the local one's, timing columns aside.
+# collect job. Its probe is slowed down 100× (0.01 m/s: 1–3 s of DEM per run instead of 20 ms)
+# and checkpoints every 0.3 s, so that run 4 (the longest; task 2 runs 3 and 4 one after the
+# other) can be cancelled mid-DEM and requeued as the sweep's task 1 was; its runs CSV must be the
+# local one's, timing columns aside, and every DEM's force curve byte-identical.
 say "study: the tiny test study locally (--jobs 1), then as a Slurm array"
-cp "$ROOT/tests/data/study_tiny.toml" "$WORK/tiny.toml"
+sed -e 's/^probe_speed_m_per_s = .*/probe_speed_m_per_s = 0.01/' \
+    -e 's/^\[reference.dem\]$/[reference.dem]\ncheckpoint_interval_s = 0.3/' \
+    "$ROOT/tests/data/study_tiny.toml" >"$WORK/tiny.toml"
+grep -q '^probe_speed_m_per_s = 0.01$' "$WORK/tiny.toml" && grep -q '^checkpoint_interval_s = 0.3$' "$WORK/tiny.toml" \
+    || fail "could not slow down the tiny study ($WORK/tiny.toml)"
 "$SNOWPEN" --quiet --workdir "$WORK/study-local" study "$WORK/tiny.toml" --jobs 1
 "$SNOWPEN" --workdir "$WORK/study-slurm" study "$WORK/tiny.toml" --slurm --slurm-batch 2 \
     --slurm-opt=--mem=1G --slurm-opt=--time=00:10:00 --submit
 SARRAY=$(ls -d "$WORK"/study-slurm/studies/array-*)
 grep -q '^shared' "$SARRAY/jobs.tsv" || fail "no shared job submitted for the study ($SARRAY/jobs.tsv)"
 grep -q '^#SBATCH --array=1-3$' "$SARRAY/variants.sbatch" || fail "study array is not 1-3: $(grep array "$SARRAY/variants.sbatch")"
+SVARIANTS=$(awk -F'\t' '$1 == "variants" { id = $2 } END { print id }' "$SARRAY/jobs.tsv")
+SCOLLECT=$(awk -F'\t' '$1 == "collect" { id = $2 } END { print id }' "$SARRAY/jobs.tsv")
+scontrol hold "$SCOLLECT"
+kill_mid_dem "$WORK/study-slurm" "$SARRAY" 4 "$SVARIANTS" 2
+skey=$KILLED_KEY
+scontrol release "$SCOLLECT"
 SJOBS=$(cut -f2 "$SARRAY/jobs.tsv" | paste -sd,)
 for _ in $(seq 1200); do
     [ -z "$(squeue -h -j "$SJOBS" -o %i 2>/dev/null)" ] && break
     sleep 0.25
 done
 [ -z "$(squeue -h -j "$SJOBS" -o %i 2>/dev/null)" ] || fail "study jobs still queued after 300 s: $(squeue)"
+grep -q '"resumed": true' "$WORK/study-slurm/stages/dem/$skey/manifest.json" \
+    || fail "the requeued study task did not resume run 4's DEM from the checkpoint"
+grep -q 'restart 1' "$SARRAY"/logs/variants-*_2.out || fail "no log of the requeued run of study task 2"
 slurm_runs=$WORK/study-slurm/studies/tiny/study_runs.csv
 [ -e "$slurm_runs" ] || fail "the study's collect job wrote no study_runs.csv (log: $(cat "$SARRAY"/logs/collect-*.out))"
 diff <(strip "$WORK/study-local/studies/tiny/study_runs.csv") <(strip "$slurm_runs") \
@@ -170,4 +201,14 @@ diff <(strip "$WORK/study-local/studies/tiny/study_runs.csv") <(strip "$slurm_ru
 [ "$(grep -c ',ok,' "$slurm_runs")" = 6 ] || fail "not all 6 study runs are ok: $(cat "$slurm_runs")"
 grep -q '"dem_reused": 6' "$WORK/study-slurm/studies/tiny/study_summary.json" \
     || fail "the study's collect job computed a DEM the array should have"
-say "PASSED: 4-variant array equals the local --jobs 1 sweep; the cancelled and requeued task resumed and changed nothing; the study array equals the local study"
+n=0
+for d in "$WORK"/study-local/stages/dem/*/; do
+    k=$(basename "$d")
+    cmp "$d/probe_force_binned.csv" "$WORK/study-slurm/stages/dem/$k/probe_force_binned.csv" \
+        || fail "force curve of the study's dem $k differs"
+    n=$((n + 1))
+done
+[ "$n" = 6 ] || fail "expected 6 DEM results of the study, found $n"
+say "study status after the run:"
+"$SNOWPEN" --workdir "$WORK/study-slurm" status | grep -A9 'study array'
+say "PASSED: 4-variant array equals the local --jobs 1 sweep; the study array equals the local study; in both, the cancelled and requeued task resumed and changed nothing"

@@ -141,7 +141,8 @@ enum Command {
         force: bool,
     },
     /// What is cached for the last run's configuration: fresh or stale, and why; and for each
-    /// sweep written with `--slurm`, which variants are done, running, queued or failed.
+    /// sweep or study written with `--slurm`, which variants (runs) are done, running, queued
+    /// or failed.
     Status,
     /// Generate a small synthetic sample and run the whole chain on it.
     Demo {
@@ -365,28 +366,44 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
         }
         Command::Status => {
             let wd = workdir(cli, "snowpen-run");
-            let record = RunRecord::load(&wd)?;
-            let config = Config::from_toml_str(&record.config_toml)?;
-            let pipeline = Pipeline::new(config, record.source.clone(), &wd)?;
-            let lines = pipeline.status()?;
-            let arrays = snowpen::commands::slurm::array_status(&wd)?;
+            let sweeps = snowpen::commands::slurm::array_status(&wd)?;
+            let studies = snowpen::commands::slurm::study_array_status(&wd)?;
+            // A study's run directory has no run record (no `snowpen run` made it): its arrays
+            // are all there is to show.
+            let record = if wd.join(snowpen::pipeline::RUN_RECORD).exists() || studies.is_empty() {
+                Some(RunRecord::load(&wd)?)
+            } else {
+                None
+            };
+            let lines = match &record {
+                Some(record) => {
+                    let config = Config::from_toml_str(&record.config_toml)?;
+                    Pipeline::new(config, record.source.clone(), &wd)?.status()?
+                }
+                None => Vec::new(),
+            };
             if cli.json {
-                if arrays.is_empty() {
+                if sweeps.is_empty() && studies.is_empty() {
                     println!("{}", serde_json::to_string_pretty(&lines)?);
                 } else {
-                    println!(
-                        "{}",
-                        serde_json::to_string_pretty(
-                            &serde_json::json!({ "stages": lines, "sweep_arrays": arrays })
-                        )?
-                    );
+                    let mut doc = serde_json::json!({ "stages": lines });
+                    if !sweeps.is_empty() {
+                        doc["sweep_arrays"] = serde_json::to_value(&sweeps)?;
+                    }
+                    if !studies.is_empty() {
+                        doc["study_arrays"] = serde_json::to_value(&studies)?;
+                    }
+                    println!("{}", serde_json::to_string_pretty(&doc)?);
                 }
             } else {
-                println!(
-                    "run directory {} (source: {})",
-                    wd.display(),
-                    describe(&record.source)
-                );
+                match &record {
+                    Some(record) => println!(
+                        "run directory {} (source: {})",
+                        wd.display(),
+                        describe(&record.source)
+                    ),
+                    None => println!("run directory {} (studies only)", wd.display()),
+                }
                 for l in &lines {
                     let key = l.key.as_deref().unwrap_or("-");
                     if l.fresh {
@@ -399,7 +416,11 @@ fn dispatch(cli: &Cli) -> Result<ExitCode> {
                 if !missing.is_empty() {
                     println!("not available in this build yet: {}", missing.join(", "));
                 }
-                print!("{}", snowpen::commands::slurm::format_array_status(&arrays));
+                print!("{}", snowpen::commands::slurm::format_array_status(&sweeps));
+                print!(
+                    "{}",
+                    snowpen::commands::slurm::format_array_status(&studies)
+                );
             }
             Ok(ExitCode::SUCCESS)
         }

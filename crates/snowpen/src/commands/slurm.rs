@@ -19,7 +19,8 @@
 //! the cache, the tasks' records and the job ids recorded by `submit.sh` (`jobs.tsv`); it lives in [`super::slurm_status`].
 
 pub use super::slurm_status::{
-    array_status, format_array_status, read_jobs, ArrayStatus, VariantLine, VariantState,
+    array_status, format_array_status, read_jobs, study_array_status, ArrayStatus, VariantLine,
+    VariantState,
 };
 use super::sweep_parts::{sweep_layout, SweepLayout};
 use crate::cache::Cache;
@@ -403,12 +404,15 @@ pub fn write_study_array(
     let file = absolute(file)?;
     let layout = super::study_layout(&file, &workdir)?;
     let batch = batch_of(opts)?;
-    let text = std::fs::read_to_string(&file)
-        .with_context(|| format!("cannot read study file {}", file.display()))?;
-    let doc = serde_json::json!({ "study": file, "text": text });
-    let id =
-        blake3::hash(crate::config::canonical_string(&doc).as_bytes()).to_hex()[..12].to_string();
-    let dir = workdir.join("studies").join(format!("array-{id}"));
+    let (dir, id, text) = study_array(&file, &workdir)?;
+    let plan = StudyArrayPlan {
+        id: id.clone(),
+        file: file.clone(),
+        text,
+        runs: layout.runs.variants.len(),
+        batch,
+        workdir: workdir.clone(),
+    };
     let (cache, _) = Cache::open(&workdir)?;
     let mut estimate = estimate(&cache, &layout.runs, batch);
     estimate.collect = estimate.task.clone();
@@ -440,9 +444,60 @@ pub fn write_study_array(
         missing: layout.runs.missing(),
         shared,
         estimate,
-        files: Vec::new(),
+        files: vec![(PLAN, serde_json::to_string_pretty(&plan)?)],
     };
     write_jobs(spec, opts, dry_run)
+}
+
+/// What `snowpen status` needs of a study array: `<workdir>/studies/array-<id>/plan.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct StudyArrayPlan {
+    /// Digest of the study file's absolute path and text.
+    pub id: String,
+    /// The study file (absolute).
+    pub file: PathBuf,
+    /// Its text when the array was written (the tasks read the file itself, which has this
+    /// text as long as the directory's name is right).
+    pub text: String,
+    /// Number of runs.
+    pub runs: usize,
+    /// Runs per array task.
+    pub batch: usize,
+    /// The run directory (absolute).
+    pub workdir: PathBuf,
+}
+
+impl StudyArrayPlan {
+    /// Reads `<dir>/plan.json`.
+    pub fn load(dir: &Path) -> Result<Self> {
+        crate::store::read_json(&dir.join(PLAN)).with_context(|| {
+            format!(
+                "{} is not a study array directory (written by `snowpen study FILE --slurm`)",
+                dir.display()
+            )
+        })
+    }
+}
+
+/// A study's array directory, id and text: `<workdir>/studies/array-<id>`, `<id>` 12 hex digits
+/// of blake3(the file's absolute path, its text).
+fn study_array(file: &Path, workdir: &Path) -> Result<(PathBuf, String, String)> {
+    let file = absolute(file)?;
+    let text = std::fs::read_to_string(&file)
+        .with_context(|| format!("cannot read study file {}", file.display()))?;
+    let doc = serde_json::json!({ "study": file, "text": text });
+    let id =
+        blake3::hash(crate::config::canonical_string(&doc).as_bytes()).to_hex()[..12].to_string();
+    let dir = absolute(workdir)?
+        .join("studies")
+        .join(format!("array-{id}"));
+    Ok((dir, id, text))
+}
+
+/// The array directory `snowpen study FILE --slurm` writes for this study file (whether or not
+/// it exists).
+pub fn study_array_dir(file: &Path, workdir: &Path) -> Result<PathBuf> {
+    study_array(file, workdir).map(|(dir, _, _)| dir)
 }
 
 /// The directory an array is written from, made absolute (the jobs may start elsewhere).

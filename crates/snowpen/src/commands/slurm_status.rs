@@ -1,9 +1,10 @@
-//! The status of the Slurm arrays of a run directory (`snowpen status`): each variant's state
-//! from the cache, its task record and the queue (`squeue`, when there is one).
+//! The status of the Slurm arrays of a run directory (`snowpen status`), sweeps' and studies'
+//! alike: each variant's (run's) state from the cache, its task record and the queue (`squeue`,
+//! when there is one).
 
 use super::slurm::*;
 use super::sweep::VariantStatus;
-use super::sweep_parts::{read_task_record, sweep_layout};
+use super::sweep_parts::{read_task_record, sweep_layout, SweepLayout};
 use crate::cache::Cache;
 use anyhow::{Context, Result};
 use serde::Serialize;
@@ -34,7 +35,7 @@ pub enum VariantState {
 /// One variant's line of `snowpen status`.
 #[derive(Debug, Clone, Serialize)]
 pub struct VariantLine {
-    /// 1-based variant number.
+    /// 1-based variant number (a study's run number: its row in `study_runs.csv`).
     pub variant: usize,
     /// The state.
     pub state: VariantState,
@@ -49,11 +50,13 @@ pub struct VariantLine {
 /// One array of `snowpen status`.
 #[derive(Debug, Clone, Serialize)]
 pub struct ArrayStatus {
+    /// `sweep` or `study`.
+    pub kind: &'static str,
     /// The array directory.
     pub dir: PathBuf,
     /// The recorded jobs (role, id, submission time).
     pub jobs: Vec<(String, String, String)>,
-    /// Per variant.
+    /// Per variant (per run of a study).
     pub variants: Vec<VariantLine>,
 }
 
@@ -98,10 +101,9 @@ fn queued_tasks(job: &str) -> Option<Vec<(usize, String)>> {
     )
 }
 
-/// The state of every sweep array of `workdir` (`snowpen status`).
-pub fn array_status(workdir: &Path) -> Result<Vec<ArrayStatus>> {
-    let sweeps = workdir.join("sweeps");
-    let mut dirs: Vec<PathBuf> = match std::fs::read_dir(&sweeps) {
+/// The array directories (`array-*` holding a plan) under `parent`, sorted.
+fn array_dirs(parent: &Path) -> Vec<PathBuf> {
+    let mut dirs: Vec<PathBuf> = match std::fs::read_dir(parent) {
         Ok(rd) => rd
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|p| {
@@ -110,88 +112,134 @@ pub fn array_status(workdir: &Path) -> Result<Vec<ArrayStatus>> {
                     && p.join(PLAN).exists()
             })
             .collect(),
-        Err(_) => return Ok(Vec::new()),
+        Err(_) => Vec::new(),
     };
     dirs.sort();
+    dirs
+}
+
+/// The state of every sweep array of `workdir` (`sweeps/array-*`; `snowpen status`).
+pub fn array_status(workdir: &Path) -> Result<Vec<ArrayStatus>> {
+    let dirs = array_dirs(&workdir.join("sweeps"));
+    if dirs.is_empty() {
+        return Ok(Vec::new());
+    }
     let (cache, _) = Cache::open(workdir)?;
     let mut out = Vec::new();
     for dir in dirs {
         let plan = ArrayPlan::load(&dir)?;
         let config = crate::config::Config::from_toml_str(&plan.record.config_toml)?;
         let layout = sweep_layout(&config, &plan.record.source, workdir, &plan.sets)?;
-        let jobs = read_jobs(&dir)?;
-        let queue = jobs
-            .iter()
-            .rev()
-            .find(|(r, _, _)| r == "variants")
-            .and_then(|(_, id, _)| queued_tasks(id).map(|q| (id.clone(), q)));
-        let mut variants = Vec::new();
-        for (i, v) in layout.variants.iter().enumerate() {
-            let n = i + 1;
-            let record = read_task_record(&dir, n)?;
-            let task = (n - 1) / plan.batch + 1;
-            let in_queue = queue
-                .as_ref()
-                .and_then(|(id, q)| q.iter().find(|(k, _)| *k == task).map(|(_, t)| (id, t)));
-            let mut line = VariantLine {
-                variant: n,
-                state: VariantState::Missing,
-                job: record.as_ref().and_then(|r| r.slurm_job.clone()),
-                error: None,
-                checkpoint: None,
-            };
-            match v {
-                Err(e) => {
-                    line.state = VariantState::Invalid;
-                    line.error = Some(e.clone());
+        out.push(status_of("sweep", dir, &layout, plan.batch, &cache)?);
+    }
+    Ok(out)
+}
+
+/// The state of every study array of `workdir` (`studies/array-*`; `snowpen status`): per run
+/// (setting-major, the rows of `study_runs.csv`), read as for a sweep's variants from the
+/// cache, the tasks' records and the queue. The study is the text recorded when the array was
+/// written, so editing the file afterwards does not change what is reported.
+pub fn study_array_status(workdir: &Path) -> Result<Vec<ArrayStatus>> {
+    let dirs = array_dirs(&workdir.join("studies"));
+    if dirs.is_empty() {
+        return Ok(Vec::new());
+    }
+    let (cache, _) = Cache::open(workdir)?;
+    let mut out = Vec::new();
+    for dir in dirs {
+        let plan = StudyArrayPlan::load(&dir)?;
+        let study = super::study::parse_study(&plan.text, &plan.file)
+            .with_context(|| format!("study array {}", dir.display()))?;
+        let layout = super::study::study_runs_layout(study, workdir)
+            .with_context(|| format!("study array {}", dir.display()))?;
+        out.push(status_of("study", dir, &layout, plan.batch, &cache)?);
+    }
+    Ok(out)
+}
+
+/// The state of each variant (run) of one array, `batch` variants per task: from the cache
+/// (fresh stages: done; a held stage lock: running; a kept checkpoint: interrupted), the task
+/// records in `dir/tasks/` (failed, the job that ran it) and the queue of the last recorded
+/// array job (queued, running).
+fn status_of(
+    kind: &'static str,
+    dir: PathBuf,
+    layout: &SweepLayout,
+    batch: usize,
+    cache: &Cache,
+) -> Result<ArrayStatus> {
+    let jobs = read_jobs(&dir)?;
+    let queue = jobs
+        .iter()
+        .rev()
+        .find(|(r, _, _)| r == "variants")
+        .and_then(|(_, id, _)| queued_tasks(id).map(|q| (id.clone(), q)));
+    let mut variants = Vec::new();
+    for (i, v) in layout.variants.iter().enumerate() {
+        let n = i + 1;
+        let record = read_task_record(&dir, n)?;
+        let task = (n - 1) / batch.max(1) + 1;
+        let in_queue = queue
+            .as_ref()
+            .and_then(|(id, q)| q.iter().find(|(k, _)| *k == task).map(|(_, t)| (id, t)));
+        let mut line = VariantLine {
+            variant: n,
+            state: VariantState::Missing,
+            job: record.as_ref().and_then(|r| r.slurm_job.clone()),
+            error: None,
+            checkpoint: None,
+        };
+        match v {
+            Err(e) => {
+                line.state = VariantState::Invalid;
+                line.error = Some(e.clone());
+            }
+            Ok(lines) if lines.iter().all(|l| l.fresh) => line.state = VariantState::Done,
+            Ok(lines) => {
+                let locked = lines.iter().filter(|l| !l.fresh).any(|l| {
+                    l.key
+                        .as_ref()
+                        .is_some_and(|k| cache.is_locked(&l.stage, k).unwrap_or(false))
+                });
+                line.checkpoint = lines.iter().find_map(|l| {
+                    let dir = cache.partial_dir(&l.stage, l.key.as_ref()?);
+                    let ck = dir.join(snowpen_penetration::run::files::CHECKPOINT_DIR);
+                    std::fs::read_dir(&ck)
+                        .is_ok_and(|mut d| d.next().is_some())
+                        .then_some(dir)
+                });
+                let checkpoint = line.checkpoint.is_some();
+                if let Some((id, t)) = in_queue {
+                    line.job = Some(format!("{id}_{task}"));
+                    line.state = if t == "R" || t == "CG" {
+                        VariantState::Running
+                    } else {
+                        VariantState::Queued
+                    };
                 }
-                Ok(lines) if lines.iter().all(|l| l.fresh) => line.state = VariantState::Done,
-                Ok(lines) => {
-                    let locked = lines.iter().filter(|l| !l.fresh).any(|l| {
-                        l.key
-                            .as_ref()
-                            .is_some_and(|k| cache.is_locked(&l.stage, k).unwrap_or(false))
-                    });
-                    line.checkpoint = lines.iter().find_map(|l| {
-                        let dir = cache.partial_dir(&l.stage, l.key.as_ref()?);
-                        let ck = dir.join(snowpen_penetration::run::files::CHECKPOINT_DIR);
-                        std::fs::read_dir(&ck)
-                            .is_ok_and(|mut d| d.next().is_some())
-                            .then_some(dir)
-                    });
-                    let checkpoint = line.checkpoint.is_some();
-                    if let Some((id, t)) = in_queue {
-                        line.job = Some(format!("{id}_{task}"));
-                        line.state = if t == "R" || t == "CG" {
-                            VariantState::Running
-                        } else {
-                            VariantState::Queued
-                        };
-                    }
-                    if locked {
-                        line.state = VariantState::Running;
-                    } else if line.state == VariantState::Missing {
-                        if let Some(r) = record
-                            .as_ref()
-                            .filter(|r| r.row.status == VariantStatus::Failed)
-                        {
-                            line.state = VariantState::Failed;
-                            line.error = r.row.error.clone();
-                        } else if checkpoint {
-                            line.state = VariantState::Interrupted;
-                        }
+                if locked {
+                    line.state = VariantState::Running;
+                } else if line.state == VariantState::Missing {
+                    if let Some(r) = record
+                        .as_ref()
+                        .filter(|r| r.row.status == VariantStatus::Failed)
+                    {
+                        line.state = VariantState::Failed;
+                        line.error = r.row.error.clone();
+                    } else if checkpoint {
+                        line.state = VariantState::Interrupted;
                     }
                 }
             }
-            variants.push(line);
         }
-        out.push(ArrayStatus {
-            dir,
-            jobs,
-            variants,
-        });
+        variants.push(line);
     }
-    Ok(out)
+    Ok(ArrayStatus {
+        kind,
+        dir,
+        jobs,
+        variants,
+    })
 }
 
 /// Human-readable form of [`array_status`].
@@ -201,9 +249,11 @@ pub fn format_array_status(arrays: &[ArrayStatus]) -> String {
         let count = |s: VariantState| a.variants.iter().filter(|v| v.state == s).count();
         let _ = writeln!(
             out,
-            "sweep array {}: {} variants: {} done, {} running, {} queued, {} failed, {} interrupted, {} not run, {} invalid",
+            "{} array {}: {} {}: {} done, {} running, {} queued, {} failed, {} interrupted, {} not run, {} invalid",
+            a.kind,
             a.dir.display(),
             a.variants.len(),
+            if a.kind == "study" { "runs" } else { "variants" },
             count(VariantState::Done),
             count(VariantState::Running),
             count(VariantState::Queued),

@@ -329,7 +329,13 @@ fn value_text(v: &toml::Value) -> String {
 pub fn load_study(file: &Path) -> Result<StudyPlan> {
     let text = std::fs::read_to_string(file)
         .with_context(|| format!("cannot read study file {}", file.display()))?;
-    let spec: StudyFile = toml::from_str(&text).map_err(|e| {
+    parse_study(&text, file)
+}
+
+/// [`load_study`] of a study file's text (`file` names it in errors and anchors its relative
+/// volume paths).
+pub fn parse_study(text: &str, file: &Path) -> Result<StudyPlan> {
+    let spec: StudyFile = toml::from_str(text).map_err(|e| {
         anyhow!(
             "study file {}: {}",
             file.display(),
@@ -584,7 +590,12 @@ type PreparedStudy = (StudyPlan, Vec<(usize, usize)>, super::sweep::SweepPrep);
 /// checked: a study compares settings on the same realisations, so an invalid run is an error
 /// of the study file.
 fn prepare_study(file: &Path, workdir: &Path) -> Result<PreparedStudy> {
-    let plan = load_study(file)?;
+    prepare_plan(load_study(file)?, workdir)
+}
+
+/// [`prepare_study`] of a study already read.
+fn prepare_plan(plan: StudyPlan, workdir: &Path) -> Result<PreparedStudy> {
+    let file = plan.file.clone();
     let f = file.display();
     let runs = plan.runs();
     let variants: Vec<Vec<(String, toml::Value)>> =
@@ -662,6 +673,13 @@ pub fn study_layout(file: &Path, workdir: &Path) -> Result<StudyLayout> {
     Ok(StudyLayout { runs, shared })
 }
 
+/// Every run of a study (setting-major) as a sweep variant with its cache state, computing
+/// nothing: what `snowpen status` reads for a study array.
+pub fn study_runs_layout(plan: StudyPlan, workdir: &Path) -> Result<super::SweepLayout> {
+    let (_, _, prep) = prepare_plan(plan, workdir)?;
+    super::sweep_parts::layout_of(&prep)
+}
+
 /// Computes or reuses, realisation after realisation with every core, the stages every setting
 /// shares on it (`snowpen study FILE --only shared`: the shared job of a study on a cluster).
 /// Returns per realisation its label and the stages' reports.
@@ -735,22 +753,27 @@ pub fn study_part(
     let shared = run_shared(&prep, opts.quiet)?;
     let (jobs, threads) = jobs_and_threads(opts.jobs, which.len());
     let results = run_variants(&prep, &shared, &which, jobs, threads, opts.quiet)?;
-    Ok(which
-        .iter()
-        .zip(results)
-        .map(|(&i, r)| {
-            let (row, _) = variant_row(&prep, i, Some(r));
-            let (s, real) = runs[i];
-            StudyPartLine {
-                run: i + 1,
-                setting: plan.settings[s].label.clone(),
-                realisation: plan.realisations[real].label.clone(),
-                status: row.status,
-                error: row.error,
-                dem_reused: row.dem_reused,
-            }
-        })
-        .collect())
+    // Written by `study --slurm`: leave each run's record there, as a sweep's task does, for
+    // `snowpen status` (failures, job ids).
+    let array_dir = super::slurm::study_array_dir(file, workdir)?;
+    let records = array_dir.join(super::slurm::PLAN).exists();
+    let mut lines = Vec::new();
+    for (&i, r) in which.iter().zip(results) {
+        let (row, run) = variant_row(&prep, i, Some(r));
+        let (s, real) = runs[i];
+        lines.push(StudyPartLine {
+            run: i + 1,
+            setting: plan.settings[s].label.clone(),
+            realisation: plan.realisations[real].label.clone(),
+            status: row.status,
+            error: row.error.clone(),
+            dem_reused: row.dem_reused,
+        });
+        if records {
+            super::sweep_parts::write_task_record(&array_dir, i + 1, row, run)?;
+        }
+    }
+    Ok(lines)
 }
 
 /// Runs a study: every (setting × realisation) through the stage cache, `jobs` at a time; then

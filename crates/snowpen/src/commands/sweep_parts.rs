@@ -99,6 +99,30 @@ pub fn read_task_record(array_dir: &Path, variant: usize) -> Result<Option<TaskR
     crate::store::read_json(&p).map(Some)
 }
 
+/// Writes the record of variant `variant` (1-based; a study's run) into `array_dir/tasks/`,
+/// with this process's Slurm job, host and time.
+pub(super) fn write_task_record(
+    array_dir: &Path,
+    variant: usize,
+    row: SweepRow,
+    run: Option<RunSummary>,
+) -> Result<()> {
+    let record = TaskRecord {
+        row,
+        run,
+        slurm_job: slurm_job_env(),
+        host: host_name(),
+        finished_utc: crate::cache::utc_now_rfc3339(),
+    };
+    let tasks = array_dir.join(array_files::TASKS);
+    std::fs::create_dir_all(&tasks)
+        .with_context(|| format!("cannot create {}", tasks.display()))?;
+    crate::cache::write_atomic(
+        &task_record_path(array_dir, variant),
+        serde_json::to_string_pretty(&record)?.as_bytes(),
+    )
+}
+
 fn slurm_job_env() -> Option<String> {
     let get = |k: &str| std::env::var(k).ok().filter(|v| !v.is_empty());
     match (get("SLURM_ARRAY_JOB_ID"), get("SLURM_ARRAY_TASK_ID")) {
@@ -171,9 +195,6 @@ pub fn sweep_part(
             }
         }
     }
-    let tasks = array_dir.join(array_files::TASKS);
-    std::fs::create_dir_all(&tasks)
-        .with_context(|| format!("cannot create {}", tasks.display()))?;
     let threads = rayon::current_num_threads().max(1);
     let mut done = Vec::new();
     for &n in which {
@@ -185,17 +206,7 @@ pub fn sweep_part(
         };
         let (row, run) = variant_row(&prep, i, result);
         let status = row.status;
-        let record = TaskRecord {
-            row,
-            run,
-            slurm_job: slurm_job_env(),
-            host: host_name(),
-            finished_utc: crate::cache::utc_now_rfc3339(),
-        };
-        crate::cache::write_atomic(
-            &task_record_path(array_dir, n),
-            serde_json::to_string_pretty(&record)?.as_bytes(),
-        )?;
+        write_task_record(array_dir, n, row, run)?;
         done.push((n, status));
     }
     Ok(PartSummary {
