@@ -35,4 +35,20 @@ pub enum GrainsError {
         /// Shape `(z, y, x)`.
         shape: [usize; 3],
     },
+    /// A caller's distance map ([`crate::run_with_distance`]) has another shape than the phases.
+    #[error("distance map has shape {shape:?}, the phases grid {expected:?}")]
+    DistanceMapShape {
+        /// Shape of the distance map `(z, y, x)`.
+        shape: [usize; 3],
+        /// Shape of the phases grid.
+        expected: [usize; 3],
+    },
+    /// A caller's distance map is not finite, not > 0 on an ice voxel or not 0 off the ice.
+    #[error("distance map: voxel (z, y, x) = {index:?} holds {value}, expected a finite value > 0 on ice and 0 elsewhere")]
+    DistanceMapValue {
+        /// Voxel index `(z, y, x)`.
+        index: [usize; 3],
+        /// The offending value.
+        value: f32,
+    },
 }

@@ -35,7 +35,7 @@ pub use error::GrainsError;
 pub use params::{BondAreaEstimator, Border, GrainsParams, ValidGrainsParams};
 pub use watershed::{watershed, Watershed};
 
-use ndarray::Array3;
+use ndarray::{Array3, ArrayView3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use snowpen_core::voxel::{edt_squared, Outside};
@@ -185,6 +185,29 @@ pub fn run_view(
     params: &ValidGrainsParams,
     progress: &dyn Progress,
 ) -> Result<GrainsOutput, GrainsError> {
+    run_inner(phases, None, params, progress)
+}
+
+/// [`run`] with the watershed and the neck criterion on a caller's squared distance map
+/// `split_d2` (units of the smallest voxel edge, squared) instead of the ice's exact EDT: e.g. a
+/// distance map of a smoothed or regularised surface. It must have the shape of `phases`, be
+/// finite, > 0 on every ice voxel and 0 elsewhere. Bond neck radii are the saddles of `split_d2`;
+/// grain inscribed radii still come from the exact EDT of the ice.
+pub fn run_with_distance(
+    phases: &Volume<u8>,
+    split_d2: ArrayView3<'_, f32>,
+    params: &ValidGrainsParams,
+    progress: &dyn Progress,
+) -> Result<GrainsOutput, GrainsError> {
+    run_inner(&phases.view(), Some(split_d2), params, progress)
+}
+
+fn run_inner(
+    phases: &VolumeView<'_, u8>,
+    split_d2: Option<ArrayView3<'_, f32>>,
+    params: &ValidGrainsParams,
+    progress: &dyn Progress,
+) -> Result<GrainsOutput, GrainsError> {
     let data = phases.data.as_standard_layout();
     let phases = &VolumeView {
         data: data.view(),
@@ -210,20 +233,45 @@ pub fn run_view(
             code,
         });
     }
+    if let Some(s) = &split_d2 {
+        if s.dim() != phases.data.dim() {
+            return Err(GrainsError::DistanceMapShape {
+                shape: [s.dim().0, s.dim().1, s.dim().2],
+                expected: shape,
+            });
+        }
+        if let Some(((k, j, i), &v)) =
+            s.indexed_iter()
+                .zip(phases.data.iter())
+                .find_map(|((idx, v), &c)| {
+                    let ice = c == Phase::Ice.code();
+                    let bad = !v.is_finite() || (ice && *v <= 0.0) || (!ice && *v != 0.0);
+                    bad.then_some((idx, v))
+                })
+        {
+            return Err(GrainsError::DistanceMapValue {
+                index: [k, j, i],
+                value: v,
+            });
+        }
+    }
     progress.begin("grains: distance map", 1);
     let (d2, unit_m) = ice_distance(phases, p.border);
     progress.advance(1);
+    // A caller's map is read in place when it is in C order (copied otherwise).
+    let split = split_d2.as_ref().map(|s| s.as_standard_layout());
+    let sd2 = split.as_ref().map_or(d2.view(), |s| s.view());
 
     progress.begin("grains: watershed", 1);
     let Watershed {
         mut labels,
         regions,
-    } = watershed(d2.view(), p.h_maxima_vox);
+    } = watershed(sd2, p.h_maxima_vox);
     progress.advance(1);
 
     progress.begin("grains: adjacency and merging", 1);
     let dirs = crofton::Directions::new(phases.voxel_size_m);
-    let adj = rag::adjacency(labels.view(), d2.view(), regions);
+    let adj = rag::adjacency(labels.view(), sd2, regions);
     let rule = rag::MergeRule {
         max_ratio: p.max_constriction_ratio,
         round_max_ratio: p.round_neck_max_constriction_ratio,

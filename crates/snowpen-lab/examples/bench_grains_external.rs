@@ -2,7 +2,7 @@
 //!
 //! `cargo xtask bench grains-external -- [--size 96] [--seed 1] [--snr 2,4,8] [--venv DIR]
 //! [--out DIR] [--no-snow2] [--h-extra 0.8,1.2]
-//! [--ct-extra 0.95,1.0] [--round-extra 0.95:1.6,0.95:1.6:3]`
+//! [--ct-extra 0.95,1.0] [--round-extra 0.95:1.6,0.95:1.6:3] [--variants H:C_T:C_R:K:M,…]`
 //!
 //! 1. A Python venv with PoreSpy (`--venv`, default `<target>/porespy-venv`; created with
 //!    `python3 -m venv` and `pip install porespy==3.2.0` if it cannot import porespy) runs
@@ -17,7 +17,7 @@
 //!    (no segmentation), and that blur with bubbles and without noise through the segmentation.
 //! 3. Methods: `grains` with default parameters, the plain watershed (merging off), `grains`
 //!    at each h of `--h-extra`, each c_t of `--ct-extra` and each round-neck rule `c_r:k[:m]` of
-//!    `--round-extra`, PoreSpy's `snow2` on the same ice (`grains_external.py snow2`),
+//!    `--round-extra`, each full parameter set `h:c_t:c_r:k:m` of `--variants`, PoreSpy's `snow2` on the same ice (`grains_external.py snow2`),
 //!    whose bonds are measured with our estimator (`measure_bonds`, `crofton_rim`), and the
 //!    true spheres' power cut of the input's own ice (what the input still shows of the necks).
 //! 4. Scores against the true labels (`snowpen_grains::eval`): ARI over the true ice voxels
@@ -190,6 +190,21 @@ fn main() {
                 .collect();
             assert!(v.len() == 2 || v.len() == 3, "--round-extra C_R:K[:M],…");
             (v[0], v[1], v.get(2).copied().unwrap_or(0.0))
+        })
+        .collect();
+    // Full parameter sets `h:c_t:c_r:k:m` (h_maxima_vox, max_constriction_ratio and the three
+    // round_neck_* fields).
+    let full_extra: Vec<[f64; 5]> = arg(&args, "--variants")
+        .unwrap_or_default()
+        .split(',')
+        .filter(|s| !s.is_empty())
+        .map(|s| {
+            let v: Vec<f64> = s
+                .split(':')
+                .map(|x| x.parse().expect("--variants H:C_T:C_R:K:M,…"))
+                .collect();
+            assert!(v.len() == 5, "--variants H:C_T:C_R:K:M,…");
+            [v[0], v[1], v[2], v[3], v[4]]
         })
         .collect();
     let h_extra: Vec<f64> = arg(&args, "--h-extra")
@@ -390,6 +405,23 @@ fn main() {
                 variants.push((
                     format!("grains, round necks c_r = {c}, k = {k}, m = {m}"),
                     p.check().expect("round"),
+                ));
+            }
+            for v in &full_extra {
+                let p = GrainsParams {
+                    h_maxima_vox: v[0],
+                    max_constriction_ratio: v[1],
+                    round_neck_max_constriction_ratio: v[2],
+                    round_neck_max_area_ratio: v[3],
+                    round_neck_max_volume_ratio: v[4],
+                    ..GrainsParams::default()
+                };
+                variants.push((
+                    format!(
+                        "grains, h = {}, c_t = {}, c_r = {}, k = {}, m = {}",
+                        v[0], v[1], v[2], v[3], v[4]
+                    ),
+                    p.check().expect("--variants"),
                 ));
             }
             for (m, p) in &variants {
