@@ -2,10 +2,12 @@
 //! splitter's distance map can do about it.
 //!
 //! `cargo run --release -p snowpen-lab --example diag_grains_ct -- DIR [--snr 2,4,8] [--seed 1]
-//! [--samples overlapping,polydisperse,rsa_necked]`
+//! [--samples overlapping,polydisperse,rsa_necked] [--maps PREFIXES] [--inputs PREFIXES]
+//! [--h 0,0.4 | --variants h:c_t:c_r:k:m,…] [--seg r:UM,s:SIGMA,nc]`
 //!
 //! DIR is the output folder of `cargo xtask bench grains-external` (its `samples.json`,
-//! `NAME.ice.u8` and `NAME.truth.u32`). Per sample, inputs: the exact ice; the CT rendering
+//! `NAME.ice.u8` and `NAME.truth.u32`), or `synth:N` for our presets (`--samples RG,DF,FC`) at
+//! N³ with their true grains. Per sample, inputs: the exact ice; the CT rendering
 //! (`snowpen_synth::ct`, as in the benchmark) through `snowpen_segment::run` at each SNR; and at
 //! each SNR three decompositions of the CT's voxel errors: the exact ice plus only the voxels the
 //! segmentation added, minus only the voxels it lost, and the exact ice with as many random
@@ -24,7 +26,7 @@ use snowpen_grains::eval::score;
 use snowpen_grains::{run_with_distance, GrainsParams, ValidGrainsParams};
 use snowpen_segment::{filter::gaussian_filter, SegmentParams};
 use snowpen_synth::ct::{place_bubbles, render_grey};
-use snowpen_synth::CtParams;
+use snowpen_synth::{generate_microstructure, CtParams, Preset, SynthParams};
 use std::path::PathBuf;
 
 const VOXEL_M: f64 = 10e-6;
@@ -170,17 +172,34 @@ fn main() {
         .split(',')
         .map(String::from)
         .collect();
-    let meta: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("samples.json")).expect("json"))
+    // DIR `synth:N`: our synthetic presets (names RG, DF, FC in --samples) at N³, seed --seed.
+    let synth_size: Option<usize> = dir
+        .to_str()
+        .and_then(|d| d.strip_prefix("synth:"))
+        .map(|n| n.parse().expect("synth:N"));
+    let shape: [usize; 3] = match synth_size {
+        Some(n) => [n; 3],
+        None => {
+            let meta: serde_json::Value = serde_json::from_str(
+                &std::fs::read_to_string(dir.join("samples.json")).expect("json"),
+            )
             .expect("samples.json");
-    let s = meta["shape_zyx"].as_array().expect("shape");
-    let shape: [usize; 3] = [0, 1, 2].map(|i| s[i].as_u64().expect("dim") as usize);
+            let s = meta["shape_zyx"].as_array().expect("shape");
+            [0, 1, 2].map(|i| s[i].as_u64().expect("dim") as usize)
+        }
+    };
     let hs: Vec<f64> = arg(&args, "--h")
         .unwrap_or_else(|| "0.4".into())
         .split(',')
         .map(|s| s.parse().expect("--h"))
         .collect();
     let map_filter: Vec<String> = arg(&args, "--maps")
+        .unwrap_or_default()
+        .split(',')
+        .filter(|s| !s.is_empty())
+        .map(String::from)
+        .collect();
+    let seg_variants: Vec<String> = arg(&args, "--seg")
         .unwrap_or_default()
         .split(',')
         .filter(|s| !s.is_empty())
@@ -229,10 +248,27 @@ fn main() {
     );
     println!("|---|---|---|---|---|---|");
     for name in &wanted {
-        let ice = read_raw(&dir.join(format!("{name}.ice.u8")), shape, |b| b[0]);
-        let truth = read_raw(&dir.join(format!("{name}.truth.u32")), shape, |b| {
-            u32::from_le_bytes([b[0], b[1], b[2], b[3]])
-        });
+        let (ice, truth) = if synth_size.is_some() {
+            let preset = match name.as_str() {
+                "RG" => Preset::Rg,
+                "DF" => Preset::Df,
+                "FC" => Preset::Fc,
+                other => panic!("synth samples are RG, DF, FC, got {other}"),
+            };
+            let mut p = SynthParams::preset(preset);
+            p.shape_zyx_vox = shape;
+            p.seed = seed;
+            let m =
+                generate_microstructure(&p.check().expect("synth"), &NoProgress).expect("synth");
+            (m.ice, m.labels)
+        } else {
+            (
+                read_raw(&dir.join(format!("{name}.ice.u8")), shape, |b| b[0]),
+                read_raw(&dir.join(format!("{name}.truth.u32")), shape, |b| {
+                    u32::from_le_bytes([b[0], b[1], b[2], b[3]])
+                }),
+            )
+        };
         let exact = ice.data.mapv(|v| v == 1);
         // (input name, its ice, its soft field if any)
         let mut inputs: Vec<(String, Array3<bool>, Option<Array3<f32>>)> =
@@ -249,6 +285,25 @@ fn main() {
                 .expect("data term")
                 .cost;
             let seg_ice = seg.phases.data.mapv(|v| v == 1);
+            // `--seg r:UM,s:SIGMA,nc`: the same image through other segmentation settings (area
+            // prior min_feature_radius_um, data smoothing σ [voxels], no curvature correction).
+            for spec in seg_variants.iter() {
+                let mut sp = SegmentParams::default();
+                match spec.split_once(':') {
+                    Some(("r", v)) => sp.min_feature_radius_um = Some(v.parse().expect("r:UM")),
+                    Some(("s", v)) => sp.data_smoothing_sigma_vox = Some(v.parse().expect("s:S")),
+                    None if spec == "nc" => sp.curvature_correction = false,
+                    _ => panic!("--seg r:UM,s:SIGMA,nc"),
+                }
+                let o =
+                    snowpen_segment::run(&grey, &sp.check().expect("segment params"), &NoProgress)
+                        .expect("segment");
+                inputs.push((
+                    format!("CT SNR {snr}, segment {spec}"),
+                    o.phases.data.mapv(|v| v == 1),
+                    None,
+                ));
+            }
             let added = Zip::from(&exact).and(&seg_ice).map_collect(|&e, &s| e || s);
             let lost = Zip::from(&exact).and(&seg_ice).map_collect(|&e, &s| e && s);
             // Random flips of surface voxels (ice with a pore face neighbour, or pore with an
