@@ -384,6 +384,59 @@ fn sweep_array_parts_run_by_hand_give_the_local_table() {
     r.run(&[]);
     let mut args = sets.to_vec();
     args.push("--slurm");
+    // `--slurm-batch auto`: from the DEM + post time the cache measured on this packing (the
+    // run's own), as few tasks as keep each at a minute of work or more, the variants spread
+    // evenly: both variants in one task unless one takes 30 s or more (no Slurm here: sinfo
+    // does not answer, the partition's size is unknown).
+    let longest = |stage: &str| {
+        std::fs::read_dir(r.workdir().join("stages").join(stage))
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .filter(|e| !e.file_name().to_string_lossy().starts_with('.'))
+            .map(|e| {
+                let m: Value = serde_json::from_str(
+                    &std::fs::read_to_string(e.path().join("manifest.json")).unwrap(),
+                )
+                .unwrap();
+                m["wall_time_s"].as_f64().unwrap()
+            })
+            .fold(0.0, f64::max)
+    };
+    let t = longest("dem") + longest("post");
+    let want = if 2.0 * t < 60.0 { 2 } else { 1 };
+    let mut auto = args.clone();
+    auto.extend(["--slurm-batch", "auto", "--dry-run"]);
+    let a = parse(
+        &Command::new(BIN)
+            .arg("--workdir")
+            .arg(r.workdir())
+            .args(["--json", "sweep"])
+            .args(&auto)
+            .env_remove("SLURM_CONF")
+            .env("PATH", "/nonexistent")
+            .stdin(std::process::Stdio::null())
+            .output()
+            .unwrap(),
+    );
+    assert_eq!(a["batch"], want, "{t} s per variant: {a}");
+    assert_eq!(a["tasks"].as_array().unwrap().len(), 2 / want);
+    assert!(
+        a["estimate"]["notes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|n| n.as_str().unwrap().starts_with("--slurm-batch auto")),
+        "{a}"
+    );
+    let mut bad = args.clone();
+    bad.extend(["--slurm-batch", "many"]);
+    let out = sweep(&r, &bad);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--slurm-batch `many`") && err.contains("auto"),
+        "{err}"
+    );
     let written = parse(&sweep(&r, &args));
     let dir = PathBuf::from(written["dir"].as_str().unwrap());
     assert!(

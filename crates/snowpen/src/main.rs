@@ -54,9 +54,10 @@ struct SlurmArgs {
         allow_hyphen_values = true
     )]
     slurm_opt: Vec<String>,
-    /// With `--slurm`: variants (runs of a study) per array task (default 1).
-    #[arg(long, value_name = "N", requires = "slurm")]
-    slurm_batch: Option<usize>,
+    /// With `--slurm`: variants (runs of a study) per array task (default 1), or `auto`: as many
+    /// as make each task run about a minute or more by the time measured in the cache.
+    #[arg(long, value_name = "N|auto", requires = "slurm")]
+    slurm_batch: Option<String>,
     /// With `--slurm`: a shell file whose lines every job runs before snowpen (module loads,
     /// conda activation).
     #[arg(long, value_name = "FILE", requires = "slurm")]
@@ -73,9 +74,22 @@ impl SlurmArgs {
             ),
             None => None,
         };
+        let (batch, auto_batch) = match self.slurm_batch.as_deref().map(str::trim) {
+            None => (None, false),
+            Some("auto") => (None, true),
+            Some(n) => (
+                Some(n.parse::<usize>().map_err(|_| {
+                    anyhow::anyhow!(
+                        "--slurm-batch `{n}`: expected a number of variants per task or `auto`"
+                    )
+                })?),
+                false,
+            ),
+        };
         Ok(snowpen::commands::slurm::SlurmOptions {
             opts: self.slurm_opt.clone(),
-            batch: self.slurm_batch,
+            batch,
+            auto_batch,
             setup,
             exe: None,
         })

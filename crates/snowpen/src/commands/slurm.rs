@@ -81,8 +81,10 @@ pub struct SlurmOptions {
     /// for one job with a `shared:`, `variants:` or `collect:` prefix. An option with the same
     /// name as a computed one (`--time`, `--mem`, `--cpus-per-task`, …) replaces it.
     pub opts: Vec<String>,
-    /// Variants per array task (default 1).
+    /// Variants per array task (default 1; ignored with `auto_batch`).
     pub batch: Option<usize>,
+    /// Choose the variants per task from the measured variant time ([`auto_batch`]).
+    pub auto_batch: bool,
     /// Shell lines run by every job before snowpen (module loads, conda activation, …).
     pub setup: Option<String>,
     /// The snowpen executable the jobs run (default: this one).
@@ -129,6 +131,104 @@ pub const MEM_BASE_MIB: u64 = 256;
 /// be worth a core that another task could use (docs/BENCHMARKS.md: 2 threads at 5k spheres
 /// take 0.7× the wall time of one, i.e. 1.4× the node time).
 pub const SPHERES_PER_CPU: u64 = 50_000;
+
+/// Least measured work per array task that `--slurm-batch auto` aims for when the tasks run in
+/// waves [s]: a CPU freed by a task waits for Slurm's next scheduling pass before the next task
+/// starts on it (on a default configuration up to `batch_sched_delay`, 3 s; docs/BENCHMARKS.md),
+/// which then stays under 5 % of the task.
+pub const AUTO_TASK_S: f64 = 60.0;
+
+/// Variants per task of `--slurm-batch auto` for `variants` variants of `variant_s` seconds
+/// each (the longest DEM + post measured on the packing) on `slots` tasks at once (the
+/// partition's CPUs / the task's CPUs, if known):
+/// - every variant in a task of its own if they all run at once (`variants ≤ slots`): one wave,
+///   no task waits for another's CPU;
+/// - otherwise enough per task that a task runs [`AUTO_TASK_S`] or more, but no fewer tasks than
+///   `slots` (an idle CPU costs more than a wait): ⌈AUTO_TASK_S / t⌉ capped at ⌈N / slots⌉;
+/// - then the variants spread evenly over the tasks this gives: T = ⌈N / B⌉ tasks of ⌈N / T⌉.
+///
+/// 1 when nothing is measured (a variant may take hours).
+pub fn auto_batch(variants: usize, variant_s: Option<f64>, slots: Option<usize>) -> usize {
+    let Some(t) = variant_s.filter(|t| t.is_finite() && *t > 0.0) else {
+        return 1;
+    };
+    if variants == 0 || slots.is_some_and(|p| variants <= p) {
+        return 1;
+    }
+    let mut b = ((AUTO_TASK_S / t).ceil().min(variants as f64) as usize).max(1);
+    if let Some(p) = slots.filter(|p| *p > 0) {
+        b = b.min(variants.div_ceil(p));
+    }
+    let tasks = variants.div_ceil(b);
+    variants.div_ceil(tasks)
+}
+
+/// How many tasks of `cpus` CPUs Slurm can run at once in the partition of `opts` (or the
+/// default ones): the largest partition's CPU count (`sinfo -o %C`, the total) / `cpus`. `None`
+/// if sinfo does not answer (no Slurm here).
+fn partition_slots(opts: &SlurmOptions, cpus: usize) -> Option<usize> {
+    let partition = opts.opts.iter().rev().find_map(|o| {
+        let o = o.strip_prefix("variants:").unwrap_or(o);
+        o.strip_prefix("--partition=").map(str::to_string)
+    });
+    let mut cmd = std::process::Command::new("sinfo");
+    cmd.args(["-h", "-o", "%C"]);
+    if let Some(p) = &partition {
+        cmd.args(["-p", p]);
+    }
+    let out = cmd.stderr(std::process::Stdio::null()).output().ok()?;
+    if !out.status.success() {
+        return None;
+    }
+    // Lines `allocated/idle/other/total`, one per partition.
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| l.trim().rsplit('/').next()?.parse::<usize>().ok())
+        .max()
+        .filter(|&total| total > 0)
+        .map(|total| (total / cpus.max(1)).max(1))
+}
+
+/// The variants per task of `opts` for `layout` (`--slurm-batch N`, or `auto` from what the cache
+/// measured), with a note for the user when the choice was made or looks costly.
+fn choose_batch(
+    opts: &SlurmOptions,
+    cache: &Cache,
+    layout: &SweepLayout,
+    noun: &str,
+) -> Result<(usize, Option<String>)> {
+    let n = layout.variants.len();
+    let one = noun.trim_end_matches('s');
+    let est = estimate(cache, layout, 1);
+    let measured = est.measured_variant_s;
+    if opts.auto_batch {
+        let slots = measured.and_then(|_| partition_slots(opts, est.task.cpus));
+        let b = auto_batch(n, measured, slots);
+        let note = match measured {
+            Some(t) => format!(
+                "--slurm-batch auto: {b} {noun} per task ({} tasks of about {:.0} s: a {one} took {t:.2} s here; {}; aim: one wave, or tasks of {AUTO_TASK_S:.0} s or more)",
+                n.div_ceil(b),
+                b as f64 * t,
+                match slots {
+                    Some(p) => format!("{p} tasks at once in the partition"),
+                    None => "the partition's size unknown (no sinfo)".into(),
+                }
+            ),
+            None => format!(
+                "--slurm-batch auto: 1 {one} per task (no DEM of this packing is cached, nothing to go by)"
+            ),
+        };
+        return Ok((b, Some(note)));
+    }
+    let b = batch_of(opts)?;
+    let note = match measured {
+        Some(t) if b == 1 && n > 1 && t < AUTO_TASK_S / 2.0 => Some(format!(
+            "a {one} took {t:.2} s here: if the tasks run in waves, much of the node's time goes to waiting for Slurm's scheduler (up to batch_sched_delay, 3 s by default, per task; docs/cluster.md); consider --slurm-batch auto"
+        )),
+        _ => None,
+    };
+    Ok((b, note))
+}
 
 /// Estimates the resources of the jobs from what the cache measured (docs/cluster.md):
 /// - task time: [`TIME_MARGIN`] × batch × the longest DEM + post wall time cached on this
@@ -353,7 +453,8 @@ pub fn write_array(
     let workdir = absolute(workdir)?;
     let config = crate::config::Config::from_toml_str(&record.config_toml)?;
     let layout = sweep_layout(&config, &record.source, &workdir, sets)?;
-    let batch = batch_of(opts)?;
+    let (cache, _) = Cache::open(&workdir)?;
+    let (batch, batch_note) = choose_batch(opts, &cache, &layout, "variants")?;
     let id = array_id(record, sets)?;
     let dir = workdir.join("sweeps").join(format!("array-{id}"));
     let plan = ArrayPlan {
@@ -364,8 +465,8 @@ pub fn write_array(
         batch,
         workdir: workdir.clone(),
     };
-    let (cache, _) = Cache::open(&workdir)?;
-    let estimate = estimate(&cache, &layout, batch);
+    let mut estimate = estimate(&cache, &layout, batch);
+    estimate.notes.extend(batch_note);
     let shared = (layout.shared > 0 && !layout.shared_fresh())
         .then(|| layout.stages[..layout.shared].join(", "));
     let spec = ArraySpec {
@@ -379,6 +480,7 @@ pub fn write_array(
             sh_path(&dir)
         ),
         collect_args: " --collect",
+        batch,
         variants: layout.variants.len(),
         missing: layout.missing(),
         shared,
@@ -403,7 +505,8 @@ pub fn write_study_array(
     let workdir = absolute(workdir)?;
     let file = absolute(file)?;
     let layout = super::study_layout(&file, &workdir)?;
-    let batch = batch_of(opts)?;
+    let (cache, _) = Cache::open(&workdir)?;
+    let (batch, batch_note) = choose_batch(opts, &cache, &layout.runs, "runs")?;
     let (dir, id, text) = study_array(&file, &workdir)?;
     let plan = StudyArrayPlan {
         id: id.clone(),
@@ -413,8 +516,8 @@ pub fn write_study_array(
         batch,
         workdir: workdir.clone(),
     };
-    let (cache, _) = Cache::open(&workdir)?;
     let mut estimate = estimate(&cache, &layout.runs, batch);
+    estimate.notes.extend(batch_note);
     estimate.collect = estimate.task.clone();
     let to_do: Vec<&(String, Vec<String>, bool)> = layout
         .shared
@@ -440,6 +543,7 @@ pub fn write_study_array(
             sh_path(&file)
         ),
         collect_args: "",
+        batch,
         variants: layout.runs.variants.len(),
         missing: layout.runs.missing(),
         shared,
@@ -534,6 +638,8 @@ pub(super) struct ArraySpec {
     pub command: String,
     /// Arguments of the collect job after `command`.
     pub collect_args: &'static str,
+    /// Variants per array task.
+    pub batch: usize,
     /// Number of variants (runs of a study).
     pub variants: usize,
     /// Variant numbers (1-based) with a stage still to compute.
@@ -559,13 +665,13 @@ pub(super) fn write_jobs(
         dir,
         command: snowpen,
         collect_args,
+        batch,
         variants: n,
         missing,
         shared: shared_stages,
         estimate,
         files,
     } = spec;
-    let batch = batch_of(opts)?;
     let noun = if kind == "study" { "runs" } else { "variants" };
     let setup = opts.setup.clone().unwrap_or_default();
     let logs = dir.join("logs");
@@ -798,6 +904,49 @@ mod tests {
         ] {
             let e = sbatch_lines("variants", &computed, &[bad.to_string()]).unwrap_err();
             assert!(e.to_string().contains("--slurm-opt"), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn auto_batch_runs_one_wave_or_tasks_of_a_minute_and_spreads_the_variants_evenly() {
+        // 100 variants of 0.9 s on 2 CPUs: ⌈60 / 0.9⌉ = 67 capped at ⌈100 / 2⌉ = 50: 2 tasks.
+        assert_eq!(auto_batch(100, Some(0.9), Some(2)), 50);
+        // Partition size unknown: 67 a task, so 2 tasks, evened out to 50 each (not 67 + 33).
+        assert_eq!(auto_batch(100, Some(0.9), None), 50);
+        // On 16 slots: 67 capped at ⌈100 / 16⌉ = 7: 15 tasks of 7 (the last of 2).
+        assert_eq!(auto_batch(100, Some(0.9), Some(16)), 7);
+        // All in one wave: one per task whatever their length.
+        assert_eq!(auto_batch(100, Some(0.9), Some(100)), 1);
+        assert_eq!(auto_batch(100, Some(0.9), Some(5000)), 1);
+        // 100 of 20 s on 8 slots: ⌈60 / 20⌉ = 3 (under ⌈100 / 8⌉ = 13): 34 tasks, 100 / 34 → 3.
+        assert_eq!(auto_batch(100, Some(20.0), Some(8)), 3);
+        // A minute or more each: one per task.
+        assert_eq!(auto_batch(100, Some(60.0), Some(8)), 1);
+        assert_eq!(auto_batch(100, Some(3600.0), None), 1);
+        // Fewer variants than a task's worth, size unknown: all in one.
+        assert_eq!(auto_batch(4, Some(1.0), None), 4);
+        // Nothing measured, or nonsense: one per task.
+        assert_eq!(auto_batch(100, None, Some(2)), 1);
+        assert_eq!(auto_batch(100, Some(f64::NAN), None), 1);
+        assert_eq!(auto_batch(100, Some(0.0), None), 1);
+        for n in [1usize, 7, 100, 1000] {
+            for t in [0.01, 0.9, 13.0, 200.0] {
+                for slots in [None, Some(1), Some(2), Some(16), Some(10_000)] {
+                    let b = auto_batch(n, Some(t), slots);
+                    let tasks = n.div_ceil(b);
+                    assert!((1..=n).contains(&b), "{n} {t} {slots:?}: {b}");
+                    // Never so many per task that the slots are left with less than a wave.
+                    let cap = slots.map(|p| n.div_ceil(p));
+                    if let Some(c) = cap {
+                        assert!(b <= c, "{n} {t} {slots:?}: {b}");
+                    }
+                    // Tasks in waves, not capped by the slots: at least half a minute each.
+                    let wanted = (AUTO_TASK_S / t).ceil() as usize;
+                    if tasks > 1 && slots.is_none_or(|p| n > p) && cap.is_none_or(|c| wanted <= c) {
+                        assert!(b as f64 * t >= AUTO_TASK_S * 0.5, "{n} {t} {slots:?}: {b}");
+                    }
+                }
+            }
         }
     }
 
