@@ -16,7 +16,9 @@
 //! the input's ice; the EDT Gaussian-smoothed (σ); the EDT of the input's morphological closing
 //! by a ball of radius ρ; the EDT of the ice indicator smoothed with σ and cut at ½ (a short
 //! mean-curvature flow); for CT inputs, the EDT of the segmentation's soft field (its per-voxel
-//! data cost, Gaussian-smoothed with σ, cut at 0). Every map is restricted to the input's own
+//! data cost, Gaussian-smoothed with σ, cut at 0); the distance to the k-th nearest pore voxel;
+//! pore voxels with many ice neighbours filled; and (`--maps ray`, slow) quantiles of ray
+//! lengths. Every map is restricted to the input's own
 //! ice, so the labels cover exactly that ice. Scores: ARI over the true ice (prediction masked to
 //! it) and over the voxels ice in both, grain count.
 use ndarray::{Array3, Zip};
@@ -153,6 +155,59 @@ fn ray_quantile(ice: &Array3<bool>, q: f64, nd: usize) -> Array3<f32> {
             ls.sort_by(f64::total_cmp);
             let l = (ls[idx] * 16.0).round() / 16.0;
             (l * l).max(0.01) as f32
+        })
+        .collect();
+    Array3::from_shape_vec((nz, ny, nx), flat).expect("shape")
+}
+
+/// Per ice voxel, the squared distance to its `k`-th nearest pore voxel (voxel centres; beyond
+/// the array = ice; searched up to 32 voxels, capped there); 0 off the ice. k = 1 is the EDT.
+/// A dent of fewer than k voxels cannot lower it.
+fn knn_pore(ice: &Array3<bool>, k: usize) -> Array3<f32> {
+    use rayon::prelude::*;
+    const R: i64 = 32;
+    let mut offs: Vec<(i64, [i64; 3])> = Vec::new();
+    for a in -R..=R {
+        for b in -R..=R {
+            for c in -R..=R {
+                let d2 = a * a + b * b + c * c;
+                if d2 > 0 && d2 <= R * R {
+                    offs.push((d2, [a, b, c]));
+                }
+            }
+        }
+    }
+    offs.sort_unstable();
+    let edt = edt_squared(ice.view(), [1.0; 3], Outside::Foreground);
+    let (nz, ny, nx) = ice.dim();
+    let flat: Vec<f32> = (0..nz * ny * nx)
+        .into_par_iter()
+        .map(|n| {
+            let (z, y, x) = (
+                (n / (ny * nx)) as i64,
+                ((n / nx) % ny) as i64,
+                (n % nx) as i64,
+            );
+            if !ice[[z as usize, y as usize, x as usize]] {
+                return 0.0;
+            }
+            // No pore voxel is nearer than the EDT: start there.
+            let start =
+                offs.partition_point(|o| (o.0 as f32) < edt[[z as usize, y as usize, x as usize]]);
+            let mut hits = 0;
+            for &(d2, o) in &offs[start..] {
+                let (a, b, c) = (z + o[0], y + o[1], x + o[2]);
+                if a < 0 || b < 0 || c < 0 || a >= nz as i64 || b >= ny as i64 || c >= nx as i64 {
+                    continue;
+                }
+                if !ice[[a as usize, b as usize, c as usize]] {
+                    hits += 1;
+                    if hits == k {
+                        return d2 as f32;
+                    }
+                }
+            }
+            (R * R) as f32
         })
         .collect();
     Array3::from_shape_vec((nz, ny, nx), flat).expect("shape")
@@ -389,6 +444,9 @@ fn main() {
                         ray_quantile(iice, q, nd),
                     ));
                 }
+            }
+            for k in [1usize, 2, 3, 5, 8, 13] {
+                maps.push((format!("k-nearest pore k {k}"), knn_pore(iice, k)));
             }
             for n in [12u8, 14, 16, 18, 20] {
                 maps.push((
