@@ -82,5 +82,6 @@ pub use state::{
     CHECKPOINT_FORMAT_VERSION, FLAG_ACTIVE, FLAG_BONDED, V3,
 };
 
-/// Version of the DEM stage outputs; bump when results change.
-pub const STAGE_VERSION: u32 = 3;
+/// Version of the DEM stage outputs; bump when results change (4: the exact per-clump 6×6
+/// time-step bound with weighted contacts, and the automatic step kept at safety × it).
+pub const STAGE_VERSION: u32 = 4;

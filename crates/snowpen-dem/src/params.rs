@@ -85,6 +85,12 @@ pub struct DemParams {
     pub sleep_force_n: Option<f64>,
     /// Consecutive calm steps before a clump sleeps (default 50).
     pub sleep_steps: u32,
+    /// Mass scaling [s]: at the start, the mass and inertia of each dynamic clump whose own
+    /// bound on the critical step is below this are multiplied by the factor that lifts it to
+    /// this, so that the critical step is at least this (until new contacts lower it). Gravity
+    /// still acts on the true mass. Changes the dynamics of the scaled clumps: measure its
+    /// error (docs/penetration.md). None (default) → no scaling.
+    pub mass_scaling_time_step_s: Option<f64>,
 }
 
 impl Default for DemParams {
@@ -114,6 +120,7 @@ impl Default for DemParams {
             sleep_speed_m_per_s: None,
             sleep_force_n: None,
             sleep_steps: 50,
+            mass_scaling_time_step_s: None,
         }
     }
 }
@@ -208,6 +215,11 @@ impl DemParams {
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(bad(name, "finite and >= 0", v));
+            }
+        }
+        if let Some(v) = p.mass_scaling_time_step_s {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad("mass_scaling_time_step_s", "finite and > 0", v));
             }
         }
         if let Some(v) = p.watchdog_max_speed_m_per_s {

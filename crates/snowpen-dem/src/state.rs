@@ -48,6 +48,11 @@ pub struct Clumps {
     pub force_n: Vec<V3>,
     /// Resultant contact torque about the centre of mass at the last step [N m].
     pub torque_n_m: Vec<V3>,
+    /// Mass scaling: inertial over true mass (≥ 1; empty = all 1). `mass_kg` and
+    /// `principal_inertia_kg_m2` hold the scaled values; gravity acts on the true mass
+    /// `mass_kg / mass_scale` (see `DemParams::mass_scaling_time_step_s`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub mass_scale: Vec<f64>,
 }
 
 impl Clumps {
@@ -358,6 +363,12 @@ pub struct VerletState {
     /// List builds made by a time-step check before their Verlet distance was reached.
     #[serde(default)]
     pub early_builds: u64,
+    /// Per-clump weights of the critical-step bound (positive; empty = all 1): a contact
+    /// between clumps i and j is charged 1 + wⱼ/wᵢ to clump i and 1 + wᵢ/wⱼ to j. Any positive
+    /// weights give a valid bound; each check refines them by one damped power-iteration step
+    /// (see [`crate::Solver::critical_time_step`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub step_bound_weights: Vec<f64>,
 }
 
 /// A change of the time step during a run (the estimate fell below the step in use).
@@ -552,6 +563,9 @@ impl State {
         let w_body = q.inverse_transform_vector(&w);
         let l = q.transform_vector(&inertia.component_mul(&w_body));
         self.clumps.mass_kg.push(spec.mass_kg);
+        if !self.clumps.mass_scale.is_empty() {
+            self.clumps.mass_scale.push(1.0);
+        }
         self.clumps.principal_inertia_kg_m2.push(inertia);
         self.clumps.position_m.push(com);
         self.clumps.orientation.push(q);

@@ -86,8 +86,10 @@ fn run(mut st: State, p: &DemParams, steps: u64) -> State {
 /// session 6, when the critical time step's rotational bound moved to the clumps' principal axes
 /// and the default time step of this bed of 4-sphere clumps changed; re-recorded in session 7
 /// without the energy fields (the same value with the old chunk sizes, 2048 contacts and 1024
-/// clumps, and the new ones, 256 and 64: the chunks change only the energy sums' last bits).
-const BASELINE_DIGEST: u64 = 0x41fb_c786_4d37_c922;
+/// clumps, and the new ones, 256 and 64: the chunks change only the energy sums' last bits);
+/// re-recorded in session 10, when the per-clump bound became the exact 6×6 one with weighted
+/// contacts, which moved this file's step (0.5 × the bound counting every candidate).
+const BASELINE_DIGEST: u64 = 0x74b7_87c0_e79a_9d19;
 
 #[test]
 fn option_off_matches_pre_change_baseline() {

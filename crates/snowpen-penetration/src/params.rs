@@ -117,6 +117,10 @@ pub struct SceneParams {
     /// Consecutive calm steps before a clump sleeps. Unset: the DEM's default (50).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub sleep_steps: Option<u32>,
+    /// Mass scaling [s]: the clumps whose own bound on the critical step is below this are
+    /// made heavier (inertia only, not weight) until it is this. Unset (default): none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mass_scaling_time_step_s: Option<f64>,
     /// Verlet skin as a fraction of the mean sphere radius. Unset: the DEM's default (0.2).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub verlet_skin_fraction: Option<f64>,
@@ -216,6 +220,7 @@ impl Default for SceneParams {
             sleep_speed_m_per_s: None,
             sleep_force_n: None,
             sleep_steps: None,
+            mass_scaling_time_step_s: None,
             verlet_skin_fraction: None,
             time_step_s: None,
             watchdog_max_speed_m_per_s: None,
@@ -324,6 +329,7 @@ impl SceneParams {
             sleep_speed_m_per_s: self.sleep_speed_m_per_s.or(d.sleep_speed_m_per_s),
             sleep_force_n: self.sleep_force_n.or(d.sleep_force_n),
             sleep_steps: self.sleep_steps.unwrap_or(d.sleep_steps),
+            mass_scaling_time_step_s: self.mass_scaling_time_step_s.or(d.mass_scaling_time_step_s),
             allow_unstable_time_step: d.allow_unstable_time_step,
         }
     }

@@ -111,6 +111,9 @@ pub struct PenetrationSummary {
     /// What the active zone did (None when it is off).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub active_zone: Option<ZoneReport>,
+    /// What mass scaling did (None when it is off or scaled nothing).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mass_scaling: Option<MassScalingReport>,
     /// Files written.
     pub files: Vec<PathBuf>,
 }
@@ -128,6 +131,45 @@ pub struct ZoneReport {
     pub sphere_updates: u64,
     /// `sphere_updates` over spheres × steps (1 for the full model).
     pub sphere_update_fraction: f64,
+}
+
+/// The clumps mass scaling made heavier (`mass_scaling_time_step_s`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MassScalingReport {
+    /// Clumps scaled.
+    pub clumps: usize,
+    /// Of the dynamic clumps' true mass, the fraction scaled clumps hold.
+    pub scaled_mass_fraction: f64,
+    /// Inertial mass added, as a fraction of the dynamic clumps' true mass.
+    pub added_mass_fraction: f64,
+    /// Largest factor.
+    pub max_factor: f64,
+}
+
+impl MassScalingReport {
+    fn of(state: &snowpen_dem::State) -> Option<Self> {
+        let cl = &state.clumps;
+        let (mut n, mut total, mut scaled, mut added, mut max) = (0, 0.0, 0.0, 0.0, 1.0f64);
+        for (c, &s) in cl.mass_scale.iter().enumerate() {
+            if cl.kinematic[c] {
+                continue;
+            }
+            let true_mass = cl.mass_kg[c] / s;
+            total += true_mass;
+            if s > 1.0 {
+                n += 1;
+                scaled += true_mass;
+                added += cl.mass_kg[c] - true_mass;
+                max = max.max(s);
+            }
+        }
+        (n > 0).then(|| MassScalingReport {
+            clumps: n,
+            scaled_mass_fraction: scaled / total,
+            added_mass_fraction: added / total,
+            max_factor: max,
+        })
+    }
 }
 
 /// With a periodic cell, shifts each (initial, final) position pair by the whole periods that
@@ -207,6 +249,7 @@ fn summary_so_far(
                     / (state.spheres.len() as f64 * steps.max(1) as f64),
             }
         }),
+        mass_scaling: MassScalingReport::of(state),
         files: Vec::new(),
     }
 }

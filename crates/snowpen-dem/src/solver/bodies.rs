@@ -22,6 +22,8 @@ struct BodyInputs<'a> {
     radius_m: &'a [f64],
     offset_body_m: &'a [V3],
     mass_kg: &'a [f64],
+    /// Inertial over true mass (empty = all 1).
+    mass_scale: &'a [f64],
     inertia_kg_m2: &'a [V3],
     kinematic: &'a [bool],
     first_sphere: &'a [u32],
@@ -84,6 +86,7 @@ impl<L: ContactLaw> Solver<L> {
             radius_m: &state.spheres.radius_m,
             offset_body_m: &state.spheres.offset_body_m,
             mass_kg: &state.clumps.mass_kg,
+            mass_scale: &state.clumps.mass_scale,
             inertia_kg_m2: &state.clumps.principal_inertia_kg_m2,
             kinematic: &state.clumps.kinematic,
             first_sphere: &state.clumps.first_sphere,
@@ -328,7 +331,12 @@ fn integrate_clump(
     let (f, t) = load;
     let (x, q, v, l, w) = body;
     let (sleeping, calm) = sleep;
-    let (dt, lambda, g, g_norm) = (inp.dt, inp.lambda, inp.g, inp.g_norm);
+    let (dt, lambda, mut g, mut g_norm) = (inp.dt, inp.lambda, inp.g, inp.g_norm);
+    // A mass-scaled clump keeps its true weight.
+    if let Some(&s) = inp.mass_scale.get(c) {
+        g /= s;
+        g_norm /= s;
+    }
     let img = inp.img;
     let m = inp.mass_kg[c];
     let inertia = inp.inertia_kg_m2[c];

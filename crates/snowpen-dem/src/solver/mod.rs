@@ -69,16 +69,17 @@ impl PhaseTimes {
 /// Critical time step estimates.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TimeStepEstimate {
-    /// Stiffness-based critical step (leap-frog stability, √2·√(m/K) over clumps, translation and
-    /// rotation, from the contacts that can load a clump before the next check: see
-    /// [`Solver::critical_time_step`]) [s]; equals `p_wave_s` if no clump has any stiffness.
+    /// Stiffness-based critical step (leap-frog stability 2/√λ, λ an upper bound on the largest
+    /// eigenvalue of the clumps' stiffness over mass and inertia, from the contacts that can
+    /// load a clump before the next check: see [`Solver::critical_time_step`]) [s]; equals
+    /// `p_wave_s` if no clump has any stiffness.
     pub critical_s: f64,
     /// Yade's P-wave step min R·√(ρ/E) over member spheres (ρ = clump mass / Σ member volumes) [s].
     pub p_wave_s: f64,
     /// Clump that limits the step (None if no stiffness anywhere).
     pub limiting_clump: Option<u32>,
-    /// True if the limiting clump's rotational stiffness over its least principal moment sets
-    /// the step, false if its translational stiffness over its mass does.
+    /// True if the limiting clump's fastest mode is mostly rotation (more of the mode's
+    /// mass-weighted amplitude in rotation than in translation).
     #[serde(default)]
     pub limited_by_rotation: bool,
     /// Unbonded, untouching sphere pairs counted: gap at the last pair-list build ≤ this [m]
@@ -437,7 +438,13 @@ impl<L: ContactLaw> Solver<L> {
         self.rebuild_pairs(state);
         self.rebuild_boundary(state);
         state.verlet.dirty = false;
-        let est = self.critical_time_step(state);
+        let mut est = self.refine_step_bound(state, timestep::REFINE_ROUNDS);
+        if let Some(target) = self.params.mass_scaling_time_step_s {
+            if state.clumps.mass_scale.is_empty() && est.critical_s < target {
+                self.scale_masses(state, target);
+                est = self.refine_step_bound(state, timestep::REFINE_ROUNDS);
+            }
+        }
         let dt = if state.time_step_s > 0.0 {
             state.time_step_s
         } else {

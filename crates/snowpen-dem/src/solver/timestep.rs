@@ -1,10 +1,19 @@
 //! Critical time step: the leap-frog stability limit from the clump masses and the stiffness of
 //! the contacts that can load a clump before the next check.
 //!
-//! **The bound.** Per clump, the translational stiffness (diagonal in world axes) and the
-//! rotational stiffness (diagonal in the principal axes) of its contacts give √2·√(m/K) and
-//! √2·√(I/K_r); the least over clumps is the critical step (√2: a contact couples two free
-//! bodies, the Gershgorin bound of the two-body system).
+//! **The bound.** Leap-frog is stable while Δt < 2/√λmax, λmax the largest eigenvalue of
+//! M⁻¹ᐟ²KM⁻¹ᐟ² over every clump's translation and rotation. A contact between clumps i and j
+//! stores (a_i − a_j)ᵀk(a_i − a_j), a the contact point's displacement; for any t > 0 that is
+//! at most (1 + t)·a_iᵀk a_i + (1 + 1/t)·a_jᵀk a_j. Charging each contact that way splits K
+//! into per-clump 6×6 blocks, so λmax ≤ maxᵢ λmax(block i / mass and inertia i), each block's
+//! eigenvalue computed exactly (from above, within 1e-6). A contact with a wall, the probe or a
+//! kinematic clump is charged once (t → 0). With t = wⱼ/wᵢ from per-clump weights (kept in
+//! the state and refined by one damped power-iteration step at each check) a light clump held
+//! by a heavy one is charged little more than its own stiffness; with every weight 1 the bound
+//! is the two-body √2 factor of equal clumps. Before session 10 the bound took only the
+//! diagonal of each block, which misses the coupling of sliding and rolling at a lever arm: on
+//! the 250³ sample of docs/penetration.md it gave 7.15e-8 s where the whole system's limit is
+//! 5.67e-8 s (this bound: 5.65e-8 s).
 //!
 //! **Which contacts count.** Only those that can carry load at some force evaluation before the
 //! next check: intact bonds (whatever their gap), touching pairs, and Verlet candidates that can
@@ -18,23 +27,35 @@
 //! levels). A list built afresh is at level 1 (L = ΔL); whenever its D passes the level's L the
 //! level rises to ⌈D / ΔL⌉ and the step is checked again with the pairs that level admits; at
 //! the last level (L = skin/2, every candidate counts) the list is rebuilt as before. A check
-//! whose estimate falls below the step in use first rebuilds the stale lists (fresh gaps, level
-//! 1); if the estimate is still below, new contacts really stiffened a clump, and:
-//! - with the automatic step (`time_step_s` unset) the step is lowered to `time_step_safety` ×
-//!   the new estimate and the change recorded in [`State::time_step_changes`];
+//! that finds the step too large first refines the weights [`REFINE_ROUNDS`] times, then
+//! rebuilds the stale lists (fresh gaps, level 1); if the step is still too large, new contacts
+//! really stiffened a clump, and:
+//! - with the automatic step (`time_step_s` unset), whenever it exceeds `time_step_safety` ×
+//!   the estimate (by more than [`LOWERING_TOLERANCE`]), it is lowered to that and the change
+//!   recorded in [`State::time_step_changes`] (until session 10 only once it exceeded the
+//!   estimate itself, so a run could go on at up to the limit);
 //! - with a fixed `time_step_s` the run stops with [`DemError::TimeStepAboveStabilityLimit`]
 //!   naming the clump.
 //!
-//! Everything a check uses (gaps at the last build, levels, displacements) is in the state, so
-//! the checks, rebuilds and step changes fall on the same steps for any thread count and after
-//! a resume. A lowered step enters leap-frog as is: the half-step velocity of that one step
+//! Everything a check uses (gaps at the last build, levels, displacements, weights) is in the
+//! state, so the checks, rebuilds and step changes fall on the same steps for any thread count
+//! and after a resume. A lowered step enters leap-frog as is: the half-step velocity of that one step
 //! spans (Δt_old + Δt_new)/2 instead of Δt_new, a one-off error of a·(Δt_old − Δt_new)/2.
+
+use nalgebra::{Matrix6, Vector6};
 
 use super::*;
 use crate::geometry::Probe;
 
 /// Stiffness levels per half Verlet skin (see the module doc).
 pub const STIFFNESS_LEVELS: u32 = 16;
+
+/// Weight refinements at the first estimate and before a check lowers the step.
+pub const REFINE_ROUNDS: u32 = 8;
+
+/// Relative excess of the automatic step over `time_step_safety` × the bound that a check
+/// tolerates before lowering it.
+pub const LOWERING_TOLERANCE: f64 = 1e-3;
 
 /// Which pairs an estimate counts.
 #[derive(Debug, Clone, Copy)]
@@ -60,21 +81,12 @@ pub(super) fn level_of(d_m: f64, skin_m: f64) -> u32 {
 }
 
 impl<L: ContactLaw> Solver<L> {
-    /// Critical time step at the state's stiffness levels: the clump masses and the stiffness
+    /// Critical time step at the state's stiffness levels and bound weights: the clump masses and the stiffness
     /// of every contact that can load a clump before the next check (bonded, touching, and
     /// candidates within reach; see the module doc of `solver::timestep`), and the P-wave
     /// bound for comparison.
     pub fn critical_time_step(&self, state: &State) -> TimeStepEstimate {
-        let dl = 0.5 * state.verlet.skin_m / STIFFNESS_LEVELS as f64;
-        let lp = state.verlet.pair_level.max(1) as f64;
-        let lb = state.verlet.boundary_level.max(1) as f64;
-        self.estimate(
-            state,
-            Count::Reachable {
-                pair_gap_m: 2.0 * lp * dl,
-                boundary_gap_m: lb * dl,
-            },
-        )
+        self.estimate(state, self.reachable(state))
     }
 
     /// The earlier, conservative estimate: every Verlet candidate counted as a contact and a
@@ -84,20 +96,161 @@ impl<L: ContactLaw> Solver<L> {
     }
 
     pub(super) fn estimate(&self, state: &State, count: Count) -> TimeStepEstimate {
+        self.bound(state, count).0
+    }
+
+    /// The bound at the state's weights, and each clump's bound on ω² [s⁻²] (0 for kinematic
+    /// clumps and clumps without stiffness).
+    fn bound(&self, state: &State, count: Count) -> (TimeStepEstimate, Vec<f64>) {
+        let sides = self.sides(state, count);
+        let cl = &state.clumps;
+        let nc = cl.len();
+        let ones;
+        let weights = if state.verlet.step_bound_weights.len() == nc {
+            &state.verlet.step_bound_weights
+        } else {
+            ones = vec![1.0; nc];
+            &ones
+        };
+        let mut h = vec![Matrix6::<f64>::zeros(); nc];
+        for s in &sides {
+            let c = s.clump as usize;
+            let w = if s.partner == FIXED {
+                1.0
+            } else {
+                1.0 + weights[s.partner as usize] / weights[c]
+            };
+            s.add_to(&mut h[c], w);
+        }
+        let mut omega2 = vec![0.0; nc];
+        let mut best = (0.0, None, false);
+        for c in 0..nc {
+            if cl.kinematic[c] || h[c] == Matrix6::zeros() {
+                continue;
+            }
+            let m = cl.mass_kg[c];
+            let i = cl.principal_inertia_kg_m2[c];
+            let d = Vector6::new(m, m, m, i.x, i.y, i.z).map(|x| 1.0 / x.sqrt());
+            let a = Matrix6::from_diagonal(&d) * h[c] * Matrix6::from_diagonal(&d);
+            let (w2, mode) = largest_eigenvalue(&a);
+            omega2[c] = w2;
+            if w2 > best.0 {
+                let rotation =
+                    mode.fixed_rows::<3>(3).norm_squared() > mode.fixed_rows::<3>(0).norm_squared();
+                best = (w2, Some(c as u32), rotation);
+            }
+        }
+        let pw = p_wave_step(state, self.params.young_modulus_pa);
+        let (critical_s, who, by_rotation) = if best.0 > 0.0 {
+            (2.0 / best.0.sqrt(), best.1, best.2)
+        } else {
+            (pw, None, false)
+        };
+        let skin = state.verlet.skin_m;
+        let (pair_gap, bnd_gap) = count.gaps();
+        let est = TimeStepEstimate {
+            critical_s,
+            p_wave_s: pw,
+            limiting_clump: who,
+            limited_by_rotation: by_rotation,
+            pair_gap_m: if pair_gap.is_finite() { pair_gap } else { skin },
+            boundary_gap_m: if bnd_gap.is_finite() { bnd_gap } else { skin },
+        };
+        (est, omega2)
+    }
+
+    /// `rounds` refinements of the state's bound weights (each: the bound at the current
+    /// weights, then wᵢ ← wᵢ·√(ω²ᵢ / max ω²), a damped power-iteration step); keeps the weights
+    /// that gave the best bound and returns that bound.
+    pub(super) fn refine_step_bound(&self, state: &mut State, rounds: u32) -> TimeStepEstimate {
+        let nc = state.clumps.len();
+        if state.verlet.step_bound_weights.len() != nc {
+            state.verlet.step_bound_weights = vec![1.0; nc];
+        }
+        let count = self.reachable(state);
+        let mut best: Option<(TimeStepEstimate, Vec<f64>)> = None;
+        for _ in 0..rounds.max(1) {
+            let (est, omega2) = self.bound(state, count);
+            if best
+                .as_ref()
+                .is_none_or(|b| est.critical_s > b.0.critical_s)
+            {
+                best = Some((est, state.verlet.step_bound_weights.clone()));
+            }
+            let top = omega2.iter().cloned().fold(0.0, f64::max);
+            if top <= 0.0 {
+                break;
+            }
+            let w = &mut state.verlet.step_bound_weights;
+            for (w, o) in w.iter_mut().zip(&omega2) {
+                *w *= (o / top).sqrt();
+            }
+            let wmax = w.iter().cloned().fold(0.0, f64::max);
+            for w in w.iter_mut() {
+                *w = (*w / wmax).max(WEIGHT_FLOOR);
+            }
+        }
+        let (est, weights) = best.expect("at least one round");
+        state.verlet.step_bound_weights = weights;
+        est
+    }
+
+    /// Mass scaling (`mass_scaling_time_step_s`). Scaling a clump's mass, inertia and angular
+    /// momentum (so its velocities) by s divides its block's eigenvalue by s and changes no
+    /// other clump's, at the same weights. First, at unit weights, each clump whose ω²ᵢ exceeds
+    /// (2 / target)² is scaled by the ratio (a 2e-6 margin covers the eigenvalue's precision);
+    /// then the weights are refined, and each scaled clump the refined bound leaves room for is
+    /// made lighter again, down to the target or its true mass. Returns the clumps scaled.
+    pub(super) fn scale_masses(&self, state: &mut State, target_s: f64) -> usize {
+        let limit = (2.0 / target_s).powi(2);
+        let nc = state.clumps.len();
+        state.clumps.mass_scale.resize(nc, 1.0);
+        state.verlet.step_bound_weights = vec![1.0; nc];
+        for pass in 0..2 {
+            let (_, omega2) = self.bound(state, self.reachable(state));
+            let cl = &mut state.clumps;
+            for (c, &w2) in omega2.iter().enumerate() {
+                if cl.kinematic[c] || w2 == 0.0 {
+                    continue;
+                }
+                let need = w2 / limit * (1.0 + 2e-6);
+                let s = if pass == 0 {
+                    need.max(1.0)
+                } else {
+                    need.clamp(1.0 / cl.mass_scale[c], 1.0)
+                };
+                if s != 1.0 {
+                    cl.mass_kg[c] *= s;
+                    cl.principal_inertia_kg_m2[c] *= s;
+                    cl.angular_momentum_kg_m2_s[c] *= s;
+                    cl.mass_scale[c] *= s;
+                }
+            }
+            self.refine_step_bound(state, REFINE_ROUNDS);
+        }
+        state.clumps.mass_scale.iter().filter(|&&s| s > 1.0).count()
+    }
+
+    /// What a check at the state's stiffness levels counts.
+    fn reachable(&self, state: &State) -> Count {
+        let dl = 0.5 * state.verlet.skin_m / STIFFNESS_LEVELS as f64;
+        let lp = state.verlet.pair_level.max(1) as f64;
+        let lb = state.verlet.boundary_level.max(1) as f64;
+        Count::Reachable {
+            pair_gap_m: 2.0 * lp * dl,
+            boundary_gap_m: lb * dl,
+        }
+    }
+
+    /// Every contact that `count` admits, as each free clump it loads sees it.
+    fn sides(&self, state: &State, count: Count) -> Vec<Side> {
         let p = &self.params;
         let e = p.young_modulus_pa;
         let sp = &state.spheres;
         let cl = &state.clumps;
-        let nc = cl.len();
         let img = Imager::from(state.periodic.as_ref());
         let vs = &state.verlet;
-        let (pair_gap, bnd_gap) = match count {
-            Count::Reachable {
-                pair_gap_m,
-                boundary_gap_m,
-            } => (pair_gap_m, boundary_gap_m),
-            Count::EveryCandidate => (f64::INFINITY, f64::INFINITY),
-        };
+        let (pair_gap, bnd_gap) = count.gaps();
         // Gaps at the last builds (a state never built counts every candidate).
         let pair_ref = (vs.sphere_reference_m.len() == sp.len() && pair_gap.is_finite())
             .then_some(&vs.sphere_reference_m);
@@ -120,28 +273,31 @@ impl<L: ContactLaw> Solver<L> {
                 q
             })
             .collect();
-        let mut kt = vec![V3::zeros(); nc];
-        let mut kr = vec![V3::zeros(); nc];
-        let mut kr_extra = vec![V3::zeros(); nc];
-        // Translation: the diagonal of the stiffness in world axes (the mass is isotropic).
-        // Rotation: the diagonal in the clump's principal axes, each divided by the moment about
-        // that axis (the rotation is integrated in those axes).
-        let to_body = |c: usize, v: &V3| cl.orientation[c].inverse_transform_vector(v);
-        let mut add = |s: usize, n: &V3, kn: f64, ks: f64, contact: &V3| {
+        let free = |c: usize| !cl.kinematic[c];
+        let side = |s: usize, partner: u32, n: &V3, kn: f64, ks: f64, contact: &V3| {
             let c = sp.clump[s] as usize;
-            kt[c] += V3::repeat(ks) + (kn - ks) * n.component_mul(n);
-            let r = to_body(c, &(contact - cl.position_m[c]));
-            let nb = to_body(c, n);
-            let nxr = nb.cross(&r);
-            let r2 = r.norm_squared();
-            kr[c] +=
-                ks * (V3::repeat(r2) - r.component_mul(&r)) + (kn - ks) * nxr.component_mul(&nxr);
+            let to_body = |v: &V3| cl.orientation[c].inverse_transform_vector(v);
+            Side {
+                clump: c as u32,
+                partner,
+                kn,
+                ks,
+                n: to_body(n),
+                r: to_body(&(contact - cl.position_m[c])),
+                k_roll: 0.0,
+                k_twist: 0.0,
+            }
         };
+        let mut out = Vec::with_capacity(2 * state.contacts.len());
         for k in 0..state.contacts.len() {
             let (i, j) = (
                 state.contacts.body1[k] as usize,
                 state.contacts.body2[k] as usize,
             );
+            let (ci, cj) = (sp.clump[i] as usize, sp.clump[j] as usize);
+            if ci == cj || !(free(ci) || free(cj)) {
+                continue;
+            }
             let (ri, rj) = (sp.radius_m[i], sp.radius_m[j]);
             let flags = state.contacts.state[k].flags;
             if let Some(x0) = pair_ref {
@@ -159,20 +315,33 @@ impl<L: ContactLaw> Solver<L> {
             let n = d / dist;
             let kn = 2.0 * e * ri * rj / (ri + rj);
             let ks = p.stiffness_ratio * kn;
+            let (k_roll, k_twist) = if p.moment_law && flags & FLAG_BONDED != 0 {
+                (
+                    p.rolling_stiffness_factor * ri * rj * ks,
+                    p.twisting_stiffness_factor * ri * rj * ks,
+                )
+            } else {
+                (0.0, 0.0)
+            };
             // Lever arms to each sphere's own surface point (a stretched bond keeps them short).
-            add(i, &n, kn, ks, &(sp.position_m[i] + ri * n));
-            add(j, &n, kn, ks, &(sp.position_m[j] - rj * n));
-            if p.moment_law && flags & FLAG_BONDED != 0 {
-                let kr = p.rolling_stiffness_factor * ri * rj * ks;
-                let ktw = p.twisting_stiffness_factor * ri * rj * ks;
-                let nb = to_body(sp.clump[i] as usize, &n);
-                let km = V3::repeat(kr) + (ktw - kr) * nb.component_mul(&nb);
-                kr_extra[sp.clump[i] as usize] += km;
-                kr_extra[sp.clump[j] as usize] += km;
+            let partner = |c: usize| if free(c) { c as u32 } else { FIXED };
+            for (s, other, contact) in [
+                (i, cj, sp.position_m[i] + ri * n),
+                (j, ci, sp.position_m[j] - rj * n),
+            ] {
+                if free(sp.clump[s] as usize) {
+                    let mut sd = side(s, partner(other), &n, kn, ks, &contact);
+                    sd.k_roll = k_roll;
+                    sd.k_twist = k_twist;
+                    out.push(sd);
+                }
             }
         }
         for k in 0..state.boundary_contacts.len() {
             let s = state.boundary_contacts.body1[k] as usize;
+            if !free(sp.clump[s] as usize) {
+                continue;
+            }
             let r = sp.radius_m[s];
             let body = BoundaryBody::from_code(state.boundary_contacts.body2[k]);
             if let Some(x0) = bnd_ref {
@@ -207,81 +376,32 @@ impl<L: ContactLaw> Solver<L> {
             };
             let kn = e * r;
             let c = sp.position_m[s] - r * n;
-            add(s, &n, kn, p.stiffness_ratio * kn, &c);
+            out.push(side(s, FIXED, &n, kn, p.stiffness_ratio * kn, &c));
         }
         if state.probe.is_some() && matches!(count, Count::EveryCandidate) {
-            // Any sphere may meet the probe later: a virtual contact of kn = E·R in the
-            // worst direction. About principal axis a its lever arm is at most the distance
-            // of the sphere's centre from that axis plus the radius.
+            // Any sphere may meet the probe later: a virtual contact of kn = E·R in any
+            // direction, approximated by an isotropic spring kn at the sphere's outermost point.
             for s in 0..sp.len() {
-                let c = sp.clump[s] as usize;
+                if !free(sp.clump[s] as usize) {
+                    continue;
+                }
                 let radius = sp.radius_m[s];
                 let kn = e * radius;
-                let r = to_body(c, &(sp.position_m[s] - cl.position_m[c]));
-                let r2 = r.component_mul(&r);
-                let arm = |a: usize, b: usize| (r2[a] + r2[b]).sqrt() + radius;
-                let arms = V3::new(arm(1, 2), arm(0, 2), arm(0, 1));
-                kt[c] += V3::repeat(kn);
-                kr[c] += kn * arms.component_mul(&arms);
+                let c = sp.clump[s] as usize;
+                let arm = sp.position_m[s] - cl.position_m[c];
+                let len = arm.norm();
+                let out_dir = if len > 0.0 { arm / len } else { V3::z() };
+                out.push(side(
+                    s,
+                    FIXED,
+                    &out_dir,
+                    kn,
+                    kn,
+                    &(sp.position_m[s] + radius * out_dir),
+                ));
             }
         }
-        for (a, b) in kr.iter_mut().zip(&kr_extra) {
-            *a += b;
-        }
-        let mut best = f64::INFINITY;
-        let mut who = None;
-        let mut by_rotation = false;
-        for c in 0..nc {
-            if cl.kinematic[c] {
-                continue;
-            }
-            let ktm = kt[c].max();
-            let mut ratio = f64::INFINITY;
-            let mut rotation = false;
-            if ktm > 0.0 {
-                ratio = ratio.min(cl.mass_kg[c] / ktm);
-            }
-            for (moment, stiffness) in cl.principal_inertia_kg_m2[c].iter().zip(kr[c].iter()) {
-                if *stiffness > 0.0 {
-                    let r = moment / stiffness;
-                    if r < ratio {
-                        ratio = r;
-                        rotation = true;
-                    }
-                }
-            }
-            let dt = std::f64::consts::SQRT_2 * ratio.sqrt();
-            if dt < best {
-                best = dt;
-                who = Some(c as u32);
-                by_rotation = rotation;
-            }
-        }
-        let mut pw = f64::INFINITY;
-        for c in 0..nc {
-            let (a, b) = (cl.first_sphere[c] as usize, cl.first_sphere[c + 1] as usize);
-            let vol: f64 = sp.radius_m[a..b]
-                .iter()
-                .map(|r| 4.0 / 3.0 * std::f64::consts::PI * r * r * r)
-                .sum();
-            let rho = cl.mass_kg[c] / vol;
-            for r in &sp.radius_m[a..b] {
-                pw = pw.min(r * (rho / e).sqrt());
-            }
-        }
-        if best.is_infinite() {
-            who = None;
-            best = pw;
-        }
-        let skin = state.verlet.skin_m;
-        TimeStepEstimate {
-            critical_s: best,
-            p_wave_s: pw,
-            limiting_clump: who,
-            limited_by_rotation: by_rotation,
-            pair_gap_m: if pair_gap.is_finite() { pair_gap } else { skin },
-            boundary_gap_m: if bnd_gap.is_finite() { bnd_gap } else { skin },
-        }
+        out
     }
 
     /// The step check after a list build or a level rise (`stale_pairs` / `stale_boundary`:
@@ -293,8 +413,25 @@ impl<L: ContactLaw> Solver<L> {
         stale_pairs: bool,
         stale_boundary: bool,
     ) -> Result<(), DemError> {
-        let mut est = self.critical_time_step(state);
-        if state.time_step_s <= est.critical_s {
+        // A fixed step may go up to the bound; the automatic one stays at `time_step_safety` ×
+        // the bound (within `LOWERING_TOLERANCE`, so that the refinements' small changes of the
+        // bound do not lower it again and again).
+        let fixed = self.params.time_step_s.is_some();
+        let safety = self.params.time_step_safety;
+        let fits = |dt: f64, est: &TimeStepEstimate| {
+            if fixed {
+                dt <= est.critical_s
+            } else {
+                dt <= safety * est.critical_s * (1.0 + LOWERING_TOLERANCE)
+            }
+        };
+        let mut est = self.refine_step_bound(state, 1);
+        if fits(state.time_step_s, &est) {
+            return Ok(());
+        }
+        // A low bound may come from weights that lag the contacts: refine them first.
+        est = self.refine_step_bound(state, REFINE_ROUNDS);
+        if fits(state.time_step_s, &est) {
             return Ok(());
         }
         if stale_pairs || stale_boundary {
@@ -306,8 +443,8 @@ impl<L: ContactLaw> Solver<L> {
                 self.rebuild_boundary(state);
                 state.verlet.early_builds += 1;
             }
-            est = self.critical_time_step(state);
-            if state.time_step_s <= est.critical_s {
+            est = self.refine_step_bound(state, REFINE_ROUNDS);
+            if fits(state.time_step_s, &est) {
                 return Ok(());
             }
         }
@@ -321,7 +458,7 @@ impl<L: ContactLaw> Solver<L> {
                 ),
             });
         }
-        let to = self.params.time_step_safety * est.critical_s;
+        let to = safety * est.critical_s;
         state.time_step_changes.push(TimeStepChange {
             step: state.step_count,
             time_s: state.time_s,
@@ -334,4 +471,137 @@ impl<L: ContactLaw> Solver<L> {
         state.time_step_s = to;
         Ok(())
     }
+}
+
+impl Count {
+    /// Pair and boundary gap limits [m] (infinite when every candidate counts).
+    fn gaps(self) -> (f64, f64) {
+        match self {
+            Count::Reachable {
+                pair_gap_m,
+                boundary_gap_m,
+            } => (pair_gap_m, boundary_gap_m),
+            Count::EveryCandidate => (f64::INFINITY, f64::INFINITY),
+        }
+    }
+}
+
+/// `Side::partner` of a contact with something that does not move with the bound: a wall, the
+/// probe, a kinematic clump.
+const FIXED: u32 = u32::MAX;
+
+/// Least bound weight relative to the largest (keeps every weight positive).
+const WEIGHT_FLOOR: f64 = 1e-9;
+
+/// One contact as one free clump sees it, in the clump's principal axes.
+#[derive(Debug, Clone, Copy)]
+struct Side {
+    clump: u32,
+    /// The other clump if it is free, else [`FIXED`].
+    partner: u32,
+    /// Normal and shear stiffness [N/m].
+    kn: f64,
+    ks: f64,
+    /// Contact normal (clump axes).
+    n: V3,
+    /// Lever arm from the clump's centre of mass to the contact point (clump axes) [m].
+    r: V3,
+    /// Rolling and twisting stiffness on the relative rotation (moment law) [N m/rad].
+    k_roll: f64,
+    k_twist: f64,
+}
+
+impl Side {
+    /// Add `w` × this contact's stiffness on the clump's (translation, rotation) to `h`:
+    /// ks·JᵀJ + (kn − ks)·g·gᵀ with J = [I, −[r]×] (contact-point displacement u + θ × r) and
+    /// g = Jᵀn = (n, r × n), plus the rotational springs.
+    fn add_to(&self, h: &mut Matrix6<f64>, w: f64) {
+        let (r, n) = (self.r, self.n);
+        let ks = w * self.ks;
+        let dk = w * (self.kn - self.ks);
+        let rn = r.cross(&n);
+        let g = [n.x, n.y, n.z, rn.x, rn.y, rn.z];
+        let r2 = r.norm_squared();
+        // JᵀJ = [[I, −[r]×], [[r]×, |r|²I − r rᵀ]].
+        let skew = [[0.0, -r.z, r.y], [r.z, 0.0, -r.x], [-r.y, r.x, 0.0]];
+        for a in 0..3 {
+            h[(a, a)] += ks;
+            for b in 0..3 {
+                h[(a, 3 + b)] -= ks * skew[a][b];
+                h[(3 + a, b)] += ks * skew[a][b];
+                let rr = if a == b { r2 } else { 0.0 } - r[a] * r[b];
+                let spring = if a == b { self.k_roll } else { 0.0 }
+                    + (self.k_twist - self.k_roll) * n[a] * n[b];
+                h[(3 + a, 3 + b)] += ks * rr + w * spring;
+            }
+        }
+        for a in 0..6 {
+            for b in 0..6 {
+                h[(a, b)] += dk * g[a] * g[b];
+            }
+        }
+    }
+}
+
+/// Largest eigenvalue of a symmetric positive semi-definite 6×6 matrix, from above within a
+/// relative 1e-6, and the power iterate (its mode). A power iteration's Rayleigh quotient is a
+/// lower bound; μ is an upper bound when μI − A has a Cholesky factor; bisection between them.
+fn largest_eigenvalue(a: &Matrix6<f64>) -> (f64, Vector6<f64>) {
+    let trace = a.trace();
+    let mut v = a.diagonal().map(|x| x.max(0.0)) + Vector6::repeat(1e-3 * trace);
+    let mut lo = 0.0f64;
+    for _ in 0..24 {
+        let norm = v.norm();
+        if norm == 0.0 || !norm.is_finite() {
+            return (trace, v);
+        }
+        v /= norm;
+        let av = a * v;
+        lo = lo.max(v.dot(&av));
+        v = av;
+    }
+    let v = v.normalize();
+    let above = |mu: f64| (Matrix6::identity() * mu - a).cholesky().is_some();
+    let mut hi = trace;
+    for margin in [1e-6, 1e-3, 1e-2, 0.1] {
+        let mu = lo * (1.0 + margin);
+        if mu >= hi {
+            break;
+        }
+        if above(mu) {
+            hi = mu;
+            break;
+        }
+        lo = mu;
+    }
+    for _ in 0..40 {
+        if hi <= lo * (1.0 + 1e-6) {
+            break;
+        }
+        let mid = 0.5 * (lo + hi);
+        if above(mid) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    (hi, v)
+}
+
+/// Yade's P-wave step min R·√(ρ/E) over member spheres (ρ = clump mass / Σ member volumes) [s].
+fn p_wave_step(state: &State, young_modulus_pa: f64) -> f64 {
+    let (sp, cl) = (&state.spheres, &state.clumps);
+    let mut pw = f64::INFINITY;
+    for c in 0..cl.len() {
+        let (a, b) = (cl.first_sphere[c] as usize, cl.first_sphere[c + 1] as usize);
+        let vol: f64 = sp.radius_m[a..b]
+            .iter()
+            .map(|r| 4.0 / 3.0 * std::f64::consts::PI * r * r * r)
+            .sum();
+        let rho = cl.mass_kg[c] / vol;
+        for r in &sp.radius_m[a..b] {
+            pw = pw.min(r * (rho / young_modulus_pa).sqrt());
+        }
+    }
+    pw
 }

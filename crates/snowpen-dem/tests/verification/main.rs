@@ -11,6 +11,7 @@ mod common;
 mod probe_first_touch;
 mod reachable_time_step;
 mod rotated_rod_time_step;
+mod whole_system_time_step;
 use common::{mass, E, R, RHO};
 
 /// The shared parameters with this file's friction.
@@ -111,23 +112,30 @@ fn case2_restitution_with_cundall_damping() {
     assert!(p.abs() < 1e-12 * mass());
 }
 
-/// Two free bonded spheres oscillating along their axis.
+/// Leap-frog limit 2/ω of two free bonded equal spheres: the larger of the axial mode
+/// ω² = 2kn/m and the sliding–rolling mode ω² = 2ks(1/m + R²/I).
+fn bonded_pair_limit() -> f64 {
+    let (m, kn) = (mass(), E * R);
+    let ks = params(0.0).stiffness_ratio * kn;
+    let w2 = 2.0 * (kn / m).max(ks * (1.0 / m + R * R / (0.4 * m * R * R)));
+    2.0 / w2.sqrt()
+}
+
+/// Two free bonded spheres oscillating along their axis and sliding across it, spinning so
+/// that the pair has no angular momentum (2Rmv + 2Iω = 0, I = 0.4mR²: ω = −2.5v/R).
 fn bonded_pair(dt_over_critical: f64, allow: bool) -> Result<(State, Solver, f64), DemError> {
     let mut st = State::new();
     let v = 0.01;
-    st.add_clump(
-        &ClumpSpec::sphere([0.0, 0.0, 0.0], R, RHO).with_velocity([-v, 0.0, 0.0], [0.0; 3]),
-    )?;
-    st.add_clump(
-        &ClumpSpec::sphere([2.0 * R, 0.0, 0.0], R, RHO).with_velocity([v, 0.0, 0.0], [0.0; 3]),
-    )?;
+    let spin = [0.0, 0.0, -2.5 * v / R];
+    st.add_clump(&ClumpSpec::sphere([0.0, 0.0, 0.0], R, RHO).with_velocity([-v, -v, 0.0], spin))?;
+    st.add_clump(&ClumpSpec::sphere([2.0 * R, 0.0, 0.0], R, RHO).with_velocity([v, v, 0.0], spin))?;
     st.add_bonds(&[BondSpec {
         sphere_a: 0,
         sphere_b: 1,
         normal_strength_n: 1e9,
         shear_strength_n: 1e9,
     }])?;
-    let crit = 2f64.sqrt() * (mass() / (E * R)).sqrt();
+    let crit = bonded_pair_limit();
     let p = DemParams {
         time_step_s: Some(dt_over_critical * crit),
         allow_unstable_time_step: allow,
@@ -141,16 +149,17 @@ fn bonded_pair(dt_over_critical: f64, allow: bool) -> Result<(State, Solver, f64
 
 #[test]
 fn case4_stability_limit_below_and_above() {
-    // The estimate equals the analytic limit √2·√(m/k) for two free masses.
+    // The estimate is the analytic limit of the two free masses, from below.
     let (mut st, mut s, crit) = bonded_pair(0.99, false).unwrap();
     let est = s.critical_time_step(&st);
     assert!(
-        (est.critical_s - crit).abs() / crit < 1e-12,
+        est.critical_s <= crit && est.critical_s > (1.0 - 1e-6) * crit,
         "{} vs {crit}",
         est.critical_s
     );
-    // P-wave step R√(ρ/E) vs √2·√(m/(E R)) for a lone sphere: ratio √(8π/3).
-    let ratio = est.critical_s / est.p_wave_s;
+    // P-wave step R√(ρ/E) vs the axial √2·√(m/(E R)) for a lone sphere: ratio √(8π/3).
+    let axial = 2f64.sqrt() * (mass() / (E * R)).sqrt();
+    let ratio = axial / est.p_wave_s;
     assert!(
         (ratio - (8.0 * PI / 3.0).sqrt()).abs() < 1e-9,
         "ratio {ratio}"
@@ -161,7 +170,8 @@ fn case4_stability_limit_below_and_above() {
     eprintln!("case4: critical {:e} (exact {crit:e})", est.critical_s);
     for k in 0..20_000 {
         s.step(&mut st).unwrap();
-        let x = (st.clumps.position_m[1].x - st.clumps.position_m[0].x - 2.0 * R).abs();
+        let d = st.clumps.position_m[1] - st.clumps.position_m[0];
+        let x = (d - nalgebra::Vector3::new(2.0 * R, 0.0, 0.0)).norm();
         if k < 10_000 {
             first = first.max(x);
         } else {

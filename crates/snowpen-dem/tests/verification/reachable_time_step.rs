@@ -30,11 +30,10 @@ fn lone_sphere_on_a_wall_against_its_analytic_limit() {
         est.critical_s / exact
     );
     assert_eq!(est.limiting_clump, Some(0));
-    // √2·√(m/kn): below the exact limit by at most √2 (the two-body factor, not needed against
-    // a fixed wall, covers the sliding–rolling coupling the diagonal stiffness misses).
-    assert!((est.critical_s - 2f64.sqrt() * (m / kn).sqrt()).abs() < 1e-12 * exact);
-    assert!(est.critical_s < exact);
-    assert!(est.critical_s > exact / 2f64.sqrt());
+    // Against a fixed wall the contact is charged once, and the 6×6 bound sees the
+    // sliding–rolling coupling: the estimate is the exact limit, from below.
+    assert!(est.critical_s <= exact, "{} vs {exact}", est.critical_s);
+    assert!(est.critical_s > (1.0 - 1e-6) * exact);
     // The same sphere one skin above the wall: out of reach of a fresh list, no stiffness.
     let mut far = State::new();
     far.add_clump(&ClumpSpec::sphere([0.0, 0.0, 1.1 * R], R, RHO))
@@ -59,18 +58,24 @@ fn a_fresh_list_counts_pairs_within_the_first_level_only() {
         assert_eq!(st.contacts.len(), 1, "a Verlet candidate at gap {gap}");
         (est, s.critical_time_step_every_candidate(&st), st)
     };
-    let two_body = 2f64.sqrt() * (mass() / (E * R)).sqrt();
+    // Two equal free spheres: the axial mode ω² = 2kn/m and the sliding–rolling one
+    // ω² = 2ks(1/m + R²/I) (both spheres rolling the same way, sliding opposite).
+    let (m, kn) = (mass(), E * R);
+    let ks = params(0.0).stiffness_ratio * kn;
+    let w2 = 2.0 * (kn / m).max(ks * (1.0 / m + R * R / (0.4 * m * R * R)));
+    let two_body = 2.0 / w2.sqrt();
     let skin = 0.2 * R;
     let horizon = skin / STIFFNESS_LEVELS as f64;
     let (near, every, st) = pair(0.9 * horizon);
     assert!((st.verlet.skin_m - skin).abs() < 1e-15);
     assert!((near.pair_gap_m - horizon).abs() < 1e-15);
-    assert!((near.critical_s - two_body).abs() < 1e-12 * two_body);
-    assert!((every.critical_s - two_body).abs() < 1e-12 * two_body);
+    for e in [&near, &every] {
+        assert!(e.critical_s <= two_body && e.critical_s > (1.0 - 1e-6) * two_body);
+    }
     let (far, every, _) = pair(1.1 * horizon);
     assert_eq!(far.limiting_clump, None, "beyond the horizon: no stiffness");
     assert_eq!(far.critical_s, far.p_wave_s);
-    assert!((every.critical_s - two_body).abs() < 1e-12 * two_body);
+    assert!(every.critical_s <= two_body && every.critical_s > (1.0 - 1e-6) * two_body);
 }
 
 /// A bonded pair of 1 mm spheres and a 0.1 mm sphere flying at it from half a skin away at
@@ -115,10 +120,18 @@ fn small_mass() -> f64 {
     4.0 / 3.0 * PI * (0.1 * R).powi(3) * RHO
 }
 
-/// Small-sphere contact limit √2·√(m_b/k), k = 2E·rR/(r + R).
+/// Leap-frog limit 2/ω of the small sphere against one free big sphere (kn = 2E·rR/(r + R)):
+/// the larger of the normal mode ω² = kn(1/m + 1/M) and the sliding–rolling mode
+/// ω² = ks(1/m + r²/I + 1/M + R²/J). The whole scene's limit is no larger (the big sphere's bond
+/// only adds stiffness), so a valid bound is below it.
 fn small_sphere_limit() -> f64 {
     let r = 0.1 * R;
-    2f64.sqrt() * (small_mass() / (2.0 * E * r * R / (r + R))).sqrt()
+    let (m, big) = (small_mass(), mass());
+    let kn = 2.0 * E * r * R / (r + R);
+    let ks = params(0.0).stiffness_ratio * kn;
+    let slide = 1.0 / m + r * r / (0.4 * m * r * r) + 1.0 / big + R * R / (0.4 * big * R * R);
+    let w2 = (kn * (1.0 / m + 1.0 / big)).max(ks * slide);
+    2.0 / w2.sqrt()
 }
 
 /// Steps of the fast-approach run: contact near step 100, rebound done well before the end.
@@ -148,7 +161,7 @@ fn a_fast_sphere_closing_a_far_candidate_lowers_the_step_before_contact() {
         est.critical_s, est.limiting_clump
     );
     assert!(
-        dt0 > 5.0 * limit,
+        dt0 > 4.0 * limit,
         "the start step must be unstable for the contact"
     );
     let ke0 = 0.5 * small_mass() * 0.25;
@@ -165,13 +178,17 @@ fn a_fast_sphere_closing_a_far_candidate_lowers_the_step_before_contact() {
     // The candidate entered the count at a level rise, and checks shed it by early builds
     // until its fresh gap was within the first level.
     assert!(st.verlet.time_step_checks > 0 && st.verlet.early_builds > 0);
-    let ch = st.time_step_changes.first().expect("the step was lowered");
+    // (Earlier changes, if any, follow the pair's own bound by a fraction of a percent.)
+    let ch = st
+        .time_step_changes
+        .iter()
+        .find(|c| c.limiting_clump == Some(2))
+        .expect("the step was lowered for the small sphere");
     assert!(
         ch.step <= first,
         "lowered at step {} after contact at {first}",
         ch.step
     );
-    assert_eq!(ch.limiting_clump, Some(2));
     assert!(
         st.time_step_s <= 0.5 * limit * 1.000_001,
         "dt {:e}",
@@ -197,23 +214,29 @@ fn a_fast_sphere_closing_a_far_candidate_lowers_the_step_before_contact() {
     );
     assert!(rf.clumps.velocity_m_s[2].x < -0.4);
     assert!(drift(&st) < 1.5 * drift(&rf) + 1e-3 * ke0);
-    // At safety 0.1 the contact is resolved (≈ 22 steps): the energy error shrinks like a
-    // discretisation error (≈ Δt²: 25 × smaller for a 5 × smaller step), not like an instability.
-    let drift_05 = drift(&st);
+    // At safety 0.1 the contact is resolved (≈ 16 steps). What the bookkeeping then misses is
+    // the overlap at first and last touch (at most v·Δt each, elastic energy ≤ kn·(vΔt)²/2):
+    // a discretisation error that shrinks like Δt², not an instability.
     let (mut st, mut s) = fast_small_sphere_at(None, false, 0.1);
     run_approach(&mut st, &mut s, 8 * APPROACH_STEPS).unwrap();
     let ke = st.energy.kinetic_j;
     eprintln!(
-        "0.1: kinetic {ke0:e} → {ke:e} J, drift {:e} J, v {:?}",
+        "0.1: kinetic {ke0:e} → {ke:e} J, drift {:e} J, v {:?}, changes {:?}",
         drift(&st),
-        st.clumps.velocity_m_s[2]
+        st.clumps.velocity_m_s[2],
+        st.time_step_changes
     );
-    assert!(st.time_step_changes.first().unwrap().step < st.step_count);
+    assert!(st
+        .time_step_changes
+        .iter()
+        .any(|c| c.limiting_clump == Some(2) && c.step < st.step_count));
     assert!(st.clumps.velocity_m_s[2].x < -0.45);
-    assert!(drift(&st) < 0.03 * ke0, "drift {:e} J", drift(&st));
+    let r = 0.1 * R;
+    let kn = 2.0 * E * r * R / (r + R);
+    let onset = kn * (0.5 * st.time_step_s).powi(2);
     assert!(
-        drift(&st) < 0.15 * drift_05,
-        "drift {:e} vs {drift_05:e} J",
+        drift(&st) <= onset,
+        "drift {:e} J, touch-overlap bound {onset:e} J",
         drift(&st)
     );
     assert!((ke / ke0 - 1.0).abs() < 0.02, "{ke0:e} → {ke:e}");

@@ -126,10 +126,13 @@ fn case4b_time_step_of_a_rotated_rod_clump_against_its_exact_limit() {
         last <= 1.05 * first && first > 0.0,
         "0.95 ×: {first} → {last}"
     );
-    let (first, last) = amplitude(est.critical_s, 20_000).unwrap();
+    // The estimate is the exact limit to 1e-6 (the rod is one clump between fixed walls), so a
+    // run at it is marginal: 0.99 × it stays bounded.
+    assert!(est.critical_s > (1.0 - 1e-6) * exact);
+    let (first, last) = amplitude(0.99 * est.critical_s, 20_000).unwrap();
     assert!(
         last <= 1.05 * first && first > 0.0,
-        "estimate: {first} → {last}"
+        "0.99 × estimate: {first} → {last}"
     );
     match amplitude(1.05 * exact, 20_000) {
         Err(DemError::BlowUp { .. }) => {}
