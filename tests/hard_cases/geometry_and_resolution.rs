@@ -190,11 +190,17 @@ fn ejected_grains_stay_finite_and_bounded() {
     let mut solver = Solver::new(valid.dem());
     solver.prepare(&mut state).unwrap();
     let mut z_max = z0;
+    let mut in_flight = true;
     let mut steps = 0;
     while top - state.probe.as_ref().unwrap().tip_position_m[2] < target {
         solver.step(&mut state).unwrap();
         all_finite(&state).unwrap();
-        z_max = z_max.max(state.clumps.position_m[loose][2]);
+        // The ballistic flight ends at the first contact (it lands on the bed, which may
+        // throw it up again).
+        in_flight &= state.clumps.force_n[loose].norm() == 0.0;
+        if in_flight {
+            z_max = z_max.max(state.clumps.position_m[loose][2]);
+        }
         steps += 1;
     }
     let lambda = params.damping;
@@ -203,6 +209,7 @@ fn ejected_grains_stay_finite_and_bounded() {
         "loose grain: apex {:e} m above launch, analytic {h:e} m, {steps} steps",
         z_max - z0
     );
+    assert!(!in_flight, "the grain landed before the end");
     assert!(((z_max - z0) - h).abs() < 0.02 * h);
 
     let fast = SceneParams {

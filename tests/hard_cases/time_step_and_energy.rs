@@ -40,13 +40,15 @@ fn time_step_safety_0_9_runs_to_the_target() {
     assert_stable("safety 0.9", &r, 0.05);
 }
 
-/// Safety factor 1.0: dt equal to the critical step is accepted at the start; as the probe
-/// creates contacts the estimate falls below dt and the solver lowers the step to the new
-/// estimate (recorded with the clump that forced it): the push reaches the target stable. A
-/// fixed `time_step_s` at that value is never changed: that run stops with a time-step
-/// diagnosis instead (never continued above the limit).
+/// Safety factor 1.0: dt equal to the critical step is accepted at the start and the push
+/// reaches the target stable; any lowering lands on the new estimate with the clump that forced
+/// it. (Since session 10 the bound's weights are refined at every check, and on this push the
+/// probe's contacts do not lower it: the DEM test
+/// `a_fast_sphere_closing_a_far_candidate_lowers_the_step_before_contact` has a lowering by a
+/// real stiffening.) A fixed `time_step_s` above the start's bound is refused, and the scene
+/// run reports the error without writing outputs.
 #[test]
-fn time_step_safety_1_0_lowers_the_step_when_contacts_stiffen_and_a_fixed_step_stops() {
+fn time_step_safety_1_0_runs_stable_and_a_fixed_step_above_the_bound_stops() {
     let packing = rg32();
     let params = SceneParams {
         time_step_safety: 1.0,
@@ -60,29 +62,17 @@ fn time_step_safety_1_0_lowers_the_step_when_contacts_stiffen_and_a_fixed_step_s
         r.state.time_step_changes.first()
     );
     assert_stable("safety 1.0", &r, 0.05);
-    let ch = &r.state.time_step_changes;
-    assert!(!ch.is_empty(), "the probe's contacts stiffen the packing");
-    for c in ch {
+    for c in &r.state.time_step_changes {
         assert!(c.to_s < c.from_s && (c.to_s / c.critical_s - 1.0).abs() < 1e-12);
         assert!(c.limiting_clump.is_some());
     }
-    // The summary lists the changes with the packing's clump ids.
     let dir = tempfile::tempdir().unwrap();
     let summary = run_penetration(&packing, &params.check().unwrap(), dir.path(), &NoProgress)
         .expect("safety 1.0 runs");
     assert!(summary.completed);
-    assert!(!summary.time_step_changes.is_empty());
-    assert_eq!(
-        summary.time_step_s,
-        summary.time_step_changes.last().unwrap().to_s
-    );
     assert!(summary.time_step_changes.iter().all(|c| c.limit.is_some()));
 
-    // Fixed at the start's critical step. The estimate moves as the lever arms do: a fall of
-    // 1e-10 relative already stops the run at a check (at 0.99 × it this push runs through:
-    // the probe's contacts lower the estimate by less than 1 %; the DEM test
-    // `a_fast_sphere_closing_a_far_candidate_lowers_the_step_before_contact` has a stop by a
-    // real stiffening).
+    // Fixed 1 % above the start's bound: refused before the first step.
     let valid = params.check().unwrap();
     let mut state = assemble(&packing, &valid).unwrap().state;
     let crit = Solver::new(valid.dem())
@@ -90,17 +80,16 @@ fn time_step_safety_1_0_lowers_the_step_when_contacts_stiffen_and_a_fixed_step_s
         .unwrap()
         .critical_s;
     let fixed = SceneParams {
-        time_step_s: Some(crit),
+        time_step_s: Some(1.01 * crit),
         ..params
     };
     let r = assemble_push(&packing, &fixed, 20_000);
     eprintln!(
-        "fixed dt = start critical: stopped after {} steps: {:?}",
+        "fixed dt = 1.01 × start critical: stopped after {} steps: {:?}",
         r.steps,
         r.result.as_ref().err().map(|e| e.to_string())
     );
-    // Accepted at the start (by `prepare`), stopped at a later check.
-    assert!(r.steps > 0, "dt = dt_crit must be accepted at the start");
+    assert_eq!(r.steps, 0, "refused by `prepare`");
     match &r.result {
         Err(
             e @ DemError::TimeStepAboveStabilityLimit {
@@ -110,7 +99,6 @@ fn time_step_safety_1_0_lowers_the_step_when_contacts_stiffen_and_a_fixed_step_s
             assert!(dt_s > critical_s);
             let msg = e.to_string();
             assert!(msg.contains("exceeds the critical step"), "{msg}");
-            assert!(msg.contains("new contacts stiffened"), "{msg}");
             assert!(msg.contains("clump"), "{msg}");
         }
         other => panic!("expected a time-step error, got {other:?}"),
@@ -118,7 +106,7 @@ fn time_step_safety_1_0_lowers_the_step_when_contacts_stiffen_and_a_fixed_step_s
     // The scene run reports the same error (no output pretending to be a result).
     let dir = tempfile::tempdir().unwrap();
     let e = run_penetration(&packing, &fixed.check().unwrap(), dir.path(), &NoProgress)
-        .expect_err("a fixed step at 1.0 stops");
+        .expect_err("a fixed step above the bound stops");
     assert!(matches!(e, SceneError::Dem(_)));
     assert!(e.to_string().contains("time step"), "{e}");
     assert!(!dir.path().join(files::SUMMARY).exists());

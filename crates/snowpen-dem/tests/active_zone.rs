@@ -64,6 +64,9 @@ fn solver_at_old_step(st: &State, p: &DemParams) -> Solver {
     let mut probe = st.clone();
     let mut s = Solver::new(&p.check().unwrap());
     s.prepare(&mut probe).unwrap();
+    // At unit contact weights, so that the step is a function of the bed alone, not of how the
+    // weights are refined.
+    probe.verlet.step_bound_weights.clear();
     let old = p.time_step_safety * s.critical_time_step_every_candidate(&probe).critical_s;
     Solver::new(
         &DemParams {
@@ -88,8 +91,10 @@ fn run(mut st: State, p: &DemParams, steps: u64) -> State {
 /// without the energy fields (the same value with the old chunk sizes, 2048 contacts and 1024
 /// clumps, and the new ones, 256 and 64: the chunks change only the energy sums' last bits);
 /// re-recorded in session 10, when the per-clump bound became the exact 6×6 one with weighted
-/// contacts, which moved this file's step (0.5 × the bound counting every candidate).
-const BASELINE_DIGEST: u64 = 0x74b7_87c0_e79a_9d19;
+/// contacts, which moved this file's step (0.5 × the bound counting every candidate); and again
+/// when that step was taken at unit contact weights, so that it no longer follows the
+/// refinement of the weights (3.4705e-8 s for this bed).
+const BASELINE_DIGEST: u64 = 0xba8e_68fa_8579_b253;
 
 #[test]
 fn option_off_matches_pre_change_baseline() {

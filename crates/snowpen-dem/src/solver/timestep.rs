@@ -31,7 +31,8 @@
 //! rebuilds the stale lists (fresh gaps, level 1); if the step is still too large, new contacts
 //! really stiffened a clump, and:
 //! - with the automatic step (`time_step_s` unset), whenever it exceeds `time_step_safety` ×
-//!   the estimate (by more than [`LOWERING_TOLERANCE`]), it is lowered to that and the change
+//!   the estimate by more than [`LOWERING_TOLERANCE`] (or the estimate itself), it is lowered to
+//!   that and the change
 //!   recorded in [`State::time_step_changes`] (until session 10 only once it exceeded the
 //!   estimate itself, so a run could go on at up to the limit);
 //! - with a fixed `time_step_s` the run stops with [`DemError::TimeStepAboveStabilityLimit`]
@@ -54,8 +55,8 @@ pub const STIFFNESS_LEVELS: u32 = 16;
 pub const REFINE_ROUNDS: u32 = 8;
 
 /// Relative excess of the automatic step over `time_step_safety` × the bound that a check
-/// tolerates before lowering it.
-pub const LOWERING_TOLERANCE: f64 = 1e-3;
+/// tolerates before lowering it (never above the bound itself).
+pub const LOWERING_TOLERANCE: f64 = 0.02;
 
 /// Which pairs an estimate counts.
 #[derive(Debug, Clone, Copy)]
@@ -414,15 +415,17 @@ impl<L: ContactLaw> Solver<L> {
         stale_boundary: bool,
     ) -> Result<(), DemError> {
         // A fixed step may go up to the bound; the automatic one stays at `time_step_safety` ×
-        // the bound (within `LOWERING_TOLERANCE`, so that the refinements' small changes of the
-        // bound do not lower it again and again).
+        // the bound (within `LOWERING_TOLERANCE`, so that small changes of the bound as lever
+        // arms move do not lower it again and again, and never above the bound).
         let fixed = self.params.time_step_s.is_some();
         let safety = self.params.time_step_safety;
         let fits = |dt: f64, est: &TimeStepEstimate| {
             if fixed {
                 dt <= est.critical_s
             } else {
-                dt <= safety * est.critical_s * (1.0 + LOWERING_TOLERANCE)
+                dt <= est
+                    .critical_s
+                    .min(safety * est.critical_s * (1.0 + LOWERING_TOLERANCE))
             }
         };
         let mut est = self.refine_step_bound(state, 1);

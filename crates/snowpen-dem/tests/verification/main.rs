@@ -251,10 +251,21 @@ fn case5_energy_conservation_1e5_steps() {
         }
     }
     st.add_bonds(&bonds).unwrap();
-    let p = DemParams {
+    // A fixed step of 0.05 × the bound at the start: the automatic step would be lowered as the
+    // vibrating cube's bond angles reach new extremes (by 2 % at a time), and each change of the
+    // step moves the leap-frog's conserved (shadow) energy by O((ω Δt)² ΔΔt/Δt), which is the
+    // integrator working as it should but not what this case measures.
+    let auto = DemParams {
         stiffness_ratio: 0.0,
-        time_step_safety: 0.05,
         ..params(0.0)
+    };
+    let mut probe = st.clone();
+    let mut s = Solver::new(&auto.check().unwrap());
+    s.prepare(&mut probe).unwrap();
+    let dt = 0.05 * s.critical_time_step(&probe).critical_s;
+    let p = DemParams {
+        time_step_s: Some(dt),
+        ..auto
     }
     .check()
     .unwrap();
