@@ -179,9 +179,15 @@ fn mass_scaling_reaches_the_target_step_and_keeps_the_weight() {
     assert!(factors[..n - 3].iter().all(|&s| s == 1.0), "{factors:?}");
     assert!(est.critical_s >= (1.0 - 1e-6) * target);
     assert!(whole_system_limit(&st, p.stiffness_ratio) >= (1.0 - 1e-6) * target);
-    for c in 0..n {
-        let ratio = st.clumps.mass_kg[c] / plain.clumps.mass_kg[c];
-        assert!((ratio - factors[c]).abs() < 1e-12 * ratio);
+    for ((scaled, unscaled), factor) in st
+        .clumps
+        .mass_kg
+        .iter()
+        .zip(&plain.clumps.mass_kg)
+        .zip(&factors)
+    {
+        let ratio = scaled / unscaled;
+        assert!((ratio - factor).abs() < 1e-12 * ratio);
     }
 
     // A sphere on a wall under gravity, damped to rest: the wall carries its true weight.
