@@ -199,15 +199,14 @@ impl<L: ContactLaw> Solver<L> {
     }
 }
 
-/// Force and torque on sphere `s` from its contacts, in list order: pairs where it is body 1,
-/// pairs where it is body 2, bond moments (same order), boundaries.
-#[inline]
-fn sphere_load(inp: &BodyInputs, s: usize) -> (V3, V3) {
+/// Force and torque on a sphere of radius `r` from its pair-contact entries `entries` (see
+/// [`Solver::refresh_indices`]) and its boundary contact results `bnd`, in list order: pairs
+/// where it is body 1, pairs where it is body 2, bond moments (same order), boundaries.
+#[inline(always)]
+fn sphere_load(inp: &BodyInputs, r: f64, entries: &[u32], bnd: &[ContactOutput]) -> (V3, V3) {
     let c = inp.pairs;
-    let r = inp.radius_m[s];
     let mut f = V3::zeros();
     let mut t = V3::zeros();
-    let entries = &inp.load_entries[inp.load_start[s] as usize..inp.load_start[s + 1] as usize];
     for &e in entries {
         let o = &c.output[(e & !SECOND_BODY) as usize];
         // Body 1: force −F, body 2: +F (negation is exact, so f + (−F) = f − F bit for bit);
@@ -227,8 +226,7 @@ fn sphere_load(inp: &BodyInputs, s: usize) -> (V3, V3) {
             }
         }
     }
-    let b = inp.boundary;
-    for o in &b.output[inp.bnd_start[s] as usize..inp.bnd_start[s + 1] as usize] {
+    for o in bnd {
         f += v3(o.force_n);
         t -= (r - 0.5 * o.overlap_m) * v3(o.normal_cross_force_n);
     }
@@ -239,20 +237,33 @@ fn sphere_load(inp: &BodyInputs, s: usize) -> (V3, V3) {
 fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
     let mut acc = ClumpChunkStats::default();
     let dt = inp.dt;
+    let bnd_out = &inp.boundary.output[..];
     for c in chunk_items(inp.visit, inp.bounds, ch.index, BODY_CHUNK) {
         let k = c - ch.c0;
         let (sa, sb) = (
             inp.first_sphere[c] as usize,
             inp.first_sphere[c + 1] as usize,
         );
-        let members = sa - ch.s0..sb - ch.s0;
+        // The members' slices (one bounds check each instead of one per member and access).
+        let (la, lb) = (sa - ch.s0, sb - ch.s0);
+        let sx = &mut ch.sphere_x[la..lb];
+        let sv = &mut ch.sphere_v[la..lb];
+        let load_start = &inp.load_start[sa..=sb];
+        let bnd_start = &inp.bnd_start[sa..=sb];
+        let radius = &inp.radius_m[sa..sb];
+        let offsets = &inp.offset_body_m[sa..sb];
+        let pair_ref = &inp.pair_reference_m[sa..sb];
+        let bnd_ref = &inp.boundary_reference_m[sa..sb];
         // Accumulation: member forces, then the clump's force and torque about its centre.
         let mut f = V3::zeros();
         let mut t = V3::zeros();
-        for (s, ls) in (sa..sb).zip(members.clone()) {
-            let (fs, ts) = sphere_load(inp, s);
+        let xc = ch.x[k];
+        for m in 0..radius.len() {
+            let entries = &inp.load_entries[load_start[m] as usize..load_start[m + 1] as usize];
+            let bnd = &bnd_out[bnd_start[m] as usize..bnd_start[m + 1] as usize];
+            let (fs, ts) = sphere_load(inp, radius[m], entries, bnd);
             f += fs;
-            t += ts + (ch.sphere_x[ls] - ch.x[k]).cross(&fs);
+            t += ts + (sx[m] - xc).cross(&fs);
         }
         ch.force[k] = f;
         ch.torque[k] = t;
@@ -284,22 +295,26 @@ fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
                 &mut acc,
             )
         };
+        // Members from the pose, and their Verlet motion since the last rebuilds (asleep ones
+        // too: they may have moved before).
+        let mut motion = [0.0f64; 2];
         if moved {
             acc.sphere_updates += (sb - sa) as u64;
-            // Members from the pose.
             let rot = *q.to_rotation_matrix().matrix();
-            for (s, ls) in (sa..sb).zip(members.clone()) {
-                let arm = rot * inp.offset_body_m[s];
-                ch.sphere_x[ls] = *x + arm;
-                ch.sphere_v[ls] = *v + w.cross(&arm);
+            for m in 0..offsets.len() {
+                let arm = rot * offsets[m];
+                let xs = *x + arm;
+                sx[m] = xs;
+                sv[m] = *v + w.cross(&arm);
+                motion[0] = motion[0].max((xs - pair_ref[m]).norm_squared());
+                motion[1] = motion[1].max((xs - bnd_ref[m]).norm_squared());
             }
-        }
-        // Verlet motion of the members (asleep ones too: they may have moved before).
-        let mut motion = [0.0f64; 2];
-        for (s, ls) in (sa..sb).zip(members) {
-            let xs = ch.sphere_x[ls];
-            motion[0] = motion[0].max((xs - inp.pair_reference_m[s]).norm_squared());
-            motion[1] = motion[1].max((xs - inp.boundary_reference_m[s]).norm_squared());
+        } else {
+            for m in 0..sx.len() {
+                let xs = sx[m];
+                motion[0] = motion[0].max((xs - pair_ref[m]).norm_squared());
+                motion[1] = motion[1].max((xs - bnd_ref[m]).norm_squared());
+            }
         }
         acc.pair_motion2_m2 = acc.pair_motion2_m2.max(motion[0]);
         acc.boundary_motion2_m2 = acc.boundary_motion2_m2.max(motion[1]);
