@@ -160,6 +160,84 @@ impl<L: ContactLaw> Solver<L> {
         (est, omega2)
     }
 
+    /// True if the bound at the state's weights (what [`Self::bound`] computes) is certainly at
+    /// least `step_s`: every free clump's block A = D·H·D (D = diag(m, m, m, I₁, I₂, I₃)^−½) has
+    /// λmax(A) ≤ Λ = (2 / `step_s`)². A is positive semi-definite, so λmax ≤ trace(A), which
+    /// needs only H's diagonal; a clump whose trace exceeds Λ is tested exactly by a Cholesky
+    /// factor of Λ·I − A (the test [`largest_eigenvalue`] bounds from above with). False when a
+    /// clump fails, or when no clump has any stiffness (the bound is then the P-wave step):
+    /// the caller computes the bound itself. The check after a level rise costs this instead of
+    /// 24 power iterations and a bisection per clump (session 11: ≈ 10.8 M instructions per
+    /// check on the 5 k snow scene, ≈ 2.4 of its steps).
+    fn bound_admits(&self, state: &State, count: Count, step_s: f64) -> bool {
+        let limit = (2.0 / step_s).powi(2);
+        if !(limit.is_finite() && limit > 0.0) {
+            return false;
+        }
+        let sides = self.sides(state, count);
+        let cl = &state.clumps;
+        let nc = cl.len();
+        let weights = &state.verlet.step_bound_weights;
+        let charge = |s: &Side| {
+            let c = s.clump as usize;
+            if s.partner == FIXED {
+                1.0
+            } else {
+                1.0 + weights[s.partner as usize] / weights[c]
+            }
+        };
+        let mut diag = vec![[0.0f64; 6]; nc];
+        for s in &sides {
+            s.add_diagonal_to(&mut diag[s.clump as usize], charge(s));
+        }
+        // Relative margin on the computed trace (a sum of non-negative terms, each a few
+        // roundings from its exact value).
+        const TRACE_MARGIN: f64 = 1e-12;
+        let mut stiff = false;
+        let mut open: Vec<u32> = Vec::new();
+        for (c, d) in diag.iter().enumerate() {
+            if cl.kinematic[c] || *d == [0.0; 6] {
+                continue;
+            }
+            stiff = true;
+            let m = cl.mass_kg[c];
+            let i = cl.principal_inertia_kg_m2[c];
+            let trace = (d[0] + d[1] + d[2]) / m + d[3] / i.x + d[4] / i.y + d[5] / i.z;
+            if !trace.is_finite() {
+                return false;
+            }
+            if trace * (1.0 + TRACE_MARGIN) > limit {
+                open.push(c as u32);
+            }
+        }
+        if !stiff {
+            return false;
+        }
+        if open.is_empty() {
+            return true;
+        }
+        // The exact test for the clumps the trace leaves open.
+        let mut slot = vec![u32::MAX; nc];
+        for (k, &c) in open.iter().enumerate() {
+            slot[c as usize] = k as u32;
+        }
+        let mut h = vec![Matrix6::<f64>::zeros(); open.len()];
+        for s in &sides {
+            let k = slot[s.clump as usize];
+            if k != u32::MAX {
+                s.add_to(&mut h[k as usize], charge(s));
+            }
+        }
+        open.iter().zip(&h).all(|(&c, h)| {
+            let c = c as usize;
+            let m = cl.mass_kg[c];
+            let i = cl.principal_inertia_kg_m2[c];
+            let d = Vector6::new(m, m, m, i.x, i.y, i.z).map(|x| 1.0 / x.sqrt());
+            let a = Matrix6::from_diagonal(&d) * h * Matrix6::from_diagonal(&d);
+            (Matrix6::identity() * limit - a).cholesky().is_some()
+        })
+    }
+
     /// `rounds` refinements of the state's bound weights (each: the bound at the current
     /// weights, then wᵢ ← wᵢ·√(ω²ᵢ / max ω²), a damped power-iteration step); keeps the weights
     /// that gave the best bound and returns that bound.
@@ -428,6 +506,22 @@ impl<L: ContactLaw> Solver<L> {
                     .min(safety * est.critical_s * (1.0 + LOWERING_TOLERANCE))
             }
         };
+        // The bound at the current weights (one round keeps them): first the cheap test whether
+        // it admits the step, which needs no eigenvalue (see `bound_admits`).
+        let nc = state.clumps.len();
+        if state.verlet.step_bound_weights.len() != nc {
+            state.verlet.step_bound_weights = vec![1.0; nc];
+        }
+        // The least bound that `fits` accepts for this step.
+        let dt = state.time_step_s;
+        let admitted_s = if fixed {
+            dt
+        } else {
+            dt.max(dt / (safety * (1.0 + LOWERING_TOLERANCE)))
+        };
+        if self.bound_admits(state, self.reachable(state), admitted_s) {
+            return Ok(());
+        }
         let mut est = self.refine_step_bound(state, 1);
         if fits(state.time_step_s, &est) {
             return Ok(());
@@ -515,6 +609,21 @@ struct Side {
 }
 
 impl Side {
+    /// Add `w` × the diagonal of this contact's stiffness (the diagonal of what
+    /// [`Side::add_to`] adds) to `d`.
+    fn add_diagonal_to(&self, d: &mut [f64; 6], w: f64) {
+        let (r, n) = (self.r, self.n);
+        let ks = w * self.ks;
+        let dk = w * (self.kn - self.ks);
+        let rn = r.cross(&n);
+        let r2 = r.norm_squared();
+        for a in 0..3 {
+            d[a] += ks + dk * n[a] * n[a];
+            let spring = self.k_roll + (self.k_twist - self.k_roll) * n[a] * n[a];
+            d[3 + a] += ks * (r2 - r[a] * r[a]) + w * spring + dk * rn[a] * rn[a];
+        }
+    }
+
     /// Add `w` × this contact's stiffness on the clump's (translation, rotation) to `h`:
     /// ks·JᵀJ + (kn − ks)·g·gᵀ with J = [I, −[r]×] (contact-point displacement u + θ × r) and
     /// g = Jᵀn = (n, r × n), plus the rotational springs.
@@ -607,4 +716,60 @@ fn p_wave_step(state: &State, young_modulus_pa: f64) -> f64 {
         }
     }
     pw
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testbed::{bonded_bed, BedSpec};
+    use crate::DemParams;
+
+    /// `bound_admits` against the bound itself (eigenvalues from above within 1e-6): it admits
+    /// a step 0.1 % below the bound and refuses one 0.1 % above it, for unit and for uneven
+    /// weights, with and without the moment law, counting the reachable contacts and every
+    /// candidate.
+    #[test]
+    fn the_cheap_check_admits_what_the_bound_admits() {
+        for moment_law in [false, true] {
+            let (mut st, bonds) = bonded_bed(&BedSpec {
+                sites: [8, 8, 4],
+                ..BedSpec::default()
+            })
+            .unwrap();
+            assert!(bonds > 100);
+            let p = DemParams {
+                moment_law,
+                ..DemParams::default()
+            }
+            .check()
+            .unwrap();
+            let mut s = Solver::new(&p);
+            s.prepare(&mut st).unwrap();
+            s.run(&mut st, 50).unwrap();
+            let nc = st.clumps.len();
+            for uneven in [false, true] {
+                st.verlet.step_bound_weights = (0..nc)
+                    .map(|c| {
+                        if uneven {
+                            0.2 + (c * 37 % 11) as f64 / 10.0
+                        } else {
+                            1.0
+                        }
+                    })
+                    .collect();
+                for count in [s.reachable(&st), Count::EveryCandidate] {
+                    let crit = s.estimate(&st, count).critical_s;
+                    assert!(crit.is_finite() && crit > 0.0);
+                    assert!(
+                        s.bound_admits(&st, count, 0.999 * crit),
+                        "moment law {moment_law}, uneven {uneven}: refused 0.999 × the bound"
+                    );
+                    assert!(
+                        !s.bound_admits(&st, count, 1.001 * crit),
+                        "moment law {moment_law}, uneven {uneven}: admitted 1.001 × the bound"
+                    );
+                }
+            }
+        }
+    }
 }
