@@ -4,7 +4,9 @@
 //! and checks that both thread counts give the same bits.
 //!
 //! `cargo run --release -p snowpen-dem --example bench_dem_state -- STATE.json [STEPS] [REPEATS]
-//! [PARAMS_JSON]`
+//! [PARAMS_JSON] [THREADS]` (THREADS: comma-separated thread counts, default `1,2`; with `1`
+//! alone, `valgrind --tool=callgrind --toggle-collect='snowpen_dem::solver::Solver<L>::step'`
+//! counts exactly the steps' instructions).
 //!
 //! The state holds no parameters: the solver uses `DemParams::default()` (the penetration
 //! scene's defaults) with the state's own time step, overridden by the fields of PARAMS_JSON
@@ -34,11 +36,24 @@ fn digest(state: &State) -> u64 {
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let Some(path) = args.get(1) else {
-        eprintln!("usage: bench_dem_state STATE.json [STEPS] [REPEATS] [PARAMS_JSON]");
+        eprintln!("usage: bench_dem_state STATE.json [STEPS] [REPEATS] [PARAMS_JSON] [THREADS]");
         std::process::exit(2);
     };
     let steps: u64 = args.get(2).and_then(|x| x.parse().ok()).unwrap_or(2000);
     let repeats: usize = args.get(3).and_then(|x| x.parse().ok()).unwrap_or(1);
+    let thread_counts: Vec<usize> = match args.get(5) {
+        Some(t) => t
+            .split(',')
+            .map(|x| match x.trim().parse::<usize>() {
+                Ok(n) if n > 0 => n,
+                _ => {
+                    eprintln!("THREADS: `{t}` is not a comma-separated list of thread counts ≥ 1");
+                    std::process::exit(2);
+                }
+            })
+            .collect(),
+        None => vec![1, 2],
+    };
     let base = State::load_checkpoint(std::path::Path::new(path)).expect("read the state");
     let overrides: DemParams = match args.get(4) {
         Some(json) => {
@@ -67,7 +82,7 @@ fn main() {
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut digests = Vec::new();
     for _ in 0..repeats {
-        for threads in [1usize, 2] {
+        for &threads in &thread_counts {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
                 .build()
