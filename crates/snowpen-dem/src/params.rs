@@ -91,6 +91,11 @@ pub struct DemParams {
     /// still acts on the true mass. Changes the dynamics of the scaled clumps: measure its
     /// error (docs/penetration.md). None (default) → no scaling.
     pub mass_scaling_time_step_s: Option<f64>,
+    /// Mass scaling relative to the unscaled critical step (dimensionless, > 1): the target of
+    /// `mass_scaling_time_step_s` is this × the critical step of the unscaled state at the
+    /// start, so the step (at the same safety) is this many times longer. Exclusive with
+    /// `mass_scaling_time_step_s`. None (default) → no mass scaling.
+    pub mass_scaling_step_factor: Option<f64>,
 }
 
 impl Default for DemParams {
@@ -121,6 +126,7 @@ impl Default for DemParams {
             sleep_force_n: None,
             sleep_steps: 50,
             mass_scaling_time_step_s: None,
+            mass_scaling_step_factor: None,
         }
     }
 }
@@ -220,6 +226,22 @@ impl DemParams {
         if let Some(v) = p.mass_scaling_time_step_s {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad("mass_scaling_time_step_s", "finite and > 0", v));
+            }
+        }
+        if let Some(v) = p.mass_scaling_step_factor {
+            if !(v.is_finite() && v > 1.0) {
+                return Err(bad(
+                    "mass_scaling_step_factor",
+                    "finite and > 1 (the scaled critical step over the unscaled one)",
+                    v,
+                ));
+            }
+            if let Some(t) = p.mass_scaling_time_step_s {
+                return Err(bad(
+                    "mass_scaling_step_factor",
+                    "unset when mass_scaling_time_step_s is set (give the target one way)",
+                    t,
+                ));
             }
         }
         if let Some(v) = p.watchdog_max_speed_m_per_s {

@@ -121,6 +121,11 @@ pub struct SceneParams {
     /// made heavier (inertia only, not weight) until it is this. Unset (default): none.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub mass_scaling_time_step_s: Option<f64>,
+    /// Mass scaling relative to the unscaled critical step at the start (> 1): the target is
+    /// this × that step, so the run takes about 1/this of the steps. Exclusive with
+    /// `mass_scaling_time_step_s`. Unset (default): none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mass_scaling_step_factor: Option<f64>,
     /// Verlet skin as a fraction of the mean sphere radius. Unset: the DEM's default (0.2).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub verlet_skin_fraction: Option<f64>,
@@ -221,6 +226,7 @@ impl Default for SceneParams {
             sleep_force_n: None,
             sleep_steps: None,
             mass_scaling_time_step_s: None,
+            mass_scaling_step_factor: None,
             verlet_skin_fraction: None,
             time_step_s: None,
             watchdog_max_speed_m_per_s: None,
@@ -330,6 +336,7 @@ impl SceneParams {
             sleep_force_n: self.sleep_force_n.or(d.sleep_force_n),
             sleep_steps: self.sleep_steps.unwrap_or(d.sleep_steps),
             mass_scaling_time_step_s: self.mass_scaling_time_step_s.or(d.mass_scaling_time_step_s),
+            mass_scaling_step_factor: self.mass_scaling_step_factor.or(d.mass_scaling_step_factor),
             allow_unstable_time_step: d.allow_unstable_time_step,
         }
     }

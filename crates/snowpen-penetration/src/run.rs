@@ -133,7 +133,7 @@ pub struct ZoneReport {
     pub sphere_update_fraction: f64,
 }
 
-/// The clumps mass scaling made heavier (`mass_scaling_time_step_s`).
+/// The clumps mass scaling made heavier (`mass_scaling_time_step_s` or `mass_scaling_step_factor`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MassScalingReport {
     /// Clumps scaled.

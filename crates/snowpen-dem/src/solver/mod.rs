@@ -439,7 +439,11 @@ impl<L: ContactLaw> Solver<L> {
         self.rebuild_boundary(state);
         state.verlet.dirty = false;
         let mut est = self.refine_step_bound(state, timestep::REFINE_ROUNDS);
-        if let Some(target) = self.params.mass_scaling_time_step_s {
+        let target = self.params.mass_scaling_time_step_s.or(self
+            .params
+            .mass_scaling_step_factor
+            .map(|f| f * est.critical_s));
+        if let Some(target) = target {
             if state.clumps.mass_scale.is_empty() && est.critical_s < target {
                 self.scale_masses(state, target);
                 est = self.refine_step_bound(state, timestep::REFINE_ROUNDS);

@@ -222,3 +222,86 @@ fn mass_scaling_reaches_the_target_step_and_keeps_the_weight() {
     assert!((wall_force(&free) / weight - 1.0).abs() < 1e-6);
     assert!((wall_force(&heavy) / weight - 1.0).abs() < 1e-6);
 }
+
+/// The relative form `mass_scaling_step_factor = f` scales exactly as the absolute target
+/// f × (the unscaled critical step) does, on the bed with light spheres; on a lone sphere on a
+/// wall (one clump, ω² ∝ 1/m) f = 3 needs the factor f² = 9. Out-of-range and doubly given
+/// targets are refused.
+#[test]
+fn mass_scaling_step_factor_is_the_target_relative_to_the_unscaled_step() {
+    let p = params(0.0);
+    let mut plain = bed_with_small_spheres(3);
+    let est0 = Solver::new(&p.check().unwrap())
+        .prepare(&mut plain)
+        .unwrap();
+    let prepared = |q: DemParams| {
+        let mut st = bed_with_small_spheres(3);
+        let est = Solver::new(&q.check().unwrap()).prepare(&mut st).unwrap();
+        (st, est)
+    };
+    let (abs, est_abs) = prepared(DemParams {
+        mass_scaling_time_step_s: Some(2.0 * est0.critical_s),
+        ..params(0.0)
+    });
+    let (rel, est_rel) = prepared(DemParams {
+        mass_scaling_step_factor: Some(2.0),
+        ..params(0.0)
+    });
+    assert!(rel.clumps.mass_scale.iter().any(|&s| s > 1.0));
+    assert_eq!(rel.clumps.mass_scale, abs.clumps.mass_scale);
+    assert_eq!(rel.time_step_s, abs.time_step_s);
+    assert_eq!(est_rel.critical_s, est_abs.critical_s);
+    assert!(est_rel.critical_s >= (1.0 - 1e-6) * 2.0 * est0.critical_s);
+    // The step at the same safety is at least twice the unscaled one (the refined bound of the
+    // scaled state may lie above the target).
+    let ratio = rel.time_step_s / plain.time_step_s;
+    eprintln!("factor 2: step ratio {ratio}");
+    assert!(ratio >= 2.0 * (1.0 - 1e-6), "{ratio}");
+
+    let mut lone = State::new();
+    lone.add_clump(&ClumpSpec::sphere([0.0, 0.0, R], R, RHO))
+        .unwrap();
+    lone.add_wall(Wall::fixed([0.0; 3], [0.0, 0.0, 1.0]))
+        .unwrap();
+    let q = DemParams {
+        mass_scaling_step_factor: Some(3.0),
+        ..params(0.0)
+    };
+    Solver::new(&q.check().unwrap()).prepare(&mut lone).unwrap();
+    assert!(
+        (lone.clumps.mass_scale[0] - 9.0).abs() < 1e-4,
+        "{:?}",
+        lone.clumps.mass_scale
+    );
+
+    for (bad, says) in [
+        (
+            DemParams {
+                mass_scaling_step_factor: Some(1.0),
+                ..params(0.0)
+            },
+            "> 1",
+        ),
+        (
+            DemParams {
+                mass_scaling_step_factor: Some(f64::NAN),
+                ..params(0.0)
+            },
+            "> 1",
+        ),
+        (
+            DemParams {
+                mass_scaling_step_factor: Some(2.0),
+                mass_scaling_time_step_s: Some(1e-6),
+                ..params(0.0)
+            },
+            "unset when mass_scaling_time_step_s is set",
+        ),
+    ] {
+        let e = bad.check().unwrap_err().to_string();
+        assert!(
+            e.contains("mass_scaling_step_factor") && e.contains(says),
+            "{e}"
+        );
+    }
+}

@@ -103,9 +103,15 @@ pub struct CombinationSpec {
 #[derive(Debug, Clone, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct MeasureSpec {
-    /// Shot-noise window [mm] (default: 100 samples at the run's `dem.smp_spacing_mm`).
+    /// Shot-noise window [mm] (default: 100 samples at the run's `dem.smp_spacing_mm`). A
+    /// window holding fewer than [`MIN_WINDOW_SAMPLES`] samples is refused unless
+    /// `short_windows = true`.
     #[serde(default)]
     pub shot_noise_window_mm: Option<f64>,
+    /// Accept shot-noise windows of fewer than [`MIN_WINDOW_SAMPLES`] samples (their λ, f₀, δ
+    /// are then marked in the table as from short windows). Default false.
+    #[serde(default)]
+    pub short_windows: bool,
     /// Overlap of the shot-noise windows [%] (default 50).
     #[serde(default)]
     pub shot_noise_overlap_percent: Option<f64>,
@@ -113,6 +119,10 @@ pub struct MeasureSpec {
     #[serde(default)]
     pub confidence: Option<f64>,
 }
+
+/// Fewest binned samples a shot-noise window may hold (issue 16: the SMP's windows hold
+/// hundreds; below about 100 the estimates of λ, f₀, δ are too noisy to compare settings).
+pub const MIN_WINDOW_SAMPLES: f64 = 100.0;
 
 /// One setting of a study: the reference, one knob value, or a combination.
 #[derive(Debug, Clone, Serialize)]
@@ -224,10 +234,44 @@ pub struct StudyRun {
     pub broken_bonds: Option<u64>,
     /// Full shot-noise windows in the curve.
     pub shot_noise_windows: Option<usize>,
+    /// Critical time step at the start of the DEM (after mass scaling, if any) [s].
+    pub critical_time_step_s: Option<f64>,
+    /// Time step at the end of the DEM [s].
+    pub time_step_s: Option<f64>,
+    /// Times the DEM lowered its step during the run.
+    pub time_step_changes: Option<u64>,
+    /// What mass scaling did (None: off or nothing scaled).
+    pub mass_scaling: Option<MassScaling>,
     /// Whether the dem stage came from the cache.
     pub dem_reused: bool,
     /// The dem stage's output directory.
     pub dem_dir: Option<PathBuf>,
+}
+
+/// The dem report's `mass_scaling` (`dem.mass_scaling_time_step_s` or
+/// `dem.mass_scaling_step_factor`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct MassScaling {
+    /// Clumps made heavier.
+    pub clumps: u64,
+    /// Fraction of the dynamic clumps' true mass the scaled clumps hold.
+    pub scaled_mass_fraction: f64,
+    /// Inertial mass added, as a fraction of the dynamic clumps' true mass.
+    pub added_mass_fraction: f64,
+    /// Largest factor.
+    pub max_factor: f64,
+}
+
+impl MassScaling {
+    /// From the dem report's `mass_scaling` object (None if absent or incomplete).
+    fn from_report(v: &serde_json::Value) -> Option<Self> {
+        Some(Self {
+            clumps: v["clumps"].as_u64()?,
+            scaled_mass_fraction: v["scaled_mass_fraction"].as_f64()?,
+            added_mass_fraction: v["added_mass_fraction"].as_f64()?,
+            max_factor: v["max_factor"].as_f64()?,
+        })
+    }
 }
 
 /// The statistics of one measure for one setting.
@@ -251,6 +295,86 @@ pub struct SettingStats {
     pub measures: Vec<MeasureStats>,
 }
 
+/// What the runs of one setting were (means ± CI over its realisations): their size, step and
+/// mass scaling, and their speed-up over the reference on the same realisation.
+#[derive(Debug, Clone, Serialize)]
+pub struct SettingFacts {
+    /// Index into the settings.
+    pub setting: usize,
+    /// Spheres.
+    pub spheres: Option<MeanCi>,
+    /// DEM steps (settling + push).
+    pub steps: Option<MeanCi>,
+    /// Critical time step at the start (after mass scaling) [s].
+    pub critical_time_step_s: Option<MeanCi>,
+    /// Time step at the end [s].
+    pub time_step_s: Option<MeanCi>,
+    /// Lowerings of the step during the run.
+    pub time_step_changes: Option<MeanCi>,
+    /// Speed-up in steps over the reference on the same realisation, steps_ref / steps.
+    pub step_speedup: Option<MeanCi>,
+    /// Speed-up in DEM CPU time over the reference on the same realisation.
+    pub cpu_speedup: Option<MeanCi>,
+    /// Mass scaling (None when no run of the setting scaled anything; a run that scaled
+    /// nothing counts as 0 clumps, fractions 0 and factor 1).
+    pub mass_scaled_clumps: Option<MeanCi>,
+    /// Fraction of the true mass in scaled clumps.
+    pub scaled_mass_fraction: Option<MeanCi>,
+    /// Inertial mass added over the true mass.
+    pub added_mass_fraction: Option<MeanCi>,
+    /// Largest factor.
+    pub max_mass_factor: Option<MeanCi>,
+}
+
+/// [`SettingFacts`] of every setting.
+fn setting_facts(plan: &StudyPlan, runs: &[StudyRun]) -> Vec<SettingFacts> {
+    let nr = plan.realisations.len();
+    let c = plan.confidence;
+    let ok = |s: usize, r: usize| -> Option<&StudyRun> {
+        let run = &runs[s * nr + r];
+        (run.status == VariantStatus::Ok).then_some(run)
+    };
+    let over = |s: usize, get: &dyn Fn(&StudyRun) -> Option<f64>| -> Option<MeanCi> {
+        let v: Vec<f64> = (0..nr).filter_map(|r| ok(s, r).and_then(get)).collect();
+        mean_ci(&v, c)
+    };
+    let speedup = |s: usize, get: &dyn Fn(&StudyRun) -> Option<f64>| -> Option<MeanCi> {
+        let v: Vec<f64> = (0..nr)
+            .filter_map(|r| match (ok(0, r).and_then(get), ok(s, r).and_then(get)) {
+                (Some(a), Some(b)) if b > 0.0 => Some(a / b),
+                _ => None,
+            })
+            .collect();
+        mean_ci(&v, c)
+    };
+    let cpu = measure_index("cpu_time_s").expect("a measure");
+    (0..plan.settings.len())
+        .map(|s| {
+            let scaled = (0..nr).any(|r| ok(s, r).is_some_and(|x| x.mass_scaling.is_some()));
+            let ms = |get: fn(&MassScaling) -> f64, none: f64| -> Option<MeanCi> {
+                if !scaled {
+                    return None;
+                }
+                over(s, &|x| Some(x.mass_scaling.as_ref().map_or(none, get)))
+            };
+            SettingFacts {
+                setting: s,
+                spheres: over(s, &|x| x.spheres.map(|v| v as f64)),
+                steps: over(s, &|x| x.steps.map(|v| v as f64)),
+                critical_time_step_s: over(s, &|x| x.critical_time_step_s),
+                time_step_s: over(s, &|x| x.time_step_s),
+                time_step_changes: over(s, &|x| x.time_step_changes.map(|v| v as f64)),
+                step_speedup: speedup(s, &|x| x.steps.map(|v| v as f64)),
+                cpu_speedup: speedup(s, &|x| x.measures[cpu]),
+                mass_scaled_clumps: ms(|m| m.clumps as f64, 0.0),
+                scaled_mass_fraction: ms(|m| m.scaled_mass_fraction, 0.0),
+                added_mass_fraction: ms(|m| m.added_mass_fraction, 0.0),
+                max_mass_factor: ms(|m| m.max_factor, 1.0),
+            }
+        })
+        .collect()
+}
+
 /// Result of a study.
 #[derive(Debug, Clone, Serialize)]
 pub struct StudySummary {
@@ -266,6 +390,10 @@ pub struct StudySummary {
     pub runs: Vec<StudyRun>,
     /// Per setting.
     pub stats: Vec<SettingStats>,
+    /// Per setting: its runs' size, step, mass scaling and speed-up.
+    pub facts: Vec<SettingFacts>,
+    /// The shot-noise window of each setting [mm] and the binned samples it holds.
+    pub shot_noise_windows: Vec<(f64, f64)>,
     /// The reference's relative realisation-to-realisation spread per measure: sample standard
     /// deviation over the realisations / |mean| (`None` if undefined).
     pub reference_spread: Vec<Option<f64>>,
@@ -529,7 +657,7 @@ pub fn plan_study(spec: StudyFile, file: &Path) -> Result<StudyPlan> {
     if !(confidence > 0.0 && confidence < 1.0) {
         bail!("study file {f}: [measures] confidence must be in (0, 1), got {confidence}");
     }
-    Ok(StudyPlan {
+    let plan = StudyPlan {
         file: file.to_path_buf(),
         title: spec.title.clone().unwrap_or_else(|| {
             file.file_stem()
@@ -541,7 +669,21 @@ pub fn plan_study(spec: StudyFile, file: &Path) -> Result<StudyPlan> {
         realisations,
         measures: spec.measures.clone(),
         confidence,
-    })
+    };
+    if !m.short_windows {
+        for (i, set) in plan.settings.iter().enumerate() {
+            let (window_mm, spacing_mm) = plan.shot_noise_window_mm(i)?;
+            let samples = window_mm / spacing_mm;
+            if samples < MIN_WINDOW_SAMPLES * (1.0 - 1e-9) {
+                bail!(
+                    "study file {f}: [measures] shot_noise_window_mm = {window_mm} mm holds {samples:.1} samples at dem.smp_spacing_mm = {spacing_mm} mm (setting `{}`); a shot-noise window needs ≥ {MIN_WINDOW_SAMPLES} samples ({} mm, and a push at least that long): lengthen it, or set short_windows = true to accept noisy estimates",
+                    set.label,
+                    (MIN_WINDOW_SAMPLES * spacing_mm * 1e6).round() / 1e6
+                );
+            }
+        }
+    }
+    Ok(plan)
 }
 
 impl StudyPlan {
@@ -559,6 +701,26 @@ impl StudyPlan {
             c.set_value(&k, v)?;
         }
         Ok(c)
+    }
+
+    /// A setting's shot-noise window and its curve's sample spacing [mm] (on the first
+    /// realisation: the spacing is a `[dem]` key, not a sample's).
+    pub fn shot_noise_window_mm(&self, setting: usize) -> Result<(f64, f64)> {
+        let config = self.config(setting, 0)?;
+        let spacing_mm = crate::stages::dem::params(&config)
+            .with_context(|| {
+                format!(
+                    "study file {}: setting `{}`",
+                    self.file.display(),
+                    self.settings[setting].label
+                )
+            })?
+            .smp_spacing_mm;
+        let window_mm = self
+            .measures
+            .shot_noise_window_mm
+            .unwrap_or(MIN_WINDOW_SAMPLES * spacing_mm);
+        Ok((window_mm, spacing_mm))
     }
 
     fn overrides(&self, setting: usize, realisation: usize) -> Vec<(String, toml::Value)> {
@@ -814,6 +976,10 @@ pub fn study(file: &Path, workdir: &Path, opts: &StudyOptions) -> Result<StudySu
             steps: None,
             broken_bonds: row.broken_bonds,
             shot_noise_windows: None,
+            critical_time_step_s: None,
+            time_step_s: None,
+            time_step_changes: None,
+            mass_scaling: None,
             dem_reused: row.dem_reused,
             dem_dir: row.dem_dir.clone(),
         };
@@ -827,6 +993,10 @@ pub fn study(file: &Path, workdir: &Path, opts: &StudyOptions) -> Result<StudySu
         study_runs.push(sr);
     }
     let (stats, reference_spread) = statistics(&plan, &study_runs);
+    let facts = setting_facts(&plan, &study_runs);
+    let shot_noise_windows = (0..plan.settings.len())
+        .map(|s| plan.shot_noise_window_mm(s).map(|(w, d)| (w, w / d)))
+        .collect::<Result<Vec<_>>>()?;
     let failed = study_runs
         .iter()
         .filter(|r| r.status == VariantStatus::Failed)
@@ -849,6 +1019,8 @@ pub fn study(file: &Path, workdir: &Path, opts: &StudyOptions) -> Result<StudySu
         realisations: plan.realisations.clone(),
         runs: study_runs,
         stats,
+        facts,
+        shot_noise_windows,
         reference_spread,
         confidence: plan.confidence,
         measures: plan.measures.clone(),
@@ -893,6 +1065,10 @@ fn measure_run(
     };
     sr.spheres = spheres;
     sr.steps = steps;
+    sr.critical_time_step_s = info["critical_time_step_s"].as_f64();
+    sr.time_step_s = info["time_step_s"].as_f64();
+    sr.time_step_changes = info["time_step_changes"].as_array().map(|a| a.len() as u64);
+    sr.mass_scaling = MassScaling::from_report(&info["mass_scaling"]);
     set(
         sr,
         "sphere_steps",
@@ -928,7 +1104,9 @@ fn measure_run(
         "corr_length_mm",
         snowpen_smp::signal::correlation_length_mm(&p.force_n, spacing_mm),
     );
-    let window_mm = spec.shot_noise_window_mm.unwrap_or(100.0 * spacing_mm);
+    let window_mm = spec
+        .shot_noise_window_mm
+        .unwrap_or(MIN_WINDOW_SAMPLES * spacing_mm);
     let r_mm = info["probe_radius_m"]
         .as_f64()
         .ok_or_else(|| anyhow!("the dem report has no probe_radius_m"))?
@@ -1162,6 +1340,107 @@ set = { "packing.deletion_rate" = 0.8, packing = { r_min_vox = 4.0 } }
         }
     }
 
+    #[test]
+    fn shot_noise_windows_shorter_than_100_samples_are_refused_unless_asked_for() {
+        // 0.1 mm at the SMP's spacing 0.004134 mm holds 24.2 samples; 100 need 0.4134 mm.
+        let short = format!("{GOOD}[measures]\nshot_noise_window_mm = 0.1\n");
+        let e = format!("{:#}", plan(&short).unwrap_err());
+        assert!(
+            e.contains("s.toml")
+                && e.contains("24.2 samples")
+                && e.contains("(0.4134 mm")
+                && e.contains("short_windows = true"),
+            "{e}"
+        );
+        plan(&format!("{short}short_windows = true\n")).unwrap();
+        // The default window is 100 samples of each setting's own spacing.
+        let p = plan(GOOD).unwrap();
+        for s in 0..p.settings.len() {
+            let (w, d) = p.shot_noise_window_mm(s).unwrap();
+            assert!((w - 0.4134).abs() < 1e-12 && (w / d - 100.0).abs() < 1e-9);
+        }
+        // A fixed 0.5 mm window is long enough at the SMP's spacing (121 samples) but not for
+        // a setting that bins at 0.01 mm (50 samples): that setting is named.
+        let coarse = format!(
+            "{GOOD}[[knob]]\nkey = \"dem.smp_spacing_mm\"\nvalues = [0.01]\n[measures]\nshot_noise_window_mm = 0.5\n"
+        );
+        let e = format!("{:#}", plan(&coarse).unwrap_err());
+        assert!(
+            e.contains("50.0 samples") && e.contains("setting `dem.smp_spacing_mm=0.01`"),
+            "{e}"
+        );
+    }
+
+    /// The dem report's `mass_scaling` as the penetration writes it reads back field by field.
+    #[test]
+    fn mass_scaling_reads_the_penetration_report() {
+        let r = scene::run::MassScalingReport {
+            clumps: 7,
+            scaled_mass_fraction: 0.25,
+            added_mass_fraction: 0.5,
+            max_factor: 3.5,
+        };
+        let v = serde_json::to_value(&r).unwrap();
+        assert_eq!(
+            MassScaling::from_report(&v),
+            Some(MassScaling {
+                clumps: 7,
+                scaled_mass_fraction: 0.25,
+                added_mass_fraction: 0.5,
+                max_factor: 3.5
+            })
+        );
+        assert_eq!(MassScaling::from_report(&serde_json::Value::Null), None);
+    }
+
+    /// Speed-ups are paired ratios reference / setting; within a setting that scaled masses on
+    /// some realisations, a realisation that scaled nothing counts as 0 (factor 1).
+    #[test]
+    fn setting_facts_pair_the_speed_up_and_fill_unscaled_runs() {
+        let p = plan(GOOD).unwrap();
+        let cpu = measure_index("cpu_time_s").unwrap();
+        let mut runs = Vec::new();
+        // (setting, realisation): steps, CPU [s].
+        let cases = [
+            (1000, 10.0),
+            (2000, 20.0),
+            (500, 5.0),
+            (1000, 10.0),
+            (250, 2.0),
+            (1000, 10.0),
+            (1000, 10.0),
+            (2000, 20.0),
+        ];
+        for (i, (steps, t)) in cases.iter().enumerate() {
+            let mut r = run(i / 2, i % 2, &[]);
+            r.steps = Some(*steps);
+            r.measures[cpu] = Some(*t);
+            runs.push(r);
+        }
+        runs[4].mass_scaling = Some(MassScaling {
+            clumps: 10,
+            scaled_mass_fraction: 0.4,
+            added_mass_fraction: 0.6,
+            max_factor: 5.0,
+        });
+        let f = setting_facts(&p, &runs);
+        let s1 = f[1].step_speedup.unwrap();
+        assert!((s1.mean - 2.0).abs() < 1e-12 && s1.half_width < 1e-12);
+        // Setting 2: step ratios 4 and 2 (mean 3, std √2, t(0.975, 1) = 12.7062); CPU 5 and 2.
+        let s2 = f[2].step_speedup.unwrap();
+        assert!((s2.mean - 3.0).abs() < 1e-12);
+        assert!((s2.half_width - 12.7062).abs() < 1e-3, "{s2:?}");
+        assert!((f[2].cpu_speedup.unwrap().mean - 3.5).abs() < 1e-12);
+        assert!((f[2].steps.unwrap().mean - 625.0).abs() < 1e-12);
+        let mean = |v: Option<MeanCi>| v.unwrap().mean;
+        assert!((mean(f[2].mass_scaled_clumps) - 5.0).abs() < 1e-12);
+        assert!((mean(f[2].scaled_mass_fraction) - 0.2).abs() < 1e-12);
+        assert!((mean(f[2].added_mass_fraction) - 0.3).abs() < 1e-12);
+        assert!((mean(f[2].max_mass_factor) - 3.0).abs() < 1e-12);
+        assert!(f[1].scaled_mass_fraction.is_none() && f[0].max_mass_factor.is_none());
+        assert!((f[0].step_speedup.unwrap().mean - 1.0).abs() < 1e-12);
+    }
+
     fn run(setting: usize, realisation: usize, values: &[Option<f64>]) -> StudyRun {
         let mut measures = vec![None; MEASURES.len()];
         measures[..values.len()].copy_from_slice(values);
@@ -1175,6 +1454,10 @@ set = { "packing.deletion_rate" = 0.8, packing = { r_min_vox = 4.0 } }
             steps: None,
             broken_bonds: None,
             shot_noise_windows: None,
+            critical_time_step_s: None,
+            time_step_s: None,
+            time_step_changes: None,
+            mass_scaling: None,
             dem_reused: false,
             dem_dir: None,
         }

@@ -55,6 +55,13 @@ pub fn runs_csv(s: &StudySummary) -> Result<String> {
             "steps",
             "broken_bonds",
             "shot_noise_windows",
+            "critical_time_step_s",
+            "time_step_s",
+            "time_step_changes",
+            "mass_scaled_clumps",
+            "scaled_mass_fraction",
+            "added_mass_fraction",
+            "max_mass_factor",
             "status",
             "error",
         ]
@@ -62,6 +69,7 @@ pub fn runs_csv(s: &StudySummary) -> Result<String> {
     );
     w.write_record(&header)?;
     let opt_u = |x: Option<u64>| x.map(|v| v.to_string()).unwrap_or_default();
+    let opt_f = |x: Option<f64>| x.map(|v| format!("{v:e}")).unwrap_or_default();
     for r in &s.runs {
         let set = &s.settings[r.setting];
         let mut rec = vec![
@@ -82,6 +90,13 @@ pub fn runs_csv(s: &StudySummary) -> Result<String> {
             r.shot_noise_windows
                 .map(|n| n.to_string())
                 .unwrap_or_default(),
+            opt_f(r.critical_time_step_s),
+            opt_f(r.time_step_s),
+            opt_u(r.time_step_changes),
+            opt_u(r.mass_scaling.map(|m| m.clumps)),
+            opt_f(r.mass_scaling.map(|m| m.scaled_mass_fraction)),
+            opt_f(r.mass_scaling.map(|m| m.added_mass_fraction)),
+            opt_f(r.mass_scaling.map(|m| m.max_factor)),
             match r.status {
                 VariantStatus::Ok => "ok".into(),
                 VariantStatus::Failed => "failed".into(),
@@ -202,6 +217,7 @@ pub fn markdown(s: &StudySummary) -> String {
             cells.join(" | ")
         );
     }
+    facts_table(s, &mut o);
     let ok = s
         .runs
         .iter()
@@ -217,6 +233,118 @@ pub fn markdown(s: &StudySummary) -> String {
         s.dem_reused
     );
     o
+}
+
+/// A value in 3 significant digits (plain between 1e-3 and 1e5, else exponent form).
+fn sig(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() {
+        return format!("{x}");
+    }
+    let e = x.abs().log10().floor() as i32;
+    if (-3..5).contains(&e) {
+        format!("{:.*}", (2 - e).max(0) as usize, x)
+    } else {
+        format!("{x:.2e}")
+    }
+}
+
+/// The second table: per setting, its runs' size and step, their speed-up over the reference
+/// (ratios on the same realisation), mass scaling when a setting scaled anything; then the
+/// shot-noise windows.
+fn facts_table(s: &StudySummary, o: &mut String) {
+    let conf = s.confidence * 100.0;
+    let ci = |v: Option<snowpen_core::stats::MeanCi>| {
+        v.map(|v| format!("{} ± {}", sig(v.mean), sig(v.half_width)))
+            .unwrap_or_else(|| "–".into())
+    };
+    let mass = s.facts.iter().any(|f| f.scaled_mass_fraction.is_some());
+    let _ = write!(
+        o,
+        "
+Per setting, mean ± {conf:.0} % CI over the realisations; speed-ups are reference / setting on the same realisation.
+
+| setting | spheres | steps | critical step at start [s] | step at end [s] | step lowerings | speed-up, steps | speed-up, DEM CPU |"
+    );
+    if mass {
+        let _ = write!(
+            o,
+            " mass-scaled clumps | scaled mass fraction | added mass fraction | largest factor |"
+        );
+    }
+    let _ = writeln!(
+        o,
+        "
+|---|---|---|---|---|---|---|---|{}",
+        if mass { "---|---|---|---|" } else { "" }
+    );
+    for f in &s.facts {
+        let _ = write!(
+            o,
+            "| {} | {} | {} | {} | {} | {} | {} | {} |",
+            s.settings[f.setting].label,
+            ci(f.spheres),
+            ci(f.steps),
+            ci(f.critical_time_step_s),
+            ci(f.time_step_s),
+            ci(f.time_step_changes),
+            if f.setting == 0 {
+                "1".into()
+            } else {
+                ci(f.step_speedup)
+            },
+            if f.setting == 0 {
+                "1".into()
+            } else {
+                ci(f.cpu_speedup)
+            },
+        );
+        if mass {
+            let _ = write!(
+                o,
+                " {} | {} | {} | {} |",
+                ci(f.mass_scaled_clumps),
+                ci(f.scaled_mass_fraction),
+                ci(f.added_mass_fraction),
+                ci(f.max_mass_factor)
+            );
+        }
+        let _ = writeln!(o);
+    }
+    // The shot-noise windows: one line if every setting has the same.
+    let mut windows: Vec<(f64, f64)> = Vec::new();
+    for w in &s.shot_noise_windows {
+        if !windows.contains(w) {
+            windows.push(*w);
+        }
+    }
+    let full: Vec<usize> = s.runs.iter().filter_map(|r| r.shot_noise_windows).collect();
+    let short = windows
+        .iter()
+        .any(|w| w.1 < super::study::MIN_WINDOW_SAMPLES * (1.0 - 1e-9));
+    let _ = writeln!(
+        o,
+        "
+Shot-noise windows: {} ({} % overlap); full windows per run {}.{}",
+        windows
+            .iter()
+            .map(|(mm, n)| format!("{} mm = {n:.0} samples", num(*mm)))
+            .collect::<Vec<_>>()
+            .join(", "),
+        num(s.measures.shot_noise_overlap_percent.unwrap_or(50.0)),
+        match (full.iter().min(), full.iter().max()) {
+            (Some(a), Some(b)) if a == b => a.to_string(),
+            (Some(a), Some(b)) => format!("{a}–{b}"),
+            _ => "–".into(),
+        },
+        if short {
+            format!(
+                " **Shorter than {} samples (`short_windows = true`): λ, f₀, δ and the P2015 density are indicative only.**",
+                super::study::MIN_WINDOW_SAMPLES
+            )
+        } else {
+            String::new()
+        }
+    );
 }
 
 /// Colours of the knobs in the figure (distinct for up to 12 knobs; then repeated).
