@@ -105,14 +105,16 @@ fn main() -> Result<()> {
         packs.push(smp_snowpack(p, *depth)?);
     }
     let mut markers = String::from(
-        "profile,surface_mm,ground_mm,ground_reached,snowpack_length_mm,field_snow_depth_mm\n",
+        "profile,surface_mm,surface_snowmicropyn_mm,ground_mm,ground_reached,snowpack_length_mm,\
+         field_snow_depth_mm\n",
     );
     for s in &packs {
         let _ = writeln!(
             markers,
-            "{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{}",
             s.name,
             s.surface_mm,
+            s.surface_snowmicropyn_mm,
             s.ground_mm,
             s.ground_reached,
             s.z_mm.last().copied().unwrap_or(0.0),
@@ -171,14 +173,15 @@ fn main() -> Result<()> {
     let _ = writeln!(md, "{BEGIN}\n");
     let _ = writeln!(
         md,
-        "| profile | surface [mm] | ground [mm] | ground reached (overload) | snowpack [mm] | field snow depth [mm] |\n|---|---|---|---|---|---|"
+        "| profile | surface [mm] | snowmicropyn's surface [mm] | ground [mm] | ground reached (overload) | snowpack [mm] | field snow depth [mm] |\n|---|---|---|---|---|---|---|"
     );
     for s in &packs {
         let _ = writeln!(
             md,
-            "| {} | {:.1} | {:.1} | {} | {:.1} | {:.0} |",
+            "| {} | {:.1} | {:.1} | {:.1} | {} | {:.1} | {:.0} |",
             s.name,
             s.surface_mm,
+            s.surface_snowmicropyn_mm,
             s.ground_mm,
             if s.ground_reached {
                 "yes"

@@ -1,7 +1,9 @@
 """Independent check of `validation_snowex` against snowmicropyn (SLF's SMP reader): surface and
-ground detection, and the per-layer means of snowmicropyn's own shot-noise and P2015 / CR2020
-outputs (`calc_derivatives(snowpack_only=True)`, markers set by its own detection) over the
-depth ranges of `docs/data/snowex_2s7_smp_layers.csv`. Prints the largest differences; the
+ground detection (snowmicropyn's surface against our `surface_snowmicropyn_mm`, the same rule;
+our `surface_mm` is the air-level rule's, which differs on S19M1257), and the per-layer means of
+snowmicropyn's own shot-noise and P2015 / CR2020 outputs (`calc_derivatives(snowpack_only=True)`,
+with our surface and ground set as the profile's markers, as an SMP user sets them by hand) over
+the depth ranges of `docs/data/snowex_2s7_smp_layers.csv`. Prints the largest differences; the
 pytest suite of snowpen-py runs `compare` on a fresh output of the example.
 
     pip install snowmicropyn==1.4.0 pandas scipy   # (--no-deps avoids its GUI dependency)
@@ -21,7 +23,8 @@ def rows(path):
 
 
 def compare(data, docs):
-    """Returns `(markers, worst, skipped)`: per profile (ours, snowmicropyn's) surface and ground;
+    """Returns `(markers, worst, skipped)`: per profile (ours by snowmicropyn's rule,
+    snowmicropyn's) surface and ground;
     per quantity the largest (absolute, relative) difference of the layer means; the layers not
     compared, as (profile, top, bottom, parameterisation, windows zeroed by snowmicropyn)."""
     import snowmicropyn
@@ -44,9 +47,9 @@ def compare(data, docs):
         p = snowmicropyn.Profile.load(pnt)
         s, g = float(detection.detect_surface(p)), float(detection.detect_ground(p))
         m = ours_markers[pnt.stem]
-        markers[pnt.stem] = ((float(m["surface_mm"]), float(m["ground_mm"])), (s, g))
-        p.set_marker("surface", s)
-        p.set_marker("ground", g)
+        markers[pnt.stem] = ((float(m["surface_snowmicropyn_mm"]), float(m["ground_mm"])), (s, g))
+        p.set_marker("surface", float(m["surface_mm"]))
+        p.set_marker("ground", float(m["ground_mm"]))
         derivs = {par: p.calc_derivatives(snowpack_only=True, parameterization=par, names_with_units=False)
                   for par in ("P2015", "CR2020")}
         for r in (r for r in ours_layers if r["profile"] == pnt.stem and r["z_top_mm"] != ""):
@@ -75,7 +78,7 @@ if __name__ == "__main__":
     docs = sys.argv[2] if len(sys.argv) > 2 else "docs"
     markers, worst, skipped = compare(data, docs)
     for name, (ours, theirs) in markers.items():
-        print(f"{name}: surface, ground ours {ours}, snowmicropyn {theirs}")
+        print(f"{name}: surface (snowmicropyn's rule), ground ours {ours}, snowmicropyn {theirs}")
     for k in sorted(skipped):
         print("not compared (windows below 1 mN in snowmicropyn): %s %s-%s cm %s, %d windows" % k)
     print("largest difference per quantity (absolute, relative), over all profiles and layers:")

@@ -9,7 +9,10 @@
 //! are used and the others are kept as superseded. Two used reports of one span (50–48 cm: a
 //! `_redo` and a relabelled `…actually50-48redo`) are both kept as repeat scans, not averaged.
 //!
-//! **SMP.** Surface and ground by [`snowpen_smp::markers`] (snowmicropyn's rules); the snowpack
+//! **SMP.** Surface and ground by [`snowpen_smp::markers`]: the surface by the sustained rule
+//! (`detect_surface_sustained`: snowmicropyn's rising window, kept if the next 10 mm are above the
+//! air band, so a force excursion in air is not taken for the surface), with snowmicropyn's own
+//! surface kept beside it; the ground by snowmicropyn's rule. The snowpack
 //! is the samples with surface ≤ distance < ground, with depth z measured from its first sample
 //! (snowmicropyn's `samples_within_snowpack`). Height above ground = field-note snow depth − z.
 //! Per layer: median and mean of the samples in the layer; shot-noise λ, f₀, δ (2.5 mm windows,
@@ -19,7 +22,7 @@
 
 use crate::ctan::{read_report, CtanReport};
 use anyhow::{anyhow, bail, Context, Result};
-use snowpen_smp::markers::{detect_ground, detect_surface};
+use snowpen_smp::markers::{detect_ground, detect_surface, detect_surface_sustained};
 use snowpen_smp::shotnoise::shot_noise;
 use snowpen_smp::{Parameterization, Profile, ShotNoiseParams};
 use std::path::{Path, PathBuf};
@@ -281,8 +284,12 @@ pub fn optical_ssa(path: &Path) -> Result<Vec<(f64, f64)>> {
 pub struct SmpSnowpack {
     /// Profile name (file stem).
     pub name: String,
-    /// Detected surface [mm of recorded distance].
+    /// Surface used [mm of recorded distance]: the sustained rule's
+    /// (`snowpen_smp::markers::detect_surface_sustained`).
     pub surface_mm: f64,
+    /// Surface by snowmicropyn's rule (`snowpen_smp::markers::detect_surface`) [mm of recorded
+    /// distance]; equal to `surface_mm` unless a force excursion in air comes first.
+    pub surface_snowmicropyn_mm: f64,
     /// Detected ground [mm of recorded distance] (the last sample when not reached).
     pub ground_mm: f64,
     /// Whether the force reached the overload (the ground rule applied).
@@ -302,8 +309,10 @@ pub fn smp_snowpack(pnt: &Path, snow_depth_mm: f64) -> Result<SmpSnowpack> {
         snowpen_smp::profile::ProfileSource::Pnt(h) => h.overload_n as f64,
         _ => unreachable!("read from a .pnt"),
     };
-    let surface = detect_surface(&p.distance_mm, &p.force_n)?
+    let surface = detect_surface_sustained(&p.distance_mm, &p.force_n)?
         .ok_or_else(|| anyhow!("{}: no surface found", pnt.display()))?;
+    let surface_snowmicropyn = detect_surface(&p.distance_mm, &p.force_n)?
+        .ok_or_else(|| anyhow!("{}: no surface found by snowmicropyn's rule", pnt.display()))?;
     let ground = detect_ground(&p.distance_mm, &p.force_n, overload)?;
     let reached = p.force_n.iter().cloned().fold(f64::NEG_INFINITY, f64::max) >= overload;
     let (mut z, mut f) = (Vec::new(), Vec::new());
@@ -323,6 +332,7 @@ pub fn smp_snowpack(pnt: &Path, snow_depth_mm: f64) -> Result<SmpSnowpack> {
     Ok(SmpSnowpack {
         name: p.name,
         surface_mm: surface,
+        surface_snowmicropyn_mm: surface_snowmicropyn,
         ground_mm: ground,
         ground_reached: reached,
         snow_depth_mm,
@@ -496,6 +506,7 @@ mod tests {
         let s = SmpSnowpack {
             name: "t".into(),
             surface_mm: 0.0,
+            surface_snowmicropyn_mm: 0.0,
             ground_mm: 1000.0,
             ground_reached: false,
             snow_depth_mm: 800.0,

@@ -110,3 +110,38 @@ fn every_report_s_fields_are_its_printed_numbers() {
         assert!((150.0..460.0).contains(&r.density_kg_m3()), "{}", l.file);
     }
 }
+
+/// The SMP snowpacks against the field notes (74 cm at all three SMP positions): where the probe
+/// reached the ground (S19M1257, an overload at 908.4 mm), the snowpack from the air-level surface
+/// is within 10 mm of the field depth (the notes are given to 1 cm, and the other two profiles
+/// differ from them by 7 mm and 9 mm without reaching the ground); from snowmicropyn's surface
+/// it is not (807 mm). Where the ground was not reached the snowpack is a lower bound and within
+/// 10 mm or longer.
+#[test]
+fn smp_snowpacks_match_the_field_snow_depth() {
+    use snowpen_lab::snowex::{field_snow_depths_mm, smp_snowpack};
+    let dir = reports().join("..");
+    let depths = field_snow_depths_mm(&dir.join("SNEX20_SMP_FieldNotes.csv"), "2S7").unwrap();
+    for (id, reached) in [("1255", false), ("1256", false), ("1257", true)] {
+        let depth = depths.iter().find(|(s, _)| s == id).unwrap().1;
+        assert_eq!(depth, 740.0, "{id}");
+        let s = smp_snowpack(
+            &dir.join(format!("SMP/SNEX20_SMP_S19M{id}_2S7_20200208.PNT")),
+            depth,
+        )
+        .unwrap();
+        assert_eq!(s.ground_reached, reached, "{id}");
+        let len = *s.z_mm.last().unwrap();
+        if reached {
+            assert!((len - depth).abs() <= 10.0, "{id}: {len} mm");
+            let len_snowmicropyn = s.ground_mm - s.surface_snowmicropyn_mm;
+            assert!(
+                (len_snowmicropyn - depth).abs() > 10.0,
+                "{id}: {len_snowmicropyn} mm"
+            );
+        } else {
+            assert!(len >= depth - 10.0, "{id}: {len} mm");
+            assert_eq!(s.surface_mm, s.surface_snowmicropyn_mm, "{id}");
+        }
+    }
+}

@@ -1,6 +1,7 @@
 """issue #22 item 2 against an independent program: the `validation_snowex` example (built by
 `cargo test`) run afresh on the SnowEx pit 2S7 data, its SMP surface/ground and per-layer
-statistics compared with snowmicropyn's own detection and derivatives
+statistics compared with snowmicropyn's own detection (against the example's
+`surface_snowmicropyn_mm`, the same rule) and derivatives (with the example's markers)
 (`crates/snowpen-lab/scripts/snowex_snowmicropyn.py`)."""
 
 import importlib.util
@@ -31,8 +32,9 @@ def test_snowex_markers_and_layer_statistics_are_snowmicropyn_s(tmp_path):
     assert len(markers) == 3
     for name, (ours, theirs) in markers.items():
         assert ours == theirs, name
-    # Only the top 30 mm of profile 1257, where snowmicropyn >= 1.3 zeroes the windows below 1 mN.
-    assert {k[:3] for k in skipped} == {("SNEX20_SMP_S19M1257_2S7_20200208", "75", "71")}, skipped
+    # snowmicropyn >= 1.3 zeroes windows below 1 mN; with the sustained surface no layer holds
+    # one (from snowmicropyn's surface the top 30 mm of 1257, in air, did).
+    assert skipped == set(), skipped
     assert set(worst) >= {"lambda_per_mm", "f0_N", "delta_mm", "P2015_density_kg_m3",
                           "P2015_ssa_m2_per_kg", "CR2020_density_kg_m3", "CR2020_ssa_m2_per_kg"}
     for name, (_, rel) in worst.items():

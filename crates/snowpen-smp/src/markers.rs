@@ -14,6 +14,21 @@
 //!
 //! Both rules compare sums of floats; they match snowmicropyn's answers except where a window
 //! mean lies within rounding (≈ 1e-15 N) of a threshold.
+//!
+//! **Sustained surface** ([`detect_surface_sustained`], ours, not snowmicropyn's): snowmicropyn's
+//! rising window is the candidate, kept only if the snow it announces lasts: each of the next 10
+//! windows (10 mm) has a mean force above the air level by more than the air band. The air level
+//! is the median of the means of the windows centred within the first 10 mm of the record, the
+//! band 10 % of it (at least 1 mN, snowmicropyn's rise). The 10 mm of air at the start, the
+//! ±10 % band and the 10 consecutive non-air millimetres that make the surface are Satyawali et
+//! al. (2009, Cold Reg. Sci. Technol. 55, "Preliminary characterization of Alpine snow using
+//! SnowMicroPen")'s air criterion, here on the mean force only and above the air only: snow
+//! pushes on the tip, so a force at or below the air reading is not snow. A force excursion in
+//! air, negative or positive, shorter than 10 mm is not taken for the surface; snowmicropyn's
+//! rule fires on the recovery from a negative one (SnowEx 2020 profile S19M1257: a −6 N
+//! excursion at 95–102 mm, surface 101 mm instead of 172 mm, docs/validation-snowex.md). Where
+//! the snow after snowmicropyn's surface stays above the band for 10 mm the two rules agree. The
+//! rule assumes the record starts with 10 mm of air (the SMP starts above the snow).
 
 use crate::error::{Result, SmpError};
 use crate::shotnoise::windows;
@@ -62,6 +77,56 @@ pub fn detect_surface(distance_mm: &[f64], force_n: &[f64]) -> Result<Option<f64
             }
         }
         previous = Some(mean);
+    }
+    Ok(None)
+}
+
+/// Start of the record taken as air by [`detect_surface_sustained`] [mm].
+pub const AIR_START_MM: f64 = 10.0;
+/// Air band of [`detect_surface_sustained`]: this fraction of the air level ...
+pub const AIR_BAND_FRACTION: f64 = 0.1;
+/// ... and at least this [N].
+pub const AIR_BAND_MIN_N: f64 = 0.001;
+/// Windows after the candidate that must all be above the air band (1 mm apart: 10 mm).
+pub const SNOW_RUN_WINDOWS: usize = 10;
+
+/// The surface [mm of recorded distance] by the sustained rule of the module docs
+/// (snowmicropyn's candidate, kept if the next [`SNOW_RUN_WINDOWS`] windows are all above the air
+/// band), `None` if no candidate qualifies or the record has no window within its first
+/// [`AIR_START_MM`]. `distance_mm` sorted.
+pub fn detect_surface_sustained(distance_mm: &[f64], force_n: &[f64]) -> Result<Option<f64>> {
+    check(distance_mm, force_n, "surface detection")?;
+    let means: Vec<(f64, f64)> = windows(distance_mm, SURFACE_WINDOW_MM, 50.0)?
+        .into_iter()
+        .map(|(centre, i0, i1)| {
+            let f = &force_n[i0..i1];
+            (centre, f.iter().sum::<f64>() / f.len() as f64)
+        })
+        .collect();
+    let mut air: Vec<f64> = means
+        .iter()
+        .filter(|(c, m)| *c <= distance_mm[0] + AIR_START_MM && m.is_finite())
+        .map(|&(_, m)| m)
+        .collect();
+    if air.is_empty() {
+        return Ok(None);
+    }
+    air.sort_by(f64::total_cmp);
+    let n = air.len();
+    let air = if n % 2 == 1 {
+        air[n / 2]
+    } else {
+        0.5 * (air[n / 2 - 1] + air[n / 2])
+    };
+    let above = air + (AIR_BAND_FRACTION * air.abs()).max(AIR_BAND_MIN_N);
+    for k in 1..means.len() {
+        let (centre, mean) = means[k];
+        if mean - means[k - 1].1 > SURFACE_RISE_N {
+            let next = &means[k + 1..means.len().min(k + 1 + SNOW_RUN_WINDOWS)];
+            if next.len() == SNOW_RUN_WINDOWS && next.iter().all(|&(_, m)| m > above) {
+                return Ok(Some(centre));
+            }
+        }
     }
     Ok(None)
 }
@@ -136,6 +201,51 @@ mod tests {
             .collect();
         assert_eq!(detect_surface(&d, &small).unwrap(), None);
         assert_eq!(detect_surface(&d, &vec![0.2; d.len()]).unwrap(), None);
+    }
+
+    #[test]
+    fn the_sustained_rule_is_not_fooled_by_excursions_in_air() {
+        // 0.01 mm spacing; air at 0.05 N (air band 0.05 ± 5 mN), an excursion to -6 N over
+        // 95.0-102.0 mm, the air offset 2 mN higher after it (0.052 N), a 5 mm spike to 0.3 N
+        // at 120-125 mm, snow (0.5 N) from 172.25 mm. snowmicropyn's rule fires on the first
+        // window after the excursion whose mean rises: the window at 102 mm ([101, 103))
+        // holds 100 samples at -6 N and 100 at 0.052 N, mean -2.974 N, 3.026 N above the one
+        // at 101 mm (all -6 N). That candidate and the rises into the spike (120 and 121 mm) are
+        // followed by windows at the air level within 10 mm; the rise at 172 mm is followed by
+        // 10 windows of snow (0.5 N from 173 mm on).
+        let d = axis(30_000, 0.01);
+        let signal = |z: f64, excursions: bool| match z {
+            z if z >= 172.25 => 0.5,
+            z if excursions && (95.0..102.0).contains(&z) => -6.0,
+            z if excursions && (120.0..125.0).contains(&z) => 0.3,
+            z if excursions && z >= 102.0 => 0.052,
+            _ => 0.05,
+        };
+        let f: Vec<f64> = d.iter().map(|&z| signal(z, true)).collect();
+        assert_eq!(detect_surface(&d, &f).unwrap(), Some(102.0));
+        assert_eq!(detect_surface_sustained(&d, &f).unwrap(), Some(172.0));
+        let clean: Vec<f64> = d.iter().map(|&z| signal(z, false)).collect();
+        assert_eq!(detect_surface(&d, &clean).unwrap(), Some(172.0));
+        assert_eq!(detect_surface_sustained(&d, &clean).unwrap(), Some(172.0));
+        // The step signal of the test above (air 0 N: the band's 1 mN floor); no surface on a
+        // constant signal, nor where the snow lasts less than 10 mm to the end of the record.
+        let d = axis(6000, 0.01);
+        let step: Vec<f64> = d
+            .iter()
+            .map(|&z| if z >= 30.25 { 0.5 } else { 0.0 })
+            .collect();
+        assert_eq!(detect_surface_sustained(&d, &step).unwrap(), Some(30.0));
+        assert_eq!(
+            detect_surface_sustained(&d, &vec![0.2; d.len()]).unwrap(),
+            None
+        );
+        let late: Vec<f64> = d
+            .iter()
+            .map(|&z| if z >= 52.25 { 0.5 } else { 0.0 })
+            .collect();
+        assert_eq!(detect_surface(&d, &late).unwrap(), Some(52.0));
+        assert_eq!(detect_surface_sustained(&d, &late).unwrap(), None);
+        assert!(detect_surface_sustained(&[0.0, 1.0], &[0.0]).is_err());
     }
 
     #[test]

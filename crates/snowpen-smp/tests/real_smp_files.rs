@@ -197,3 +197,51 @@ fn surface_and_ground_are_snowmicropyn_s() {
         assert_eq!((s, g), (Some(surface), ground), "{f}");
     }
 }
+
+/// The sustained surface rule (`markers::detect_surface_sustained`) on the same four profiles:
+/// snowmicropyn's surface where the snow after it stays above the air band (S19M1255, S19M1256,
+/// S37M0876); on S19M1257, whose snowmicropyn surface (101 mm) is the recovery from a force
+/// excursion in air, the first rise out of the air that lasts: the samples between the
+/// disturbance (95-115 mm: -6 N, -1.2 N, +0.9 N) and the new surface hold the air reading, the
+/// 2 mm after it are snow.
+#[test]
+fn sustained_surface_skips_the_excursions_in_air_of_s19m1257() {
+    for (f, surface) in [(SNEX[0], 217.0), (SNEX[1], 201.0), (S37, 71.0)] {
+        let p = Profile::from_pnt(&data(f)).unwrap();
+        let s = snowpen_smp::markers::detect_surface_sustained(&p.distance_mm, &p.force_n);
+        assert_eq!(s.unwrap(), Some(surface), "{f}");
+    }
+    let p = Profile::from_pnt(&data(SNEX[2])).unwrap();
+    let s = snowpen_smp::markers::detect_surface_sustained(&p.distance_mm, &p.force_n)
+        .unwrap()
+        .unwrap();
+    assert_eq!(s, 172.0);
+    let within = |a: f64, b: f64| -> Vec<f64> {
+        p.distance_mm
+            .iter()
+            .zip(&p.force_n)
+            .filter(|(&d, _)| d >= a && d < b)
+            .map(|(_, &f)| f)
+            .collect()
+    };
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let min = |v: &[f64]| v.iter().cloned().fold(f64::INFINITY, f64::min);
+    let max = |v: &[f64]| v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    // The air reading: the mean of 20-90 mm (the record's first sample reads 7.1 N).
+    let air = mean(&within(20.0, 90.0));
+    assert!((air - 0.053).abs() < 0.002, "{air}");
+    // The disturbance, where snowmicropyn's surface (101 mm) lies: below -5 N, and above
+    // 0.5 N at 112-114 mm.
+    assert!(min(&within(95.0, 102.0)) < -5.0);
+    assert!(max(&within(111.0, 114.0)) > 0.5);
+    // From 116 mm to the new surface: the air reading (every sample within 0.015 N of it).
+    let gap = within(116.0, 171.0);
+    assert!(
+        min(&gap) > air - 0.015 && max(&gap) < air + 0.015,
+        "air {air}: {} .. {}",
+        min(&gap),
+        max(&gap)
+    );
+    // The 2 mm below the new surface: snow, its mean force 0.5 N or more above the air.
+    assert!(mean(&within(172.0, 174.0)) > air + 0.5);
+}
