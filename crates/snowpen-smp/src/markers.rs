@@ -17,12 +17,15 @@
 //!
 //! **Sustained surface** ([`detect_surface_sustained`], ours, not snowmicropyn's): snowmicropyn's
 //! rising window is the candidate, kept only if the snow it announces lasts: each of the next 10
-//! windows (10 mm) has a mean force above the air level by more than the air band. The air level
+//! windows (centred 1–10 mm after it) has a mean force above the air level by more than the air
+//! band. The air level
 //! is the median of the means of the windows centred within the first 10 mm of the record, the
 //! band 10 % of it (at least 1 mN, snowmicropyn's rise). The 10 mm of air at the start, the
 //! ±10 % band and the 10 consecutive non-air millimetres that make the surface are Satyawali et
 //! al. (2009, Cold Reg. Sci. Technol. 55, "Preliminary characterization of Alpine snow using
-//! SnowMicroPen")'s air criterion, here on the mean force only and above the air only: snow
+//! SnowMicroPen")'s air criterion, as summarised in the README of M. Tedesche's
+//! SMP-Remove-Air-Ground MATLAB scripts (the paper itself was not at hand), here on the mean
+//! force only and above the air only: snow
 //! pushes on the tip, so a force at or below the air reading is not snow. A force excursion in
 //! air, negative or positive, shorter than 10 mm is not taken for the surface; snowmicropyn's
 //! rule fires on the recovery from a negative one (SnowEx 2020 profile S19M1257: a −6 N
