@@ -163,15 +163,20 @@ say "status after the run:"
 
 # A study as an array: the tiny test study (3 settings × 2 seeds of a 32³ sample), from an empty
 # run directory, so with a shared job (each seed's source → packing), 3 tasks of 2 runs and the
-# collect job. Its probe is slowed down 100× (0.01 m/s: 1–3 s of DEM per run instead of 20 ms)
+# collect job. Its probe is slowed down 100× (0.01 m/s: 1–3 s of DEM per run instead of 20 ms),
+# with the watchdog's speed limit kept at the unslowed study's 100 m/s (the default is 100 × the
+# probe speed: 1 m/s stops seed 2's reference, where a clump reaches 1.03 m/s after bonds break;
+# with the limit at 100 m/s the run ends without an energy alarm, and at safety 0.25 the clump
+# stays below 1 m/s),
 # and checkpoints every 0.3 s, so that run 4 (the longest; task 2 runs 3 and 4 one after the
 # other) can be cancelled mid-DEM and requeued as the sweep's task 1 was; its runs CSV must be the
 # local one's, timing columns aside, and every DEM's force curve byte-identical.
 say "study: the tiny test study locally (--jobs 1), then as a Slurm array"
 sed -e 's/^probe_speed_m_per_s = .*/probe_speed_m_per_s = 0.01/' \
-    -e 's/^\[reference.dem\]$/[reference.dem]\ncheckpoint_interval_s = 0.3/' \
+    -e 's/^\[reference.dem\]$/[reference.dem]\ncheckpoint_interval_s = 0.3\nwatchdog_max_speed_m_per_s = 100.0/' \
     "$ROOT/tests/data/study_tiny.toml" >"$WORK/tiny.toml"
 grep -q '^probe_speed_m_per_s = 0.01$' "$WORK/tiny.toml" && grep -q '^checkpoint_interval_s = 0.3$' "$WORK/tiny.toml" \
+    && grep -q '^watchdog_max_speed_m_per_s = 100.0$' "$WORK/tiny.toml" \
     || fail "could not slow down the tiny study ($WORK/tiny.toml)"
 "$SNOWPEN" --quiet --workdir "$WORK/study-local" study "$WORK/tiny.toml" --jobs 1
 "$SNOWPEN" --workdir "$WORK/study-slurm" study "$WORK/tiny.toml" --slurm --slurm-batch 2 \
