@@ -191,6 +191,27 @@ pub fn merged_true_bonds(
         .collect()
 }
 
+/// Adjusted Rand index over the voxels that are ice in both labellings (label > 0 in `truth`
+/// and in `predicted`): how well the split agrees where both see ice, without the voxels that
+/// a segmentation gained or lost (which [`score`] counts as one extra class).
+pub fn ari_on_common_ice(truth: ArrayView3<u32>, predicted: ArrayView3<u32>) -> f64 {
+    assert_eq!(
+        truth.shape(),
+        predicted.shape(),
+        "label grids differ in shape"
+    );
+    let (t, p): (Vec<u32>, Vec<u32>) = truth
+        .iter()
+        .zip(predicted.iter())
+        .filter(|(&t, &p)| t > 0 && p > 0)
+        .map(|(&t, &p)| (t, p))
+        .unzip();
+    let n = t.len();
+    let t = ArrayView3::from_shape((1, 1, n), &t).expect("a 1 × 1 × n view of n labels");
+    let p = ArrayView3::from_shape((1, 1, n), &p).expect("a 1 × 1 × n view of n labels");
+    score(t, &[], p, &[]).ari
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -318,5 +339,40 @@ mod tests {
             merged_true_bonds(t.view(), &tb, p.view()),
             vec![ba(2, 3, 2.0)]
         );
+    }
+    #[test]
+    fn ari_on_common_ice_is_the_pair_counting_ari_over_the_voxels_both_call_ice() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(22);
+        for case in 0..40 {
+            let n = 3 * 4 * 4;
+            let t: Vec<u32> = (0..n).map(|_| rng.gen_range(0..4)).collect();
+            let p: Vec<u32> = (0..n)
+                .map(|i| {
+                    if rng.gen_bool(0.75) {
+                        t[i] + 7
+                    } else {
+                        rng.gen_range(0..4)
+                    }
+                })
+                .collect();
+            let (tc, pc): (Vec<u32>, Vec<u32>) = t
+                .iter()
+                .zip(&p)
+                .filter(|(&a, &b)| a > 0 && b > 0)
+                .map(|(&a, &b)| (a, b))
+                .unzip();
+            let ta = Array3::from_shape_vec((3, 4, 4), t).unwrap();
+            let pa = Array3::from_shape_vec((3, 4, 4), p).unwrap();
+            let got = ari_on_common_ice(ta.view(), pa.view());
+            let want = brute_force_ari(&tc, &pc);
+            assert!((got - want).abs() < 1e-12, "case {case}: {got} vs {want}");
+        }
+        // Voxels only one labelling calls ice do not count: a predicted grain that spills into
+        // the pore, or misses some ice, still scores 1 where both see ice.
+        let t = Array3::from_shape_vec((1, 1, 6), vec![1, 1, 2, 2, 0, 3]).unwrap();
+        let p = Array3::from_shape_vec((1, 1, 6), vec![5, 5, 6, 6, 6, 0]).unwrap();
+        assert_eq!(ari_on_common_ice(t.view(), p.view()), 1.0);
+        assert!(score(t.view(), &[], p.view(), &[]).ari < 1.0);
     }
 }

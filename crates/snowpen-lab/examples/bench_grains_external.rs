@@ -28,7 +28,7 @@
 //!
 //! Writes `OUT/results.md` and `OUT/results.csv` (default OUT `<target>/grains-external`).
 use snowpen_core::{NoProgress, Volume};
-use snowpen_grains::eval::{merged_true_bonds, score, BondArea};
+use snowpen_grains::eval::{ari_on_common_ice, merged_true_bonds, score, BondArea};
 use snowpen_grains::{measure_bonds, run, BondAreaEstimator, Border, GrainsParams};
 use snowpen_segment::SegmentParams;
 use snowpen_synth::ct::{place_bubbles, render_grey};
@@ -464,23 +464,8 @@ fn main() {
                     .and(&labels.data)
                     .map_collect(|&t, &p| if t > 0 { p } else { 0 });
                 let s = score(truth.data.view(), &truth_bonds, masked.view(), bonds);
-                // ARI over the voxels that are ice in both: the split alone, without the
-                // segmentation's misclassified voxels (which the ARI above counts as one class).
-                let (tc, pc): (Vec<u32>, Vec<u32>) = truth
-                    .data
-                    .iter()
-                    .zip(labels.data.iter())
-                    .filter(|(&t, &p)| t > 0 && p > 0)
-                    .map(|(&t, &p)| (t, p))
-                    .unzip();
-                let n = tc.len();
-                let common = score(
-                    ndarray::ArrayView3::from_shape((1, 1, n), &tc).expect("1-D"),
-                    &[],
-                    ndarray::ArrayView3::from_shape((1, 1, n), &pc).expect("1-D"),
-                    &[],
-                )
-                .ari;
+                // ARI over the voxels that are ice in both: the split alone.
+                let common = ari_on_common_ice(truth.data.view(), labels.data.view());
                 let grains_out = {
                     let mut v: Vec<u32> = labels.data.iter().copied().filter(|&l| l > 0).collect();
                     v.sort_unstable();

@@ -24,7 +24,7 @@
 use ndarray::{Array3, Zip};
 use snowpen_core::voxel::{edt_squared, Outside};
 use snowpen_core::{NoProgress, Volume};
-use snowpen_grains::eval::score;
+use snowpen_grains::eval::{ari_on_common_ice, score};
 use snowpen_grains::{run_with_distance, GrainsParams, ValidGrainsParams};
 use snowpen_segment::{filter::gaussian_filter, SegmentParams};
 use snowpen_synth::ct::{place_bubbles, render_grey};
@@ -499,20 +499,6 @@ fn eval(
         .and(&o.labels.data)
         .map_collect(|&t, &l| if t > 0 { l } else { 0 });
     let ari = score(truth.data.view(), &[], masked.view(), &[]).ari;
-    let (tc, pc): (Vec<u32>, Vec<u32>) = truth
-        .data
-        .iter()
-        .zip(o.labels.data.iter())
-        .filter(|(&t, &l)| t > 0 && l > 0)
-        .map(|(&t, &l)| (t, l))
-        .unzip();
-    let n = tc.len();
-    let common = score(
-        ndarray::ArrayView3::from_shape((1, 1, n), &tc).expect("1-D"),
-        &[],
-        ndarray::ArrayView3::from_shape((1, 1, n), &pc).expect("1-D"),
-        &[],
-    )
-    .ari;
+    let common = ari_on_common_ice(truth.data.view(), o.labels.data.view());
     format!("{ari:.3} / {common:.3}, {}", o.summary.grains)
 }
