@@ -20,6 +20,20 @@ pub fn thread_cpu_time_s() -> Option<f64> {
     }
 }
 
+/// CPU time [s] used so far by the threads of the current rayon pool, plus the calling thread
+/// when it is not one of them (a plain run: the main thread and the global pool). A sweep's
+/// variant runs in a pool of its own, so this counts its work alone. `None` where there is no
+/// thread CPU clock.
+pub fn pool_cpu_time_s() -> Option<f64> {
+    let own = if rayon::current_thread_index().is_none() {
+        thread_cpu_time_s()?
+    } else {
+        0.0
+    };
+    let pool: Vec<Option<f64>> = rayon::broadcast(|_| thread_cpu_time_s());
+    pool.into_iter().sum::<Option<f64>>().map(|p| p + own)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

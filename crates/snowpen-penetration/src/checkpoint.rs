@@ -172,6 +172,7 @@ mod tests {
                 settle_step_total: None,
                 first_contact_depth_m: None,
                 wall_time_s: 0.0,
+                cpu_time_s: Some(0.0),
             },
             records: push_steps,
             next_snapshot: 0,

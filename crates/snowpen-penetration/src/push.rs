@@ -58,6 +58,11 @@ pub struct PushProgress {
     pub first_contact_depth_m: Option<f64>,
     /// Wall-clock time of the DEM steps over all resumed parts [s].
     pub wall_time_s: f64,
+    /// CPU time of the DEM steps over all resumed parts, summed over the threads of the pool
+    /// that ran them [s] (None: unknown, from a checkpoint written before it was recorded, or
+    /// no thread CPU clock).
+    #[serde(default)]
+    pub cpu_time_s: Option<f64>,
 }
 
 /// The clump that sets the critical time step, described so that a user sees what sets the
@@ -307,6 +312,7 @@ impl Push {
             settle_step_total: None,
             first_contact_depth_m: None,
             wall_time_s: 0.0,
+            cpu_time_s: Some(0.0),
         };
         if settle_done {
             record_push_start(&mut progress, &state);
@@ -420,6 +426,12 @@ impl Push {
     pub fn run(&mut self, obs: &mut dyn PushObserver) -> Result<bool, SceneError> {
         let started = Instant::now();
         let wall_before = self.progress.wall_time_s;
+        let cpu_before = self.progress.cpu_time_s;
+        let cpu_start = snowpen_core::cpu::pool_cpu_time_s();
+        let cpu_so_far = move || {
+            let now = snowpen_core::cpu::pool_cpu_time_s()?;
+            Some(cpu_before? + now - cpu_start?)
+        };
         let mut steps_this_call = 0u64;
         let mut completed = true;
         // The cost estimate: counts now, the measured cost after the first steps.
@@ -438,6 +450,7 @@ impl Push {
                 return Ok(false);
             }
             push.progress.wall_time_s = wall_before + started.elapsed().as_secs_f64();
+            push.progress.cpu_time_s = cpu_so_far();
             obs.checkpoint(push)?;
             Ok::<bool, SceneError>(p == Pause::Stop)
         };
@@ -515,6 +528,7 @@ impl Push {
         }
         self.calibrate(&mut cal, obs, steps_this_call, true)?;
         self.progress.wall_time_s = wall_before + started.elapsed().as_secs_f64();
+        self.progress.cpu_time_s = cpu_so_far();
         Ok(completed)
     }
 

@@ -77,6 +77,14 @@ pub struct PenetrationSummary {
     pub simulated_time_s: f64,
     /// Wall-clock time of the DEM steps (over all resumed parts) [s].
     pub wall_time_s: f64,
+    /// CPU time of the DEM steps over all resumed parts, summed over the pool's threads [s]
+    /// (None: unknown). Load-dependent, so kept out of the reports: a caller reads it here.
+    #[serde(skip)]
+    pub steps_cpu_time_s: Option<f64>,
+    /// Of those, the CPU time of the parts before this call (0 when it did not resume; None:
+    /// the checkpoint it resumed from did not record it) [s]. Kept out of the reports.
+    #[serde(skip)]
+    pub earlier_parts_cpu_time_s: Option<f64>,
     /// Spheres in the scene.
     pub spheres: usize,
     /// Clumps (grains × copies).
@@ -223,6 +231,8 @@ fn summary_so_far(
         time_step_checks: state.verlet.time_step_checks,
         simulated_time_s: state.time_s,
         wall_time_s: prog.wall_time_s,
+        steps_cpu_time_s: prog.cpu_time_s,
+        earlier_parts_cpu_time_s: None,
         spheres: state.spheres.len(),
         clumps: state.clumps.len(),
         bonds: scene.bond_pairs.len(),
@@ -492,6 +502,7 @@ fn run_penetration_on_worker(
     // Likewise the first contact search's scratch, before the steps.
     snowpen_core::memory::return_free_heap();
     let resumed = resumed_from.is_some();
+    let earlier_parts_cpu_time_s = push.progress.cpu_time_s;
     let mut outputs = FileOutputs {
         out_dir,
         log_path: log_path.clone(),
@@ -520,6 +531,7 @@ fn run_penetration_on_worker(
     if !push.progress.settle_done {
         // Stopped while settling: nothing is written but the checkpoint.
         let mut summary = summary_so_far(false, resumed, &push, 0.0);
+        summary.earlier_parts_cpu_time_s = earlier_parts_cpu_time_s;
         summary.cost_estimate = outputs.estimate.take();
         return Ok(summary);
     }
@@ -530,6 +542,7 @@ fn run_penetration_on_worker(
 
     // The summary as far as the push goes; the post-processed fields are filled in below.
     let mut summary = summary_so_far(completed, resumed, &push, push.depth_m());
+    summary.earlier_parts_cpu_time_s = earlier_parts_cpu_time_s;
     summary.cost_estimate = outputs.estimate.take();
     if !completed {
         summary.files = written;

@@ -72,10 +72,22 @@ fn penetration_run_writes_consistent_outputs_and_resumes_bit_for_bit() {
     }
     .check()
     .unwrap();
+    let cpu0 = snowpen_core::cpu::pool_cpu_time_s().unwrap();
     let s1 = run_penetration(&packing, &stop, &part_dir, &NoProgress).unwrap();
+    let cpu1 = snowpen_core::cpu::pool_cpu_time_s().unwrap() - cpu0;
     assert!(!s1.completed && s1.push_steps == 200);
     let s2 = run_penetration(&packing, &params, &part_dir, &NoProgress).unwrap();
     assert!(s2.completed && s2.resumed);
+    // The CPU time of the steps carries over the interruption: the resumed call knows what the
+    // first part's steps used, which is positive and at most what the first call used in all.
+    assert_eq!(summary.earlier_parts_cpu_time_s, Some(0.0));
+    assert_eq!(s1.earlier_parts_cpu_time_s, Some(0.0));
+    let earlier = s2
+        .earlier_parts_cpu_time_s
+        .expect("recorded in the checkpoint");
+    assert!(earlier > 0.0 && earlier <= cpu1, "{earlier} s of {cpu1} s");
+    assert!(earlier <= s1.steps_cpu_time_s.unwrap());
+    assert!(s2.steps_cpu_time_s.unwrap() > earlier);
     assert_eq!(s2.push_steps, summary.push_steps);
     let log2 = read_force_log(&part_dir.join(files::FORCE_LOG)).unwrap();
     assert_eq!(log2, log);

@@ -14,6 +14,7 @@ use crate::pipeline::{BuildContext, Source};
 use crate::store;
 use anyhow::{bail, Context, Result};
 use serde_json::Value;
+use snowpen_core::cpu::pool_cpu_time_s;
 use snowpen_core::Packing;
 use snowpen_penetration::{self as scene, SceneParams, ValidSceneParams};
 use std::path::Path;
@@ -38,7 +39,13 @@ pub fn from_params(params: SceneParams) -> Result<Adapter<Dem>> {
 }
 
 /// Runs the penetration of `packing` into `ctx`.
-fn penetrate(packing: &Packing, valid: &ValidSceneParams, ctx: &StageContext) -> Result<Value> {
+/// Returns the manifest's info and the CPU time [s] of the earlier parts' steps of a resumed
+/// run (0 when not resumed; None when unknown).
+fn penetrate(
+    packing: &Packing,
+    valid: &ValidSceneParams,
+    ctx: &StageContext,
+) -> Result<(Value, Option<f64>)> {
     let work = ctx.scratch_dir;
     let summary = scene::run_penetration(packing, valid, work, ctx.progress)?;
     if !summary.completed {
@@ -61,29 +68,17 @@ fn penetrate(packing: &Packing, valid: &ValidSceneParams, ctx: &StageContext) ->
     if let Value::Object(m) = &mut info {
         m.insert(STEPS_WALL_TIME_KEY.into(), summary.wall_time_s.into());
     }
-    Ok(info)
+    Ok((info, summary.earlier_parts_cpu_time_s))
 }
 
 /// Key of the manifest's `info` holding the wall time of the DEM steps [s] (all resumed parts).
 pub const STEPS_WALL_TIME_KEY: &str = "steps_wall_time_s";
 
-/// Key of the manifest's `info` holding the CPU time [s] of this computation of the stage
-/// (assembly, steps, outputs; a DEM resumed from a checkpoint: the resumed part only), summed
-/// over the threads that ran it.
+/// Key of the manifest's `info` holding the CPU time [s] of the stage, summed over the threads
+/// that ran it: this computation (assembly, steps, outputs) plus, for a DEM resumed from a
+/// checkpoint, the steps of the earlier parts. Absent when a part's CPU time is unknown (a
+/// checkpoint written before it was recorded, or no thread CPU clock).
 pub const CPU_TIME_KEY: &str = "cpu_time_s";
-
-/// CPU time [s] used so far by the threads of the current rayon pool, plus the calling thread
-/// when it is not one of them (a plain run: the main thread and the global pool). A sweep's
-/// variant runs in a pool of its own, so this counts its work alone.
-fn pool_cpu_time_s() -> Option<f64> {
-    let own = if rayon::current_thread_index().is_none() {
-        snowpen_core::cpu::thread_cpu_time_s()?
-    } else {
-        0.0
-    };
-    let pool: Vec<Option<f64>> = rayon::broadcast(|_| snowpen_core::cpu::thread_cpu_time_s());
-    pool.into_iter().sum::<Option<f64>>().map(|p| p + own)
-}
 
 /// Moves every file and directory of `from` except the checkpoint into `to`.
 fn move_outputs(from: &Path, to: &Path) -> Result<()> {
@@ -124,9 +119,11 @@ impl StageDecl for Dem {
     fn run(valid: &ValidSceneParams, inputs: &[Resolved], ctx: &StageContext) -> Result<Value> {
         let packing = artifacts::packing::read(&inputs[0].dir)?;
         let cpu0 = pool_cpu_time_s();
-        let mut info = penetrate(&packing, valid, ctx)?;
-        if let (Some(a), Some(b), Value::Object(m)) = (cpu0, pool_cpu_time_s(), &mut info) {
-            m.insert(CPU_TIME_KEY.into(), (b - a).into());
+        let (mut info, earlier) = penetrate(&packing, valid, ctx)?;
+        if let (Some(a), Some(b), Some(e), Value::Object(m)) =
+            (cpu0, pool_cpu_time_s(), earlier, &mut info)
+        {
+            m.insert(CPU_TIME_KEY.into(), (b - a + e).into());
         }
         Ok(info)
     }
