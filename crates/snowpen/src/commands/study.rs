@@ -118,6 +118,11 @@ pub struct MeasureSpec {
     /// Confidence level of the intervals (default 0.95).
     #[serde(default)]
     pub confidence: Option<f64>,
+    /// The cost measure on the Pareto figure's x axis: `cpu_time_s` (default),
+    /// `dem_wall_time_s` or `sphere_steps`. Sphere-steps do not depend on the machine's load,
+    /// so they are the axis to use when the runs shared the machine.
+    #[serde(default)]
+    pub pareto_cost: Option<String>,
 }
 
 /// Fewest binned samples a shot-noise window may hold (issue 16: the SMP's windows hold
@@ -670,6 +675,19 @@ pub fn plan_study(spec: StudyFile, file: &Path) -> Result<StudyPlan> {
         measures: spec.measures.clone(),
         confidence,
     };
+    if let Some(c) = &m.pareto_cost {
+        if !MEASURES.iter().any(|x| x.cost && x.column == c.as_str()) {
+            let costs: Vec<&str> = MEASURES
+                .iter()
+                .filter(|x| x.cost)
+                .map(|x| x.column)
+                .collect();
+            bail!(
+                "study file {f}: [measures] pareto_cost = \"{c}\" is not a cost measure; expected one of {}",
+                costs.join(", ")
+            );
+        }
+    }
     if !m.short_windows {
         for (i, set) in plan.settings.iter().enumerate() {
             let (window_mm, spacing_mm) = plan.shot_noise_window_mm(i)?;
@@ -1338,6 +1356,28 @@ set = { "packing.deletion_rate" = 0.8, packing = { r_min_vox = 4.0 } }
             let e = format!("{:#}", load_study(&p).unwrap_err());
             assert!(e.contains("v.toml") && e.contains(says), "{e}");
         }
+    }
+
+    #[test]
+    fn the_pareto_cost_must_be_a_cost_measure() {
+        let p = plan(&format!(
+            "{GOOD}[measures]\npareto_cost = \"sphere_steps\"\n"
+        ))
+        .unwrap();
+        assert_eq!(p.measures.pareto_cost.as_deref(), Some("sphere_steps"));
+        let e = format!(
+            "{:#}",
+            plan(&format!(
+                "{GOOD}[measures]\npareto_cost = \"mean_force_N\"\n"
+            ))
+            .unwrap_err()
+        );
+        assert!(
+            e.contains("s.toml")
+                && e.contains("pareto_cost = \"mean_force_N\" is not a cost measure")
+                && e.contains("sphere_steps"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -363,17 +363,27 @@ const KNOB_COLOURS: [(u8, u8, u8); 12] = [
     (128, 0, 0),
 ];
 
-/// The cost measure of the figure's x axis.
+/// The cost measure of the figure's x axis unless the study file names one.
 const COST: &str = "cpu_time_s";
 
+/// The x-axis label of a cost measure.
+fn cost_axis_label(column: &str) -> &'static str {
+    match column {
+        "sphere_steps" => "sphere-steps",
+        "dem_wall_time_s" => "DEM wall time [s]",
+        _ => "DEM CPU time [s]",
+    }
+}
+
 /// The Pareto figure: per result measure, |mean error| [%] with its CI of each setting against
-/// log10 of the setting's mean DEM CPU time; the reference's spread as a grey line (below it:
+/// log10 of the setting's mean cost (`[measures] pareto_cost`, default DEM CPU time); the reference's spread as a grey line (below it:
 /// not significant); the front of the settings no other beats in both cost and error in black;
 /// combinations drawn large. A measure no setting has an error for gets no panel; nothing is
 /// written if none has.
 pub fn pareto_figure(s: &StudySummary, stem: &Path) -> Result<Vec<PathBuf>> {
     use snowpen_viz::plot::{Chart, Figure, Series};
-    let Some(cost_i) = super::study::measure_index(COST) else {
+    let cost_column = s.measures.pareto_cost.as_deref().unwrap_or(COST);
+    let Some(cost_i) = super::study::measure_index(cost_column) else {
         return Ok(Vec::new());
     };
     let cost: Vec<Option<f64>> = s
@@ -405,7 +415,10 @@ pub fn pareto_figure(s: &StudySummary, stem: &Path) -> Result<Vec<PathBuf>> {
         };
         let mut chart = Chart {
             title: format!("{} ({})", meas.label, meas.column),
-            x_label: "log10 DEM CPU time [s] (mean over realisations)".into(),
+            x_label: format!(
+                "log10 {} (mean over realisations)",
+                cost_axis_label(cost_column)
+            ),
             y_label: format!("|error| [%], {:.0} % CI", 100.0 * s.confidence),
             ..Default::default()
         };
