@@ -24,6 +24,8 @@ const BENCHES: &[(&str, &str)] = &[
     ("grains-external", "snowpen-lab"),
     // The active zone on snow-like samples at rest (issue 15).
     ("active-zone", "snowpen-lab"),
+    // The reference study's run 2 (issue 15 item 4).
+    ("study-run2", "snowpen-lab"),
 ];
 
 fn cargo_run(package: &str, example: &str, args: &[String]) -> ExitCode {
