@@ -21,8 +21,8 @@ use serde_json::{json, Value};
 use snowpen::pipeline::{run_recorded, RunOptions, Source};
 use snowpen_core::Progress;
 use snowpen_lab::study_run2::{
-    chain_config, dem_params, extrapolate, push_steps_to_depth, Layout, PackingChoice, Remedies,
-    Sample, PROBE_SPEED_M_PER_S, STUDY_STEPS, STUDY_WALL_H,
+    chain_config, dem_params, extrapolate, push_steps_to_depth, zone_geometry, Layout,
+    PackingChoice, Remedies, Sample, PROBE_SPEED_M_PER_S, STUDY_STEPS, STUDY_WALL_H,
 };
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -333,6 +333,51 @@ fn packing_stats(p: &snowpen_core::Packing, r_min_m: f64) -> Value {
     })
 }
 
+/// The zone geometry of a run's scene: the packing's spheres (stacked as the scene stacks them),
+/// the probe axis at the middle of their lateral extent, the surface under the probe of the run.
+fn scene_zone_geometry(
+    packing: &snowpen_core::Packing,
+    o: &Opts,
+    s: &snowpen_penetration::PenetrationSummary,
+    radius_m: f64,
+) -> Result<snowpen_lab::study_run2::ZoneGeometry> {
+    let ext = |a: usize| {
+        packing
+            .spheres
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                (
+                    lo.min(p.center_m[a] - p.radius_m),
+                    hi.max(p.center_m[a] + p.radius_m),
+                )
+            })
+    };
+    let (x, y, z) = (ext(0), ext(1), ext(2));
+    let copies = match o.sample.layout {
+        Layout::Tall => 1,
+        Layout::Stack => 2,
+    };
+    let spheres: Vec<([f64; 3], f64)> = (0..copies)
+        .flat_map(|k| {
+            let dz = k as f64 * (z.1 - z.0);
+            packing.spheres.iter().map(move |p| {
+                (
+                    [p.center_m[0], p.center_m[1], p.center_m[2] + dz],
+                    p.radius_m,
+                )
+            })
+        })
+        .collect();
+    zone_geometry(
+        &spheres,
+        [0.5 * (x.0 + x.1), 0.5 * (y.0 + y.1)],
+        s.surface_z_m,
+        o.sample.push_depth_m(),
+        radius_m,
+        99,
+    )
+}
+
 /// One measurement run into a fresh `dir`.
 fn measure(
     packing: &snowpen_core::Packing,
@@ -430,6 +475,21 @@ fn main() -> Result<()> {
                     let done = s.settle_steps + s.push_steps;
                     let x = extrapolate(s.wall_time_s, done, s.spheres, run_steps)?;
                     let zone = s.active_zone.as_ref().map(|z| z.sphere_update_fraction);
+                    // The zone's awake part over the whole push, from the geometry, and the
+                    // measured zone cost per step scaled by it (the measured part covers the
+                    // start of the push only).
+                    let geometry = if rem.active_zone {
+                        let radius = params.active_zone_radius_factor * s.probe_radius_m;
+                        Some(scene_zone_geometry(packing, &o, &s, radius)?)
+                    } else {
+                        None
+                    };
+                    let zone_scaled_h = match (&geometry, zone) {
+                        (Some(g), Some(f)) if f > 0.0 => {
+                            Some(x.whole_run_wall_h * g.mean_awake(f) / f)
+                        }
+                        _ => None,
+                    };
                     eprintln!(
                         "  {done} steps in {:.1} s ({:.1} ns/sphere-step, {:.3} ms/step), reached {:.4} mm; whole push {run_steps} steps → {:.1} h ({:.2}× the study's {STUDY_WALL_H} h){}",
                         s.wall_time_s,
@@ -470,8 +530,16 @@ fn main() -> Result<()> {
                         "wall_per_step_s": x.wall_per_step_s,
                         "whole_run_wall_h": x.whole_run_wall_h,
                         "speedup_over_study": x.speedup_over_study,
+                        "zone_geometry": geometry.as_ref().map(|g| json!({"at_start": g.at_start, "at_end": g.at_end, "mean": g.mean, "expected_mean_awake": g.mean_awake(zone.unwrap_or(1.0))})),
+                        "whole_run_wall_h_zone_growth": zone_scaled_h,
                         "load_after": load(),
                     }));
+                    if let (Some(g), Some(h)) = (&geometry, zone_scaled_h) {
+                        eprintln!(
+                            "  zone geometry: awake {:.3} at the start, {:.3} at the end, {:.3} on average; expected awake over the push {:.3} → whole run {h:.2} h with the zone's growth",
+                            g.at_start, g.at_end, g.mean, g.mean_awake(zone.unwrap_or(1.0))
+                        );
+                    }
                     // The checkpoint of a stopped run is not needed.
                     let _ = std::fs::remove_dir_all(dir.join("checkpoint"));
                 }
@@ -584,13 +652,13 @@ fn table(r: &Value) -> String {
             st["smallest_sphere_radius_m"].as_f64().unwrap_or(f64::NAN) * 1e6
         );
     }
-    s += "\n| packing | config | threads | critical step [s] | step [s] | whole-push steps | steps measured | loop wall [s] | ns / sphere-step | sphere updates / full | dem's own estimate | peak memory [MiB] | whole run 2, extrapolated [h] | × study (75 h) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+    s += "\n| packing | config | threads | critical step [s] | step [s] | whole-push steps | steps measured | loop wall [s] | ns / sphere-step | sphere updates / full | dem's own estimate | peak memory [MiB] | whole run 2, extrapolated [h] | × study (75 h) | zone awake over the push (geometry: start / mean) | whole run 2 with the zone's growth [h] |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for x in r["runs"].as_array().into_iter().flatten() {
         let est = &x["cost_estimate"];
         let est_h = est["estimated_wall_time_s"].as_f64().map(|w| w / 3600.0);
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.4e} | {:.4e} | {} | {} | {:.1} | {:.1} | {} | {} | {:.0} | {:.3} | {:.2} |",
+            "| {} | {} | {} | {:.4e} | {:.4e} | {} | {} | {:.1} | {:.1} | {} | {} | {:.0} | {:.3} | {:.2} | {} | {} |",
             x["packing"].as_str().unwrap_or(""),
             x["config"].as_str().unwrap_or(""),
             x["threads"],
@@ -613,7 +681,15 @@ fn table(r: &Value) -> String {
             },
             x["peak_memory_bytes"].as_f64().unwrap_or(f64::NAN) / 1048576.0,
             x["whole_run_wall_h"].as_f64().unwrap_or(f64::NAN),
-            x["speedup_over_study"].as_f64().unwrap_or(f64::NAN)
+            x["speedup_over_study"].as_f64().unwrap_or(f64::NAN),
+            match (x["zone_geometry"]["at_start"].as_f64(), x["zone_geometry"]["mean"].as_f64()) {
+                (Some(a), Some(m)) => format!("{a:.3} / {m:.3}"),
+                _ => "—".into(),
+            },
+            x["whole_run_wall_h_zone_growth"]
+                .as_f64()
+                .map(|h| format!("{h:.3}"))
+                .unwrap_or_else(|| "—".into())
         );
     }
     s

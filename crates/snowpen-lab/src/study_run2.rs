@@ -303,6 +303,80 @@ pub fn extrapolate(
     })
 }
 
+/// Where the active zone keeps spheres awake over the push, from the geometry alone: at each tip
+/// depth the fraction of spheres that lie within the zone radius of the probe (of its axis above
+/// the tip, of the tip below it: the DEM's rule, `docs/dem.md`, applied to each sphere's centre
+/// less its radius instead of each clump's), assuming everything outside sleeps. The measured
+/// part of a push covers its first micrometres only; this says how the awake part grows after.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ZoneGeometry {
+    /// Awake fraction with the tip at the surface under the probe.
+    pub at_start: f64,
+    /// Awake fraction with the tip at the push depth.
+    pub at_end: f64,
+    /// Mean over tip depths evenly spaced from the surface to the push depth (the push runs at
+    /// a constant speed, so this is the mean over its steps).
+    pub mean: f64,
+}
+
+/// [`ZoneGeometry`] of spheres (`(centre, radius)` [m]) for a probe on the vertical axis through
+/// `axis_xy_m`, the surface under it at `surface_z_m`, pushed `push_depth_m`, with zone radius
+/// `zone_radius_m`, sampled at `samples` ≥ 2 depths.
+pub fn zone_geometry(
+    spheres: &[([f64; 3], f64)],
+    axis_xy_m: [f64; 2],
+    surface_z_m: f64,
+    push_depth_m: f64,
+    zone_radius_m: f64,
+    samples: usize,
+) -> Result<ZoneGeometry> {
+    if spheres.is_empty() || samples < 2 {
+        bail!("zone geometry needs spheres and at least 2 depths");
+    }
+    let awake = |tip_z: f64| {
+        let n = spheres
+            .iter()
+            .filter(|(c, r)| {
+                let (dx, dy) = (c[0] - axis_xy_m[0], c[1] - axis_xy_m[1]);
+                let d = if c[2] >= tip_z {
+                    (dx * dx + dy * dy).sqrt()
+                } else {
+                    let dz = c[2] - tip_z;
+                    (dx * dx + dy * dy + dz * dz).sqrt()
+                };
+                d - r <= zone_radius_m
+            })
+            .count();
+        n as f64 / spheres.len() as f64
+    };
+    let f: Vec<f64> = (0..samples)
+        .map(|k| awake(surface_z_m - push_depth_m * k as f64 / (samples - 1) as f64))
+        .collect();
+    // Trapezoidal mean over the evenly spaced depths.
+    let inner: f64 = f[1..samples - 1].iter().sum();
+    let mean = (0.5 * (f[0] + f[samples - 1]) + inner) / (samples - 1) as f64;
+    Ok(ZoneGeometry {
+        at_start: f[0],
+        at_end: f[samples - 1],
+        mean,
+    })
+}
+
+impl ZoneGeometry {
+    /// The mean awake fraction over the push of a run whose measured start had `measured`
+    /// awake (its sphere-update fraction), assuming the part of the spheres outside the zone
+    /// that stayed awake at the start, (measured − at_start) / (1 − at_start), stays that part
+    /// of the outside all along.
+    pub fn mean_awake(&self, measured: f64) -> f64 {
+        let outside = if self.at_start < 1.0 {
+            ((measured - self.at_start) / (1.0 - self.at_start)).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        self.mean + outside * (1.0 - self.mean)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -412,5 +486,43 @@ mod tests {
         assert!((e.ns_per_sphere_step - per_step * 1e9 / 50_000.0).abs() < 1e-6);
         assert!(extrapolate(1.0, 0, 10, 10).is_err());
         assert!(extrapolate(f64::NAN, 1, 10, 10).is_err());
+    }
+
+    /// Points on the probe axis from z = 0 to 1 (radius 0), surface at 1, zone radius R = 0.2:
+    /// with the tip at z_t the awake ones are those above it and those within R below it, a
+    /// fraction 1 − z_t + min(R, z_t). Pushed 0.9, its mean over z_t in [0.1, 1] is 0.58 / 0.9.
+    #[test]
+    fn zone_geometry_of_points_on_the_axis_is_the_analytic_fraction() {
+        let n = 100_001;
+        let pts: Vec<([f64; 3], f64)> = (0..n)
+            .map(|i| ([0.0, 0.0, i as f64 / (n - 1) as f64], 0.0))
+            .collect();
+        let (r, depth) = (0.2, 0.9);
+        let g = zone_geometry(&pts, [0.0, 0.0], 1.0, depth, r, 901).unwrap();
+        let frac = |zt: f64| 1.0 - zt + r.min(zt);
+        assert!((g.at_start - frac(1.0)).abs() < 1e-4, "{g:?}");
+        assert!((g.at_end - frac(0.1)).abs() < 1e-4, "{g:?}");
+        // ∫_{0.1}^{1} (1 − z + min(R, z)) dz / 0.9 = (0.405 + 0.18 − ∫_{0.1}^{0.2} (R − z) dz)/0.9
+        let exact = (0.405 + 0.18 - 0.005) / 0.9;
+        assert!((g.mean - exact).abs() < 1e-4, "{} against {exact}", g.mean);
+        // Off the axis by more than R: awake only below the tip, within R of it in 3-D.
+        let far = [([0.5, 0.0, 0.5], 0.0)];
+        assert_eq!(
+            zone_geometry(&far, [0.0, 0.0], 1.0, 0.9, r, 11)
+                .unwrap()
+                .mean,
+            0.0
+        );
+        assert!(zone_geometry(&[], [0.0, 0.0], 1.0, 0.9, r, 11).is_err());
+        // Everything outside the zone asleep at the start: the geometric mean; half of the
+        // outside awake: half of the outside all along; all awake: 1.
+        let z = ZoneGeometry {
+            at_start: 0.2,
+            at_end: 0.9,
+            mean: 0.6,
+        };
+        assert_eq!(z.mean_awake(0.2), 0.6);
+        assert!((z.mean_awake(0.6) - 0.8).abs() < 1e-12);
+        assert_eq!(z.mean_awake(1.0), 1.0);
     }
 }
