@@ -33,7 +33,9 @@ const USAGE: &str = "usage: bench_study_run2 --out DIR [--edge-vox 500] [--layou
        [--seed 1] [--packings study,default] [--configs base,ms,zone,ms+zone] [--threads 1,2]
        [--stop-after-steps N | --stop-depth-mm X] [--mass-scaling-step-factor 2]
        [--sleep-force-n 1e-6] [--zone-radius-factor F] [--chain-threads 2] [--chain-only]
-       [--full-run PACKING:CONFIG] [--snapshots 6]
+       [--full-run PACKING:CONFIG] [--snapshots 6] [--workdir DIR]
+  --workdir: the run directory of the chain's stage cache (default DIR/wd; share it between
+             several --out directories to reuse the chain)
   --edge-vox: edge of one cube (500 = the study's 5 mm; 100 = a 1 × 1 × 2 mm check)
   --configs: base (as is), ms (+ mass scaling), zone (+ active zone), ms+zone (both)
   --stop-after-steps / --stop-depth-mm: the measured part of the push (default 2000 steps)";
@@ -53,6 +55,7 @@ struct Opts {
     chain_only: bool,
     full_run: Option<(PackingChoice, String)>,
     snapshots: u32,
+    workdir: Option<PathBuf>,
 }
 
 fn list(v: Option<String>, name: &str) -> Result<Vec<String>> {
@@ -87,6 +90,7 @@ fn parse() -> Result<Opts> {
         chain_only: false,
         full_run: None,
         snapshots: 6,
+        workdir: None,
     };
     while let Some(a) = args.next() {
         match a.as_str() {
@@ -126,6 +130,7 @@ fn parse() -> Result<Opts> {
                 o.full_run = Some((p.parse()?, c.to_string()));
             }
             "--snapshots" => o.snapshots = num(args.next(), &a)?,
+            "--workdir" => o.workdir = Some(PathBuf::from(args.next().unwrap_or_default())),
             "-h" | "--help" => {
                 println!("{USAGE}");
                 std::process::exit(0);
@@ -415,7 +420,7 @@ fn measure(
 fn main() -> Result<()> {
     let o = parse()?;
     std::fs::create_dir_all(&o.out)?;
-    let wd = o.out.join("wd");
+    let wd = o.workdir.clone().unwrap_or_else(|| o.out.join("wd"));
     let started = chrono_now();
     eprintln!(
         "study run 2: {:?} voxels ({:?} layout), seed {}, load {}",
