@@ -478,7 +478,22 @@ fn main() -> Result<()> {
                     let est = s.cost_estimate.clone();
                     let run_steps = est.as_ref().map(|e| e.steps).unwrap_or(0);
                     let done = s.settle_steps + s.push_steps;
-                    let x = extrapolate(s.wall_time_s, done, s.spheres, run_steps)?;
+                    // The first step carries one-off work (the time-step bound of every
+                    // clump, the first list build): measured alone at the same settings and
+                    // subtracted, so the throughput is that of the steps that follow.
+                    let one = dem_params(&config, &rem, Some(1), 0)?;
+                    let dir1 = o.out.join(format!("runs/{}-{c}-t{t}-first", p.name()));
+                    let (s1, ..) =
+                        measure(packing, &one, t, &dir1, &format!("{label}, first step"))?;
+                    let _ = std::fs::remove_dir_all(&dir1);
+                    let first_step_s = s1.wall_time_s;
+                    let x = extrapolate(
+                        (s.wall_time_s - first_step_s).max(0.0),
+                        done.saturating_sub(1).max(1),
+                        s.spheres,
+                        run_steps,
+                    )?;
+                    let x_incl = extrapolate(s.wall_time_s, done, s.spheres, run_steps)?;
                     let zone = s.active_zone.as_ref().map(|z| z.sphere_update_fraction);
                     // The zone's awake part over the whole push, from the geometry, and the
                     // measured zone cost per step scaled by it (the measured part covers the
@@ -496,7 +511,7 @@ fn main() -> Result<()> {
                         _ => None,
                     };
                     eprintln!(
-                        "  {done} steps in {:.1} s ({:.1} ns/sphere-step, {:.3} ms/step), reached {:.4} mm; whole push {run_steps} steps → {:.1} h ({:.2}× the study's {STUDY_WALL_H} h){}",
+                        "  first step alone {first_step_s:.2} s; {done} steps in {:.1} s (after the first: {:.1} ns/sphere-step, {:.3} ms/step), reached {:.4} mm; whole push {run_steps} steps → {:.1} h ({:.2}× the study's {STUDY_WALL_H} h){}",
                         s.wall_time_s,
                         x.ns_per_sphere_step,
                         x.wall_per_step_s * 1e3,
@@ -531,6 +546,8 @@ fn main() -> Result<()> {
                         "surface_z_m": s.surface_z_m,
                         "sample_top_z_m": s.sample_top_z_m,
                         "run_steps": run_steps,
+                        "first_step_wall_s": first_step_s,
+                        "ns_per_sphere_step_incl_first_step": x_incl.ns_per_sphere_step,
                         "ns_per_sphere_step": x.ns_per_sphere_step,
                         "wall_per_step_s": x.wall_per_step_s,
                         "whole_run_wall_h": x.whole_run_wall_h,
@@ -657,13 +674,13 @@ fn table(r: &Value) -> String {
             st["smallest_sphere_radius_m"].as_f64().unwrap_or(f64::NAN) * 1e6
         );
     }
-    s += "\n| packing | config | threads | critical step [s] | step [s] | whole-push steps | steps measured | loop wall [s] | ns / sphere-step | sphere updates / full | dem's own estimate | peak memory [MiB] | whole run 2, extrapolated [h] | × study (75 h) | zone awake over the push (geometry: start / mean) | whole run 2 with the zone's growth [h] |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+    s += "\n| packing | config | threads | critical step [s] | step [s] | whole-push steps | steps measured | loop wall [s] (first step) | ns / sphere-step after the first step | sphere updates / full | dem's own estimate | peak memory [MiB] | whole run 2, extrapolated [h] | × study (75 h) | zone awake over the push (geometry: start / mean) | whole run 2 with the zone's growth [h] |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for x in r["runs"].as_array().into_iter().flatten() {
         let est = &x["cost_estimate"];
         let est_h = est["estimated_wall_time_s"].as_f64().map(|w| w / 3600.0);
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.4e} | {:.4e} | {} | {} | {:.1} | {:.1} | {} | {} | {:.0} | {:.3} | {:.2} | {} | {} |",
+            "| {} | {} | {} | {:.4e} | {:.4e} | {} | {} | {:.1} ({:.2}) | {:.1} | {} | {} | {:.0} | {:.3} | {:.2} | {} | {} |",
             x["packing"].as_str().unwrap_or(""),
             x["config"].as_str().unwrap_or(""),
             x["threads"],
@@ -672,6 +689,7 @@ fn table(r: &Value) -> String {
             x["run_steps"],
             x["steps_measured"],
             x["loop_wall_s"].as_f64().unwrap_or(f64::NAN),
+            x["first_step_wall_s"].as_f64().unwrap_or(f64::NAN),
             x["ns_per_sphere_step"].as_f64().unwrap_or(f64::NAN),
             x["active_zone"]["sphere_update_fraction"]
                 .as_f64()
