@@ -187,14 +187,7 @@ fn remedies(o: &Opts, name: &str) -> Result<Remedies> {
 
 /// CPU time [s] of the current rayon pool's threads (and of the calling thread outside it).
 fn pool_cpu_s() -> f64 {
-    let own = if rayon::current_thread_index().is_none() {
-        snowpen_core::cpu::thread_cpu_time_s().unwrap_or(0.0)
-    } else {
-        0.0
-    };
-    let pool: Vec<f64> =
-        rayon::broadcast(|_| snowpen_core::cpu::thread_cpu_time_s().unwrap_or(0.0));
-    own + pool.iter().sum::<f64>()
+    snowpen_core::cpu::pool_cpu_time_s().unwrap_or(0.0)
 }
 
 /// Resets the kernel's peak-RSS counter of this process (Linux; elsewhere a no-op).
