@@ -5,8 +5,9 @@
 //! How the wall time is estimated: the steps of the run are known before it starts
 //! (settling: ⌈settle_time_s / Δt⌉; push: ⌈(target_depth_m + start_gap_m) / (v·Δt)⌉, Δt fixed for
 //! the run). The cost of one sphere-step is measured on this machine over the run's own first
-//! steps — at least [`CALIBRATION_MIN_STEPS`] steps and [`CALIBRATION_MIN_S`] of wall time
-//! (these steps are part of the run, not extra work) — as wall time / (steps × spheres), and
+//! steps after the first (which builds the first contact lists) — at least
+//! [`CALIBRATION_MIN_STEPS`] steps and [`CALIBRATION_MIN_S`] of wall time (these steps are part
+//! of the run, not extra work) — as wall time / (steps × spheres), and
 //! multiplied by the sphere-steps left. The memory is the process's resident set at that moment
 //! (every per-sphere array of the DEM is allocated by then; the contact list grows with the
 //! number of touching pairs only).

@@ -176,6 +176,16 @@ pub enum Pause {
     Stop,
 }
 
+/// The cost calibration of a call in progress.
+struct Calibration {
+    /// The estimate before the first step.
+    before: CostEstimate,
+    /// Started at step `from_step` of the call.
+    clock: Instant,
+    /// 0, or 1 once the first step (one-off work) is left out.
+    from_step: u64,
+}
+
 /// Watches a [`Push`]; every method has a do-nothing default.
 pub trait PushObserver {
     /// A phase (`"settling"`, `"penetration"`) begins: `total` steps, `done` of them already
@@ -401,20 +411,31 @@ impl Push {
 
     /// Calls [`PushObserver::estimate`] once the calibration of the cost is complete (or
     /// `force`d at the end of a call that was shorter); `cal` becomes None then.
+    ///
+    /// The first step of a call does one-off work (the first contact lists, the time-step
+    /// weights): at 47 k spheres it took as long as a hundred later steps and the estimate came
+    /// out 10–100× too high. So the clock restarts after it, and a call of one step gets no
+    /// measured estimate.
     fn calibrate(
         &self,
-        cal: &mut Option<(CostEstimate, Instant)>,
+        cal: &mut Option<Calibration>,
         obs: &mut dyn PushObserver,
         steps_this_call: u64,
         force: bool,
     ) -> Result<(), SceneError> {
-        let Some((before, t0)) = cal.as_ref() else {
+        let Some(c) = cal.as_mut() else {
             return Ok(());
         };
-        let wall = t0.elapsed().as_secs_f64();
-        let ready = steps_this_call >= CALIBRATION_MIN_STEPS && wall >= CALIBRATION_MIN_S;
-        if (ready || force) && steps_this_call > 0 {
-            let measured = before.measured(steps_this_call, wall);
+        if c.from_step == 0 && steps_this_call == 1 && !force {
+            c.clock = Instant::now();
+            c.from_step = 1;
+            return Ok(());
+        }
+        let steps = steps_this_call - c.from_step;
+        let wall = c.clock.elapsed().as_secs_f64();
+        let ready = steps >= CALIBRATION_MIN_STEPS && wall >= CALIBRATION_MIN_S;
+        if (ready || force) && steps > 0 {
+            let measured = c.before.measured(steps, wall);
             *cal = None;
             obs.estimate(self, &measured)?;
         }
@@ -442,7 +463,11 @@ impl Push {
             self.state.spheres.len(),
         );
         obs.estimate(self, &before)?;
-        let mut cal = Some((before, Instant::now()));
+        let mut cal = Some(Calibration {
+            before,
+            clock: Instant::now(),
+            from_step: 0,
+        });
         // Checkpoints (if asked for) before the step; true = stop now.
         let pause = |push: &mut Push, obs: &mut dyn PushObserver, steps: u64| {
             let p = obs.pause(steps);

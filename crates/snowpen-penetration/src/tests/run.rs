@@ -335,7 +335,8 @@ fn cost_estimate_counts_the_steps_before_the_run_and_refuses_above_the_limit() {
     assert!(before.ns_per_sphere_step.is_none() && before.estimated_wall_time_s.is_none());
     let (at, measured) = &seen.0[1];
     assert!(*at >= crate::cost::CALIBRATION_MIN_STEPS && *at <= done);
-    assert_eq!(measured.calibration_steps, *at);
+    // Measured over the steps after the call's first (its one-off work is left out).
+    assert_eq!(measured.calibration_steps, *at - 1);
     assert!(measured.ns_per_sphere_step.unwrap() > 0.0);
     assert_eq!(measured.steps, done);
 
