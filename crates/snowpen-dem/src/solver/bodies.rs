@@ -18,6 +18,10 @@ struct BodyInputs<'a> {
     boundary: &'a ContactList,
     load_start: &'a [u32],
     load_entries: &'a [u32],
+    /// Per pair contact, its live flag ([`ContactScratch::live`]).
+    live: &'a [u8],
+    /// Compact the live entries of every chunk first (a live flag changed).
+    live_dirty: bool,
     bnd_start: &'a [u32],
     radius_m: &'a [f64],
     offset_body_m: &'a [V3],
@@ -58,6 +62,10 @@ struct BodyChunk<'a> {
     calm: &'a mut [u32],
     sphere_x: &'a mut [V3],
     sphere_v: &'a mut [V3],
+    /// The chunk's spheres' part of `Solver::live_entries` (from `load_start[s0]`) and of
+    /// `Solver::live_end` (from `s0`).
+    live_entries: &'a mut [u32],
+    live_end: &'a mut [u32],
     stats: ClumpChunkStats,
     events: Vec<ZoneEvent>,
     /// Chunk number.
@@ -82,6 +90,8 @@ impl<L: ContactLaw> Solver<L> {
             boundary: &state.boundary_contacts,
             load_start: &self.load_start,
             load_entries: &self.load_entries,
+            live: &self.pair_scratch.live,
+            live_dirty: self.live_dirty,
             bnd_start: &self.bnd_start,
             radius_m: &state.spheres.radius_m,
             offset_body_m: &state.spheres.offset_body_m,
@@ -123,7 +133,10 @@ impl<L: ContactLaw> Solver<L> {
             &mut calm[..],
             &mut state.spheres.position_m[..],
             &mut state.spheres.velocity_m_s[..],
+            &mut self.live_entries[..],
+            &mut self.live_end[..],
         );
+        let load_start = inputs.load_start;
         for (index, w) in bounds.windows(2).enumerate() {
             let (c0, n) = (w[0], w[1] - w[0]);
             let s0 = first_sphere[c0] as usize;
@@ -139,9 +152,12 @@ impl<L: ContactLaw> Solver<L> {
             let (clm, m_rest) = std::mem::take(&mut rest.8).split_at_mut(n);
             let (sx, sx_rest) = std::mem::take(&mut rest.9).split_at_mut(ns);
             let (sv, sv_rest) = std::mem::take(&mut rest.10).split_at_mut(ns);
+            let ne = (load_start[s0 + ns] - load_start[s0]) as usize;
+            let (le, le_rest) = std::mem::take(&mut rest.11).split_at_mut(ne);
+            let (lend, lend_rest) = std::mem::take(&mut rest.12).split_at_mut(ns);
             rest = (
                 x_rest, q_rest, v_rest, l_rest, w_rest, f_rest, t_rest, a_rest, m_rest, sx_rest,
-                sv_rest,
+                sv_rest, le_rest, lend_rest,
             );
             chunks.push(BodyChunk {
                 c0,
@@ -157,6 +173,8 @@ impl<L: ContactLaw> Solver<L> {
                 calm: clm,
                 sphere_x: sx,
                 sphere_v: sv,
+                live_entries: le,
+                live_end: lend,
                 stats: ClumpChunkStats::default(),
                 events: Vec::new(),
                 index,
@@ -186,8 +204,14 @@ impl<L: ContactLaw> Solver<L> {
             tot.pair_motion2_m2 = tot.pair_motion2_m2.max(s.pair_motion2_m2);
             tot.boundary_motion2_m2 = tot.boundary_motion2_m2.max(s.boundary_motion2_m2);
         }
+        let compacted = inputs.live_dirty && !chunks.is_empty();
         drop(chunks);
         self.body_bounds = bounds;
+        if compacted {
+            // The chunks cover every clump (also with a work list), so every sphere's live
+            // entries are current.
+            self.live_dirty = false;
+        }
         if zone_on {
             state.energy.frozen_kinetic_j += tot.frozen_kinetic_j;
             state.sleep.asleep_count = tot.asleep;
@@ -238,6 +262,22 @@ fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
     let mut acc = ClumpChunkStats::default();
     let dt = inp.dt;
     let bnd_out = &inp.boundary.output[..];
+    // Entries of this chunk's spheres start at `base` in `load_entries` and `live_entries`.
+    let base = inp.load_start[ch.s0] as usize;
+    if inp.live_dirty {
+        // Keep the live entries of each sphere, in order (branch-free: every entry is written,
+        // the next write moves on only after a live one).
+        for (m, end) in ch.live_end.iter_mut().enumerate() {
+            let s = ch.s0 + m;
+            let (a, b) = (inp.load_start[s] as usize, inp.load_start[s + 1] as usize);
+            let mut n = a - base;
+            for &e in &inp.load_entries[a..b] {
+                ch.live_entries[n] = e;
+                n += inp.live[(e & !SECOND_BODY) as usize] as usize;
+            }
+            *end = (n + base) as u32;
+        }
+    }
     for c in chunk_items(inp.visit, inp.bounds, ch.index, BODY_CHUNK) {
         let k = c - ch.c0;
         let (sa, sb) = (
@@ -248,7 +288,8 @@ fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
         let (la, lb) = (sa - ch.s0, sb - ch.s0);
         let sx = &mut ch.sphere_x[la..lb];
         let sv = &mut ch.sphere_v[la..lb];
-        let load_start = &inp.load_start[sa..=sb];
+        let load_start = &inp.load_start[sa..sb];
+        let live_end = &ch.live_end[la..lb];
         let bnd_start = &inp.bnd_start[sa..=sb];
         let radius = &inp.radius_m[sa..sb];
         let offsets = &inp.offset_body_m[sa..sb];
@@ -259,7 +300,8 @@ fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
         let mut t = V3::zeros();
         let xc = ch.x[k];
         for m in 0..radius.len() {
-            let entries = &inp.load_entries[load_start[m] as usize..load_start[m + 1] as usize];
+            let entries =
+                &ch.live_entries[load_start[m] as usize - base..live_end[m] as usize - base];
             let bnd = &bnd_out[bnd_start[m] as usize..bnd_start[m + 1] as usize];
             let (fs, ts) = sphere_load(inp, radius[m], entries, bnd);
             f += fs;

@@ -93,6 +93,12 @@ impl<L: ContactLaw> Solver<L> {
         }
         self.pair_scratch.resize(c.len());
         self.bnd_scratch.resize(b.len());
+        // Contact indices may have moved: every contact is live until evaluated.
+        self.pair_scratch.live.clear();
+        self.pair_scratch.live.resize(c.len(), 1);
+        self.live_entries.resize(self.load_entries.len(), 0);
+        self.live_end.resize(ns, 0);
+        self.live_dirty = true;
         self.seen_generation = state.contacts_generation;
         self.seen_len = key;
     }

@@ -6,20 +6,23 @@ use rayon::iter::Either;
 
 use super::zone::{frozen_force_energy_j, frozen_pair_energy_j};
 
-/// One chunk of the pair list: (chunk index, (((((state, output), moment), event), event
-/// forces), statistics)); the slices start at the chunk's first element.
+/// One chunk of the pair list: (chunk index, ((((((state, output), moment), event), event
+/// forces), live flags), statistics)); the slices start at the chunk's first element.
 type PairChunk<'a> = (
     usize,
     (
         (
             (
                 (
-                    (&'a mut [ContactState], &'a mut [ContactOutput]),
-                    &'a mut [[f64; 3]],
+                    (
+                        (&'a mut [ContactState], &'a mut [ContactOutput]),
+                        &'a mut [[f64; 3]],
+                    ),
+                    &'a mut [u8],
                 ),
-                &'a mut [u8],
+                &'a mut [[f64; 2]],
             ),
-            &'a mut [[f64; 2]],
+            &'a mut [u8],
         ),
         &'a mut ChunkStats,
     ),
@@ -48,6 +51,14 @@ impl<L: ContactLaw> Solver<L> {
         let ratchet = p.avoid_granular_ratcheting;
         let law = &self.law;
         let sp = &state.spheres;
+        // The sphere arrays cut to one length: one index check serves them all.
+        let ns = sp.len();
+        let (pos, rad, clump, vel) = (
+            &sp.position_m[..ns],
+            &sp.radius_m[..ns],
+            &sp.clump[..ns],
+            &sp.velocity_m_s[..ns],
+        );
         let w_clump = &state.clumps.angular_velocity_rad_s;
         let img = Imager::from(state.periodic.as_ref());
         let periodic = state.periodic.is_some();
@@ -87,129 +98,66 @@ impl<L: ContactLaw> Solver<L> {
             let moments = p.moment_law;
             let (akr, aktw) = (p.rolling_stiffness_factor, p.twisting_stiffness_factor);
             let params = p;
-            let pair_chunk = |(ch, (((((st, out), mom), ev), evf), stat)): PairChunk<'_>| {
-                let base = pb[ch];
-                let mut acc = ChunkStats::default();
-                for g in chunk_items(pair_work, pb, ch, CONTACT_CHUNK) {
-                    let k = g - base;
-                    let (i, j) = (b1[g] as usize, b2[g] as usize);
-                    if zone_on && at_rest[sp.clump[i] as usize] && at_rest[sp.clump[j] as usize] {
-                        acc.elastic_j += frozen_pair_energy_j(
-                            params,
-                            &st[k],
-                            &out[k],
-                            &mom[k],
-                            sp.radius_m[i],
-                            sp.radius_m[j],
-                        );
-                        ev[k] = 0;
-                        continue;
-                    }
-                    let xi = sp.position_m[i];
-                    let (ri, rj) = (sp.radius_m[i], sp.radius_m[j]);
-                    let d = img.delta(sp.position_m[j] - xi);
-                    // Image of j next to i (j itself without a periodic cell).
-                    let xj = if periodic { xi + d } else { sp.position_m[j] };
-                    let dist2 = d.norm_squared();
-                    let s = &mut st[k];
-                    let active = s.flags & FLAG_ACTIVE != 0;
-                    let reach = ri + rj - s.reference_overlap_m;
-                    if !active && dist2 >= reach * reach {
-                        out[k] = ContactOutput::default();
-                        ev[k] = 0;
-                        continue;
-                    }
-                    let dist = dist2.sqrt();
-                    if dist <= 1e-12 * (ri + rj) {
-                        // Coincident centres: no defined normal; carry no force this step.
-                        out[k] = ContactOutput::default();
-                        ev[k] = 0;
-                        continue;
-                    }
-                    let inv_dist = 1.0 / dist;
-                    let n = d * inv_dist;
-                    let un = ri + rj - dist;
-                    let n_prev = if active { v3(s.normal) } else { n };
-                    if !active {
-                        let keep = s.reference_overlap_m;
-                        *s = ContactState::default();
-                        s.reference_overlap_m = keep;
-                    }
-                    let wi = w_clump[sp.clump[i] as usize];
-                    let wj = w_clump[sp.clump[j] as usize];
-                    let vi = sp.velocity_m_s[i];
-                    let vj = sp.velocity_m_s[j];
-                    let alpha = if ratchet { (ri + rj) * inv_dist } else { 1.0 };
-                    let v12 = if ratchet {
-                        alpha * (vj - vi) - wj.cross(&(rj * n)) - wi.cross(&(ri * n))
-                    } else {
-                        let cpt = xi + (ri - 0.5 * un) * n;
-                        (vj + wj.cross(&(cpt - xj))) - (vi + wi.cross(&(cpt - xi)))
-                    };
-                    let kn = 2.0 * e * ri * rj / (ri + rj);
-                    let kin = ContactKinematics {
-                        normal: n,
-                        overlap_m: un,
-                        shear_increment_m: (v12 - n.dot(&v12) * n) * dt,
-                        frame_rotation: n_prev.cross(&n),
-                        twist_rotation: (0.5 * dt * n.dot(&(wi + wj))) * n,
-                        normal_stiffness_n_m: kn,
-                        shear_stiffness_n_m: ratio * kn,
-                        friction_coefficient: mu,
-                    };
-                    let r: LawOutput = law.evaluate(&kin, s);
-                    out[k] = ContactOutput {
-                        force_n: r.force_n.into(),
-                        overlap_m: un,
-                        normal_cross_force_n: n.cross(&r.force_n).into(),
-                    };
-                    ev[k] = r.event as u8;
-                    if r.event != ContactEvent::None {
-                        evf[k] = [r.event_normal_force_n, r.event_shear_force_n];
-                        acc.events += 1;
-                    }
-                    if moments {
-                        // Incremental Yade moment law on intact bonds: rotate the stored
-                        // moment with the contact frame, then M ← M − kr Δθ_b − ktw Δθ_tw.
-                        let ks = ratio * kn;
-                        let kr = akr * ri * rj * ks;
-                        let ktw = aktw * ri * rj * ks;
-                        let mut m = v3(mom[k]);
-                        let split = |m: &V3| {
-                            let tw = n.dot(m) * n;
-                            (*m - tw, tw)
-                        };
-                        if s.flags & FLAG_BONDED != 0 {
-                            m -= m.cross(&kin.frame_rotation);
-                            m -= m.cross(&kin.twist_rotation);
-                            let dth = (wj - wi) * dt;
-                            let (db, dtw) = split(&dth);
-                            m -= kr * db + ktw * dtw;
-                            let (mb, mt) = split(&m);
-                            if kr > 0.0 {
-                                acc.elastic_j += 0.5 * mb.norm_squared() / kr;
+            let cx = PairCx {
+                b1,
+                b2,
+                pos,
+                rad,
+                clump,
+                vel,
+                w_clump,
+                img,
+                periodic,
+                zone_on,
+                at_rest,
+                params,
+                law,
+                dt,
+                e,
+                ratio,
+                mu,
+                ratchet,
+                moments,
+                akr,
+                aktw,
+            };
+            let pair_chunk =
+                |(ch, ((((((st, out), mom), ev), evf), live), stat)): PairChunk<'_>| {
+                    let base = pb[ch];
+                    let mut acc = ChunkStats::default();
+                    match pair_work {
+                        // Every contact of the chunk: walk its slices together (no index checks).
+                        None => {
+                            let items = st
+                                .iter_mut()
+                                .zip(out.iter_mut())
+                                .zip(mom.iter_mut())
+                                .zip(ev.iter_mut())
+                                .zip(evf.iter_mut())
+                                .zip(live.iter_mut());
+                            for (g, (((((s, o), mo), e), ef), l)) in (base..).zip(items) {
+                                eval_pair(&cx, g, s, o, mo, e, ef, l, &mut acc);
                             }
-                            if ktw > 0.0 {
-                                acc.elastic_j += 0.5 * mt.norm_squared() / ktw;
+                        }
+                        Some(_) => {
+                            for g in chunk_items(pair_work, pb, ch, CONTACT_CHUNK) {
+                                let k = g - base;
+                                eval_pair(
+                                    &cx,
+                                    g,
+                                    &mut st[k],
+                                    &mut out[k],
+                                    &mut mom[k],
+                                    &mut ev[k],
+                                    &mut evf[k],
+                                    &mut live[k],
+                                    &mut acc,
+                                );
                             }
-                            mom[k] = m.into();
-                        } else if mom[k] != [0.0; 3] {
-                            let (mb, mt) = split(&m);
-                            if kr > 0.0 {
-                                acc.released_j += 0.5 * mb.norm_squared() / kr;
-                            }
-                            if ktw > 0.0 {
-                                acc.released_j += 0.5 * mt.norm_squared() / ktw;
-                            }
-                            mom[k] = [0.0; 3];
                         }
                     }
-                    acc.elastic_j += r.elastic_j;
-                    acc.friction_j += r.friction_dissipated_j;
-                    acc.released_j += r.released_j;
-                }
-                *stat = acc;
-            };
+                    *stat = acc;
+                };
             let walls = &state.walls;
             let probe = state.probe.as_ref();
             let (mu_w, mu_p) = (p.wall_friction_coefficient, p.probe_friction_coefficient);
@@ -221,9 +169,9 @@ impl<L: ContactLaw> Solver<L> {
                 for g in chunk_items(bnd_work, bb, ch, CONTACT_CHUNK) {
                     let k = g - base;
                     let s_idx = q1[g] as usize;
-                    let x = sp.position_m[s_idx];
-                    let r = sp.radius_m[s_idx];
-                    if zone_on && at_rest[sp.clump[s_idx] as usize] {
+                    let x = pos[s_idx];
+                    let r = rad[s_idx];
+                    if zone_on && at_rest[clump[s_idx] as usize] {
                         if let BoundaryBody::Wall(w) = BoundaryBody::from_code(q2[g]) {
                             if walls
                                 .get(w as usize)
@@ -269,9 +217,9 @@ impl<L: ContactLaw> Solver<L> {
                     if !active {
                         *s = ContactState::default();
                     }
-                    let ws = w_clump[sp.clump[s_idx] as usize];
+                    let ws = w_clump[clump[s_idx] as usize];
                     let arm = -(r - 0.5 * un) * n;
-                    let v12 = sp.velocity_m_s[s_idx] + ws.cross(&arm) - vb;
+                    let v12 = vel[s_idx] + ws.cross(&arm) - vb;
                     let kn = e * r;
                     let kin = ContactKinematics {
                         normal: n,
@@ -303,6 +251,7 @@ impl<L: ContactLaw> Solver<L> {
                 .zip(split_at_bounds(&mut cp.moment_n_m, pb))
                 .zip(split_at_bounds(&mut sc.event, pb))
                 .zip(split_at_bounds(&mut sc.event_forces, pb))
+                .zip(split_at_bounds(&mut sc.live, pb))
                 .zip(sc.stats.par_iter_mut())
                 .enumerate()
                 .map(Either::Left);
@@ -321,5 +270,195 @@ impl<L: ContactLaw> Solver<L> {
                 Either::Right(x) => boundary_chunk(x),
             });
         }
+        self.live_dirty |= self.pair_scratch.stats.iter().any(|s| s.live_changed);
     }
+}
+
+/// What [`eval_pair`] reads besides the contact's own entries.
+struct PairCx<'a, L> {
+    b1: &'a [u32],
+    b2: &'a [u32],
+    pos: &'a [V3],
+    rad: &'a [f64],
+    clump: &'a [u32],
+    vel: &'a [V3],
+    w_clump: &'a [V3],
+    img: Imager,
+    periodic: bool,
+    zone_on: bool,
+    at_rest: &'a [bool],
+    params: &'a ValidDemParams,
+    law: &'a L,
+    dt: f64,
+    e: f64,
+    ratio: f64,
+    mu: f64,
+    ratchet: bool,
+    moments: bool,
+    akr: f64,
+    aktw: f64,
+}
+
+/// Output reset to its default: live only while a stored moment is left.
+#[inline(always)]
+fn dead(moments: bool, mom: &[f64; 3]) -> u8 {
+    (moments && *mom != [0.0; 3]) as u8
+}
+
+#[inline(always)]
+fn set_live(l: &mut u8, v: u8, acc: &mut ChunkStats) {
+    if *l != v {
+        *l = v;
+        acc.live_changed = true;
+    }
+}
+
+/// Geometry and law of pair contact `g` (list index), with its entries in the chunk's slices.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn eval_pair<L: ContactLaw>(
+    cx: &PairCx<L>,
+    g: usize,
+    s: &mut ContactState,
+    o: &mut ContactOutput,
+    mo: &mut [f64; 3],
+    evk: &mut u8,
+    evfk: &mut [f64; 2],
+    l: &mut u8,
+    acc: &mut ChunkStats,
+) {
+    let PairCx {
+        b1,
+        b2,
+        pos,
+        rad,
+        clump,
+        vel,
+        w_clump,
+        img,
+        periodic,
+        zone_on,
+        at_rest,
+        params,
+        law,
+        dt,
+        e,
+        ratio,
+        mu,
+        ratchet,
+        moments,
+        akr,
+        aktw,
+    } = *cx;
+
+    let (i, j) = (b1[g] as usize, b2[g] as usize);
+    if zone_on && at_rest[clump[i] as usize] && at_rest[clump[j] as usize] {
+        acc.elastic_j += frozen_pair_energy_j(params, &*s, &*o, mo, rad[i], rad[j]);
+        *evk = 0;
+        return;
+    }
+    let xi = pos[i];
+    let (ri, rj) = (rad[i], rad[j]);
+    let d = img.delta(pos[j] - xi);
+    // Image of j next to i (j itself without a periodic cell).
+    let xj = if periodic { xi + d } else { pos[j] };
+    let dist2 = d.norm_squared();
+    let active = s.flags & FLAG_ACTIVE != 0;
+    let reach = ri + rj - s.reference_overlap_m;
+    if !active && dist2 >= reach * reach {
+        *o = ContactOutput::default();
+        *evk = 0;
+        set_live(l, dead(moments, mo), acc);
+        return;
+    }
+    let dist = dist2.sqrt();
+    if dist <= 1e-12 * (ri + rj) {
+        // Coincident centres: no defined normal; carry no force this step.
+        *o = ContactOutput::default();
+        *evk = 0;
+        set_live(l, dead(moments, mo), acc);
+        return;
+    }
+    set_live(l, 1, acc);
+    let inv_dist = 1.0 / dist;
+    let n = d * inv_dist;
+    let un = ri + rj - dist;
+    let n_prev = if active { v3(s.normal) } else { n };
+    if !active {
+        let keep = s.reference_overlap_m;
+        *s = ContactState::default();
+        s.reference_overlap_m = keep;
+    }
+    let wi = w_clump[clump[i] as usize];
+    let wj = w_clump[clump[j] as usize];
+    let vi = vel[i];
+    let vj = vel[j];
+    let alpha = if ratchet { (ri + rj) * inv_dist } else { 1.0 };
+    let v12 = if ratchet {
+        alpha * (vj - vi) - wj.cross(&(rj * n)) - wi.cross(&(ri * n))
+    } else {
+        let cpt = xi + (ri - 0.5 * un) * n;
+        (vj + wj.cross(&(cpt - xj))) - (vi + wi.cross(&(cpt - xi)))
+    };
+    let kn = 2.0 * e * ri * rj / (ri + rj);
+    let kin = ContactKinematics {
+        normal: n,
+        overlap_m: un,
+        shear_increment_m: (v12 - n.dot(&v12) * n) * dt,
+        frame_rotation: n_prev.cross(&n),
+        twist_rotation: (0.5 * dt * n.dot(&(wi + wj))) * n,
+        normal_stiffness_n_m: kn,
+        shear_stiffness_n_m: ratio * kn,
+        friction_coefficient: mu,
+    };
+    let r: LawOutput = law.evaluate(&kin, s);
+    *o = ContactOutput {
+        force_n: r.force_n.into(),
+        overlap_m: un,
+        normal_cross_force_n: n.cross(&r.force_n).into(),
+    };
+    *evk = r.event as u8;
+    if r.event != ContactEvent::None {
+        *evfk = [r.event_normal_force_n, r.event_shear_force_n];
+        acc.events += 1;
+    }
+    if moments {
+        // Incremental Yade moment law on intact bonds: rotate the stored
+        // moment with the contact frame, then M ← M − kr Δθ_b − ktw Δθ_tw.
+        let ks = ratio * kn;
+        let kr = akr * ri * rj * ks;
+        let ktw = aktw * ri * rj * ks;
+        let mut m = v3(*mo);
+        let split = |m: &V3| {
+            let tw = n.dot(m) * n;
+            (*m - tw, tw)
+        };
+        if s.flags & FLAG_BONDED != 0 {
+            m -= m.cross(&kin.frame_rotation);
+            m -= m.cross(&kin.twist_rotation);
+            let dth = (wj - wi) * dt;
+            let (db, dtw) = split(&dth);
+            m -= kr * db + ktw * dtw;
+            let (mb, mt) = split(&m);
+            if kr > 0.0 {
+                acc.elastic_j += 0.5 * mb.norm_squared() / kr;
+            }
+            if ktw > 0.0 {
+                acc.elastic_j += 0.5 * mt.norm_squared() / ktw;
+            }
+            *mo = m.into();
+        } else if *mo != [0.0; 3] {
+            let (mb, mt) = split(&m);
+            if kr > 0.0 {
+                acc.released_j += 0.5 * mb.norm_squared() / kr;
+            }
+            if ktw > 0.0 {
+                acc.released_j += 0.5 * mt.norm_squared() / ktw;
+            }
+            *mo = [0.0; 3];
+        }
+    }
+    acc.elastic_j += r.elastic_j;
+    acc.friction_j += r.friction_dissipated_j;
+    acc.released_j += r.released_j;
 }

@@ -98,6 +98,8 @@ struct ChunkStats {
     friction_j: f64,
     released_j: f64,
     events: u32,
+    /// A pair contact's live flag changed (see [`ContactScratch::live`]).
+    live_changed: bool,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -224,6 +226,11 @@ struct ContactScratch {
     event: Vec<u8>,
     event_forces: Vec<[f64; 2]>,
     stats: Vec<ChunkStats>,
+    /// Per pair contact: 0 if its last evaluation left a force, torque arm term and moment that
+    /// are all exactly zero (the output reset to its default, no stored moment), else 1. The body
+    /// pass leaves the 0s out of the member loads: adding an exact zero to a sum that starts at
+    /// +0 does not change it, so the loads are the same bits. All 1 after a list change.
+    live: Vec<u8>,
 }
 
 impl ContactScratch {
@@ -256,6 +263,13 @@ pub struct Solver<L: ContactLaw = CohesiveFrictional> {
     load_start: Vec<u32>,
     /// Pair-contact indices per sphere, body-1 side first, [`SECOND_BODY`] set on the body-2 side.
     load_entries: Vec<u32>,
+    /// The live entries of each sphere's range of `load_entries` (their contact's
+    /// [`ContactScratch::live`] flag set), in the same order, at `load_start[s] .. live_end[s]`.
+    live_entries: Vec<u32>,
+    /// Per sphere, the end of its live entries in `live_entries`.
+    live_end: Vec<u32>,
+    /// A live flag changed since `live_entries` was last compacted.
+    live_dirty: bool,
     /// Per sphere, the range of its boundary contacts (the list is sorted by sphere).
     bnd_start: Vec<u32>,
     pair_scratch: ContactScratch,
@@ -305,6 +319,9 @@ impl<L: ContactLaw> Solver<L> {
             seen_len: (usize::MAX, usize::MAX),
             load_start: Vec::new(),
             load_entries: Vec::new(),
+            live_entries: Vec::new(),
+            live_end: Vec::new(),
+            live_dirty: true,
             bnd_start: Vec::new(),
             pair_scratch: ContactScratch::default(),
             bnd_scratch: ContactScratch::default(),
