@@ -9,6 +9,7 @@
 //! (Verlet sweep, sphere loads, clump sums, clump integration, member placement) and its three
 //! sweeps over the spheres.
 
+use super::rotation::larger;
 use super::zone::{clump_extent, near_probe, ZoneEvent};
 use super::*;
 
@@ -348,18 +349,18 @@ fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
                 let xs = *x + arm;
                 sx[m] = xs;
                 sv[m] = *v + w.cross(&arm);
-                motion[0] = motion[0].max((xs - pair_ref[m]).norm_squared());
-                motion[1] = motion[1].max((xs - bnd_ref[m]).norm_squared());
+                motion[0] = larger(motion[0], (xs - pair_ref[m]).norm_squared());
+                motion[1] = larger(motion[1], (xs - bnd_ref[m]).norm_squared());
             }
         } else {
             for m in 0..sx.len() {
                 let xs = sx[m];
-                motion[0] = motion[0].max((xs - pair_ref[m]).norm_squared());
-                motion[1] = motion[1].max((xs - bnd_ref[m]).norm_squared());
+                motion[0] = larger(motion[0], (xs - pair_ref[m]).norm_squared());
+                motion[1] = larger(motion[1], (xs - bnd_ref[m]).norm_squared());
             }
         }
-        acc.pair_motion2_m2 = acc.pair_motion2_m2.max(motion[0]);
-        acc.boundary_motion2_m2 = acc.boundary_motion2_m2.max(motion[1]);
+        acc.pair_motion2_m2 = larger(acc.pair_motion2_m2, motion[0]);
+        acc.boundary_motion2_m2 = larger(acc.boundary_motion2_m2, motion[1]);
         if inp.record_events {
             if acc.wakes > wakes {
                 ch.events.push(ZoneEvent::Wake(c as u32));
@@ -431,7 +432,7 @@ fn integrate_clump(
     acc.gravity_j += m * g.dot(&vbar) * dt;
     let kinetic_translation_j = 0.5 * m * vbar.norm_squared();
     acc.kinetic_j += kinetic_translation_j;
-    acc.max_speed2 = acc.max_speed2.max(v_new.norm_squared());
+    acc.max_speed2 = larger(acc.max_speed2, v_new.norm_squared());
     *v = v_new;
     *x += dt * v_new;
     // Rotation.
@@ -490,10 +491,10 @@ fn integrate_clump(
             *calm += 1;
         }
     }
-    if !(x.iter().all(|z| z.is_finite())
-        && v_new.iter().all(|z| z.is_finite())
-        && w_new.iter().all(|z| z.is_finite()))
-    {
+    // z − z is 0 for a finite z and NaN for ±∞ or NaN, so the sum is NaN exactly when one of
+    // the nine values is not finite (no branch per value).
+    let probe_sum = (*x - *x).sum() + (v_new - v_new).sum() + (w_new - w_new).sum();
+    if probe_sum.is_nan() {
         acc.non_finite = true;
     }
     true
