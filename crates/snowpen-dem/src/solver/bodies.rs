@@ -493,6 +493,7 @@ fn integrate_clump(
     }
     // z − z is 0 for a finite z and NaN for ±∞ or NaN, so the sum is NaN exactly when one of
     // the nine values is not finite (no branch per value).
+    #[allow(clippy::eq_op)]
     let probe_sum = (*x - *x).sum() + (v_new - v_new).sum() + (w_new - w_new).sum();
     if probe_sum.is_nan() {
         acc.non_finite = true;

@@ -366,7 +366,11 @@ fn eval_pair<L: ContactLaw>(
     let active = s.flags & FLAG_ACTIVE != 0;
     let reach = ri + rj - s.reference_overlap_m;
     if !active && dist2 >= reach * reach {
-        *o = ContactOutput::default();
+        // A contact that is not live already holds the default output (the common case: a
+        // candidate that stays apart); not writing it again spares its cache lines.
+        if *l != 0 {
+            *o = ContactOutput::default();
+        }
         *evk = 0;
         set_live(l, dead(moments, mo), acc);
         return;

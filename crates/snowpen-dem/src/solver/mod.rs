@@ -229,7 +229,8 @@ struct ContactScratch {
     /// Per pair contact: 0 if its last evaluation left a force, torque arm term and moment that
     /// are all exactly zero (the output reset to its default, no stored moment), else 1. The body
     /// pass leaves the 0s out of the member loads: adding an exact zero to a sum that starts at
-    /// +0 does not change it, so the loads are the same bits. All 1 after a list change.
+    /// +0 does not change it, so the loads are the same bits. All 1 after a list change. A 0
+    /// also means the output holds its default (only the solver writes contact outputs).
     live: Vec<u8>,
 }
 
