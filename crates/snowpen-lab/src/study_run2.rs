@@ -26,6 +26,8 @@
 
 use anyhow::{bail, Result};
 use snowpen::config::Config;
+use snowpen_dem::solver::probe_distance;
+use snowpen_dem::V3;
 use snowpen_penetration::SceneParams;
 
 /// Edge of one cube at full size [voxels] (5 mm at 10 µm).
@@ -337,13 +339,10 @@ pub fn zone_geometry(
         let n = spheres
             .iter()
             .filter(|(c, r)| {
-                let (dx, dy) = (c[0] - axis_xy_m[0], c[1] - axis_xy_m[1]);
-                let d = if c[2] >= tip_z {
-                    (dx * dx + dy * dy).sqrt()
-                } else {
-                    let dz = c[2] - tip_z;
-                    (dx * dx + dy * dy + dz * dz).sqrt()
-                };
+                let d = probe_distance(
+                    &V3::new(c[0], c[1], c[2]),
+                    &V3::new(axis_xy_m[0], axis_xy_m[1], tip_z),
+                );
                 d - r <= zone_radius_m
             })
             .count();

@@ -207,10 +207,10 @@ struct ZoneSettings {
     steps: u32,
 }
 
-/// Distance from `x` to the probe: to the axis (vertical through the tip) above the tip, to the
-/// tip below it.
+/// The active zone's distance [m] from `x` to the probe: to the axis (vertical through the tip)
+/// above the tip, to the tip below it.
 #[inline]
-fn probe_distance(x: &V3, tip: &V3) -> f64 {
+pub fn probe_distance(x: &V3, tip: &V3) -> f64 {
     let d = x - tip;
     let h2 = d.x * d.x + d.y * d.y;
     if d.z >= 0.0 {
