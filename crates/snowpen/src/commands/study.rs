@@ -1282,6 +1282,53 @@ set = { "packing.deletion_rate" = 0.8, packing = { r_min_vox = 4.0 } }
         assert_eq!(c.get("synth.seed"), Some(&toml::Value::Integer(3)));
     }
 
+    /// The study files shipped in docs/studies plan to the settings their text lists, and every
+    /// run of them builds a valid chain (every stage's parameters checked), so a renamed key or
+    /// a bad value in a documented study fails here rather than in a user's hour-long run.
+    #[test]
+    fn the_bundled_study_files_plan_and_build() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/studies");
+        let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+            .collect();
+        files.sort();
+        assert!(
+            files.len() >= 3,
+            "study files in {}: {files:?}",
+            dir.display()
+        );
+        let work = tempfile::tempdir().unwrap();
+        for f in &files {
+            let p = load_study(f).unwrap_or_else(|e| panic!("{}: {e:#}", f.display()));
+            // The expected count from the raw TOML: reference + every knob value + combinations.
+            let raw: toml::Table = toml::from_str(&std::fs::read_to_string(f).unwrap()).unwrap();
+            let count = |k: &str| raw.get(k).and_then(|v| v.as_array()).map_or(0, |a| a.len());
+            let values: usize = raw.get("knob").and_then(|v| v.as_array()).map_or(0, |a| {
+                a.iter()
+                    .map(|k| k["values"].as_array().unwrap().len())
+                    .sum()
+            });
+            assert_eq!(
+                p.settings.len(),
+                1 + values + count("combination"),
+                "{}",
+                f.display()
+            );
+            assert_eq!(p.settings[0].label, "reference");
+            assert!(p.realisations.len() >= 2, "{}", f.display());
+            for (s, r) in p.runs() {
+                let c = p.config(s, r).unwrap();
+                let pipe = crate::pipeline::Pipeline::new(c, Source::Synth, work.path())
+                    .unwrap_or_else(|e| panic!("{} run ({s}, {r}): {e:#}", f.display()));
+                if let Err(e) = pipe.build() {
+                    panic!("{} setting {}: {e:#}", f.display(), p.settings[s].label);
+                }
+            }
+        }
+    }
+
     #[test]
     fn bad_study_files_name_the_file_and_the_field() {
         let cases = [
