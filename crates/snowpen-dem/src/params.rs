@@ -85,6 +85,18 @@ pub struct DemParams {
     pub sleep_force_n: Option<f64>,
     /// Consecutive calm steps before a clump sleeps (default 50).
     pub sleep_steps: u32,
+    /// Active zone, displacement rule [m]: None (default) → the force rule above
+    /// (`sleep_force_n`). Some(δ) → a clump's load and motion are measured as lengths against
+    /// its contact stiffness k (the sum of the normal stiffnesses of its contacts that carry a
+    /// force, this step). It is calm when its vibration amplitude A, with A² = (|F|² +
+    /// |T|²/ext²)/k² + 2·E_kin/k (F, T: net force and torque, ext: clump extent, E_kin: kinetic
+    /// energy), is at most δ: its unbalanced load and its motion would move it by at most δ. A is
+    /// conserved along an undamped oscillation about the clump's equilibrium, so the decision
+    /// does not depend on the time step or on mass scaling. A sleeper wakes when its load alone
+    /// exceeds 2δ (|F|² + |T|²/ext² > (2δ·k)²): its neighbours' surfaces moved by about δ or
+    /// more. `sleep_speed_m_per_s` applies on top only when it is set. Exclusive with
+    /// `sleep_force_n`.
+    pub sleep_displacement_m: Option<f64>,
     /// Mass scaling [s]: at the start, the mass and inertia of each dynamic clump whose own
     /// bound on the critical step is below this are multiplied by the factor that lifts it to
     /// this, so that the critical step is at least this (until new contacts lower it). Gravity
@@ -125,6 +137,7 @@ impl Default for DemParams {
             sleep_speed_m_per_s: None,
             sleep_force_n: None,
             sleep_steps: 50,
+            sleep_displacement_m: None,
             mass_scaling_time_step_s: None,
             mass_scaling_step_factor: None,
         }
@@ -253,6 +266,7 @@ impl DemParams {
             ("active_zone_radius_m", p.active_zone_radius_m),
             ("sleep_speed_m_per_s", p.sleep_speed_m_per_s),
             ("sleep_force_n", p.sleep_force_n),
+            ("sleep_displacement_m", p.sleep_displacement_m),
         ] {
             if let Some(v) = v {
                 if !(v.is_finite() && v >= 0.0) {
@@ -265,6 +279,13 @@ impl DemParams {
                 "active_zone_radius_factor",
                 "finite and >= 0",
                 p.active_zone_radius_factor,
+            ));
+        }
+        if let (Some(_), Some(f)) = (p.sleep_displacement_m, p.sleep_force_n) {
+            return Err(bad(
+                "sleep_force_n",
+                "unset when sleep_displacement_m is set (one sleep rule: force or displacement)",
+                f,
             ));
         }
         if p.sleep_steps == 0 {

@@ -373,3 +373,239 @@ fn work_lists_with_an_anchored_bottom() {
     let (lists, all) = lists_and_visit_all(&st, &zone_params(), WIDE_STEPS);
     assert_same_run(&lists, &all);
 }
+
+// ---------------------------------------------------------------------------------------------
+// The displacement rule (`sleep_displacement_m`).
+
+fn displacement_params(d: f64) -> DemParams {
+    DemParams {
+        active_zone: true,
+        active_zone_radius_m: Some(4.5e-4),
+        sleep_displacement_m: Some(d),
+        ..no_gravity()
+    }
+}
+
+/// 12×12×4 bed under gravity, no probe, its bottom layer anchored (kinematic, at rest), and four
+/// clumps made 10⁴ times lighter: they set the critical step, so that the other clumps' own
+/// periods are long against a step (as in the run-2 packing, where light fragments set the
+/// step). Released force-free, the heavy clumps start to fall and are caught by their bonds.
+fn hanging_bed_with_light_clumps() -> State {
+    let mut st = small_bed([12, 12, 4]);
+    st.probe = None;
+    let zmin = st
+        .clumps
+        .position_m
+        .iter()
+        .map(|x| x.z)
+        .fold(f64::MAX, f64::min);
+    for c in 0..st.clumps.len() {
+        if st.clumps.position_m[c].z < zmin + 1e-5 {
+            st.clumps.kinematic[c] = true;
+            st.clumps.velocity_m_s[c] = nalgebra::Vector3::zeros();
+            st.clumps.angular_velocity_rad_s[c] = nalgebra::Vector3::zeros();
+        }
+    }
+    let nc = st.clumps.len();
+    for c in [nc - 1, nc - 7, nc - 20, nc - 33] {
+        st.clumps.mass_kg[c] *= 1e-4;
+        st.clumps.principal_inertia_kg_m2[c] *= 1e-4;
+    }
+    st
+}
+
+/// Dynamic clumps asleep after `t_s` of simulated time.
+fn asleep_after(st: &State, p: &DemParams, t_s: f64) -> (usize, f64) {
+    let mut st = st.clone();
+    let mut s = Solver::new(&p.check().unwrap());
+    while st.time_s < t_s {
+        s.step(&mut st).unwrap();
+    }
+    (st.sleep.asleep_count, st.time_step_s)
+}
+
+/// Why the zone hardly slept in run 2 with mass scaling (docs/dem.md): the force rule's calm test
+/// passes a clump whose load is below the force threshold and whose speed is below the speed
+/// threshold for `sleep_steps` steps in a row. A clump released under gravity and not yet held by
+/// its bonds gains g·t: whether it is still slow after 50 steps depends on the step, which mass
+/// scaling ×2 doubles (the clumps it does not scale are not slowed down). Here, with the speed
+/// threshold 1.5 × g·50·Δt₀, every dynamic clump sleeps at Δt₀ and none with mass scaling.
+/// The displacement rule measures the clump's vibration amplitude, which is conserved along the
+/// motion: the same clumps sleep with and without mass scaling.
+#[test]
+fn displacement_rule_sleep_does_not_depend_on_mass_scaling() {
+    let st = hanging_bed_with_light_clumps();
+    let dynamic = st.clumps.kinematic.iter().filter(|k| !**k).count();
+    let mut probe = st.clone();
+    Solver::new(&DemParams::default().check().unwrap())
+        .prepare(&mut probe)
+        .unwrap();
+    let dt0 = probe.time_step_s;
+    let t_end = 400.0 * dt0;
+    let ms = |p: DemParams| DemParams {
+        mass_scaling_step_factor: Some(2.0),
+        ..p
+    };
+    let force = DemParams {
+        active_zone: true,
+        sleep_force_n: Some(1e-6),
+        sleep_speed_m_per_s: Some(1.5 * 9.81 * 50.0 * dt0),
+        ..DemParams::default()
+    };
+    let (plain, dt_plain) = asleep_after(&st, &force, t_end);
+    let (scaled, dt_scaled) = asleep_after(&st, &ms(force.clone()), t_end);
+    eprintln!(
+        "force rule: {plain} of {dynamic} asleep at dt {dt_plain:e} s, {scaled} with mass scaling (dt {dt_scaled:e} s)"
+    );
+    assert!(dt_scaled > 1.9 * dt_plain);
+    assert_eq!(plain, dynamic);
+    assert_eq!(scaled, 0);
+    for d in [1e-13, 1e-12] {
+        let disp = DemParams {
+            active_zone: true,
+            sleep_displacement_m: Some(d),
+            ..DemParams::default()
+        };
+        let (plain, _) = asleep_after(&st, &disp, t_end);
+        let (scaled, _) = asleep_after(&st, &ms(disp), t_end);
+        eprintln!("displacement rule {d:e} m: {plain} asleep, {scaled} with mass scaling");
+        assert!(plain > dynamic / 2);
+        assert_eq!(plain, scaled);
+    }
+}
+
+#[test]
+fn displacement_rule_parameters_are_checked() {
+    for d in [-1e-9, f64::NAN, f64::INFINITY] {
+        let p = DemParams {
+            sleep_displacement_m: Some(d),
+            ..DemParams::default()
+        };
+        assert!(p.check().is_err(), "{d} accepted");
+    }
+    let both = DemParams {
+        sleep_displacement_m: Some(1e-9),
+        sleep_force_n: Some(1e-6),
+        ..DemParams::default()
+    };
+    let e = both.check().unwrap_err().to_string();
+    assert!(
+        e.contains("sleep_force_n") && e.contains("sleep_displacement_m"),
+        "{e}"
+    );
+}
+
+#[test]
+fn displacement_rule_off_or_in_its_limits_gives_the_full_model_bit_for_bit() {
+    // Off (None) with the zone off: the pre-change digest.
+    let p = DemParams {
+        sleep_displacement_m: Some(1e-9),
+        ..DemParams::default()
+    };
+    let st = run(small_bed([12, 12, 6]), &p, 400);
+    assert_eq!(digest(&st), BASELINE_DIGEST);
+    // On, with a zero speed cap or an infinite radius: nobody sleeps.
+    let full = run(wide_bed(), &no_gravity(), WIDE_STEPS);
+    let zoned = run(wide_bed(), &displacement_params(1e-9), WIDE_STEPS);
+    assert!(zoned.sleep.sleep_events > 0);
+    assert_ne!(digest(&zoned), digest(&full));
+    for p in [
+        DemParams {
+            sleep_speed_m_per_s: Some(0.0),
+            ..displacement_params(1e-9)
+        },
+        DemParams {
+            active_zone_radius_m: Some(1e9),
+            ..displacement_params(1e-9)
+        },
+    ] {
+        let st = run(wide_bed(), &p, WIDE_STEPS);
+        assert_eq!(st.sleep.sleep_events, 0);
+        assert_eq!(digest(&st), digest(&full));
+        assert_eq!(st.energy, full.energy);
+    }
+}
+
+#[test]
+fn displacement_rule_work_lists_give_the_visit_all_trajectory_bit_for_bit() {
+    let (lists, all) = lists_and_visit_all(&wide_bed(), &displacement_params(1e-9), WIDE_STEPS);
+    assert_same_run(&lists, &all);
+    let ns = lists.spheres.len() as u64;
+    assert!(lists.sleep.sphere_updates < ns * WIDE_STEPS);
+    // Under gravity with the bottom layer anchored.
+    let mut st = wide_bed();
+    let zmin = st
+        .clumps
+        .position_m
+        .iter()
+        .map(|x| x.z)
+        .fold(f64::MAX, f64::min);
+    for c in 0..st.clumps.len() {
+        if st.clumps.position_m[c].z < zmin + 1e-5 {
+            st.clumps.kinematic[c] = true;
+            st.clumps.velocity_m_s[c] = nalgebra::Vector3::zeros();
+            st.clumps.angular_velocity_rad_s[c] = nalgebra::Vector3::zeros();
+        }
+    }
+    let p = DemParams {
+        gravity_m_per_s2: [0.0, 0.0, -9.81],
+        ..displacement_params(1e-11)
+    };
+    let (lists, all) = lists_and_visit_all(&st, &p, WIDE_STEPS);
+    assert_same_run(&lists, &all);
+}
+
+#[test]
+fn displacement_rule_same_bits_with_one_and_two_threads() {
+    let go = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                let mut st = wide_bed();
+                let mut s = Solver::new(&displacement_params(1e-9).check().unwrap());
+                s.run(&mut st, 800).unwrap();
+                st
+            })
+    };
+    let a = go(1);
+    let b = go(2);
+    assert!(a.sleep.sleep_events > 0 && a.sleep.wake_events > 0);
+    assert!(a == b);
+}
+
+/// Probe-force error of the displacement rule on the wide bed against the full model, and the
+/// energy budget (as `far_bed_sleeps_and_probe_force_stays_close_to_the_full_model`).
+#[test]
+fn displacement_rule_far_bed_force_error_and_energy_budget() {
+    let full = run(wide_bed(), &no_gravity(), WIDE_STEPS);
+    let zoned = run(wide_bed(), &displacement_params(1e-9), WIDE_STEPS);
+    let ff: Vec<f64> = full.probe_log.iter().map(|s| s.force_n[2]).collect();
+    let fz: Vec<f64> = zoned.probe_log.iter().map(|s| s.force_n[2]).collect();
+    let nz: Vec<f64> = ff.iter().filter(|f| **f != 0.0).map(|f| f.abs()).collect();
+    assert!(nz.len() > WIDE_STEPS as usize / 2);
+    let mean_f = nz.iter().sum::<f64>() / nz.len() as f64;
+    let d: Vec<f64> = fz.iter().zip(&ff).map(|(a, b)| a - b).collect();
+    let n = d.len() as f64;
+    let mean = d.iter().sum::<f64>() / n;
+    let std = (d.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n).sqrt();
+    let max = d.iter().map(|x| x.abs()).fold(0.0, f64::max);
+    let e = &zoned.energy;
+    let imbalance = (e.residual_j() - e.initial_residual_j).abs();
+    eprintln!(
+        "sleeps {} wakes {} updates {:.3} of full; force error mean {:.2e} std {:.2e} max {:.2e} of mean |F|; energy imbalance {:.2e} of probe work",
+        zoned.sleep.sleep_events,
+        zoned.sleep.wake_events,
+        zoned.sleep.sphere_updates as f64 / (zoned.spheres.len() as u64 * WIDE_STEPS) as f64,
+        mean / mean_f,
+        std / mean_f,
+        max / mean_f,
+        imbalance / e.probe_work_j,
+    );
+    assert!(zoned.sleep.sleep_events > 100);
+    assert!(mean.abs() < 0.03 * mean_f);
+    assert!(std < 0.1 * mean_f);
+    assert!(max < 0.5 * mean_f);
+    assert!(imbalance < 0.02 * e.probe_work_j);
+}

@@ -117,6 +117,13 @@ pub struct SceneParams {
     /// Consecutive calm steps before a clump sleeps. Unset: the DEM's default (50).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub sleep_steps: Option<u32>,
+    /// The active zone's displacement rule [m] instead of the force rule: a clump sleeps when
+    /// its unbalanced load and its kinetic energy would move it by at most this against its
+    /// contact stiffness, and wakes when its load changes by about this × the stiffness (see
+    /// `DemParams::sleep_displacement_m`). Unset (default): the force rule. Exclusive with
+    /// `sleep_force_n`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sleep_displacement_m: Option<f64>,
     /// Mass scaling [s]: the clumps whose own bound on the critical step is below this are
     /// made heavier (inertia only, not weight) until it is this. Unset (default): none.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -225,6 +232,7 @@ impl Default for SceneParams {
             sleep_speed_m_per_s: None,
             sleep_force_n: None,
             sleep_steps: None,
+            sleep_displacement_m: None,
             mass_scaling_time_step_s: None,
             mass_scaling_step_factor: None,
             verlet_skin_fraction: None,
@@ -335,6 +343,7 @@ impl SceneParams {
             sleep_speed_m_per_s: self.sleep_speed_m_per_s.or(d.sleep_speed_m_per_s),
             sleep_force_n: self.sleep_force_n.or(d.sleep_force_n),
             sleep_steps: self.sleep_steps.unwrap_or(d.sleep_steps),
+            sleep_displacement_m: self.sleep_displacement_m.or(d.sleep_displacement_m),
             mass_scaling_time_step_s: self.mass_scaling_time_step_s.or(d.mass_scaling_time_step_s),
             mass_scaling_step_factor: self.mass_scaling_step_factor.or(d.mass_scaling_step_factor),
             allow_unstable_time_step: d.allow_unstable_time_step,

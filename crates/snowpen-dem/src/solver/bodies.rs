@@ -40,6 +40,10 @@ struct BodyInputs<'a> {
     g_norm: f64,
     moments: bool,
     zone: Option<ZoneSettings>,
+    /// Young's modulus [Pa], for the contact stiffness of the zone's displacement rule.
+    young_pa: f64,
+    /// The zone's displacement rule is on: sum each clump's contact stiffness.
+    stiffness_sum: bool,
     img: Imager,
     /// The clumps to visit (None: all), and the chunk boundaries over the clumps.
     visit: Option<&'a [u32]>,
@@ -109,6 +113,8 @@ impl<L: ContactLaw> Solver<L> {
             g_norm: g.norm(),
             moments: p.moment_law,
             zone,
+            young_pa: p.young_modulus_pa,
+            stiffness_sum: zone.is_some_and(|z| z.displacement_m.is_some()),
             img: Imager::from(state.periodic.as_ref()),
             visit,
             bounds: &bounds,
@@ -258,6 +264,39 @@ fn sphere_load(inp: &BodyInputs, r: f64, entries: &[u32], bnd: &[ContactOutput])
     (f, t)
 }
 
+/// Normal stiffness [N/m] of the contacts of a sphere of radius `r` that carry a force: its
+/// live pair entries `entries` (kn = 2·E·r·r'/(r + r')) and its boundary contacts `bnd` with a
+/// non-zero force (kn = E·r). The zone's displacement rule measures loads against it.
+#[inline]
+fn sphere_stiffness(inp: &BodyInputs, r: f64, entries: &[u32], bnd: &[ContactOutput]) -> f64 {
+    let c = inp.pairs;
+    let e = inp.young_pa;
+    let mut k = 0.0;
+    for &en in entries {
+        let i = (en & !SECOND_BODY) as usize;
+        let other = if en & SECOND_BODY != 0 {
+            c.body1[i]
+        } else {
+            c.body2[i]
+        } as usize;
+        let ro = inp.radius_m[other];
+        k += 2.0 * e * r * ro / (r + ro);
+    }
+    for o in bnd {
+        if o.force_n != [0.0; 3] {
+            k += e * r;
+        }
+    }
+    k
+}
+
+/// |F|² + |T|²/ext²: the load of the displacement rule as a force [N²] (a torque T about the
+/// centre acts on the clump's rim like a force T/ext).
+#[inline]
+fn load_squared(f: &V3, t: &V3, ext: f64) -> f64 {
+    f.norm_squared() + t.norm_squared() / (ext * ext)
+}
+
 /// The body pass over one chunk of clumps.
 fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
     let mut acc = ClumpChunkStats::default();
@@ -299,7 +338,9 @@ fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
         // Accumulation: member forces, then the clump's force and torque about its centre.
         let mut f = V3::zeros();
         let mut t = V3::zeros();
+        let mut stiffness = 0.0;
         let xc = ch.x[k];
+        let stiffness_sum = inp.stiffness_sum && !inp.kinematic[c];
         for m in 0..radius.len() {
             let entries =
                 &ch.live_entries[load_start[m] as usize - base..live_end[m] as usize - base];
@@ -307,6 +348,9 @@ fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
             let (fs, ts) = sphere_load(inp, radius[m], entries, bnd);
             f += fs;
             t += ts + (sx[m] - xc).cross(&fs);
+            if stiffness_sum {
+                stiffness += sphere_stiffness(inp, radius[m], entries, bnd);
+            }
         }
         ch.force[k] = f;
         ch.torque[k] = t;
@@ -332,7 +376,7 @@ fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
             integrate_clump(
                 inp,
                 c,
-                (f, t),
+                (f, t, stiffness),
                 (x, q, v, l, w),
                 (&mut ch.asleep[k], &mut ch.calm[k]),
                 &mut acc,
@@ -373,20 +417,21 @@ fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
     ch.stats = acc;
 }
 
-/// Leap-frog update of dynamic clump `c` under force and torque `load`, with Cundall damping,
-/// gravity, the free rotation, and the active zone's sleep and wake rules. Returns false if the
-/// clump is asleep (its members stay where they are).
+/// Leap-frog update of dynamic clump `c` under force and torque `load` (and, for the active
+/// zone's displacement rule, its contact stiffness [N/m]), with Cundall damping, gravity, the
+/// free rotation, and the active zone's sleep and wake rules. Returns false if the clump is
+/// asleep (its members stay where they are).
 #[allow(clippy::type_complexity)]
 #[inline]
 fn integrate_clump(
     inp: &BodyInputs,
     c: usize,
-    load: (V3, V3),
+    load: (V3, V3, f64),
     body: (&mut V3, &mut UnitQuaternion<f64>, &mut V3, &mut V3, &mut V3),
     sleep: (&mut bool, &mut u32),
     acc: &mut ClumpChunkStats,
 ) -> bool {
-    let (f, t) = load;
+    let (f, t, stiffness) = load;
     let (x, q, v, l, w) = body;
     let (sleeping, calm) = sleep;
     let (dt, lambda, mut g, mut g_norm) = (inp.dt, inp.lambda, inp.g, inp.g_norm);
@@ -398,7 +443,7 @@ fn integrate_clump(
     let img = inp.img;
     let m = inp.mass_kg[c];
     let inertia = inp.inertia_kg_m2[c];
-    // Active zone: extent, force threshold, wake check of a sleeping clump.
+    // Active zone: extent, force threshold (of the force rule), wake check of a sleeping clump.
     let (ext, thr) = match &inp.zone {
         Some(zs) => {
             let ext = clump_extent(inp.first_sphere, inp.offset_body_m, inp.radius_m, c);
@@ -411,7 +456,12 @@ fn integrate_clump(
             .tip
             .is_some_and(|tip| near_probe(&img, x, ext, &tip, zs.radius_m));
         let f_net = f + m * g;
-        if near || f_net.norm() > 2.0 * thr || t.norm() > 2.0 * thr * ext {
+        let loaded = match zs.displacement_m {
+            // The load would move it by more than 2δ: |F|² + |T|²/ext² > (2δ·k)².
+            Some(d) => load_squared(&f_net, &t, ext) > 4.0 * d * d * stiffness * stiffness,
+            None => f_net.norm() > 2.0 * thr || t.norm() > 2.0 * thr * ext,
+        };
+        if near || loaded {
             *sleeping = false;
             *calm = 0;
             acc.wakes += 1;
@@ -472,8 +522,20 @@ fn integrate_clump(
         let f_net = f + m * g;
         let calm_now = far
             && v_new.norm() + w_new.norm() * ext < zs.speed_m_s
-            && f_net.norm() < thr
-            && t.norm() < thr * ext;
+            && match zs.displacement_m {
+                // Its vibration amplitude A, A² = (|F|² + |T|²/ext²)/k² + 2·E_kin/k, at most δ
+                // (times k²: no division; a clump without stiffness is calm only exactly at
+                // rest and unloaded). A is conserved along an undamped oscillation about the
+                // clump's equilibrium, so the test does not depend on when it is made: not on
+                // the time step, nor on mass scaling.
+                Some(d) => {
+                    let kinetic2 = m * v_new.norm_squared() + l_new.dot(&w_new);
+                    load_squared(&f_net, &t, ext) + stiffness * kinetic2
+                        <= d * d * stiffness * stiffness
+                        && (stiffness > 0.0 || kinetic2 == 0.0)
+                }
+                None => f_net.norm() < thr && t.norm() < thr * ext,
+            };
         if !calm_now {
             *calm = 0;
         } else if *calm + 1 >= zs.steps {

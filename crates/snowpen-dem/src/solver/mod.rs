@@ -204,6 +204,8 @@ struct ZoneSettings {
     speed_m_s: f64,
     /// None → 0.1 × weight per clump.
     force_n: Option<f64>,
+    /// The displacement rule's length δ [m] (None: the force rule).
+    displacement_m: Option<f64>,
     steps: u32,
 }
 
@@ -541,6 +543,10 @@ impl<L: ContactLaw> Solver<L> {
                     .unwrap_or(0.0)
         });
         let speed_m_s = p.sleep_speed_m_per_s.unwrap_or_else(|| {
+            if p.sleep_displacement_m.is_some() {
+                // The displacement rule measures the motion by its kinetic energy.
+                return f64::INFINITY;
+            }
             let v = Self::prescribed_speed(state);
             if v > 0.0 {
                 1e-3 * v
@@ -553,6 +559,7 @@ impl<L: ContactLaw> Solver<L> {
             radius_m,
             speed_m_s,
             force_n: p.sleep_force_n,
+            displacement_m: p.sleep_displacement_m,
             steps: p.sleep_steps,
         }
     }

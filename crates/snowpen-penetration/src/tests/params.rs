@@ -14,9 +14,11 @@ fn dem_params_defaults_knobs_and_key() {
         sleep_steps: Some(7),
         sleep_speed_m_per_s: Some(1e-4),
         active_zone_radius_m: Some(2e-3),
+        sleep_displacement_m: Some(1e-9),
         ..SceneParams::default()
     };
     let dem = knobs.dem_params();
+    assert_eq!(dem.sleep_displacement_m, Some(1e-9));
     assert_eq!(dem.verlet_skin_fraction, 0.35);
     assert!(dem.moment_law);
     assert_eq!(dem.sleep_steps, 7);
@@ -37,6 +39,7 @@ fn dem_params_defaults_knobs_and_key() {
     }
     // Unset knobs stay out of the key (cached entries from before they existed stay valid).
     assert!(!keys.contains_key("moment_law") && !keys.contains_key("verlet_skin_fraction"));
+    assert!(!keys.contains_key("sleep_displacement_m"));
     let run_only = SceneParams {
         run: RunControl {
             checkpoint_interval_s: 1.0,
