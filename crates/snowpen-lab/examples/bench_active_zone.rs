@@ -7,6 +7,12 @@
 //!
 //! The probe radius is 1/16 of the sample's lateral width (the sample is 16 probe radii wide),
 //! the push 2 probe radii below the surface under the probe.
+//!
+//! `--variants NAME:KEY=VALUE[&KEY=VALUE…][,NAME:…]` runs each zone radius once per variant, with
+//! those `[dem]` keys added (e.g. `d1e-9:sleep_displacement_m=1e-9,f1e-6:sleep_force_n=1e-6`);
+//! default one variant with the zone's default thresholds. `--full-from DIR` takes the full
+//! model's run of each scene from an earlier `--out DIR` (its `full-SCENE.json` and force curve)
+//! instead of running it again, so that variants can run in parallel in separate `--out`s.
 use anyhow::{anyhow, bail, Context, Result};
 use serde_json::Value;
 use std::fmt::Write as _;
@@ -15,7 +21,8 @@ use std::process::Command;
 
 const USAGE: &str = "usage: bench_active_zone --scenes DIR[,DIR…] --out DIR [--radii 2,3]
        [--probe-speed-m-s 0.2] [--young-pa 1e8] [--threads 1] [--depth-probe-radii 2]
-       [--width-probe-radii 16] [--anchor-radii 2] [--snowpen PATH]";
+       [--width-probe-radii 16] [--anchor-radii 2] [--snowpen PATH]
+       [--variants NAME:KEY=VALUE[&KEY=VALUE…][,…]] [--full-from DIR]";
 
 struct Opts {
     scenes: Vec<PathBuf>,
@@ -29,6 +36,10 @@ struct Opts {
     /// Anchored layer thickness in mean sphere radii.
     anchor_radii: f64,
     snowpen: PathBuf,
+    /// Zone variants: a name and the `[dem]` lines added.
+    variants: Vec<(String, String)>,
+    /// Earlier output directory holding the full-model runs.
+    full_from: Option<PathBuf>,
 }
 
 fn parse() -> Result<Opts> {
@@ -51,6 +62,8 @@ fn parse() -> Result<Opts> {
         width_probe_radii: 16.0,
         anchor_radii: 2.0,
         snowpen: default_snowpen,
+        variants: vec![("default".into(), String::new())],
+        full_from: None,
     };
     let num = |name: &str, v: Option<String>| -> Result<f64> {
         let v = v.ok_or_else(|| anyhow!("{name} needs a value\n{USAGE}"))?;
@@ -86,6 +99,31 @@ fn parse() -> Result<Opts> {
             "--width-probe-radii" => o.width_probe_radii = num(&a, args.next())?,
             "--anchor-radii" => o.anchor_radii = num(&a, args.next())?,
             "--snowpen" => o.snowpen = PathBuf::from(args.next().unwrap_or_default()),
+            "--full-from" => o.full_from = Some(PathBuf::from(args.next().unwrap_or_default())),
+            "--variants" => {
+                let v = args
+                    .next()
+                    .ok_or_else(|| anyhow!("--variants needs a value"))?;
+                o.variants = v
+                    .split(',')
+                    .map(|item| {
+                        let (name, keys) = item.split_once(':').ok_or_else(|| {
+                            anyhow!("--variants: `{item}` is not NAME:KEY=VALUE[&KEY=VALUE…]")
+                        })?;
+                        if name.is_empty() || name.contains('/') {
+                            bail!("--variants: `{name}` is not a valid variant name");
+                        }
+                        let mut lines = String::new();
+                        for kv in keys.split('&').filter(|kv| !kv.is_empty()) {
+                            let (k, val) = kv
+                                .split_once('=')
+                                .ok_or_else(|| anyhow!("--variants: `{kv}` is not KEY=VALUE"))?;
+                            lines += &format!("{} = {}\n", k.trim(), val.trim());
+                        }
+                        Ok((name.to_string(), lines))
+                    })
+                    .collect::<Result<_>>()?;
+            }
             "-h" | "--help" => {
                 println!("{USAGE}");
                 std::process::exit(0);
@@ -104,6 +142,8 @@ struct Run {
     scene: String,
     /// None: the full model; Some(f): zone radius f × probe radius.
     zone_radius_factor: Option<f64>,
+    /// Zone variant name ("" for the full model).
+    variant: String,
     spheres: u64,
     steps: u64,
     loop_s: f64,
@@ -130,7 +170,7 @@ fn cpu_seconds(time_v: &str) -> f64 {
     secs("User time (seconds):") + secs("System time (seconds):")
 }
 
-fn run_one(o: &Opts, scene: &Path, zone: Option<f64>) -> Result<Run> {
+fn run_one(o: &Opts, scene: &Path, zone: Option<(f64, &(String, String))>) -> Result<Run> {
     let meta: Value = serde_json::from_str(
         &std::fs::read_to_string(scene.join("scene.json"))
             .with_context(|| format!("cannot read {}/scene.json", scene.display()))?,
@@ -157,7 +197,8 @@ fn run_one(o: &Opts, scene: &Path, zone: Option<f64>) -> Result<Run> {
         .unwrap_or_default();
     let tag = match zone {
         None => format!("{name}-full"),
-        Some(f) => format!("{name}-zone{f}"),
+        Some((f, (v, _))) if v == "default" => format!("{name}-zone{f}"),
+        Some((f, (v, _))) => format!("{name}-zone{f}-{v}"),
     };
     let wd = o.out.join(format!("wd-{name}"));
     // A fresh dem stage for every run (the import stays cached).
@@ -168,7 +209,9 @@ fn run_one(o: &Opts, scene: &Path, zone: Option<f64>) -> Result<Run> {
     let cfg = o.out.join(format!("{tag}.toml"));
     let zone_lines = match zone {
         None => "active_zone = false\n".to_string(),
-        Some(f) => format!("active_zone = true\nactive_zone_radius_factor = {f:?}\n"),
+        Some((f, (_, lines))) => {
+            format!("active_zone = true\nactive_zone_radius_factor = {f:?}\n{lines}")
+        }
     };
     std::fs::write(
         &cfg,
@@ -231,6 +274,38 @@ fn run_one(o: &Opts, scene: &Path, zone: Option<f64>) -> Result<Run> {
         .ok_or_else(|| anyhow!("{}: no info.steps_wall_time_s", key.display()))?;
     let dem_cpu_s = manifest["cpu_time_s"].as_f64();
     let z = &sum["active_zone"];
+    read_run(
+        &out,
+        name,
+        zone,
+        sum["spheres"].as_u64().unwrap_or(0),
+        sum["settle_steps"].as_u64().unwrap_or(0) + sum["push_steps"].as_u64().unwrap_or(0),
+        loop_s,
+        // The DEM stage's own CPU time where the manifest has it, else the process's (which
+        // includes the import on a scene's first run).
+        dem_cpu_s.unwrap_or_else(|| cpu_seconds(&stderr)),
+        [
+            z["sphere_update_fraction"].as_f64().unwrap_or(1.0),
+            z["sleep_events"].as_u64().unwrap_or(0) as f64,
+            z["wake_events"].as_u64().unwrap_or(0) as f64,
+        ],
+        sum["broken_bonds"].as_u64().unwrap_or(0),
+    )
+}
+
+/// A run's figures from its output directory `out` (the force curve) and the counts given.
+fn read_run(
+    out: &Path,
+    name: String,
+    zone: Option<(f64, &(String, String))>,
+    spheres: u64,
+    steps: u64,
+    loop_s: f64,
+    cpu_s: f64,
+    zone_counts: [f64; 3],
+    broken_bonds: u64,
+) -> Result<Run> {
+    let tag = out.display();
     let prof = snowpen_smp::Profile::from_csv(&out.join("probe_force_binned.csv"))?;
     let start = prof
         .force_n
@@ -246,23 +321,65 @@ fn run_one(o: &Opts, scene: &Path, zone: Option<f64>) -> Result<Run> {
     };
     Ok(Run {
         scene: name,
-        zone_radius_factor: zone,
-        spheres: sum["spheres"].as_u64().unwrap_or(0),
-        steps: sum["settle_steps"].as_u64().unwrap_or(0) + sum["push_steps"].as_u64().unwrap_or(0),
+        zone_radius_factor: zone.map(|z| z.0),
+        variant: zone.map(|z| z.1 .0.clone()).unwrap_or_default(),
+        spheres,
+        steps,
         loop_s,
-        // The DEM stage's own CPU time where the manifest has it, else the process's (which
-        // includes the import on a scene's first run).
-        cpu_s: dem_cpu_s.unwrap_or_else(|| cpu_seconds(&stderr)),
-        sphere_update_fraction: z["sphere_update_fraction"].as_f64().unwrap_or(1.0),
-        sleep_events: z["sleep_events"].as_u64().unwrap_or(0),
-        wake_events: z["wake_events"].as_u64().unwrap_or(0),
+        cpu_s,
+        sphere_update_fraction: zone_counts[0],
+        sleep_events: zone_counts[1] as u64,
+        wake_events: zone_counts[2] as u64,
         mean_n: st.mean_n,
         std_n: st.std_n,
         correlation_length_mm: snowpen_smp::signal::correlation_length_mm(f, spacing)
             .unwrap_or(f64::NAN),
-        broken_bonds: sum["broken_bonds"].as_u64().unwrap_or(0),
+        broken_bonds,
         force_n: f.to_vec(),
     })
+}
+
+/// The full model's run of `scene`: from `--full-from` if given, else run now (and record its
+/// counts in `full-SCENE.json` of `--out` for a later `--full-from`).
+fn full_run(o: &Opts, scene: &Path) -> Result<Run> {
+    let name = scene
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    if let Some(dir) = &o.full_from {
+        let path = dir.join(format!("full-{name}.json"));
+        let v: Value = serde_json::from_str(
+            &std::fs::read_to_string(&path)
+                .with_context(|| format!("cannot read {}", path.display()))?,
+        )?;
+        let num = |k: &str| {
+            v[k].as_f64()
+                .ok_or_else(|| anyhow!("{}: no number `{k}`", path.display()))
+        };
+        return read_run(
+            &dir.join(format!("out-{name}-full")),
+            name,
+            None,
+            num("spheres")? as u64,
+            num("steps")? as u64,
+            num("loop_wall_s")?,
+            num("cpu_s")?,
+            [1.0, 0.0, 0.0],
+            num("broken_bonds")? as u64,
+        );
+    }
+    let r = run_one(o, scene, None)?;
+    std::fs::write(
+        o.out.join(format!("full-{name}.json")),
+        serde_json::to_string_pretty(&serde_json::json!({
+            "spheres": r.spheres,
+            "steps": r.steps,
+            "loop_wall_s": r.loop_s,
+            "cpu_s": r.cpu_s,
+            "broken_bonds": r.broken_bonds,
+        }))?,
+    )?;
+    Ok(r)
 }
 
 /// Pearson correlation of two curves over their common length.
@@ -292,16 +409,17 @@ fn main() -> Result<()> {
     }
     std::fs::create_dir_all(&o.out)?;
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
-    let mut csv = String::from("scene,zone_radius_probe_radii,spheres,steps,loop_wall_s,cpu_s,sphere_update_fraction,sleep_events,wake_events,mean_force_n,std_force_n,correlation_length_mm,broken_bonds,speedup_wall,speedup_cpu,mean_error,std_error,correlation_length_error,curve_correlation\n");
-    let mut rows: Vec<(f64, [f64; 7])> = Vec::new();
+    let mut csv = String::from("scene,variant,zone_radius_probe_radii,spheres,steps,loop_wall_s,cpu_s,sphere_update_fraction,sleep_events,wake_events,mean_force_n,std_force_n,correlation_length_mm,broken_bonds,speedup_wall,speedup_cpu,mean_error,std_error,correlation_length_error,curve_correlation\n");
+    let mut rows: Vec<(f64, String, [f64; 7])> = Vec::new();
     for scene in &o.scenes {
         eprintln!("{}: full model …", scene.display());
-        let full = run_one(&o, scene, None)?;
+        let full = full_run(&o, scene)?;
         let mut line = |r: &Run, e: [f64; 6]| {
             let _ = writeln!(
                 csv,
-                "{},{},{},{},{:.3},{:.3},{:.4},{},{},{:.6e},{:.6e},{:.5},{},{:.3},{:.3},{:.5},{:.5},{:.5},{:.4}",
+                "{},{},{},{},{},{:.3},{:.3},{:.4},{},{},{:.6e},{:.6e},{:.5},{},{:.3},{:.3},{:.5},{:.5},{:.5},{:.4}",
                 r.scene,
+                r.variant,
                 r.zone_radius_factor.map(|f| f.to_string()).unwrap_or_else(|| "full".into()),
                 r.spheres,
                 r.steps,
@@ -323,9 +441,17 @@ fn main() -> Result<()> {
             );
         };
         line(&full, [1.0, 1.0, 0.0, 0.0, 0.0, 1.0]);
-        for &f in &o.radii {
-            eprintln!("{}: zone radius {f} probe radii …", scene.display());
-            let z = run_one(&o, scene, Some(f))?;
+        for (f, var) in o
+            .radii
+            .iter()
+            .flat_map(|&f| o.variants.iter().map(move |v| (f, v)))
+        {
+            eprintln!(
+                "{}: zone radius {f} probe radii, variant {} …",
+                scene.display(),
+                var.0
+            );
+            let z = run_one(&o, scene, Some((f, var)))?;
             let e = [
                 full.loop_s / z.loop_s,
                 full.cpu_s / z.cpu_s,
@@ -346,6 +472,7 @@ fn main() -> Result<()> {
             line(&z, e);
             rows.push((
                 f,
+                var.0.clone(),
                 [
                     e[0],
                     e[1],
@@ -361,10 +488,18 @@ fn main() -> Result<()> {
     std::fs::write(o.out.join("zone_runs.csv"), &csv)?;
     // Over the seeds: mean ± sample std of each figure, per zone radius.
     let mut md = format!(
-        "Load at the start: {load}\n| zone radius / probe radius | seeds | loop wall speed-up | CPU speed-up | fewer sphere updates | mean-force error | std error | correlation-length error | lowest curve correlation |\n|---|---|---|---|---|---|---|---|---|\n"
+        "Load at the start: {load}\n| zone radius / probe radius | variant | seeds | loop wall speed-up | CPU speed-up | fewer sphere updates | mean-force error | std error | correlation-length error | lowest curve correlation |\n|---|---|---|---|---|---|---|---|---|---|\n"
     );
-    for &f in &o.radii {
-        let sel: Vec<&[f64; 7]> = rows.iter().filter(|r| r.0 == f).map(|r| &r.1).collect();
+    for (f, var) in o
+        .radii
+        .iter()
+        .flat_map(|&f| o.variants.iter().map(move |v| (f, &v.0)))
+    {
+        let sel: Vec<&[f64; 7]> = rows
+            .iter()
+            .filter(|r| r.0 == f && &r.1 == var)
+            .map(|r| &r.2)
+            .collect();
         let n = sel.len() as f64;
         let stat = |k: usize, pct: bool| {
             let m = sel.iter().map(|r| r[k]).sum::<f64>() / n;
@@ -381,7 +516,7 @@ fn main() -> Result<()> {
         };
         let _ = writeln!(
             md,
-            "| {f} | {} | {} | {} | {} | {} | {} | {} | {:.3} |",
+            "| {f} | {var} | {} | {} | {} | {} | {} | {} | {} | {:.3} |",
             sel.len(),
             stat(0, false),
             stat(1, false),
