@@ -294,6 +294,7 @@ fn run_one(o: &Opts, scene: &Path, zone: Option<(f64, &(String, String))>) -> Re
 }
 
 /// A run's figures from its output directory `out` (the force curve) and the counts given.
+#[allow(clippy::too_many_arguments)]
 fn read_run(
     out: &Path,
     name: String,

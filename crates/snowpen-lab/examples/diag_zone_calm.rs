@@ -7,10 +7,12 @@
 //! (the run-2 study settings of `snowpen_lab::study_run2`).
 use anyhow::{anyhow, Result};
 use snowpen_lab::study_run2::{chain_config, dem_params, Layout, PackingChoice, Remedies, Sample};
-use snowpen_penetration::{assemble, forcelog::ForceRecord, Push, PushObserver, SceneError};
+use snowpen_penetration::{assemble, forcelog::ForceRecord, Pause, Push, PushObserver, SceneError};
 
 struct Obs {
     every: u64,
+    /// Stop after this many steps.
+    steps: u64,
     n: u64,
     force_n: Option<f64>,
     disp_m: Option<f64>,
@@ -20,9 +22,16 @@ struct Obs {
 }
 
 impl PushObserver for Obs {
+    fn pause(&mut self, steps_this_call: u64) -> Pause {
+        if steps_this_call >= self.steps {
+            Pause::Stop
+        } else {
+            Pause::No
+        }
+    }
     fn pushed(&mut self, push: &Push, _r: &ForceRecord) -> Result<(), SceneError> {
         self.n += 1;
-        if self.n % self.every != 0 && self.n != 1 {
+        if !self.n.is_multiple_of(self.every) && self.n != 1 {
             return Ok(());
         }
         let st = &push.state;
@@ -146,6 +155,7 @@ fn main() -> Result<()> {
     );
     let mut obs = Obs {
         every,
+        steps,
         n: 0,
         force_n,
         disp_m,
