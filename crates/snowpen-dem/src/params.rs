@@ -87,8 +87,9 @@ pub struct DemParams {
     pub sleep_steps: u32,
     /// Active zone, displacement rule [m]: None (default) → the force rule above
     /// (`sleep_force_n`). Some(δ) → a clump's load and motion are measured as lengths against
-    /// its contact stiffness k (the sum of the normal stiffnesses of its contacts that carry a
-    /// force, this step). It is calm when its vibration amplitude A, with A² = (|F|² +
+    /// its bond stiffness k (the sum of the normal stiffnesses of its intact bonds; frictional
+    /// contacts do not count, since a clump they alone hold can slide or roll under a tiny load,
+    /// so such a clump sleeps only exactly at rest and unloaded). It is calm when its vibration amplitude A, with A² = (|F|² +
     /// |T|²/ext²)/k² + 2·E_kin/k (F, T: net force and torque, ext: clump extent, E_kin: kinetic
     /// energy), is at most δ: its unbalanced load and its motion would move it by at most δ. A is
     /// conserved along an undamped oscillation about the clump's equilibrium, so the decision

@@ -42,7 +42,7 @@ struct BodyInputs<'a> {
     zone: Option<ZoneSettings>,
     /// Young's modulus [Pa], for the contact stiffness of the zone's displacement rule.
     young_pa: f64,
-    /// The zone's displacement rule is on: sum each clump's contact stiffness.
+    /// The zone's displacement rule is on: sum each clump's bond stiffness.
     stiffness_sum: bool,
     img: Imager,
     /// The clumps to visit (None: all), and the chunk boundaries over the clumps.
@@ -264,16 +264,20 @@ fn sphere_load(inp: &BodyInputs, r: f64, entries: &[u32], bnd: &[ContactOutput])
     (f, t)
 }
 
-/// Normal stiffness [N/m] of the contacts of a sphere of radius `r` that carry a force: its
-/// live pair entries `entries` (kn = 2·E·r·r'/(r + r')) and its boundary contacts `bnd` with a
-/// non-zero force (kn = E·r). The zone's displacement rule measures loads against it.
+/// Normal stiffness [N/m] of the intact bonds of a sphere of radius `r`, from its pair entries
+/// `entries` (all of them: a bond is stiff also while its force is zero), kn = 2·E·r·r'/(r + r').
+/// The zone's displacement rule measures loads against it. Frictional contacts do not count: a
+/// clump they alone hold can slide or roll under a load far below kn × any small length.
 #[inline]
-fn sphere_stiffness(inp: &BodyInputs, r: f64, entries: &[u32], bnd: &[ContactOutput]) -> f64 {
+fn bond_stiffness(inp: &BodyInputs, r: f64, entries: &[u32]) -> f64 {
     let c = inp.pairs;
     let e = inp.young_pa;
     let mut k = 0.0;
     for &en in entries {
         let i = (en & !SECOND_BODY) as usize;
+        if c.state[i].flags & FLAG_BONDED == 0 {
+            continue;
+        }
         let other = if en & SECOND_BODY != 0 {
             c.body1[i]
         } else {
@@ -281,11 +285,6 @@ fn sphere_stiffness(inp: &BodyInputs, r: f64, entries: &[u32], bnd: &[ContactOut
         } as usize;
         let ro = inp.radius_m[other];
         k += 2.0 * e * r * ro / (r + ro);
-    }
-    for o in bnd {
-        if o.force_n != [0.0; 3] {
-            k += e * r;
-        }
     }
     k
 }
@@ -349,7 +348,9 @@ fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
             f += fs;
             t += ts + (sx[m] - xc).cross(&fs);
             if stiffness_sum {
-                stiffness += sphere_stiffness(inp, radius[m], entries, bnd);
+                let all = &inp.load_entries
+                    [inp.load_start[sa + m] as usize..inp.load_start[sa + m + 1] as usize];
+                stiffness += bond_stiffness(inp, radius[m], all);
             }
         }
         ch.force[k] = f;
@@ -418,7 +419,7 @@ fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
 }
 
 /// Leap-frog update of dynamic clump `c` under force and torque `load` (and, for the active
-/// zone's displacement rule, its contact stiffness [N/m]), with Cundall damping, gravity, the
+/// zone's displacement rule, its bond stiffness [N/m]), with Cundall damping, gravity, the
 /// free rotation, and the active zone's sleep and wake rules. Returns false if the clump is
 /// asleep (its members stay where they are).
 #[allow(clippy::type_complexity)]
@@ -524,7 +525,7 @@ fn integrate_clump(
             && v_new.norm() + w_new.norm() * ext < zs.speed_m_s
             && match zs.displacement_m {
                 // Its vibration amplitude A, A² = (|F|² + |T|²/ext²)/k² + 2·E_kin/k, at most δ
-                // (times k²: no division; a clump without stiffness is calm only exactly at
+                // (times k²: no division; a clump without intact bonds is calm only exactly at
                 // rest and unloaded). A is conserved along an undamped oscillation about the
                 // clump's equilibrium, so the test does not depend on when it is made: not on
                 // the time step, nor on mass scaling.
