@@ -78,6 +78,11 @@ fn main() {
         base.time_step_s,
         base.step_count
     );
+    println!(
+        "kernels: {} (set {}=baseline for the baseline copy)",
+        Solver::new(&params).kernel_isa().name(),
+        snowpen_dem::solver::KERNELS_ENV
+    );
     println!("| threads | steps | wall ns/sphere-step | CPU ns/sphere-step | ns/contact-step | user s | sys s | broad % | contacts % | bodies % | other % | pair rebuilds | digest |");
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut digests = Vec::new();

@@ -73,7 +73,7 @@ pub use law::{CohesiveFrictional, ContactEvent, ContactKinematics, ContactLaw, L
 pub use params::{DemParams, ValidDemParams};
 pub use periodic::PeriodicCell;
 pub use solver::{
-    free_rotation, PhaseTimes, Solver, TimeStepEstimate, BODY_CHUNK, CONTACT_CHUNK,
+    free_rotation, KernelIsa, PhaseTimes, Solver, TimeStepEstimate, BODY_CHUNK, CONTACT_CHUNK,
     STIFFNESS_LEVELS,
 };
 pub use state::{

@@ -8,7 +8,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use snowpen_dem::broadphase::{brute_force_pairs, CellGrid};
 use snowpen_dem::testbed::{bonded_bed, BedSpec};
-use snowpen_dem::{BondSpec, ClumpSpec, DemParams, Probe, Solver, State, V3};
+use snowpen_dem::{BondSpec, ClumpSpec, DemParams, KernelIsa, Probe, Solver, State, V3};
 
 const R: f64 = 1e-3;
 
@@ -169,48 +169,54 @@ fn bed_params() -> DemParams {
     DemParams::default()
 }
 
+/// The 32 × 32 × 16-site bonded bed of the determinism tests, the probe pressing into a top
+/// sphere, after 60 steps with `threads` threads and the kernels `isa`. Zone on: radius small
+/// enough that far clumps fall asleep.
+fn chunked_bed_run(zone: bool, moments: bool, threads: usize, isa: KernelIsa) -> State {
+    let spec = BedSpec {
+        sites: [32, 32, 16],
+        ..BedSpec::default()
+    };
+    let a_site = 2.0 * spec.radius_m * spec.spacing_fraction;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| {
+        let (mut st, _) = bonded_bed(&spec).unwrap();
+        if let Some(p) = st.probe.as_mut() {
+            // Above a top sphere, already pressing into it: bonds break within the run.
+            p.tip_position_m.x -= 0.5 * a_site;
+            p.tip_position_m.y -= 0.5 * a_site;
+            p.tip_position_m.z -= 0.3 * spec.radius_m;
+            p.velocity_m_s.z = -10.0;
+        }
+        let p = DemParams {
+            active_zone: zone,
+            active_zone_radius_m: Some(4.0 * spec.radius_m),
+            sleep_force_n: Some(1e-6),
+            sleep_steps: 10,
+            gravity_m_per_s2: if zone { [0.0; 3] } else { [0.0, 0.0, -9.81] },
+            moment_law: moments,
+            ..DemParams::default()
+        }
+        .check()
+        .unwrap();
+        let mut s = Solver::new(&p);
+        s.set_kernel_isa(isa).unwrap();
+        s.run(&mut st, 60).unwrap();
+        st
+    })
+}
+
 /// Same bits with 1, 2 and 3 threads on a bed large enough that every parallel loop is split:
 /// ≥ 4 chunks of clumps in the body pass, ≥ 4 chunks of contacts, ≥ 4 chunks of spheres in the
 /// candidate search; the probe breaks bonds during the run. Run with the active zone off and on
 /// (zone radius small enough that far clumps fall asleep).
 #[test]
 fn same_bits_with_one_two_and_three_threads_on_a_bed_split_into_many_chunks() {
-    let spec = BedSpec {
-        sites: [32, 32, 16],
-        ..BedSpec::default()
-    };
-    let a_site = 2.0 * spec.radius_m * spec.spacing_fraction;
     for zone in [false, true] {
-        let run = |threads: usize| {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
-            pool.install(|| {
-                let (mut st, _) = bonded_bed(&spec).unwrap();
-                if let Some(p) = st.probe.as_mut() {
-                    // Above a top sphere, already pressing into it: bonds break within the run.
-                    p.tip_position_m.x -= 0.5 * a_site;
-                    p.tip_position_m.y -= 0.5 * a_site;
-                    p.tip_position_m.z -= 0.3 * spec.radius_m;
-                    p.velocity_m_s.z = -10.0;
-                }
-                let p = DemParams {
-                    active_zone: zone,
-                    active_zone_radius_m: Some(4.0 * spec.radius_m),
-                    sleep_force_n: Some(1e-6),
-                    sleep_steps: 10,
-                    gravity_m_per_s2: if zone { [0.0; 3] } else { [0.0, 0.0, -9.81] },
-                    ..DemParams::default()
-                }
-                .check()
-                .unwrap();
-                let mut s = Solver::new(&p);
-                s.run(&mut st, 60).unwrap();
-                st
-            })
-        };
-        let one = run(1);
+        let one = chunked_bed_run(zone, false, 1, KernelIsa::detect());
         assert!(
             one.clumps.len() >= 4 * snowpen_dem::BODY_CHUNK,
             "{} clumps",
@@ -240,12 +246,42 @@ fn same_bits_with_one_two_and_three_threads_on_a_bed_split_into_many_chunks() {
         }
         let reference = one.to_json().unwrap();
         for threads in [2, 3] {
-            let other = run(threads);
+            let other = chunked_bed_run(zone, false, threads, KernelIsa::detect());
             assert!(
                 other.to_json().unwrap() == reference,
                 "zone {zone}: {threads} threads differ from 1"
             );
         }
+    }
+}
+
+/// The AVX2 copy of the pair and body kernels gives the same bits as the baseline copy (no FMA,
+/// same operations in the same order), on the chunked bed with bond breaks, zone off and on,
+/// bond moments off and on, on 2 threads. Where the processor has no AVX2 the copy cannot run
+/// and the solver refuses it.
+#[test]
+fn same_bits_with_the_avx2_and_the_baseline_kernels() {
+    if !KernelIsa::Avx2.available() {
+        let p = DemParams::default().check().unwrap();
+        let err = Solver::new(&p).set_kernel_isa(KernelIsa::Avx2).unwrap_err();
+        assert!(err.to_string().contains("avx2"), "{err}");
+        eprintln!("no AVX2 on this processor: only the refusal is checked");
+        return;
+    }
+    for (zone, moments) in [(false, false), (true, false), (false, true)] {
+        let base = chunked_bed_run(zone, moments, 2, KernelIsa::Baseline);
+        let avx = chunked_bed_run(zone, moments, 2, KernelIsa::Avx2);
+        assert!(!base.bond_breaks.is_empty(), "no bond broke");
+        if moments {
+            assert!(
+                base.contacts.moment_n_m.iter().any(|m| *m != [0.0; 3]),
+                "no bond moment"
+            );
+        }
+        assert!(
+            avx.to_json().unwrap() == base.to_json().unwrap(),
+            "zone {zone}, moments {moments}: the AVX2 kernels differ from the baseline"
+        );
     }
 }
 

@@ -188,10 +188,16 @@ impl<L: ContactLaw> Solver<L> {
             });
         }
         let min_len = min_chunks_per_task(chunks.len());
+        let isa = self.isa;
         chunks
             .par_iter_mut()
             .with_min_len(min_len)
-            .for_each(|ch| body_chunk(&inputs, ch));
+            .for_each(|ch| match isa {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: a solver holds `Avx2` only where the processor has it.
+                KernelIsa::Avx2 => unsafe { body_chunk_avx2(&inputs, ch) },
+                _ => body_chunk(&inputs, ch),
+            });
         let mut tot = ClumpChunkStats::default();
         let mut events = Vec::new();
         for ch in &mut chunks {
@@ -296,7 +302,18 @@ fn load_squared(f: &V3, t: &V3, ext: f64) -> f64 {
     f.norm_squared() + t.norm_squared() / (ext * ext)
 }
 
+/// [`body_chunk`] compiled with AVX2 (same operations, same bits; see [`super::isa`]).
+///
+/// # Safety
+/// The processor must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn body_chunk_avx2(inp: &BodyInputs, ch: &mut BodyChunk) {
+    body_chunk(inp, ch)
+}
+
 /// The body pass over one chunk of clumps.
+#[inline(always)]
 fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
     let mut acc = ClumpChunkStats::default();
     let dt = inp.dt;
@@ -423,7 +440,7 @@ fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
 /// free rotation, and the active zone's sleep and wake rules. Returns false if the clump is
 /// asleep (its members stay where they are).
 #[allow(clippy::type_complexity)]
-#[inline]
+#[inline(always)]
 fn integrate_clump(
     inp: &BodyInputs,
     c: usize,

@@ -121,42 +121,23 @@ impl<L: ContactLaw> Solver<L> {
                 akr,
                 aktw,
             };
+            let isa = self.isa;
             let pair_chunk =
                 |(ch, ((((((st, out), mom), ev), evf), live), stat)): PairChunk<'_>| {
-                    let base = pb[ch];
-                    let mut acc = ChunkStats::default();
-                    match pair_work {
-                        // Every contact of the chunk: walk its slices together (no index checks).
-                        None => {
-                            let items = st
-                                .iter_mut()
-                                .zip(out.iter_mut())
-                                .zip(mom.iter_mut())
-                                .zip(ev.iter_mut())
-                                .zip(evf.iter_mut())
-                                .zip(live.iter_mut());
-                            for (g, (((((s, o), mo), e), ef), l)) in (base..).zip(items) {
-                                eval_pair(&cx, g, s, o, mo, e, ef, l, &mut acc);
-                            }
-                        }
-                        Some(_) => {
-                            for g in chunk_items(pair_work, pb, ch, CONTACT_CHUNK) {
-                                let k = g - base;
-                                eval_pair(
-                                    &cx,
-                                    g,
-                                    &mut st[k],
-                                    &mut out[k],
-                                    &mut mom[k],
-                                    &mut ev[k],
-                                    &mut evf[k],
-                                    &mut live[k],
-                                    &mut acc,
-                                );
-                            }
-                        }
-                    }
-                    *stat = acc;
+                    let sl = PairSlices {
+                        st,
+                        out,
+                        mom,
+                        ev,
+                        evf,
+                        live,
+                    };
+                    *stat = match isa {
+                        #[cfg(target_arch = "x86_64")]
+                        // SAFETY: a solver holds `Avx2` only where the processor has it.
+                        KernelIsa::Avx2 => unsafe { pair_chunk_avx2(&cx, pair_work, pb, ch, sl) },
+                        _ => pair_chunk(&cx, pair_work, pb, ch, sl),
+                    };
                 };
             let walls = &state.walls;
             let probe = state.probe.as_ref();
@@ -297,6 +278,86 @@ struct PairCx<'a, L> {
     moments: bool,
     akr: f64,
     aktw: f64,
+}
+
+/// One chunk's slices of the pair list and its scratch (they start at the chunk's first contact).
+struct PairSlices<'a> {
+    st: &'a mut [ContactState],
+    out: &'a mut [ContactOutput],
+    mom: &'a mut [[f64; 3]],
+    ev: &'a mut [u8],
+    evf: &'a mut [[f64; 2]],
+    live: &'a mut [u8],
+}
+
+/// [`pair_chunk`] compiled with AVX2 (same operations, same bits; see [`super::isa`]).
+///
+/// # Safety
+/// The processor must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn pair_chunk_avx2<L: ContactLaw>(
+    cx: &PairCx<L>,
+    pair_work: Option<&[u32]>,
+    pb: &[usize],
+    ch: usize,
+    sl: PairSlices,
+) -> ChunkStats {
+    pair_chunk(cx, pair_work, pb, ch, sl)
+}
+
+/// The pair contacts of chunk `ch` (all of them, or those of the work list `pair_work`);
+/// returns the chunk's statistics.
+#[inline(always)]
+fn pair_chunk<L: ContactLaw>(
+    cx: &PairCx<L>,
+    pair_work: Option<&[u32]>,
+    pb: &[usize],
+    ch: usize,
+    sl: PairSlices,
+) -> ChunkStats {
+    let PairSlices {
+        st,
+        out,
+        mom,
+        ev,
+        evf,
+        live,
+    } = sl;
+    let base = pb[ch];
+    let mut acc = ChunkStats::default();
+    match pair_work {
+        // Every contact of the chunk: walk its slices together (no index checks).
+        None => {
+            let items = st
+                .iter_mut()
+                .zip(out.iter_mut())
+                .zip(mom.iter_mut())
+                .zip(ev.iter_mut())
+                .zip(evf.iter_mut())
+                .zip(live.iter_mut());
+            for (g, (((((s, o), mo), e), ef), l)) in (base..).zip(items) {
+                eval_pair(cx, g, s, o, mo, e, ef, l, &mut acc);
+            }
+        }
+        Some(_) => {
+            for g in chunk_items(pair_work, pb, ch, CONTACT_CHUNK) {
+                let k = g - base;
+                eval_pair(
+                    cx,
+                    g,
+                    &mut st[k],
+                    &mut out[k],
+                    &mut mom[k],
+                    &mut ev[k],
+                    &mut evf[k],
+                    &mut live[k],
+                    &mut acc,
+                );
+            }
+        }
+    }
+    acc
 }
 
 /// Output reset to its default: live only while a stored moment is left.

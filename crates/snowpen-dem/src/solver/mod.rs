@@ -35,10 +35,12 @@ mod bodies;
 mod bookkeeping;
 mod broad;
 mod contacts;
+mod isa;
 mod rotation;
 mod timestep;
 mod zone;
 
+pub use isa::{KernelIsa, KERNELS_ENV};
 pub use rotation::free_rotation;
 use rotation::{sign, v3};
 pub use timestep::STIFFNESS_LEVELS;
@@ -296,6 +298,8 @@ pub struct Solver<L: ContactLaw = CohesiveFrictional> {
     bnd_bounds: Vec<usize>,
     /// Chunk boundaries of this step's body pass.
     body_bounds: Vec<usize>,
+    /// The compiled copy of the pair and body kernels to run (available on this processor).
+    isa: KernelIsa,
 }
 
 impl Solver<CohesiveFrictional> {
@@ -340,6 +344,7 @@ impl<L: ContactLaw> Solver<L> {
             pair_bounds: Vec::new(),
             bnd_bounds: Vec::new(),
             body_bounds: Vec::new(),
+            isa: KernelIsa::detect(),
         }
     }
 
@@ -349,6 +354,26 @@ impl<L: ContactLaw> Solver<L> {
     /// proportion to the awake part. For checking the lists.
     pub fn set_zone_visit_all(&mut self, on: bool) {
         self.zone_visit_all = on;
+    }
+
+    /// The compiled copy of the pair and body kernels this solver runs (see [`KernelIsa`]):
+    /// the best one available unless [`KERNELS_ENV`] says `baseline`.
+    pub fn kernel_isa(&self) -> KernelIsa {
+        self.isa
+    }
+
+    /// Run the kernels compiled for `isa` (results are the same bits for every copy). Refused
+    /// with [`DemError::InvalidParameter`] if this processor cannot run that copy.
+    pub fn set_kernel_isa(&mut self, isa: KernelIsa) -> Result<(), DemError> {
+        if !isa.available() {
+            return Err(DemError::InvalidParameter {
+                field: "kernel_isa",
+                expected: "an instruction set this processor has",
+                found: isa.name().to_string(),
+            });
+        }
+        self.isa = isa;
+        Ok(())
     }
 
     /// The parameters.

@@ -56,7 +56,7 @@ fn sin_cos_libm(theta: f64) -> (f64, f64) {
 /// splitting of Dullweber, Leimkuhler & McLachlan (1997): exact rotations about the principal
 /// axes 1(dt/2) 2(dt/2) 3(dt) 2(dt/2) 1(dt/2). Conserves |L| exactly and the rotational energy
 /// without drift (bounded O(dt²) error). Returns the new orientation and world angular velocity.
-#[inline]
+#[inline(always)]
 pub fn free_rotation(
     q: &UnitQuaternion<f64>,
     l: &V3,
