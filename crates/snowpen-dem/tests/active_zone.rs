@@ -146,6 +146,41 @@ fn zone_params() -> DemParams {
 
 const WIDE_STEPS: u64 = 1500;
 
+/// The zoned run's probe force against the full model's, per step: the mean |F_z| of the full
+/// model over the steps it touches [N], and the mean, std and largest |difference| [N]; and the
+/// zoned run's energy imbalance [J].
+struct ForceError {
+    mean_f: f64,
+    mean: f64,
+    std: f64,
+    max: f64,
+    imbalance: f64,
+}
+
+fn force_error(full: &State, zoned: &State) -> ForceError {
+    let ff: Vec<f64> = full.probe_log.iter().map(|s| s.force_n[2]).collect();
+    let fz: Vec<f64> = zoned.probe_log.iter().map(|s| s.force_n[2]).collect();
+    let nz: Vec<f64> = ff.iter().filter(|f| **f != 0.0).map(|f| f.abs()).collect();
+    assert!(
+        nz.len() > WIDE_STEPS as usize / 2,
+        "probe barely touched the bed"
+    );
+    let mean_f = nz.iter().sum::<f64>() / nz.len() as f64;
+    let d: Vec<f64> = fz.iter().zip(&ff).map(|(a, b)| a - b).collect();
+    let n = d.len() as f64;
+    let mean = d.iter().sum::<f64>() / n;
+    let std = (d.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n).sqrt();
+    let max = d.iter().map(|x| x.abs()).fold(0.0, f64::max);
+    let e = &zoned.energy;
+    ForceError {
+        mean_f,
+        mean,
+        std,
+        max,
+        imbalance: (e.residual_j() - e.initial_residual_j).abs(),
+    }
+}
+
 #[test]
 fn zero_thresholds_or_infinite_radius_give_the_full_model_bit_for_bit() {
     let full = run(wide_bed(), &no_gravity(), WIDE_STEPS);
@@ -192,21 +227,14 @@ fn far_bed_sleeps_and_probe_force_stays_close_to_the_full_model() {
     }
     let nc = zoned.clumps.len();
     let mean_asleep = asleep_steps as f64 / WIDE_STEPS as f64;
-    let ff: Vec<f64> = full.probe_log.iter().map(|s| s.force_n[2]).collect();
-    let fz: Vec<f64> = zoned.probe_log.iter().map(|s| s.force_n[2]).collect();
-    let nz: Vec<f64> = ff.iter().filter(|f| **f != 0.0).map(|f| f.abs()).collect();
-    assert!(
-        nz.len() > WIDE_STEPS as usize / 2,
-        "probe barely touched the bed"
-    );
-    let mean_f = nz.iter().sum::<f64>() / nz.len() as f64;
-    let d: Vec<f64> = fz.iter().zip(&ff).map(|(a, b)| a - b).collect();
-    let n = d.len() as f64;
-    let mean = d.iter().sum::<f64>() / n;
-    let std = (d.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n).sqrt();
-    let max = d.iter().map(|x| x.abs()).fold(0.0, f64::max);
+    let ForceError {
+        mean_f,
+        mean,
+        std,
+        max,
+        imbalance,
+    } = force_error(&full, &zoned);
     let e = &zoned.energy;
-    let imbalance = (e.residual_j() - e.initial_residual_j).abs();
     eprintln!(
         "mean asleep {mean_asleep:.0}, at the end {} of {nc} (events {} sleeps, {} wakes); force error mean {:.2e} std {:.2e} max {:.2e} of mean |F| {mean_f:.3e} N; energy imbalance {:.2e} of probe work, frozen kinetic {:.2e} J",
         zoned.sleep.asleep_count,
@@ -581,18 +609,14 @@ fn displacement_rule_same_bits_with_one_and_two_threads() {
 fn displacement_rule_far_bed_force_error_and_energy_budget() {
     let full = run(wide_bed(), &no_gravity(), WIDE_STEPS);
     let zoned = run(wide_bed(), &displacement_params(1e-9), WIDE_STEPS);
-    let ff: Vec<f64> = full.probe_log.iter().map(|s| s.force_n[2]).collect();
-    let fz: Vec<f64> = zoned.probe_log.iter().map(|s| s.force_n[2]).collect();
-    let nz: Vec<f64> = ff.iter().filter(|f| **f != 0.0).map(|f| f.abs()).collect();
-    assert!(nz.len() > WIDE_STEPS as usize / 2);
-    let mean_f = nz.iter().sum::<f64>() / nz.len() as f64;
-    let d: Vec<f64> = fz.iter().zip(&ff).map(|(a, b)| a - b).collect();
-    let n = d.len() as f64;
-    let mean = d.iter().sum::<f64>() / n;
-    let std = (d.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n).sqrt();
-    let max = d.iter().map(|x| x.abs()).fold(0.0, f64::max);
+    let ForceError {
+        mean_f,
+        mean,
+        std,
+        max,
+        imbalance,
+    } = force_error(&full, &zoned);
     let e = &zoned.energy;
-    let imbalance = (e.residual_j() - e.initial_residual_j).abs();
     eprintln!(
         "sleeps {} wakes {} updates {:.3} of full; force error mean {:.2e} std {:.2e} max {:.2e} of mean |F|; energy imbalance {:.2e} of probe work",
         zoned.sleep.sleep_events,
