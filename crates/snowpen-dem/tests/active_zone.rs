@@ -146,6 +146,26 @@ fn zone_params() -> DemParams {
 
 const WIDE_STEPS: u64 = 1500;
 
+/// Holds the lowest clump layer fixed (kinematic, at rest); returns how many clumps it holds.
+fn anchor_bottom_layer(st: &mut State) -> usize {
+    let zmin = st
+        .clumps
+        .position_m
+        .iter()
+        .map(|x| x.z)
+        .fold(f64::MAX, f64::min);
+    let mut anchored = 0;
+    for c in 0..st.clumps.len() {
+        if st.clumps.position_m[c].z < zmin + 1e-5 {
+            st.clumps.kinematic[c] = true;
+            st.clumps.velocity_m_s[c] = nalgebra::Vector3::zeros();
+            st.clumps.angular_velocity_rad_s[c] = nalgebra::Vector3::zeros();
+            anchored += 1;
+        }
+    }
+    anchored
+}
+
 /// The zoned run's probe force against the full model's, per step: the mean |F_z| of the full
 /// model over the steps it touches [N], and the mean, std and largest |difference| [N]; and the
 /// zoned run's energy imbalance [J].
@@ -382,21 +402,7 @@ fn work_lists_with_an_anchored_bottom() {
     // The lowest clump layer held fixed (kinematic, at rest): its contacts with sleepers are
     // frozen too.
     let mut st = wide_bed();
-    let zmin = st
-        .clumps
-        .position_m
-        .iter()
-        .map(|x| x.z)
-        .fold(f64::MAX, f64::min);
-    let mut anchored = 0;
-    for c in 0..st.clumps.len() {
-        if st.clumps.position_m[c].z < zmin + 1e-5 {
-            st.clumps.kinematic[c] = true;
-            st.clumps.velocity_m_s[c] = nalgebra::Vector3::zeros();
-            st.clumps.angular_velocity_rad_s[c] = nalgebra::Vector3::zeros();
-            anchored += 1;
-        }
-    }
+    let anchored = anchor_bottom_layer(&mut st);
     assert!(anchored > 10);
     let (lists, all) = lists_and_visit_all(&st, &zone_params(), WIDE_STEPS);
     assert_same_run(&lists, &all);
@@ -421,19 +427,7 @@ fn displacement_params(d: f64) -> DemParams {
 fn hanging_bed_with_light_clumps() -> State {
     let mut st = small_bed([12, 12, 4]);
     st.probe = None;
-    let zmin = st
-        .clumps
-        .position_m
-        .iter()
-        .map(|x| x.z)
-        .fold(f64::MAX, f64::min);
-    for c in 0..st.clumps.len() {
-        if st.clumps.position_m[c].z < zmin + 1e-5 {
-            st.clumps.kinematic[c] = true;
-            st.clumps.velocity_m_s[c] = nalgebra::Vector3::zeros();
-            st.clumps.angular_velocity_rad_s[c] = nalgebra::Vector3::zeros();
-        }
-    }
+    anchor_bottom_layer(&mut st);
     let nc = st.clumps.len();
     for c in [nc - 1, nc - 7, nc - 20, nc - 33] {
         st.clumps.mass_kg[c] *= 1e-4;
@@ -562,19 +556,7 @@ fn displacement_rule_work_lists_give_the_visit_all_trajectory_bit_for_bit() {
     assert!(lists.sleep.sphere_updates < ns * WIDE_STEPS);
     // Under gravity with the bottom layer anchored.
     let mut st = wide_bed();
-    let zmin = st
-        .clumps
-        .position_m
-        .iter()
-        .map(|x| x.z)
-        .fold(f64::MAX, f64::min);
-    for c in 0..st.clumps.len() {
-        if st.clumps.position_m[c].z < zmin + 1e-5 {
-            st.clumps.kinematic[c] = true;
-            st.clumps.velocity_m_s[c] = nalgebra::Vector3::zeros();
-            st.clumps.angular_velocity_rad_s[c] = nalgebra::Vector3::zeros();
-        }
-    }
+    anchor_bottom_layer(&mut st);
     let p = DemParams {
         gravity_m_per_s2: [0.0, 0.0, -9.81],
         ..displacement_params(1e-11)
