@@ -9,7 +9,10 @@
 //! (Verlet sweep, sphere loads, clump sums, clump integration, member placement) and its three
 //! sweeps over the spheres.
 
-use super::rotation::larger;
+use super::rotation::{
+    free_rotation_large, free_rotation_small, free_rotation_x4, larger, rotation_rate,
+    small_rotation, F4,
+};
 use super::zone::{clump_extent, near_probe, ZoneEvent};
 use super::*;
 
@@ -312,12 +315,96 @@ unsafe fn body_chunk_avx2(inp: &BodyInputs, ch: &mut BodyChunk) {
     body_chunk(inp, ch)
 }
 
-/// The body pass over one chunk of clumps.
+/// Clumps per batch of the body pass: the free rotations of a batch's aspherical clumps run
+/// together, one clump per lane of a SIMD vector.
+const LANES: usize = 4;
+
+/// How a clump of a batch moves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Motion {
+    /// Kinematic: moved (at its prescribed velocity) or not.
+    Kinematic(bool),
+    /// Asleep (the active zone): its members stay.
+    Asleep,
+    /// Dynamic, isotropic: the rotation is done.
+    Isotropic,
+    /// Dynamic, aspherical, every splitting angle below the small-angle limit: the rotation
+    /// runs in a batch.
+    SmallRotation,
+    /// Dynamic, aspherical, a larger angle: the rotation runs alone.
+    LargeRotation,
+}
+
+/// What the first half of a clump's update (loads, translation, torque and angular momentum)
+/// leaves for its rotation and the second half (energies in their order, zone rules, members).
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    c: usize,
+    motion: Motion,
+    /// A sleeping clump woke up in this step.
+    woke: bool,
+    f: V3,
+    t: V3,
+    /// Its intact bonds' normal stiffness [N/m] (the zone's displacement rule only, else 0).
+    stiffness: f64,
+    m: f64,
+    g: V3,
+    ext: f64,
+    thr: f64,
+    /// The translation's damping, gravity and kinetic energy terms, v_new².
+    damping_j: f64,
+    gravity_j: f64,
+    kinetic_j: f64,
+    speed2: f64,
+    v_new: V3,
+    td: V3,
+    w_old: V3,
+    l_old: V3,
+    l_new: V3,
+    inertia: V3,
+    rate: V3,
+    q_new: UnitQuaternion<f64>,
+    w_new: V3,
+}
+
+impl Default for Pending {
+    fn default() -> Self {
+        Pending {
+            c: 0,
+            motion: Motion::Asleep,
+            woke: false,
+            f: V3::zeros(),
+            t: V3::zeros(),
+            stiffness: 0.0,
+            m: 0.0,
+            g: V3::zeros(),
+            ext: 0.0,
+            thr: 0.0,
+            damping_j: 0.0,
+            gravity_j: 0.0,
+            kinetic_j: 0.0,
+            speed2: 0.0,
+            v_new: V3::zeros(),
+            td: V3::zeros(),
+            w_old: V3::zeros(),
+            l_old: V3::zeros(),
+            l_new: V3::zeros(),
+            inertia: V3::zeros(),
+            rate: V3::zeros(),
+            q_new: UnitQuaternion::identity(),
+            w_new: V3::zeros(),
+        }
+    }
+}
+
+/// The body pass over one chunk of clumps, in batches of [`LANES`] clumps: the first halves of
+/// the batch's clumps, their rotations (the small ones together, one per lane), their second
+/// halves. Every clump's arithmetic is the same as one clump at a time, and every energy term
+/// is added in the same order (the first half only computes them), so the results are the same
+/// bits.
 #[inline(always)]
 fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
     let mut acc = ClumpChunkStats::default();
-    let dt = inp.dt;
-    let bnd_out = &inp.boundary.output[..];
     // Entries of this chunk's spheres start at `base` in `load_entries` and `live_entries`.
     let base = inp.load_start[ch.s0] as usize;
     if inp.live_dirty {
@@ -334,122 +421,267 @@ fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
             *end = (n + base) as u32;
         }
     }
-    for c in chunk_items(inp.visit, inp.bounds, ch.index, BODY_CHUNK) {
-        let k = c - ch.c0;
-        let (sa, sb) = (
-            inp.first_sphere[c] as usize,
-            inp.first_sphere[c + 1] as usize,
-        );
-        // The members' slices (one bounds check each instead of one per member and access).
-        let (la, lb) = (sa - ch.s0, sb - ch.s0);
-        let sx = &mut ch.sphere_x[la..lb];
-        let sv = &mut ch.sphere_v[la..lb];
-        let load_start = &inp.load_start[sa..sb];
-        let live_end = &ch.live_end[la..lb];
-        let bnd_start = &inp.bnd_start[sa..=sb];
-        let radius = &inp.radius_m[sa..sb];
-        let offsets = &inp.offset_body_m[sa..sb];
-        let pair_ref = &inp.pair_reference_m[sa..sb];
-        let bnd_ref = &inp.boundary_reference_m[sa..sb];
-        // Accumulation: member forces, then the clump's force and torque about its centre.
-        let mut f = V3::zeros();
-        let mut t = V3::zeros();
-        let mut stiffness = 0.0;
-        let xc = ch.x[k];
-        let stiffness_sum = inp.stiffness_sum && !inp.kinematic[c];
-        for m in 0..radius.len() {
-            let entries =
-                &ch.live_entries[load_start[m] as usize - base..live_end[m] as usize - base];
-            let bnd = &bnd_out[bnd_start[m] as usize..bnd_start[m + 1] as usize];
-            let (fs, ts) = sphere_load(inp, radius[m], entries, bnd);
-            f += fs;
-            t += ts + (sx[m] - xc).cross(&fs);
-            if stiffness_sum {
-                let all = &inp.load_entries
-                    [inp.load_start[sa + m] as usize..inp.load_start[sa + m + 1] as usize];
-                stiffness += bond_stiffness(inp, radius[m], all);
-            }
+    let mut items = chunk_items(inp.visit, inp.bounds, ch.index, BODY_CHUNK);
+    let mut batch = [Pending::default(); LANES];
+    loop {
+        let mut n = 0;
+        for p in batch.iter_mut() {
+            let Some(c) = items.next() else { break };
+            *p = first_half(inp, ch, base, c, &mut acc);
+            n += 1;
         }
-        ch.force[k] = f;
-        ch.torque[k] = t;
-        let (x, q, v, l, w) = (
-            &mut ch.x[k],
-            &mut ch.q[k],
-            &mut ch.v[k],
-            &mut ch.l[k],
-            &mut ch.w[k],
-        );
-        let (wakes, sleeps) = (acc.wakes, acc.sleeps);
-        let moved = if inp.kinematic[c] {
-            // Held still, its members stay exactly where they are (with the active zone it is
-            // at rest, and the work lists do not visit it).
-            let moves = *v != V3::zeros() || *w != V3::zeros();
-            if moves {
-                acc.kinematic_j -= (f.dot(v) + t.dot(w)) * dt;
-                *x += *v * dt;
-                *q = UnitQuaternion::from_scaled_axis(*w * dt) * *q;
-            }
-            moves
-        } else {
-            integrate_clump(
-                inp,
-                c,
-                (f, t, stiffness),
-                (x, q, v, l, w),
-                (&mut ch.asleep[k], &mut ch.calm[k]),
-                &mut acc,
-            )
-        };
-        // Members from the pose, and their Verlet motion since the last rebuilds (asleep ones
-        // too: they may have moved before).
-        let mut motion = [0.0f64; 2];
-        if moved {
-            acc.sphere_updates += (sb - sa) as u64;
-            let rot = *q.to_rotation_matrix().matrix();
-            for m in 0..offsets.len() {
-                let arm = rot * offsets[m];
-                let xs = *x + arm;
-                sx[m] = xs;
-                sv[m] = *v + w.cross(&arm);
-                motion[0] = larger(motion[0], (xs - pair_ref[m]).norm_squared());
-                motion[1] = larger(motion[1], (xs - bnd_ref[m]).norm_squared());
-            }
-        } else {
-            for m in 0..sx.len() {
-                let xs = sx[m];
-                motion[0] = larger(motion[0], (xs - pair_ref[m]).norm_squared());
-                motion[1] = larger(motion[1], (xs - bnd_ref[m]).norm_squared());
-            }
+        if n == 0 {
+            break;
         }
-        acc.pair_motion2_m2 = larger(acc.pair_motion2_m2, motion[0]);
-        acc.boundary_motion2_m2 = larger(acc.boundary_motion2_m2, motion[1]);
-        if inp.record_events {
-            if acc.wakes > wakes {
-                ch.events.push(ZoneEvent::Wake(c as u32));
-            }
-            if acc.sleeps > sleeps {
-                ch.events.push(ZoneEvent::Sleep(c as u32, motion));
-            }
+        rotate_batch(&mut batch[..n]);
+        for p in &batch[..n] {
+            second_half(inp, ch, p, &mut acc);
         }
     }
     ch.stats = acc;
 }
 
-/// Leap-frog update of dynamic clump `c` under force and torque `load` (and, for the active
-/// zone's displacement rule, its bond stiffness [N/m]), with Cundall damping, gravity, the
-/// free rotation, and the active zone's sleep and wake rules. Returns false if the clump is
-/// asleep (its members stay where they are).
+/// The rotations of a batch's aspherical clumps: the small ones together (one per lane; the
+/// free lanes repeat the first), the others alone.
+#[inline(always)]
+fn rotate_batch(batch: &mut [Pending]) {
+    let mut lanes = [0usize; LANES];
+    let mut n = 0;
+    for (i, p) in batch.iter_mut().enumerate() {
+        match p.motion {
+            Motion::SmallRotation => {
+                lanes[n] = i;
+                n += 1;
+            }
+            Motion::LargeRotation => {
+                let q = p.q_new;
+                (p.q_new, p.w_new) = free_rotation_large(&q, &p.l_new, &p.inertia, &p.rate);
+            }
+            _ => {}
+        }
+    }
+    if n == 1 {
+        let p = &mut batch[lanes[0]];
+        let q = p.q_new;
+        (p.q_new, p.w_new) = free_rotation_small(&q, &p.l_new, &p.inertia, &p.rate);
+    } else if n > 1 {
+        // Lane j holds clump lanes[j]; the free lanes repeat the first (results dropped).
+        let mut v = [[0.0f64; LANES]; 13];
+        for j in 0..LANES {
+            let p = &batch[lanes[if j < n { j } else { 0 }]];
+            let qc = p.q_new.quaternion();
+            let vals = [
+                qc.w,
+                qc.i,
+                qc.j,
+                qc.k,
+                p.l_new[0],
+                p.l_new[1],
+                p.l_new[2],
+                p.inertia[0],
+                p.inertia[1],
+                p.inertia[2],
+                p.rate[0],
+                p.rate[1],
+                p.rate[2],
+            ];
+            for (row, x) in v.iter_mut().zip(vals) {
+                row[j] = x;
+            }
+        }
+        let f4 = |r: usize| F4::new(v[r]);
+        let (qn, w) = free_rotation_x4(
+            [f4(0), f4(1), f4(2), f4(3)],
+            &[f4(4), f4(5), f4(6)],
+            &[f4(7), f4(8), f4(9)],
+            &[f4(10), f4(11), f4(12)],
+        );
+        for (j, &i) in lanes[..n].iter().enumerate() {
+            let p = &mut batch[i];
+            p.q_new = UnitQuaternion::new_unchecked(Quaternion::new(
+                qn[0].as_array_ref()[j],
+                qn[1].as_array_ref()[j],
+                qn[2].as_array_ref()[j],
+                qn[3].as_array_ref()[j],
+            ));
+            p.w_new = V3::new(
+                w[0].as_array_ref()[j],
+                w[1].as_array_ref()[j],
+                w[2].as_array_ref()[j],
+            );
+        }
+    }
+}
+
+/// The first half of clump `c`'s update: its member loads, then (kinematic) its prescribed
+/// motion, or (dynamic) the wake check, the translation and the damped angular momentum, with
+/// the energy terms computed but not yet added.
+#[inline(always)]
+fn first_half(
+    inp: &BodyInputs,
+    ch: &mut BodyChunk,
+    base: usize,
+    c: usize,
+    acc: &mut ClumpChunkStats,
+) -> Pending {
+    let dt = inp.dt;
+    let bnd_out = &inp.boundary.output[..];
+    let k = c - ch.c0;
+    let (sa, sb) = (
+        inp.first_sphere[c] as usize,
+        inp.first_sphere[c + 1] as usize,
+    );
+    // The members' slices (one bounds check each instead of one per member and access).
+    let (la, lb) = (sa - ch.s0, sb - ch.s0);
+    let sx = &ch.sphere_x[la..lb];
+    let load_start = &inp.load_start[sa..sb];
+    let live_end = &ch.live_end[la..lb];
+    let bnd_start = &inp.bnd_start[sa..=sb];
+    let radius = &inp.radius_m[sa..sb];
+    // Accumulation: member forces, then the clump's force and torque about its centre.
+    let mut f = V3::zeros();
+    let mut t = V3::zeros();
+    let mut stiffness = 0.0;
+    let xc = ch.x[k];
+    let stiffness_sum = inp.stiffness_sum && !inp.kinematic[c];
+    for m in 0..radius.len() {
+        let entries = &ch.live_entries[load_start[m] as usize - base..live_end[m] as usize - base];
+        let bnd = &bnd_out[bnd_start[m] as usize..bnd_start[m + 1] as usize];
+        let (fs, ts) = sphere_load(inp, radius[m], entries, bnd);
+        f += fs;
+        t += ts + (sx[m] - xc).cross(&fs);
+        if stiffness_sum {
+            let all = &inp.load_entries
+                [inp.load_start[sa + m] as usize..inp.load_start[sa + m + 1] as usize];
+            stiffness += bond_stiffness(inp, radius[m], all);
+        }
+    }
+    ch.force[k] = f;
+    ch.torque[k] = t;
+    let mut p = Pending {
+        c,
+        f,
+        t,
+        stiffness,
+        ..Pending::default()
+    };
+    let (x, q, v, l, w) = (
+        &mut ch.x[k],
+        &mut ch.q[k],
+        &mut ch.v[k],
+        &mut ch.l[k],
+        &mut ch.w[k],
+    );
+    if inp.kinematic[c] {
+        // Held still, its members stay exactly where they are (with the active zone it is
+        // at rest, and the work lists do not visit it).
+        let moves = *v != V3::zeros() || *w != V3::zeros();
+        if moves {
+            acc.kinematic_j -= (f.dot(v) + t.dot(w)) * dt;
+            *x += *v * dt;
+            *q = UnitQuaternion::from_scaled_axis(*w * dt) * *q;
+        }
+        p.motion = Motion::Kinematic(moves);
+        return p;
+    }
+    integrate_first_half(
+        inp,
+        &mut p,
+        (x, q, v, l, w),
+        (&mut ch.asleep[k], &mut ch.calm[k]),
+        acc,
+    );
+    p
+}
+
+/// The second half of a clump's update: (dynamic) the energy terms in their order, the new
+/// angular momentum, velocity and orientation, the zone's sleep rule and the finiteness check;
+/// then its members from the pose and their Verlet motion, and its zone events.
+#[inline(always)]
+fn second_half(inp: &BodyInputs, ch: &mut BodyChunk, p: &Pending, acc: &mut ClumpChunkStats) {
+    let c = p.c;
+    let k = c - ch.c0;
+    let (sa, sb) = (
+        inp.first_sphere[c] as usize,
+        inp.first_sphere[c + 1] as usize,
+    );
+    let (la, lb) = (sa - ch.s0, sb - ch.s0);
+    let sx = &mut ch.sphere_x[la..lb];
+    let sv = &mut ch.sphere_v[la..lb];
+    let offsets = &inp.offset_body_m[sa..sb];
+    let pair_ref = &inp.pair_reference_m[sa..sb];
+    let bnd_ref = &inp.boundary_reference_m[sa..sb];
+    let (x, q, v, l, w) = (
+        &mut ch.x[k],
+        &mut ch.q[k],
+        &mut ch.v[k],
+        &mut ch.l[k],
+        &mut ch.w[k],
+    );
+    let sleeps = acc.sleeps;
+    let moved = match p.motion {
+        Motion::Kinematic(moves) => moves,
+        Motion::Asleep => false,
+        _ => {
+            integrate_second_half(
+                inp,
+                p,
+                (x, q, v, l, w),
+                (&mut ch.asleep[k], &mut ch.calm[k]),
+                acc,
+            );
+            true
+        }
+    };
+    // Members from the pose, and their Verlet motion since the last rebuilds (asleep ones
+    // too: they may have moved before).
+    let mut motion = [0.0f64; 2];
+    if moved {
+        acc.sphere_updates += (sb - sa) as u64;
+        let rot = *q.to_rotation_matrix().matrix();
+        for m in 0..offsets.len() {
+            let arm = rot * offsets[m];
+            let xs = *x + arm;
+            sx[m] = xs;
+            sv[m] = *v + w.cross(&arm);
+            motion[0] = larger(motion[0], (xs - pair_ref[m]).norm_squared());
+            motion[1] = larger(motion[1], (xs - bnd_ref[m]).norm_squared());
+        }
+    } else {
+        for m in 0..sx.len() {
+            let xs = sx[m];
+            motion[0] = larger(motion[0], (xs - pair_ref[m]).norm_squared());
+            motion[1] = larger(motion[1], (xs - bnd_ref[m]).norm_squared());
+        }
+    }
+    acc.pair_motion2_m2 = larger(acc.pair_motion2_m2, motion[0]);
+    acc.boundary_motion2_m2 = larger(acc.boundary_motion2_m2, motion[1]);
+    if inp.record_events {
+        if p.woke {
+            ch.events.push(ZoneEvent::Wake(c as u32));
+        }
+        if acc.sleeps > sleeps {
+            ch.events.push(ZoneEvent::Sleep(c as u32, motion));
+        }
+    }
+}
+
+/// Leap-frog update of dynamic clump `p.c` under force and torque `p.f`, `p.t`, first half:
+/// the active zone's wake check (an asleep clump stays: [`Motion::Asleep`]), the translation
+/// with Cundall damping and gravity (energy terms kept in `p`), the damped torque and the new
+/// angular momentum; an isotropic clump's rotation; the rotation rate and the small-angle test
+/// of an aspherical one.
 #[allow(clippy::type_complexity)]
 #[inline(always)]
-fn integrate_clump(
+fn integrate_first_half(
     inp: &BodyInputs,
-    c: usize,
-    load: (V3, V3, f64),
+    p: &mut Pending,
     body: (&mut V3, &mut UnitQuaternion<f64>, &mut V3, &mut V3, &mut V3),
     sleep: (&mut bool, &mut u32),
     acc: &mut ClumpChunkStats,
-) -> bool {
-    let (f, t, stiffness) = load;
+) {
+    let c = p.c;
+    let (f, t, stiffness) = (p.f, p.t, p.stiffness);
     let (x, q, v, l, w) = body;
     let (sleeping, calm) = sleep;
     let (dt, lambda, mut g, mut g_norm) = (inp.dt, inp.lambda, inp.g, inp.g_norm);
@@ -469,6 +701,7 @@ fn integrate_clump(
         }
         None => (0.0, 0.0),
     };
+    (p.m, p.g, p.ext, p.thr) = (m, g, ext, thr);
     if let (Some(zs), true) = (&inp.zone, *sleeping) {
         let near = zs
             .tip
@@ -483,9 +716,11 @@ fn integrate_clump(
             *sleeping = false;
             *calm = 0;
             acc.wakes += 1;
+            p.woke = true;
         } else {
             acc.asleep += 1;
-            return false;
+            p.motion = Motion::Asleep;
+            return;
         }
     }
     // Translation: a = F/m + g, Cundall damping per component.
@@ -496,11 +731,11 @@ fn integrate_clump(
     }
     let v_new = *v + dt * a;
     let vbar = 0.5 * (*v + v_new);
-    acc.damping_j -= m * (a - a0).dot(&vbar) * dt;
-    acc.gravity_j += m * g.dot(&vbar) * dt;
-    let kinetic_translation_j = 0.5 * m * vbar.norm_squared();
-    acc.kinetic_j += kinetic_translation_j;
-    acc.max_speed2 = larger(acc.max_speed2, v_new.norm_squared());
+    p.damping_j = m * (a - a0).dot(&vbar) * dt;
+    p.gravity_j = m * g.dot(&vbar) * dt;
+    p.kinetic_j = 0.5 * m * vbar.norm_squared();
+    p.speed2 = v_new.norm_squared();
+    p.v_new = v_new;
     *v = v_new;
     *x += dt * v_new;
     // Rotation.
@@ -520,19 +755,55 @@ fn integrate_clump(
     }
     let l_old = *l;
     let l_new = l_old + dt * td;
-    let (q_new, w_new) = if isotropic {
+    (p.td, p.w_old, p.l_old, p.l_new) = (td, w_old, l_old, l_new);
+    if isotropic {
         let w_new = l_new / imax;
-        (UnitQuaternion::from_scaled_axis(w_new * dt) * *q, w_new)
+        p.q_new = UnitQuaternion::from_scaled_axis(w_new * dt) * *q;
+        p.w_new = w_new;
+        p.motion = Motion::Isotropic;
     } else {
-        free_rotation(q, &l_new, &inertia, dt)
-    };
-    let wbar = 0.5 * (w_old + w_new);
-    acc.damping_j -= (td - t).dot(&wbar) * dt;
+        // The rotation starts from the current orientation.
+        p.q_new = *q;
+        p.inertia = inertia;
+        p.rate = rotation_rate(&inertia, dt);
+        p.motion = if small_rotation(&p.rate, &l_new) {
+            Motion::SmallRotation
+        } else {
+            Motion::LargeRotation
+        };
+    }
+}
+
+/// Second half of a dynamic clump's leap-frog update (after its rotation): the energy terms in
+/// the order of one clump at a time, the new state, the active zone's sleep rule, the
+/// finiteness check.
+#[allow(clippy::type_complexity)]
+#[inline(always)]
+fn integrate_second_half(
+    inp: &BodyInputs,
+    p: &Pending,
+    body: (&mut V3, &mut UnitQuaternion<f64>, &mut V3, &mut V3, &mut V3),
+    sleep: (&mut bool, &mut u32),
+    acc: &mut ClumpChunkStats,
+) {
+    let (x, q, v, l, w) = body;
+    let (sleeping, calm) = sleep;
+    let dt = inp.dt;
+    let img = inp.img;
+    let (f, t, m, g, ext, thr, stiffness) = (p.f, p.t, p.m, p.g, p.ext, p.thr, p.stiffness);
+    let (v_new, w_new, l_old, l_new) = (p.v_new, p.w_new, p.l_old, p.l_new);
+    acc.damping_j -= p.damping_j;
+    acc.gravity_j += p.gravity_j;
+    let kinetic_translation_j = p.kinetic_j;
+    acc.kinetic_j += kinetic_translation_j;
+    acc.max_speed2 = larger(acc.max_speed2, p.speed2);
+    let wbar = 0.5 * (p.w_old + w_new);
+    acc.damping_j -= (p.td - t).dot(&wbar) * dt;
     let kinetic_rotation_j = 0.25 * (l_old + l_new).dot(&wbar);
     acc.kinetic_j += kinetic_rotation_j;
     *l = l_new;
     *w = w_new;
-    *q = q_new;
+    *q = p.q_new;
     if let Some(zs) = &inp.zone {
         let far = zs
             .tip
@@ -578,5 +849,4 @@ fn integrate_clump(
     if probe_sum.is_nan() {
         acc.non_finite = true;
     }
-    true
 }
