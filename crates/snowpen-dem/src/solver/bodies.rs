@@ -427,7 +427,7 @@ fn body_chunk(inp: &BodyInputs, ch: &mut BodyChunk) {
         let mut n = 0;
         for p in batch.iter_mut() {
             let Some(c) = items.next() else { break };
-            *p = first_half(inp, ch, base, c, &mut acc);
+            first_half(inp, ch, base, c, &mut acc, p);
             n += 1;
         }
         if n == 0 {
@@ -523,7 +523,8 @@ fn first_half(
     base: usize,
     c: usize,
     acc: &mut ClumpChunkStats,
-) -> Pending {
+    p: &mut Pending,
+) {
     let dt = inp.dt;
     let bnd_out = &inp.boundary.output[..];
     let k = c - ch.c0;
@@ -558,13 +559,9 @@ fn first_half(
     }
     ch.force[k] = f;
     ch.torque[k] = t;
-    let mut p = Pending {
-        c,
-        f,
-        t,
-        stiffness,
-        ..Pending::default()
-    };
+    // Every field a later stage reads on this clump's path is written below (the slot keeps
+    // the previous clump's values otherwise: no struct-sized copy per clump).
+    (p.c, p.f, p.t, p.stiffness, p.woke) = (c, f, t, stiffness, false);
     let (x, q, v, l, w) = (
         &mut ch.x[k],
         &mut ch.q[k],
@@ -582,16 +579,15 @@ fn first_half(
             *q = UnitQuaternion::from_scaled_axis(*w * dt) * *q;
         }
         p.motion = Motion::Kinematic(moves);
-        return p;
+        return;
     }
     integrate_first_half(
         inp,
-        &mut p,
+        p,
         (x, q, v, l, w),
         (&mut ch.asleep[k], &mut ch.calm[k]),
         acc,
     );
-    p
 }
 
 /// The second half of a clump's update: (dynamic) the energy terms in their order, the new
