@@ -545,3 +545,97 @@ fn checkpoint_format_is_versioned_and_old_files_load() {
     let msg = State::load_checkpoint(&truncated).unwrap_err().to_string();
     assert!(msg.contains("truncated.json"), "{msg}");
 }
+
+/// The body pass runs the clumps in batches of four, the free rotations of a batch's
+/// small-angle aspherical clumps side by side: a clump's motion must not depend on which clumps
+/// share its batch. 23 free clumps far apart (no contact, gravity and damping on), of every kind
+/// the pass tells apart — isotropic, aspherical turning slowly (the batched rotation), aspherical
+/// spinning fast (angles above the small-angle limit: the rotation alone), kinematic moving
+/// and kinematic still — mixed so that every batch holds several kinds, run together and each
+/// alone: every clump ends in the same bits.
+#[test]
+fn a_clumps_motion_does_not_depend_on_its_batch_neighbours() {
+    let dt = 1e-7;
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let mut uniform = |s: f64| V3::from_fn(|_, _| s * (2.0 * rng.gen::<f64>() - 1.0));
+    let specs: Vec<ClumpSpec> = (0..23)
+        .map(|c| {
+            let x = [c as f64 * 10.0 * R, 0.0, 0.0];
+            let pair = |x: [f64; 3]| {
+                snowpen_dem::testbed::clump_from_spheres(
+                    &[(x, R), ([x[0] + 1.2 * R, x[1] + 0.3 * R, x[2]], 0.6 * R)],
+                    917.0,
+                )
+            };
+            let (v, w) = (uniform(0.05), uniform(1.0));
+            match c % 6 {
+                0 => ClumpSpec::sphere(x, R, 917.0).with_velocity(v.into(), (w * 50.0).into()),
+                1 | 2 => pair(x).with_velocity(v.into(), (w * 50.0).into()),
+                // ω·dt ≈ 3e-3 rad per step: above the series' limit of 1e-3.
+                3 => pair(x).with_velocity(v.into(), (w.normalize() * 3e4).into()),
+                4 => pair(x)
+                    .with_velocity(v.into(), (w * 50.0).into())
+                    .kinematic(),
+                _ => pair(x).kinematic(),
+            }
+        })
+        .collect();
+    let p = DemParams {
+        young_modulus_pa: 1e8,
+        time_step_s: Some(dt),
+        ..DemParams::default()
+    }
+    .check()
+    .unwrap();
+    let run = |specs: &[ClumpSpec]| {
+        let mut st = State::new();
+        for s in specs {
+            st.add_clump(s).unwrap();
+        }
+        Solver::new(&p).run(&mut st, 300).unwrap();
+        st
+    };
+    let together = run(&specs);
+    assert_eq!(together.contacts.len(), 0, "the clumps must stay apart");
+    let bits = |v: &V3| v.map(f64::to_bits);
+    for (c, spec) in specs.iter().enumerate() {
+        let alone = run(std::slice::from_ref(spec));
+        let (a, t) = (&alone.clumps, &together.clumps);
+        assert_eq!(
+            bits(&a.position_m[0]),
+            bits(&t.position_m[c]),
+            "clump {c}: position"
+        );
+        assert_eq!(
+            bits(&a.velocity_m_s[0]),
+            bits(&t.velocity_m_s[c]),
+            "clump {c}: velocity"
+        );
+        assert_eq!(
+            bits(&a.angular_momentum_kg_m2_s[0]),
+            bits(&t.angular_momentum_kg_m2_s[c]),
+            "clump {c}: angular momentum"
+        );
+        assert_eq!(
+            bits(&a.angular_velocity_rad_s[0]),
+            bits(&t.angular_velocity_rad_s[c]),
+            "clump {c}: angular velocity"
+        );
+        assert_eq!(
+            a.orientation[0].coords.map(f64::to_bits),
+            t.orientation[c].coords.map(f64::to_bits),
+            "clump {c}: orientation"
+        );
+        let s0 = together.clumps.first_sphere[c] as usize;
+        for m in 0..alone.spheres.len() {
+            assert_eq!(
+                bits(&alone.spheres.position_m[m]),
+                bits(&together.spheres.position_m[s0 + m]),
+                "clump {c}: member {m}"
+            );
+        }
+    }
+    // The kinds were what the test says: the fast clumps turned by more than the limit per step.
+    let w_fast = together.clumps.angular_velocity_rad_s[3].norm();
+    assert!(w_fast * dt > 1e-3, "clump 3 spins at {w_fast} rad/s only");
+}
