@@ -417,7 +417,8 @@ fn bad_input_gives_a_clear_error_not_a_panic() {
     assert!(err.contains("broken.tif"), "error names the file: {err}");
     assert!(!err.contains("panicked"), "{err}");
 
-    // Unknown parameter: named with the section and the known ones.
+    // Unknown parameter: named with the section, the closest key and the valid ones (the unset
+    // ones too).
     let (input, vox) = fixture();
     let out = Command::new(BIN)
         .arg("--workdir")
@@ -431,7 +432,8 @@ fn bad_input_gives_a_clear_error_not_a_panic() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("[import]") && err.contains("`voxel_size`") && err.contains("voxel_size_um"),
+        err.contains("unknown key `import.voxel_size` (did you mean `import.voxel_size_um`?)")
+            && err.contains("valid keys of [import]: crop_size_zyx_vox, crop_start_zyx_vox,"),
         "{err}"
     );
 

@@ -129,7 +129,10 @@ impl Config {
     }
 
     /// The stage parameters of section `name`: defaults filled in, unknown keys rejected.
-    pub fn section<P: Serialize + DeserializeOwned + Default>(&self, name: &str) -> Result<P> {
+    pub fn section<P: Serialize + DeserializeOwned + Default + SectionKeys>(
+        &self,
+        name: &str,
+    ) -> Result<P> {
         let where_ = || match &self.source {
             Some(p) => format!("{} (section [{name}] or --set {name}.…)", p.display()),
             None => format!("section [{name}] (--set {name}.…)"),
@@ -145,6 +148,15 @@ impl Config {
         let mut merged = toml::Value::try_from(P::default())
             .map_err(|e| anyhow!("section [{name}]: cannot serialise defaults: {e}"))?;
         let raw_table = &rename_old_keys(name, raw_table, merged.as_table(), &where_)?;
+        // Unknown top-level keys first (their list does not depend on the values), so that
+        // structs with and without serde's `deny_unknown_fields` give the same message.
+        let defaults = known_keys(&P::default())
+            .map_err(|e| anyhow!("section [{name}]: cannot serialise defaults: {e}"))?;
+        let mut unknown = Vec::new();
+        unknown_keys(raw_table, &defaults, name, false, &mut unknown);
+        if !unknown.is_empty() {
+            bail!("{}: {}", where_(), unknown_message(&unknown, &defaults));
+        }
         let raw = &toml::Value::Table(raw_table.clone());
         merge(&mut merged, raw);
         let params: P = merged.try_into().map_err(|e: toml::de::Error| {
@@ -165,21 +177,13 @@ impl Config {
                 culprit.unwrap_or_default()
             )
         })?;
-        // Reject keys the params struct does not know (serde would silently drop them).
-        let known = toml::Value::try_from(&params)
+        // Reject keys of sub-tables the params struct does not know (serde would silently drop
+        // them), against the sub-tables of these values (an enum's may depend on its variant).
+        let known = known_keys(&params)
             .map_err(|e| anyhow!("section [{name}]: cannot serialise parameters: {e}"))?;
-        let mut unknown = Vec::new();
-        unknown_keys(raw_table, known.as_table(), name, &mut unknown);
+        unknown_keys(raw_table, &known, name, true, &mut unknown);
         if !unknown.is_empty() {
-            let known_list = known
-                .as_table()
-                .map(|t| t.keys().cloned().collect::<Vec<_>>().join(", "))
-                .unwrap_or_default();
-            bail!(
-                "{}: unknown parameter {} (known in [{name}]: {known_list})",
-                where_(),
-                unknown.join(", ")
-            );
+            bail!("{}: {}", where_(), unknown_message(&unknown, &known));
         }
         Ok(params)
     }
@@ -258,23 +262,143 @@ fn merge(base: &mut toml::Value, over: &toml::Value) {
     }
 }
 
+/// What a section's serialised parameters cannot show: its keys that are unset by default
+/// (`Option` fields that are `None`; TOML has no "unset" value, so `snowpen config` and the
+/// list of valid keys would miss them).
+pub trait SectionKeys {
+    /// `(key, what leaving it unset means)`; a key below a sub-table is dotted (`ct.snr`). The
+    /// test `crates/snowpen/tests/config_keys.rs` checks this against the struct's fields.
+    const UNSET_KEYS: &'static [(&'static str, &'static str)];
+}
+
+/// Every key `params`' section accepts: its serialised form with the [`SectionKeys::UNSET_KEYS`]
+/// added (as empty strings), so that the keys of each (sub-)table are those of the table.
+pub fn known_keys<P: Serialize + SectionKeys>(params: &P) -> Result<toml::Table> {
+    let mut known = match toml::Value::try_from(params)? {
+        toml::Value::Table(t) => t,
+        other => bail!(
+            "parameters serialise to a {}, not a table",
+            other.type_str()
+        ),
+    };
+    for (dotted, _) in P::UNSET_KEYS {
+        let mut t = &mut known;
+        let mut parts = dotted.split('.').peekable();
+        while let Some(p) = parts.next() {
+            if parts.peek().is_none() {
+                t.entry(p.to_string())
+                    .or_insert_with(|| toml::Value::String(String::new()));
+                break;
+            }
+            let entry = t
+                .entry(p.to_string())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            match entry.as_table_mut() {
+                Some(sub) => t = sub,
+                None => break,
+            }
+        }
+    }
+    Ok(known)
+}
+
+/// One key the params struct does not know: its dotted path, the path of its table and the
+/// closest known key of that table, if one is close.
+struct Unknown {
+    path: String,
+    table: String,
+    suggestion: Option<String>,
+}
+
+/// The keys of `raw` that `known` does not have; `deep`: also in sub-tables.
 fn unknown_keys(
     raw: &toml::Table,
-    known: Option<&toml::Table>,
+    known: &toml::Table,
     prefix: &str,
-    out: &mut Vec<String>,
+    deep: bool,
+    out: &mut Vec<Unknown>,
 ) {
     for (k, v) in raw {
         let path = format!("{prefix}.{k}");
-        match known.and_then(|t| t.get(k)) {
-            None => out.push(format!("`{k}` (`{path}`)")),
+        match known.get(k) {
+            None => out.push(Unknown {
+                path,
+                table: prefix.to_string(),
+                suggestion: closest_key(k, known.keys()).map(|s| format!("{prefix}.{s}")),
+            }),
             Some(kv) => {
-                if let (Some(rt), Some(kt)) = (v.as_table(), kv.as_table()) {
-                    unknown_keys(rt, Some(kt), &path, out);
+                if let (true, Some(rt), Some(kt)) = (deep, v.as_table(), kv.as_table()) {
+                    unknown_keys(rt, kt, &path, deep, out);
                 }
             }
         }
     }
+}
+
+/// The message: unknown key `dem.foo` (did you mean …?); valid keys of [dem]: …, one list per
+/// table with an unknown key.
+fn unknown_message(unknown: &[Unknown], known: &toml::Table) -> String {
+    let mut tables: Vec<&str> = Vec::new();
+    for u in unknown {
+        if !tables.contains(&u.table.as_str()) {
+            tables.push(&u.table);
+        }
+    }
+    let keys = unknown
+        .iter()
+        .map(|u| match &u.suggestion {
+            Some(s) => format!("`{}` (did you mean `{s}`?)", u.path),
+            None => format!("`{}`", u.path),
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    let lists = tables
+        .iter()
+        .map(|t| {
+            let mut table = Some(known);
+            for p in t.split('.').skip(1) {
+                table = table.and_then(|k| k.get(p)).and_then(|v| v.as_table());
+            }
+            let keys: Vec<&str> = table
+                .map(|k| k.keys().map(String::as_str).collect())
+                .unwrap_or_default();
+            format!("valid keys of [{t}]: {}", keys.join(", "))
+        })
+        .collect::<Vec<_>>()
+        .join("; ");
+    let s = if unknown.len() > 1 { "s" } else { "" };
+    format!("unknown key{s} {keys}; {lists}")
+}
+
+/// The known key closest to `key` in edit distance, if it is close (at most a third of the
+/// longer name's characters, or one, differ) or starts with `key` (of 4 characters or more).
+fn closest_key<'a>(key: &str, known: impl Iterator<Item = &'a String>) -> Option<&'a str> {
+    known
+        .map(|k| (edit_distance(key, k), k))
+        .filter(|(d, k)| {
+            *d <= (k.chars().count().max(key.chars().count()) / 3).max(1)
+                || (key.chars().count() >= 4 && k.starts_with(key))
+        })
+        .min()
+        .map(|(_, k)| k.as_str())
+}
+
+/// Levenshtein distance between `a` and `b`, in characters.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut diag = row[0];
+        row[0] = i + 1;
+        for (j, &cb) in b.iter().enumerate() {
+            let next = (diag + usize::from(ca != cb))
+                .min(row[j] + 1)
+                .min(row[j + 1] + 1);
+            diag = row[j + 1];
+            row[j + 1] = next;
+        }
+    }
+    row[b.len()]
 }
 
 /// Splits `section.key=value` and parses the value as TOML (bare words become strings).
@@ -454,6 +578,9 @@ mod tests {
         r_min_vox: f64,
         seed: u64,
     }
+    impl SectionKeys for P {
+        const UNSET_KEYS: &'static [(&'static str, &'static str)] = &[];
+    }
     impl Default for P {
         fn default() -> Self {
             Self {
@@ -487,7 +614,28 @@ mod tests {
         assert_eq!((p.d, p.r_min_vox, p.seed), (0.7, 6.0, 1));
         c.set("packing.dd=1").unwrap();
         let e = c.section::<P>("packing").unwrap_err().to_string();
-        assert!(e.contains("packing.dd") && e.contains("r_min_vox"), "{e}");
+        assert!(
+            e.contains("unknown key `packing.dd` (did you mean `packing.d`?); valid keys of [packing]: d, r_min_vox, seed"),
+            "{e}"
+        );
+    }
+
+    /// The edit distance of the suggestions, on pairs worked out by hand.
+    #[test]
+    fn edit_distance_and_closest_key() {
+        assert_eq!(edit_distance("kitten", "sitting"), 3);
+        assert_eq!(edit_distance("", "abc"), 3);
+        assert_eq!(edit_distance("µm", "um"), 1);
+        assert_eq!(edit_distance("same", "same"), 0);
+        let known: Vec<String> = ["damping", "seed", "verlet_skin_fraction"]
+            .map(String::from)
+            .into();
+        assert_eq!(closest_key("dampnig", known.iter()), Some("damping"));
+        assert_eq!(
+            closest_key("verlet_skin", known.iter()),
+            Some("verlet_skin_fraction")
+        );
+        assert_eq!(closest_key("probe_radius_m", known.iter()), None);
     }
 
     /// A value of the wrong type is refused naming its key (serde alone does not say which).
@@ -513,6 +661,10 @@ mod tests {
     struct Inner {
         snr: f64,
         grey: u16,
+        gain: Option<f64>,
+    }
+    impl SectionKeys for Strict {
+        const UNSET_KEYS: &'static [(&'static str, &'static str)] = &[("inner.gain", "none")];
     }
     impl Default for Strict {
         fn default() -> Self {
@@ -521,6 +673,7 @@ mod tests {
                 inner: Inner {
                     snr: 6.0,
                     grey: 100,
+                    gain: None,
                 },
             }
         }
@@ -537,13 +690,18 @@ mod tests {
                 preset: "RG".into(),
                 inner: Inner {
                     snr: 3.0,
-                    grey: 100
+                    grey: 100,
+                    gain: None,
                 }
             }
         );
         c.set("synth.inner.gray=1").unwrap();
         let e = c.section::<Strict>("synth").unwrap_err().to_string();
-        assert!(e.contains("synth.inner.gray"), "{e}");
+        // A sub-table's unknown key lists that table's keys, the unset one included.
+        assert!(
+            e.contains("`synth.inner.gray` (did you mean `synth.inner.grey`?); valid keys of [synth.inner]: gain, grey, snr"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -24,6 +24,53 @@ pub fn params(config: &Config) -> Result<SceneParams> {
     super::section_params::<Dem>(config)
 }
 
+impl crate::config::SectionKeys for SceneParams {
+    const UNSET_KEYS: &'static [(&'static str, &'static str)] = &[
+        (
+            "probe_radius_m",
+            "min(2.5 mm, ¼ of the sample's smaller lateral half-width)",
+        ),
+        ("probe_apex_radius_m", "1/1000 of the mean sphere radius"),
+        ("start_gap_m", "0.05 × the mean sphere radius"),
+        ("target_depth_m", "half the (stacked) sample height"),
+        (
+            "periodic_cell_m",
+            "the sphere lateral extents, with lateral_periodic",
+        ),
+        (
+            "active_zone_radius_m",
+            "active_zone_radius_factor × the probe radius",
+        ),
+        (
+            "sleep_speed_m_per_s",
+            "the DEM's default, 1e-3 × the fastest prescribed speed",
+        ),
+        (
+            "sleep_force_n",
+            "the DEM's default, 0.1 × the clump's weight",
+        ),
+        ("sleep_steps", "the DEM's default, 50"),
+        ("sleep_displacement_m", "the force rule (sleep_force_n)"),
+        ("mass_scaling_time_step_s", "no mass scaling"),
+        ("mass_scaling_step_factor", "no mass scaling"),
+        ("verlet_skin_fraction", "the DEM's default, 0.2"),
+        ("time_step_s", "time_step_safety × the critical step"),
+        (
+            "watchdog_max_speed_m_per_s",
+            "the DEM's default, 100 × the largest prescribed speed, at least 1 m/s",
+        ),
+        ("avoid_granular_ratcheting", "the DEM's default, true"),
+        (
+            "broken_bonds_keep_reference_overlap",
+            "the DEM's default, true",
+        ),
+        ("moment_law", "the DEM's default, false"),
+        ("rolling_stiffness_factor", "the DEM's default, 2"),
+        ("twisting_stiffness_factor", "the DEM's default, 2"),
+        ("stop_after_steps", "run to the end"),
+    ];
+}
+
 /// The dem stage.
 pub struct Dem;
 
@@ -155,8 +202,9 @@ mod tests {
         assert_eq!(Stage::params(&run), Stage::params(&base));
         let e = params(&Config::from_toml_str("[dem]\nverlet_skin = 0.3\n").unwrap()).unwrap_err();
         assert!(
-            e.to_string()
-                .contains("unknown parameter `verlet_skin` (`dem.verlet_skin`)"),
+            e.to_string().contains(
+                "unknown key `dem.verlet_skin` (did you mean `dem.verlet_skin_fraction`?)"
+            ),
             "{e}"
         );
     }

@@ -25,6 +25,11 @@ pub struct ExternalPackingSource {
     pub allow_lost_bonds: bool,
 }
 
+/// Not read from a configuration section (the `penetrate` options give it), but a stage's params.
+impl crate::config::SectionKeys for ExternalPackingSource {
+    const UNSET_KEYS: &'static [(&'static str, &'static str)] = &[("bonds", "no bonds")];
+}
+
 /// The external packing step.
 pub struct ExternalPacking;
 

@@ -22,6 +22,10 @@ pub fn params(config: &Config) -> Result<GrainsParams> {
     super::section_params::<Grains>(config)
 }
 
+impl crate::config::SectionKeys for GrainsParams {
+    const UNSET_KEYS: &'static [(&'static str, &'static str)] = &[];
+}
+
 /// The grains stage.
 pub struct Grains;
 

@@ -27,6 +27,17 @@ pub struct ImportParams {
     pub crop_size_zyx_vox: Option<[usize; 3]>,
 }
 
+impl crate::config::SectionKeys for ImportParams {
+    const UNSET_KEYS: &'static [(&'static str, &'static str)] = &[
+        (
+            "voxel_size_um",
+            "from the file's header; refused if the header has none",
+        ),
+        ("crop_start_zyx_vox", "no crop: the whole volume"),
+        ("crop_size_zyx_vox", "no crop: the whole volume"),
+    ];
+}
+
 /// The `[import]` parameters of a configuration.
 pub fn params(config: &Config) -> Result<ImportParams> {
     let p: ImportParams = config.section("import")?;

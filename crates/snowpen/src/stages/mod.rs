@@ -15,7 +15,7 @@
 //! | post    | `snowpen-smp`     | `[post]`       | force curve    | `simulated_{samples,shotnoise,P2015,CR2020}.csv`, profile plot, `simulated.pnt` |
 
 use crate::cache::{Resolved, Stage, StageContext};
-use crate::config::{canonical_value, Config};
+use crate::config::{canonical_value, Config, SectionKeys};
 use crate::pipeline::{BuildContext, StepDef};
 use anyhow::{bail, Result};
 use serde::de::DeserializeOwned;
@@ -53,7 +53,7 @@ pub trait StageDecl: Sized + 'static {
     /// The files every run writes (others, such as snapshots, may come with them).
     const OUTPUTS: &'static [&'static str];
     /// Its parameters, as the configuration gives them.
-    type Params: Serialize + DeserializeOwned + Default + Sync;
+    type Params: Serialize + DeserializeOwned + Default + Sync + SectionKeys;
     /// Their checked form, what `run` gets.
     type Valid: Sync;
     /// The stage crate's `STAGE_VERSION`; the adapter combines it with [`STORAGE_VERSION`].
@@ -206,27 +206,69 @@ pub fn apply_demo_defaults(config: &mut Config) -> Result<()> {
 }
 
 /// The full configuration (every section with every default, the user's values applied) as TOML.
+/// Keys unset by default ([`SectionKeys::UNSET_KEYS`]) are comments saying what unset means.
 pub fn full_config_toml(config: &Config) -> Result<String> {
     let mut out = String::from(
         "# snowpen configuration: every parameter with its default (units in the names).\n\
-         # Use with `snowpen run INPUT --config snowpen.toml`; override with --set section.key=value.\n",
+         # Use with `snowpen run INPUT --config snowpen.toml`; override with --set section.key=value.\n\
+         # Commented keys are unset by default; uncomment one and give a value to set it.\n",
     );
-    let sections: Vec<(&str, toml::Value)> = vec![
-        ("import", toml::Value::try_from(import::params(config)?)?),
-        ("synth", toml::Value::try_from(synth::params(config)?)?),
-        ("segment", toml::Value::try_from(segment::params(config)?)?),
-        ("grains", toml::Value::try_from(grains::params(config)?)?),
-        ("packing", toml::Value::try_from(packing::params(config)?)?),
-        ("dem", toml::Value::try_from(dem::params(config)?)?),
-        ("post", toml::Value::try_from(post::params(config)?)?),
+    let sections = [
+        section_toml("import", &import::params(config)?)?,
+        section_toml("synth", &synth::params(config)?)?,
+        section_toml("segment", &segment::params(config)?)?,
+        section_toml("grains", &grains::params(config)?)?,
+        section_toml("packing", &packing::params(config)?)?,
+        section_toml("dem", &dem::params(config)?)?,
+        section_toml("post", &post::params(config)?)?,
     ];
-    for (name, value) in sections {
-        let mut t = toml::Table::new();
-        t.insert(name.to_string(), value);
+    for text in sections {
         out.push('\n');
-        out.push_str(toml::to_string(&t)?.trim_end());
+        out.push_str(&text);
+    }
+    Ok(out)
+}
+
+/// Section `name` as TOML: `params`' values, then in each (sub-)table a comment
+/// `# key = (unset: what that means)` for each of its unset keys that `params` leaves unset.
+fn section_toml<P: Serialize + SectionKeys>(name: &str, params: &P) -> Result<String> {
+    let value = toml::Value::try_from(params)?;
+    let mut t = toml::Table::new();
+    t.insert(name.to_string(), value.clone());
+    let text = toml::to_string(&t)?;
+    // The tables of the text, each its header and its lines (blank lines dropped).
+    let mut tables: Vec<(String, Vec<&str>)> = Vec::new();
+    for line in text.lines() {
+        if let Some(header) = line.strip_prefix('[').and_then(|l| l.strip_suffix(']')) {
+            tables.push((header.to_string(), vec![line]));
+        } else if let Some((_, lines)) = tables.last_mut() {
+            if !line.trim().is_empty() {
+                lines.push(line);
+            }
+        }
+    }
+    let mut out = String::new();
+    for (header, lines) in &tables {
+        for line in lines {
+            out.push_str(line);
+            out.push('\n');
+        }
+        for (dotted, meaning) in P::UNSET_KEYS {
+            let (table, key) = match dotted.rsplit_once('.') {
+                Some((sub, key)) => (format!("{name}.{sub}"), key),
+                None => (name.to_string(), *dotted),
+            };
+            let set = dotted
+                .split('.')
+                .try_fold(&value, |v, p| v.get(p))
+                .is_some();
+            if table == *header && !set {
+                out.push_str(&format!("# {key} = (unset: {meaning})\n"));
+            }
+        }
         out.push('\n');
     }
+    out.pop();
     Ok(out)
 }
 

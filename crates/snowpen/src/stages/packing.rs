@@ -19,6 +19,13 @@ pub fn params(config: &Config) -> Result<PackingParams> {
     super::section_params::<PackingStage>(config)
 }
 
+impl crate::config::SectionKeys for PackingParams {
+    const UNSET_KEYS: &'static [(&'static str, &'static str)] = &[(
+        "min_grain_volume_vox",
+        "the volume of a ball of radius r_min_vox, 4/3·π·r_min_vox³; 0 = off",
+    )];
+}
+
 /// The packing stage.
 pub struct PackingStage;
 

@@ -54,6 +54,10 @@ fn write_pnt(inputs: &[Resolved], out_dir: &std::path::Path, profile: &Profile) 
     Ok(())
 }
 
+impl crate::config::SectionKeys for AnalysisParams {
+    const UNSET_KEYS: &'static [(&'static str, &'static str)] = &[];
+}
+
 /// The post stage.
 pub struct Post;
 

@@ -24,6 +24,23 @@ pub fn params(config: &Config) -> Result<SegmentParams> {
     super::section_params::<Segment>(config)
 }
 
+impl crate::config::SectionKeys for SegmentParams {
+    const UNSET_KEYS: &'static [(&'static str, &'static str)] = &[
+        (
+            "min_feature_radius_um",
+            "0 voxels: no area prior, a voxel-wise decision",
+        ),
+        (
+            "data_smoothing_sigma_vox",
+            "automatic: the smallest σ that brings the data term's noise to its target",
+        ),
+        (
+            "bubble_dilation_vox",
+            "automatic: 1.0 with cores from the deblurred image, else 1.5",
+        ),
+    ];
+}
+
 /// The segment stage.
 pub struct Segment;
 

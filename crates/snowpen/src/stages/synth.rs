@@ -18,6 +18,10 @@ pub fn params(config: &Config) -> Result<SynthParams> {
     super::section_params::<Synth>(config)
 }
 
+impl crate::config::SectionKeys for SynthParams {
+    const UNSET_KEYS: &'static [(&'static str, &'static str)] = &[];
+}
+
 /// The synth stage.
 pub struct Synth;
 
