@@ -103,7 +103,6 @@ impl<L: ContactLaw> Solver<L> {
     /// The bound at the state's weights, and each clump's bound on ω² [s⁻²] (0 for kinematic
     /// clumps and clumps without stiffness).
     fn bound(&self, state: &State, count: Count) -> (TimeStepEstimate, Vec<f64>) {
-        let sides = self.sides(state, count);
         let cl = &state.clumps;
         let nc = cl.len();
         let ones;
@@ -114,7 +113,7 @@ impl<L: ContactLaw> Solver<L> {
             &ones
         };
         let mut h = vec![Matrix6::<f64>::zeros(); nc];
-        for s in &sides {
+        self.for_each_side(state, count, |s| {
             let c = s.clump as usize;
             let w = if s.partner == FIXED {
                 1.0
@@ -122,7 +121,7 @@ impl<L: ContactLaw> Solver<L> {
                 1.0 + weights[s.partner as usize] / weights[c]
             };
             s.add_to(&mut h[c], w);
-        }
+        });
         let mut omega2 = vec![0.0; nc];
         let mut best = (0.0, None, false);
         for c in 0..nc {
@@ -323,6 +322,15 @@ impl<L: ContactLaw> Solver<L> {
 
     /// Every contact that `count` admits, as each free clump it loads sees it.
     fn sides(&self, state: &State, count: Count) -> Vec<Side> {
+        let mut out = Vec::with_capacity(2 * state.contacts.len());
+        self.for_each_side(state, count, |s| out.push(s));
+        out
+    }
+
+    /// [`Self::sides`] one at a time, in the same order, without holding them all (at 500 k
+    /// spheres the list of every candidate's sides and the virtual probe contacts took 88 B
+    /// per side, about 270 MB, the run's peak).
+    fn for_each_side(&self, state: &State, count: Count, mut emit: impl FnMut(Side)) {
         let p = &self.params;
         let e = p.young_modulus_pa;
         let sp = &state.spheres;
@@ -367,7 +375,6 @@ impl<L: ContactLaw> Solver<L> {
                 k_twist: 0.0,
             }
         };
-        let mut out = Vec::with_capacity(2 * state.contacts.len());
         for k in 0..state.contacts.len() {
             let (i, j) = (
                 state.contacts.body1[k] as usize,
@@ -412,7 +419,7 @@ impl<L: ContactLaw> Solver<L> {
                     let mut sd = side(s, partner(other), &n, kn, ks, &contact);
                     sd.k_roll = k_roll;
                     sd.k_twist = k_twist;
-                    out.push(sd);
+                    emit(sd);
                 }
             }
         }
@@ -455,7 +462,7 @@ impl<L: ContactLaw> Solver<L> {
             };
             let kn = e * r;
             let c = sp.position_m[s] - r * n;
-            out.push(side(s, FIXED, &n, kn, p.stiffness_ratio * kn, &c));
+            emit(side(s, FIXED, &n, kn, p.stiffness_ratio * kn, &c));
         }
         if state.probe.is_some() && matches!(count, Count::EveryCandidate) {
             // Any sphere may meet the probe later: a virtual contact of kn = E·R in any
@@ -470,7 +477,7 @@ impl<L: ContactLaw> Solver<L> {
                 let arm = sp.position_m[s] - cl.position_m[c];
                 let len = arm.norm();
                 let out_dir = if len > 0.0 { arm / len } else { V3::z() };
-                out.push(side(
+                emit(side(
                     s,
                     FIXED,
                     &out_dir,
@@ -480,7 +487,6 @@ impl<L: ContactLaw> Solver<L> {
                 ));
             }
         }
-        out
     }
 
     /// The step check after a list build or a level rise (`stale_pairs` / `stale_boundary`:
