@@ -80,6 +80,35 @@ struct BodyChunk<'a> {
     index: usize,
 }
 
+/// Clump `k`'s pose and velocities (x, q, v, L, ω) and its sleep state (asleep, calm steps).
+type ClumpMut<'c> = (
+    (
+        &'c mut V3,
+        &'c mut UnitQuaternion<f64>,
+        &'c mut V3,
+        &'c mut V3,
+        &'c mut V3,
+    ),
+    (&'c mut bool, &'c mut u32),
+);
+
+impl BodyChunk<'_> {
+    /// Clump `k` of the chunk (counted from `c0`), to update in place.
+    #[inline(always)]
+    fn clump_mut(&mut self, k: usize) -> ClumpMut<'_> {
+        (
+            (
+                &mut self.x[k],
+                &mut self.q[k],
+                &mut self.v[k],
+                &mut self.l[k],
+                &mut self.w[k],
+            ),
+            (&mut self.asleep[k], &mut self.calm[k]),
+        )
+    }
+}
+
 impl<L: ContactLaw> Solver<L> {
     /// The body pass over the clumps to visit (all, or the zone's work list); returns the
     /// reduced statistics (the members' motion of the visited clumps) and the sleep and wake
@@ -562,13 +591,7 @@ fn first_half(
     // Every field a later stage reads on this clump's path is written below (the slot keeps
     // the previous clump's values otherwise: no struct-sized copy per clump).
     (p.c, p.f, p.t, p.stiffness, p.woke) = (c, f, t, stiffness, false);
-    let (x, q, v, l, w) = (
-        &mut ch.x[k],
-        &mut ch.q[k],
-        &mut ch.v[k],
-        &mut ch.l[k],
-        &mut ch.w[k],
-    );
+    let ((x, q, v, l, w), sleep) = ch.clump_mut(k);
     if inp.kinematic[c] {
         // Held still, its members stay exactly where they are (with the active zone it is
         // at rest, and the work lists do not visit it).
@@ -581,13 +604,7 @@ fn first_half(
         p.motion = Motion::Kinematic(moves);
         return;
     }
-    integrate_first_half(
-        inp,
-        p,
-        (x, q, v, l, w),
-        (&mut ch.asleep[k], &mut ch.calm[k]),
-        acc,
-    );
+    integrate_first_half(inp, p, (x, q, v, l, w), sleep, acc);
 }
 
 /// The second half of a clump's update: (dynamic) the energy terms in their order, the new
@@ -601,34 +618,23 @@ fn second_half(inp: &BodyInputs, ch: &mut BodyChunk, p: &Pending, acc: &mut Clum
         inp.first_sphere[c] as usize,
         inp.first_sphere[c + 1] as usize,
     );
+    let sleeps = acc.sleeps;
+    let moved = match p.motion {
+        Motion::Kinematic(moves) => moves,
+        Motion::Asleep => false,
+        _ => {
+            let (pose, sleep) = ch.clump_mut(k);
+            integrate_second_half(inp, p, pose, sleep, acc);
+            true
+        }
+    };
+    let (x, q, v, w) = (&ch.x[k], &ch.q[k], &ch.v[k], &ch.w[k]);
     let (la, lb) = (sa - ch.s0, sb - ch.s0);
     let sx = &mut ch.sphere_x[la..lb];
     let sv = &mut ch.sphere_v[la..lb];
     let offsets = &inp.offset_body_m[sa..sb];
     let pair_ref = &inp.pair_reference_m[sa..sb];
     let bnd_ref = &inp.boundary_reference_m[sa..sb];
-    let (x, q, v, l, w) = (
-        &mut ch.x[k],
-        &mut ch.q[k],
-        &mut ch.v[k],
-        &mut ch.l[k],
-        &mut ch.w[k],
-    );
-    let sleeps = acc.sleeps;
-    let moved = match p.motion {
-        Motion::Kinematic(moves) => moves,
-        Motion::Asleep => false,
-        _ => {
-            integrate_second_half(
-                inp,
-                p,
-                (x, q, v, l, w),
-                (&mut ch.asleep[k], &mut ch.calm[k]),
-                acc,
-            );
-            true
-        }
-    };
     // Members from the pose, and their Verlet motion since the last rebuilds (asleep ones
     // too: they may have moved before).
     let mut motion = [0.0f64; 2];
