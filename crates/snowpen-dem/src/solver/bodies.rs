@@ -349,11 +349,12 @@ unsafe fn body_chunk_avx2(inp: &BodyInputs, ch: &mut BodyChunk) {
 const LANES: usize = 4;
 
 /// How a clump of a batch moves.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 enum Motion {
     /// Kinematic: moved (at its prescribed velocity) or not.
     Kinematic(bool),
     /// Asleep (the active zone): its members stay.
+    #[default]
     Asleep,
     /// Dynamic, isotropic: the rotation is done.
     Isotropic,
@@ -366,7 +367,7 @@ enum Motion {
 
 /// What the first half of a clump's update (loads, translation, torque and angular momentum)
 /// leaves for its rotation and the second half (energies in their order, zone rules, members).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, Default)]
 struct Pending {
     c: usize,
     motion: Motion,
@@ -394,36 +395,6 @@ struct Pending {
     rate: V3,
     q_new: UnitQuaternion<f64>,
     w_new: V3,
-}
-
-impl Default for Pending {
-    fn default() -> Self {
-        Pending {
-            c: 0,
-            motion: Motion::Asleep,
-            woke: false,
-            f: V3::zeros(),
-            t: V3::zeros(),
-            stiffness: 0.0,
-            m: 0.0,
-            g: V3::zeros(),
-            ext: 0.0,
-            thr: 0.0,
-            damping_j: 0.0,
-            gravity_j: 0.0,
-            kinetic_j: 0.0,
-            speed2: 0.0,
-            v_new: V3::zeros(),
-            td: V3::zeros(),
-            w_old: V3::zeros(),
-            l_old: V3::zeros(),
-            l_new: V3::zeros(),
-            inertia: V3::zeros(),
-            rate: V3::zeros(),
-            q_new: UnitQuaternion::identity(),
-            w_new: V3::zeros(),
-        }
-    }
 }
 
 /// The body pass over one chunk of clumps, in batches of [`LANES`] clumps: the first halves of
