@@ -99,6 +99,17 @@ kill_mid_dem() {
     scontrol update jobid="${job}_$task" StartTime=now
 }
 
+# True once task TASK's log in DIR shows its requeued run ("restart 1"): the job has left the
+# queue by then, but its output file can be written a moment later, so wait up to 10 s.
+log_has_restart() {
+    local dir=$1 task=$2
+    for _ in $(seq 40); do
+        grep -q 'restart 1' "$dir"/variants-*_"$task".out 2>/dev/null && return 0
+        sleep 0.25
+    done
+    return 1
+}
+
 say "starting the cluster"
 "$CLUSTER" start
 export SLURM_CONF=$SNOWPEN_SLURM_DIR/slurm.conf
@@ -134,7 +145,7 @@ done
 [ -z "$(squeue -h -j "$VARIANTS,$COLLECT" -o %i)" ] || fail "jobs still queued after 300 s: $(squeue)"
 grep -q '"resumed": true' "$WORK/slurm/stages/dem/$key/manifest.json" \
     || fail "the requeued task did not resume its DEM from the checkpoint ($WORK/slurm/stages/dem/$key/manifest.json)"
-grep -q 'restart 1' "$ARRAY"/logs/variants-*_1.out || fail "no log of the requeued run of task 1"
+log_has_restart "$ARRAY/logs" 1 || fail "no log of the requeued run of task 1: $(tail -n 3 "$ARRAY"/logs/variants-*_1.out 2>&1)"
 
 # The summary, timing columns aside (and the force curves, whole).
 strip() {
@@ -198,7 +209,7 @@ done
 [ -z "$(squeue -h -j "$SJOBS" -o %i 2>/dev/null)" ] || fail "study jobs still queued after 300 s: $(squeue)"
 grep -q '"resumed": true' "$WORK/study-slurm/stages/dem/$skey/manifest.json" \
     || fail "the requeued study task did not resume run 4's DEM from the checkpoint"
-grep -q 'restart 1' "$SARRAY"/logs/variants-*_2.out || fail "no log of the requeued run of study task 2"
+log_has_restart "$SARRAY/logs" 2 || fail "no log of the requeued run of study task 2: $(tail -n 3 "$SARRAY"/logs/variants-*_2.out 2>&1)"
 slurm_runs=$WORK/study-slurm/studies/tiny/study_runs.csv
 [ -e "$slurm_runs" ] || fail "the study's collect job wrote no study_runs.csv (log: $(cat "$SARRAY"/logs/collect-*.out))"
 diff <(strip "$WORK/study-local/studies/tiny/study_runs.csv") <(strip "$slurm_runs") \
